@@ -1,0 +1,123 @@
+"""Dynamic flatness-based linearising feedback of the crane, eqs 26-33 and Fig. 7.
+
+The feedback has two states, zeta1 = T_L (rope tension) and zeta2 = dT_L/dt. With nominal
+parameters p0 and the flat output y = (xm, zm) of eq 24:
+
+* eq 33: y', y'', y''' from the plant state and zeta (y'' = -zeta1 [S, C] / m0 + [0, g]);
+* eq 32: v = y_r^(4) + sum_i lambda_i e^(i), e = y_r - y  (so eq 31 holds at p = p0);
+* block A (eq 28): solve eq 27 for (zeta2', thetadd);
+* block B (eq 29/30): the cart and rope accelerations (Rdd, Ldd) that realise the load
+  acceleration -zeta1 [S, C] / m0 + [0, g] with that thetadd;
+* block C: the first two rows of eq 23 at p0 turn (Rdd, Ldd, thetadd) into (F, T).
+
+Eq 30 as printed is inconsistent with eq 29 (design.md section 6); block B here solves eq 29
+itself:  Rdd + Ldd S = -zeta1 S / m0 - L C thdd - 2 Ld thd C + L thd^2 S,
+         Ldd C       = g - zeta1 C / m0 + L S thdd + 2 Ld thd S + L thd^2 C.
+The third row of eq 23 then holds identically, which is why the linearisation is exact.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from plants import SingularityError, crane
+from plants.crane import CraneParams
+
+from .gains import check_hurwitz, coefficients_from_poles
+
+DEFAULT_POLE = -2.0  # rad/s, four poles per axis (design.md section 6)
+
+N_REF_DERIVATIVES = 4  # the feedback reads y_r and its derivatives 1..4
+
+
+def _default_lambda() -> np.ndarray:
+    # np.poly gives [l3, l2, l1, l0] of s^4 + l3 s^3 + ...; eq 31 numbers them l0..l3
+    return coefficients_from_poles([DEFAULT_POLE] * 4)[::-1].copy()
+
+
+@dataclass(frozen=True)
+class CraneFeedback:
+    """Dynamic exact-linearising feedback with the tracking law of eq 32.
+
+    Parameters
+    ----------
+    p0 : CraneParams
+        Nominal parameters used inside the feedback.
+    lambda_x, lambda_z : array_like, shape (4,)
+        [lambda_0, ..., lambda_3] of eq 31 per axis, lambda_i multiplying e^(i)
+        (default (s + 2)^4: [16, 32, 24, 8]).
+
+    Examples
+    --------
+    >>> fb = CraneFeedback()
+    >>> x = crane.idle_state(0.0, 2.0, fb.p0)
+    >>> ref = np.zeros((5, 2)); ref[0] = [0.0, 2.0]
+    >>> u, zeta_dot = fb.control(x, fb.initial_state(), ref)
+    >>> round(float(u[1]), 4)  # holding the nominal load: T = m0 g
+    9.81
+    """
+
+    p0: CraneParams = field(default_factory=CraneParams)
+    lambda_x: np.ndarray = field(default_factory=_default_lambda)
+    lambda_z: np.ndarray = field(default_factory=_default_lambda)
+
+    n_states = 2  # zeta1, zeta2
+
+    def __post_init__(self):
+        for name in ("lambda_x", "lambda_z"):
+            lam = np.asarray(getattr(self, name), dtype=float).reshape(-1)
+            if lam.size != 4:
+                raise ValueError(f"CraneFeedback {name} must have 4 entries, got {lam.tolist()}")
+            check_hurwitz(f"CraneFeedback {name} (reversed)", lam[::-1])
+            object.__setattr__(self, name, lam.copy())
+
+    @property
+    def n_ref_derivatives(self) -> int:
+        return N_REF_DERIVATIVES
+
+    def initial_state(self) -> np.ndarray:
+        """zeta(0) = [m0 g, 0]: the tension that holds the nominal load at rest (idle start)."""
+        return np.array([self.p0.m * self.p0.g, 0.0])
+
+    def flat_output_derivatives(self, x, zeta) -> np.ndarray:
+        """Rows y, y', y'', y''' (shape (4, 2)) from the state and zeta, eqs 24 and 33."""
+        p0 = self.p0
+        th, thd = x[2], x[5]
+        s, c = math.sin(th), math.cos(th)
+        z1, z2 = zeta[0], zeta[1]
+        out = np.empty((4, 2))
+        out[0] = crane.load_position(x, p0)
+        out[1] = crane.load_velocity(x)
+        out[2] = (-z1 * s / p0.m, -z1 * c / p0.m + p0.g)
+        out[3] = (-(z2 * s + z1 * thd * c) / p0.m, (z1 * thd * s - z2 * c) / p0.m)
+        return out
+
+    def v(self, x, zeta, ref) -> np.ndarray:
+        """New input v = y^(4) of eq 32; ``ref`` rows are y_r, y_r', ..., y_r^(4)."""
+        e = ref[:4] - self.flat_output_derivatives(x, zeta)
+        return ref[4] + np.array([self.lambda_x @ e[:, 0], self.lambda_z @ e[:, 1]])
+
+    def control(self, x, zeta, ref):
+        """(u, zeta_dot) = ([F, T], [zeta2, zeta2']) for plant state x and feedback state zeta."""
+        p0 = self.p0
+        L, th, Ld, thd = x[1], x[2], x[4], x[5]
+        z1, z2 = zeta[0], zeta[1]
+        if not (math.isfinite(z1) and z1 > 0.0):
+            raise SingularityError(f"crane feedback: rope tension zeta1 = {float(z1)!r} must stay > 0 (slack rope)")
+        crane.check_configuration(L, th)  # |theta| < pi/2 keeps cos(theta) != 0 in block B
+        s, c = math.sin(th), math.cos(th)
+        v1, v2 = self.v(x, zeta, ref)
+        # block A, eq 28: [[-S, -z1 C], [-C, z1 S]] [zeta2', thdd] = a; its determinant is -z1
+        a1 = p0.m * v1 + 2.0 * z2 * thd * c - z1 * thd**2 * s
+        a2 = p0.m * v2 - 2.0 * z2 * thd * s - z1 * thd**2 * c
+        z2_dot = -(s * a1 + c * a2)
+        thdd = (s * a2 - c * a1) / z1
+        # block B, eq 29 solved for Ldd (needs C != 0) and then Rdd
+        Ldd = (p0.g - z1 * c / p0.m + L * s * thdd + 2.0 * Ld * thd * s + L * thd**2 * c) / c
+        Rdd = -z1 * s / p0.m - L * c * thdd - 2.0 * Ld * thd * c + L * thd**2 * s - Ldd * s
+        # block C: the first two rows of eq 23 at p0 give [F, -T]
+        gen = crane.mass_matrix(x, p0)[:2] @ np.array([Rdd, Ldd, thdd]) + crane.bias_forces(x, p0)[:2]
+        return np.array([gen[0], -gen[1]]), np.array([z2, z2_dot])

@@ -1,0 +1,1 @@
+"""Co-simulation master, batch runner, report and the ``varload`` command line."""
