@@ -28,6 +28,23 @@ def _reproduce(args) -> int:
     return 0
 
 
+def _build(args) -> int:
+    from fmus.build import build_all
+
+    out = Path(args.out)
+    designs = [Path(d) for d in args.design] if args.design else sorted((out / "designs").glob("*.json"))
+    for d in designs:
+        if not d.is_file():
+            raise OSError(f"design file {d} does not exist")
+    paths = build_all(out / "fmus", designs)
+    for p in paths:
+        print(f"  {p}  ({p.stat().st_size // 1024} KiB)")
+    if not designs:
+        print(f"note: no pre-filter design in {out / 'designs'}: the PreFilter FMUs were not built "
+              "(give --design FILE; the design pipeline is issue 5)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="varload", description=__doc__)
     parser.add_argument("--debug", action="store_true", help="show tracebacks")
@@ -36,6 +53,11 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--out", default="out", help="output folder (default: out)")
     rep.add_argument("--no-plots", action="store_true", help="skip the figures")
     rep.set_defaults(func=_reproduce)
+    bld = sub.add_parser("build", help="build the FMUs into OUT/fmus")
+    bld.add_argument("--out", default="build", help="build folder (default: build)")
+    bld.add_argument("--design", action="append", metavar="FILE",
+                     help="pre-filter design JSON (repeatable; default: OUT/designs/*.json)")
+    bld.set_defaults(func=_build)
     return parser
 
 

@@ -1,0 +1,178 @@
+"""One FMU instance driven through fmpy's FMU2Slave: typed model description, log kept.
+
+This is the only place that talks to fmpy's FMI 2.0 API; the master, the tests and the
+batch runner use it. Every FMI call that does not return fmi2OK raises ``UnitError`` with the
+unit's name, the call, the time and the unit's own log messages.
+"""
+
+from __future__ import annotations
+
+import shutil
+from ctypes import byref
+from pathlib import Path
+
+import numpy as np
+from fmpy import extract, read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+
+STATUS = ["OK", "Warning", "Discard", "Error", "Fatal", "Pending"]
+
+
+class UnitError(RuntimeError):
+    """An FMU call failed; the message names the unit, the call, the time and the FMU's log."""
+
+    def __init__(self, unit: str, call: str, status: int | None, time: float | None, log: list[str]):
+        self.unit, self.call, self.status, self.time, self.log = unit, call, status, time, log
+        what = f"fmi2{call}" + (f" returned fmi2{STATUS[status]}" if status is not None else " failed")
+        when = f" at t = {time!r} s" if time is not None else ""
+        detail = ("; FMU log: " + " | ".join(log[-5:])) if log else ""
+        super().__init__(f"unit '{unit}': {what}{when}{detail}")
+
+
+class Unit:
+    """An instantiated co-simulation FMU.
+
+    Parameters
+    ----------
+    path : path to the ``.fmu``
+    name : instance name (used in every message)
+    logging_on : passed to fmi2Instantiate; pythonfmu drops *every* message, errors included,
+        when it is false, so it is on by default and the messages are kept in ``messages``
+
+    Examples
+    --------
+    >>> with Unit("build/fmus/ScaraPlant.fmu", "plant") as plant:  # doctest: +SKIP
+    ...     plant.initialize({"m4": 2.0})
+    ...     plant.step(0.0, 1e-3)
+    ...     plant.get(["q[1]", "q[2]"])
+    """
+
+    def __init__(self, path, name: str, *, logging_on: bool = True):
+        self.name = name
+        self.path = Path(path)
+        self.md = read_model_description(str(self.path))
+        self.variables = {v.name: v for v in self.md.modelVariables}
+        self.messages: list[tuple[int, str]] = []
+        self.time: float | None = None
+        self._dir = extract(str(self.path))
+        self._callbacks = fmi2CallbackFunctions()
+        self._logger = fmi2CallbackLoggerTYPE(self._on_log)  # kept: ctypes must not collect it
+        self._callbacks.logger = self._logger
+        self._fmu = None
+        try:
+            self._fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self._dir,
+                                  modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
+            self._call("Instantiate", self._fmu.instantiate, callbacks=self._callbacks, loggingOn=logging_on)
+        except BaseException:
+            self.free()
+            raise
+
+    def _on_log(self, env, instance, status, category, message):
+        self.messages.append((status, message.decode("utf-8", "replace")))
+
+    def log_text(self, min_status: int = 0) -> list[str]:
+        return [f"[{STATUS[s]}] {m}" for s, m in self.messages if s >= min_status]
+
+    def _call(self, what: str, fn, *args, **kwargs):
+        try:
+            return fn(*args, **kwargs)
+        except FMICallException as err:
+            raise UnitError(self.name, what, err.status, self.time, self.log_text(1)) from None
+        except Exception as err:  # fmpy raises plain Exception when instantiation fails
+            raise UnitError(self.name, what, None, self.time, self.log_text(1) + [str(err)]) from None
+
+    def refs(self, names) -> list[int]:
+        try:
+            return [self.variables[n].valueReference for n in names]
+        except KeyError as err:
+            raise KeyError(f"unit '{self.name}' ({self.path.name}) has no variable {err.args[0]!r}") from None
+
+    # -- values ------------------------------------------------------------------------------
+    def set(self, values: dict) -> None:
+        """Set variables by name; Real, Integer and Boolean are told apart from the description."""
+        by_type: dict[str, tuple[list, list]] = {}
+        for name, value in values.items():
+            var = self.variables.get(name)
+            if var is None:
+                raise KeyError(f"unit '{self.name}' ({self.path.name}) has no variable {name!r}")
+            vrs, vals = by_type.setdefault(var.type, ([], []))
+            vrs.append(var.valueReference)
+            vals.append(value)
+        for kind, (vrs, vals) in by_type.items():
+            if kind == "Real":
+                self._call("SetReal", self._fmu.setReal, vrs, [float(v) for v in vals])
+            elif kind == "Integer":
+                self._call("SetInteger", self._fmu.setInteger, vrs, [int(v) for v in vals])
+            elif kind == "Boolean":
+                self._call("SetBoolean", self._fmu.setBoolean, vrs, [bool(v) for v in vals])
+            else:
+                raise TypeError(f"unit '{self.name}': cannot set variables of type {kind}")
+
+    def set_real(self, vrs, values) -> None:
+        self._call("SetReal", self._fmu.setReal, vrs, values)
+
+    def get_real(self, vrs) -> list[float]:
+        return self._call("GetReal", self._fmu.getReal, vrs)
+
+    def get(self, names) -> np.ndarray:
+        return np.array(self.get_real(self.refs(names)))
+
+    # -- life cycle --------------------------------------------------------------------------
+    def initialize(self, parameters: dict | None = None, start_time: float = 0.0, stop_time=None) -> None:
+        """setupExperiment, set ``parameters`` in initialisation mode, exitInitializationMode."""
+        self.time = start_time
+        self._call("SetupExperiment", self._fmu.setupExperiment, startTime=start_time, stopTime=stop_time)
+        self.enter_initialization()
+        if parameters:
+            self.set(parameters)
+        self.exit_initialization()
+
+    def enter_initialization(self) -> None:
+        self._call("EnterInitializationMode", self._fmu.enterInitializationMode)
+
+    def exit_initialization(self) -> None:
+        self._call("ExitInitializationMode", self._fmu.exitInitializationMode)
+
+    def step(self, t: float, h: float) -> None:
+        t, h = float(t), float(h)
+        self.time = t
+        self._call("DoStep", self._fmu.doStep, t, h)
+        self.time = t + h
+
+    def get_state(self):
+        return self._call("GetFMUstate", self._fmu.getFMUstate)
+
+    def set_state(self, state) -> None:
+        self._call("SetFMUstate", self._fmu.setFMUstate, state)
+
+    def serialize(self, state) -> bytes:
+        return bytes(self._call("SerializeFMUstate", self._fmu.serializeFMUstate, state))
+
+    def deserialize(self, data: bytes):
+        return self._call("DeSerializeFMUstate", self._fmu.deSerializeFMUstate, data)
+
+    def free_state(self, state) -> None:
+        self._call("FreeFMUstate", self._fmu.freeFMUstate, state)
+
+    def free(self) -> None:
+        """Terminate (when possible), free the instance and remove the extracted folder."""
+        fmu, self._fmu = self._fmu, None
+        try:
+            if fmu is not None and getattr(fmu, "component", None) is not None:
+                try:
+                    fmu.terminate()
+                except Exception:
+                    pass  # after an error terminate may be refused; freeing is still required
+                fmu.freeInstance()
+            elif fmu is not None:
+                fmu.freeLibrary()  # instantiation failed: only the library is loaded
+        finally:
+            shutil.rmtree(self._dir, ignore_errors=True)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.free()
+        return False

@@ -1,0 +1,322 @@
+"""The common base of every varload FMU (pythonfmu ``Fmi2Slave``).
+
+What it adds to pythonfmu 0.7, once for all units:
+
+* variables declared with unit, description and -- for outputs -- the exact list of inputs
+  they read, so ``to_xml`` writes a complete modelDescription: UnitDefinitions, a unit on
+  every physical variable, ModelStructure/Outputs with ``dependencies`` and InitialUnknowns;
+* feedthrough outputs computed from the current inputs when they are read (no delay);
+* the FMU state covers every variable *and* the hidden state named in ``hidden_state``
+  (pythonfmu's default saves registered variables only and silently drops the rest);
+* errors never raise into pythonfmu (a Python exception there is fmi2Fatal and kills the
+  instance): they are logged with status fmi2Error naming the variable, value and time, the
+  instance is latched as failed, and ``do_step`` returns False from then on.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from dataclasses import dataclass
+from xml.etree.ElementTree import Element, SubElement
+
+import numpy as np
+from pythonfmu import Boolean, DefaultExperiment, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
+from pythonfmu.enums import Fmi2Status
+
+from .units import UNITS
+
+VERSION = "0.1.0"
+
+# errors of the model code that a unit reports as fmi2Error instead of crashing
+MODEL_ERRORS = (ArithmeticError, ValueError, np.linalg.LinAlgError)
+
+
+@dataclass
+class Declared:
+    """What the modelDescription needs to know about a variable beyond pythonfmu's view."""
+
+    name: str
+    causality: str
+    unit: str | None
+    depends: tuple[str, ...] | None = None  # outputs only: the inputs it reads
+    fixed: bool = False  # parameters only: cannot change after initialisation
+
+
+def _dedupe_sys_path(resources: str | None) -> None:
+    # pythonfmu inserts the resources folder on every instantiation: keep one entry
+    if resources and sys.path.count(resources) > 1:
+        first = sys.path.index(resources)
+        sys.path[:] = sys.path[: first + 1] + [p for p in sys.path[first + 1:] if p != resources]
+
+
+def _plain(value):
+    """JSON-ready copy of a hidden-state value (arrays become tagged lists)."""
+    if isinstance(value, np.ndarray):
+        return {"__ndarray__": value.tolist(), "dtype": str(value.dtype)}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def _restore(value):
+    if isinstance(value, dict) and "__ndarray__" in value:
+        return np.array(value["__ndarray__"], dtype=value["dtype"])
+    if isinstance(value, list):
+        return [_restore(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _restore(v) for k, v in value.items()}
+    return value
+
+
+class VarloadSlave(Fmi2Slave):
+    """Base class: subclasses declare variables in ``__init__`` and implement the hooks.
+
+    Hooks: ``configure()`` (build the model from parameter values; raise ParameterError),
+    ``compute_outputs()`` (feedthrough and state outputs from the current inputs),
+    ``step(t, h)`` (advance the internal state over [t, t + h] with inputs held).
+    """
+
+    author = "varload developers"
+    license = "MIT"
+    hidden_state: tuple[str, ...] = ()
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=1e-3)
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        _dedupe_sys_path(self.resources)
+        self.version = VERSION
+        self.declared: dict[str, Declared] = {}
+        self._storage: list[str] = []  # attributes backing variables, saved in the FMU state
+        self._output_attrs: list[str] = []
+        self.time = 0.0
+        self.failed: str | None = None
+        self.initialized = False
+        self._outputs_stale = True
+        self._config_stale = True
+
+    # -- declaration -------------------------------------------------------------------------
+    def _register(self, var, decl: Declared):
+        self.register_variable(var)
+        self.declared[decl.name] = decl
+
+    def parameter(self, name: str, start: float, unit: str | None, description: str, *,
+                  tunable: bool = False, kind: type = Real) -> None:
+        """A scalar parameter stored as attribute ``name`` (also for Integer/Boolean kinds)."""
+        setattr(self, name, start)
+        self._storage.append(name)
+        var = kind(name, causality=Fmi2Causality.parameter,
+                   variability=Fmi2Variability.tunable if tunable else Fmi2Variability.fixed,
+                   description=description, getter=lambda: getattr(self, name),
+                   setter=lambda v: self._set_parameter(name, v, lambda: setattr(self, name, v)))
+        self._register(var, Declared(name, "parameter", unit if kind is Real else None, fixed=not tunable))
+
+    def parameter_vector(self, attr: str, start, units, description: str, *, tunable: bool = False,
+                         names=None) -> None:
+        """Parameters ``attr[1]``..``attr[n]`` backed by the numpy array ``self.<attr>``."""
+        arr = np.array(start, dtype=float)
+        setattr(self, attr, arr)
+        self._storage.append(attr)
+        units = [units] * arr.size if isinstance(units, str) or units is None else list(units)
+        for k in range(arr.size):
+            name = names[k] if names is not None else f"{attr}[{k + 1}]"
+            var = Real(name, causality=Fmi2Causality.parameter,
+                       variability=Fmi2Variability.tunable if tunable else Fmi2Variability.fixed,
+                       description=f"{description} ({k + 1})", getter=self._item_getter(attr, k),
+                       setter=self._item_setter(attr, k, name, parameter=True))
+            self._register(var, Declared(name, "parameter", units[k], fixed=not tunable))
+
+    def input_vector(self, attr: str, names, units, description: str, start=None) -> None:
+        """Continuous inputs backed by ``self.<attr>`` (one array, names given per element)."""
+        n = len(names)
+        setattr(self, attr, np.zeros(n) if start is None else np.array(start, dtype=float))
+        self._storage.append(attr)
+        units = [units] * n if isinstance(units, str) or units is None else list(units)
+        for k, name in enumerate(names):
+            var = Real(name, causality=Fmi2Causality.input, description=f"{description}: {name}",
+                       getter=self._item_getter(attr, k), setter=self._item_setter(attr, k, name))
+            self._register(var, Declared(name, "input", units[k]))
+
+    def output_vector(self, attr: str, names, units, description: str, depends=()) -> None:
+        """Outputs backed by ``self.<attr>``; ``depends`` lists the inputs they read (per
+        output a tuple, or one tuple for all); reading a stale output recomputes it first."""
+        n = len(names)
+        setattr(self, attr, np.zeros(n))
+        self._storage.append(attr)
+        self._output_attrs.append(attr)
+        units = [units] * n if isinstance(units, str) or units is None else list(units)
+        per_output = depends if depends and isinstance(depends[0], (tuple, list)) else [tuple(depends)] * n
+        for k, name in enumerate(names):
+            var = Real(name, causality=Fmi2Causality.output, description=f"{description}: {name}",
+                       getter=self._output_getter(attr, k))
+            self._register(var, Declared(name, "output", units[k], depends=tuple(per_output[k])))
+
+    def _item_getter(self, attr, k):
+        return lambda: getattr(self, attr)[k]
+
+    def _item_setter(self, attr, k, name, parameter=False):
+        def store(v):
+            getattr(self, attr)[k] = v
+
+        if parameter:
+            return lambda v: self._set_parameter(name, v, lambda: store(v))
+
+        def set_input(v):
+            if not math.isfinite(v):
+                self.fail(f"input {name} = {v!r} at t = {self.time!r} s is not finite")
+            store(v)
+            self._outputs_stale = True
+
+        return set_input
+
+    def _output_getter(self, attr, k):
+        def get():
+            if self._outputs_stale:
+                self.refresh_outputs()
+            return getattr(self, attr)[k]
+
+        return get
+
+    def _set_parameter(self, name, value, store):
+        if self.initialized and self.declared[name].fixed:
+            self.fail(f"parameter {name} is fixed: cannot set it to {value!r} after initialisation")
+            return
+        store()
+        self._config_stale = True
+        self._outputs_stale = True
+
+    # -- errors ------------------------------------------------------------------------------
+    def fail(self, message: str) -> None:
+        """Log an fmi2Error message and latch the instance as failed."""
+        if self.failed is None:
+            self.failed = message
+        self.log(f"{self.instance_name}: {message}", Fmi2Status.error)
+
+    # -- hooks -------------------------------------------------------------------------------
+    def configure(self) -> None:
+        """Build the model from the parameter values (raise ParameterError on bad ones)."""
+
+    def compute_outputs(self) -> None:
+        """Fill the output arrays from the current state and inputs."""
+
+    def step(self, t: float, h: float) -> None:
+        """Advance the internal state from t to t + h with the inputs held."""
+
+    def start(self) -> None:
+        """Set the internal state from the initial-value parameters (once, at initialisation)."""
+
+    # -- the FMI life cycle ------------------------------------------------------------------
+    def _reconfigure(self) -> bool:
+        if not self._config_stale:
+            return True
+        try:
+            self.configure()
+        except MODEL_ERRORS as err:
+            self.fail(f"bad parameter at t = {self.time!r} s: {err}")
+            return False
+        self._config_stale = False
+        return True
+
+    def refresh_outputs(self) -> None:
+        if self.failed is not None or not self._reconfigure():
+            self._fill_outputs_nan()
+            return
+        try:
+            self.compute_outputs()
+        except MODEL_ERRORS as err:
+            self.fail(f"at t = {self.time!r} s: {err}")
+            self._fill_outputs_nan()
+            return
+        self._outputs_stale = False
+
+    def _fill_outputs_nan(self):
+        # a failed unit reports NaN rather than a stale, plausible-looking value
+        for attr in self._output_attrs:
+            getattr(self, attr)[:] = np.nan
+
+    def setup_experiment(self, start_time: float, stop_time=None, tolerance=None):
+        self.time = float(start_time)
+
+    def exit_initialization_mode(self):
+        if self._reconfigure():
+            try:
+                self.start()
+            except MODEL_ERRORS as err:
+                self.fail(f"bad initial state: {err}")
+        self.initialized = True
+        self._outputs_stale = True
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        if self.failed is not None:
+            self.log(f"{self.instance_name}: refusing fmi2DoStep at t = {current_time!r} s after an "
+                     f"earlier error: {self.failed}", Fmi2Status.error)
+            return False
+        if not (math.isfinite(step_size) and step_size > 0.0):
+            self.fail(f"communication step size {step_size!r} at t = {current_time!r} s must be > 0")
+            return False
+        if not self._reconfigure():
+            return False
+        try:
+            self.step(current_time, step_size)
+        except MODEL_ERRORS as err:
+            self.fail(f"during the step from t = {current_time!r} s (h = {step_size!r} s): {err}")
+            return False
+        self.time = current_time + step_size
+        self._outputs_stale = True
+        return True
+
+    # -- FMU state ---------------------------------------------------------------------------
+    def _get_fmu_state(self):
+        names = list(dict.fromkeys(self._storage + list(self.hidden_state)))
+        state = {name: _plain(getattr(self, name)) for name in names}
+        state["__base__"] = {"time": self.time, "failed": self.failed, "initialized": self.initialized}
+        return state
+
+    def _set_fmu_state(self, state):
+        state = dict(state)
+        base = state.pop("__base__")
+        for name, value in state.items():
+            setattr(self, name, _restore(value))
+        self.time, self.failed, self.initialized = base["time"], base["failed"], base["initialized"]
+        self._config_stale = True
+        self._outputs_stale = True
+
+    # -- modelDescription --------------------------------------------------------------------
+    def to_xml(self, model_options=None) -> Element:
+        root = super().to_xml(model_options or {})
+        cs = root.find("CoSimulation")
+        cs.set("canGetAndSetFMUstate", "true")
+        cs.set("canSerializeFMUstate", "true")
+        used = sorted({d.unit for d in self.declared.values() if d.unit})
+        units = Element("UnitDefinitions")
+        for unit in used:
+            u = SubElement(units, "Unit", name=unit)
+            if UNITS[unit]:
+                SubElement(u, "BaseUnit", {k: str(v) for k, v in UNITS[unit].items()})
+        root.insert(list(root).index(cs) + 1, units)
+
+        index = {}
+        for node in root.find("ModelVariables"):
+            name = node.get("name")
+            index[name] = len(index) + 1
+            decl = self.declared[name]
+            if decl.unit:
+                node.find("Real").set("unit", decl.unit)
+        root.remove(root.find("ModelStructure"))
+        structure = SubElement(root, "ModelStructure")
+        outputs = [d for d in self.declared.values() if d.causality == "output"]
+        if outputs:
+            out_node = SubElement(structure, "Outputs")
+            init_node = SubElement(structure, "InitialUnknowns")
+            params = [d.name for d in self.declared.values() if d.causality == "parameter"]
+            for d in outputs:
+                deps = " ".join(str(index[n]) for n in d.depends)
+                SubElement(out_node, "Unknown", index=str(index[d.name]), dependencies=deps)
+                # at initialisation an output may also depend on any parameter (start state)
+                init = " ".join(str(i) for i in sorted({index[n] for n in (*d.depends, *params)}))
+                SubElement(init_node, "Unknown", index=str(index[d.name]), dependencies=init)
+        return root

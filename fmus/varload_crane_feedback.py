@@ -1,0 +1,67 @@
+"""CraneFeedback FMU: the dynamic flatness-based feedback of ``controllers.crane`` (eqs 26-33)."""
+
+import numpy as np
+
+from controllers.crane import CraneFeedback as FlatFeedback
+from fmus.base import VarloadSlave
+from fmus.integrate import rk4, substeps
+from fmus.varload_crane_plant import STATES
+from plants import ParameterError
+from plants.crane import CraneParams
+
+DERIVATIVES = ("", "_d", "_dd", "_d3", "_d4")
+REF_UNITS = ("m", "m/s", "m/s2", "m/s3", "m/s4")
+REF_NAMES = [f"{axis}r{d}" for d in DERIVATIVES for axis in ("x", "z")]
+
+
+class CraneFeedback(VarloadSlave):
+    """F, T from the crane state, zeta and the reference with derivatives 1..4 (feedthrough)."""
+
+    description = ("Dynamic exact linearisation of the 2-D crane at nominal parameters, states "
+                   "zeta1 = rope tension, zeta2 = its rate (eqs 26-33, blocks A, B, C of Fig. 7), "
+                   "tracking law eq 32; F and T are computed from the current inputs")
+    hidden_state = ("zeta",)
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        p0 = CraneParams()
+        for name, attr, unit, text in [("m0", "m", "kg", "nominal load mass"), ("M0", "M", "kg", "nominal cart mass"),
+                                       ("J", "J", "kg.m2", "winch inertia"), ("rho", "rho", "m", "winch radius"),
+                                       ("g", "g", "m/s2", "gravitational acceleration")]:
+            self.parameter(name, getattr(p0, attr), unit, text)
+        default = FlatFeedback(p0)
+        for axis in ("x", "z"):
+            self.parameter_vector(f"lambda_{axis}", getattr(default, f"lambda_{axis}"),
+                                  ["1/s4", "1/s3", "1/s2", "1/s"], f"eq 31 coefficient lambda_{axis},i",
+                                  names=[f"lambda_{axis}[{i}]" for i in range(4)])
+        self.parameter("zeta1_0", p0.m * p0.g, "N", "initial rope tension zeta1 (m0 g for an idle start)")
+        self.parameter("zeta2_0", 0.0, "N/s", "initial rate of the rope tension zeta2")
+        self.parameter("max_substep", 1e-3, "s", "largest RK4 substep for zeta inside a communication step")
+        self.input_vector("x_in", [n for n, _, _ in STATES], [u for _, u, _ in STATES], "measured crane state")
+        self.input_vector("ref", REF_NAMES, [u for u in REF_UNITS for _ in (0, 1)],
+                          "load reference and its derivatives")
+        inputs = tuple(n for n, _, _ in STATES) + tuple(REF_NAMES)
+        self.output_vector("u", ["F", "T"], "N", "input force (F on the cart, T on the rope)", depends=inputs)
+        self.output_vector("zeta_out", ["zeta1", "zeta2"], ["N", "N/s"], "feedback state")
+        self.zeta = np.array([self.zeta1_0, self.zeta2_0])
+
+    def configure(self):
+        p0 = CraneParams(m=self.m0, M=self.M0, J=self.J, rho=self.rho, g=self.g)
+        self.fb = FlatFeedback(p0, lambda_x=self.lambda_x.copy(), lambda_z=self.lambda_z.copy())
+        if not self.max_substep > 0:
+            raise ParameterError(f"parameter max_substep = {self.max_substep!r} must be > 0")
+
+    def start(self):
+        self.zeta = np.array([self.zeta1_0, self.zeta2_0])
+
+    def _ref(self):
+        return self.ref.reshape(5, 2)
+
+    def compute_outputs(self):
+        zeta = self.zeta if self.initialized else np.array([self.zeta1_0, self.zeta2_0])
+        self.u[:], _ = self.fb.control(self.x_in, zeta, self._ref())
+        self.zeta_out[:] = zeta
+
+    def step(self, t, h):
+        x, ref, fb = self.x_in.copy(), self._ref().copy(), self.fb
+        self.zeta = rk4(lambda z: fb.control(x, z, ref)[1], self.zeta, h, substeps(h, self.max_substep))

@@ -1,0 +1,58 @@
+"""CranePlant FMU: the 2-D overhead crane of ``plants.crane`` (eq 23 corrected), RK4."""
+
+import numpy as np
+
+from fmus.base import VarloadSlave
+from fmus.integrate import rk4, substeps
+from plants import ParameterError, crane
+from plants.crane import CraneParams
+
+STATES = [("R", "m", "cart position"), ("L", "m", "rope length"), ("theta", "rad", "rope angle from the vertical"),
+          ("Rd", "m/s", "cart velocity"), ("Ld", "m/s", "rope length rate"), ("thetad", "rad/s", "rope angle rate")]
+PHYSICAL = [("m", "kg", "load mass"), ("M", "kg", "cart mass"), ("J", "kg.m2", "winch inertia"),
+            ("rho", "m", "winch radius"), ("g", "m/s2", "gravitational acceleration")]
+
+
+class CranePlant(VarloadSlave):
+    """Overhead crane: cart force F and winch pull T in, configuration and load position out."""
+
+    description = ("2-D overhead crane of Wang & Kiss 2019, eq 23 from the Lagrangian (without the "
+                   "printed Rd*thetad*sin(theta) term); load at xm = R + rho + L sin(theta), zm = L cos(theta)")
+    hidden_state = ("x",)
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        p = CraneParams()
+        uncertain = {u.name for u in crane.UNCERTAIN}
+        for name, unit, text in PHYSICAL:
+            self.parameter(name, getattr(p, name), unit, text, tunable=name in uncertain)
+        idle = crane.idle_state(0.0, 2.0, p)
+        self.parameter_vector("x0", idle, [u for _, u, _ in STATES], "initial state",
+                              names=[f"{n}0" for n, _, _ in STATES])
+        self.parameter("max_substep", 1e-3, "s", "largest RK4 substep inside a communication step")
+        self.input_vector("u", ["F", "T"], "N", "input force (F on the cart, T = tau/rho pulling the rope)")
+        self.output_vector("y_state", [n for n, _, _ in STATES], [u for _, u, _ in STATES], "crane state")
+        self.output_vector("y_load", ["xm", "zm"], "m", "load position (flat output, eq 24)")
+        self.x = idle.copy()
+
+    def configure(self):
+        self.p = CraneParams(m=self.m, M=self.M, J=self.J, rho=self.rho, g=self.g)
+        if not self.max_substep > 0:
+            raise ParameterError(f"parameter max_substep = {self.max_substep!r} must be > 0")
+
+    def start(self):
+        if not np.all(np.isfinite(self.x0)):
+            raise ParameterError(f"initial state {self.x0.tolist()} must be finite")
+        if not self.x0[1] > 0:
+            raise ParameterError(f"parameter L0 = {self.x0[1]!r} (rope length) must be > 0")
+        crane.check_configuration(self.x0[1], self.x0[2])
+        self.x = self.x0.copy()
+
+    def compute_outputs(self):
+        x = self.x if self.initialized else self.x0
+        self.y_state[:] = x
+        self.y_load[:] = crane.load_position(x, self.p)
+
+    def step(self, t, h):
+        u, p = self.u.copy(), self.p
+        self.x = rk4(lambda x: crane.rhs(x, u, p), self.x, h, substeps(h, self.max_substep))

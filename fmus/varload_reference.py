@@ -1,0 +1,71 @@
+"""Reference FMU: step, step through M(s), or sinusoid, with time derivatives (no inputs).
+
+Wraps ``controllers.reference``. The size (channels, derivative order) and the defaults come
+from ``unit_config.json`` written by the build (ScaraReference: 4 channels, derivatives up to
+2; CraneReference: 2 channels, up to 4). Outputs at a communication point t are r(t); a step
+time within 1e-9 s of t counts as reached, so a step at t = 1 s lands on the grid point 1.0
+whether the host's time is 1.0 or 0.9999999999999999.
+"""
+
+import numpy as np
+from pythonfmu import Integer
+
+from controllers.reference import ModelStep, Sinusoid, Step
+from fmus.base import VarloadSlave
+from fmus.config import read_config
+from plants import ParameterError
+
+KINDS = {0: "step", 1: "step through M(s)", 2: "sinusoid"}
+SUFFIX = ("", "_d", "_dd", "_d3", "_d4")
+SNAP = 1e-9  # s
+
+
+class Reference(VarloadSlave):
+    """Reference trajectory y_r and its derivatives."""
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        cfg = read_config(self.resources)
+        self.modelName = cfg["model_name"]
+        n, self.order = len(cfg["amplitude"]), int(cfg["order"])
+        self.description = (f"Reference for the {cfg['system']}: {n} channels with derivatives up to "
+                            f"order {self.order}; kind 0 = step, 1 = step through M(s), 2 = sinusoid")
+        units = cfg["units"]  # per channel, position unit; derivatives get /s^k
+        self.parameter("kind", int(cfg["kind"]), None, "; ".join(f"{k} = {v}" for k, v in KINDS.items()),
+                       kind=Integer)
+        self.parameter_vector("amplitude", cfg["amplitude"], units, "step target or sine amplitude of channel")
+        self.parameter_vector("initial", cfg.get("initial", [0.0] * n), units, "value before the step, channel")
+        self.parameter("t_step", cfg.get("t_step", 1.0), "s", "time of the step")
+        self.parameter("omega_m", cfg.get("omega_m", 2.0), "rad/s", "natural frequency of M(s), eq 20")
+        self.parameter("xi_m", cfg.get("xi_m", 0.8), "1", "damping of M(s), eq 20")
+        self.parameter_vector("offset", cfg.get("offset", [0.0] * n), units, "sine offset of channel")
+        self.parameter_vector("omega", cfg.get("omega", [1.0] * n), "rad/s", "sine frequency of channel")
+        self.parameter_vector("phase", cfg.get("phase", [0.0] * n), "rad", "sine phase of channel")
+        self._attrs = []
+        for k in range(self.order + 1):
+            attr = f"out{k}"
+            ku = [u if k == 0 else f"{u}/s" if k == 1 else f"{u}/s{k}" for u in units]
+            self.output_vector(attr, [f"y{SUFFIX[k]}[{i + 1}]" for i in range(n)], ku,
+                               "reference" if k == 0 else f"derivative {k} of the reference")
+            self._attrs.append(attr)
+
+    def configure(self):
+        kind = int(self.kind)
+        if kind == 0:
+            self.ref = Step(self.amplitude.copy(), t_step=self.t_step, initial=self.initial.copy())
+        elif kind == 1:
+            self.ref = ModelStep(self.amplitude.copy(), t_step=self.t_step, omega_m=self.omega_m,
+                                 xi_m=self.xi_m, initial=self.initial.copy())
+        elif kind == 2:
+            self.ref = Sinusoid(self.offset.copy(), self.amplitude.copy(), self.omega.copy(), self.phase.copy())
+        else:
+            raise ParameterError(f"parameter kind = {kind!r}: expected one of {KINDS}")
+
+    def compute_outputs(self):
+        t = self.time
+        for b in self.ref.breakpoints:
+            if abs(t - b) <= SNAP:
+                t = max(t, b)
+        values = self.ref.evaluate(t, self.order)
+        for k, attr in enumerate(self._attrs):
+            getattr(self, attr)[:] = values[k]

@@ -1,0 +1,47 @@
+"""ScaraFeedback FMU: computed-torque linearisation + eq 5 of ``controllers.scara``."""
+
+import numpy as np
+
+from controllers.scara import ScaraFeedback as ComputedTorque
+from fmus.base import VarloadSlave
+from fmus.units import joint_unit
+from fmus.varload_scara_plant import JOINTS, Q_UNITS, QD_UNITS, declare_scara_parameters, scara_params
+
+SIGNALS = ("q", "qd", "yr", "yr_d", "yr_dd")
+REF_UNITS = {"yr": Q_UNITS, "yr_d": QD_UNITS, "yr_dd": [joint_unit(i, "rad/s2", "m/s2") for i in JOINTS]}
+
+
+def torque_dependencies() -> list[tuple[str, ...]]:
+    """tau_i reads the signals of the joints that H0 couples to joint i: joint 3 (D3j = 0)
+    only its own; joints 1, 2, 4 those of 1, 2 and 4 (the Coriolis terms need q2, qd1, qd2)."""
+    coupled = {1: (1, 2, 4), 2: (1, 2, 4), 3: (3,), 4: (1, 2, 4)}
+    return [tuple(f"{s}[{j}]" for s in SIGNALS for j in coupled[i]) for i in JOINTS]
+
+
+class ScaraFeedback(VarloadSlave):
+    """tau = H0(q) v + C0 qd + B0 + G0 with v of eq 5, at the nominal parameters p0."""
+
+    description = ("Computed-torque exact linearisation of the SCARA at nominal parameters with the "
+                   "tracking law of eq 5 (v = yr_dd + lambda1 (yr_d - qd) + lambda2 (yr - q)); "
+                   "feedthrough: tau is computed from the current inputs")
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        declare_scara_parameters(self, tunable_uncertain=False)
+        default = ComputedTorque()
+        self.parameter_vector("lambda1", default.lambda1, "1/s", "tracking gain lambda1 of joint")
+        self.parameter_vector("lambda2", default.lambda2, "1/s2", "tracking gain lambda2 of joint")
+        self.input_vector("q_in", [f"q[{i}]" for i in JOINTS], Q_UNITS, "measured joint position")
+        self.input_vector("qd_in", [f"qd[{i}]" for i in JOINTS], QD_UNITS, "measured joint velocity")
+        for sig in ("yr", "yr_d", "yr_dd"):
+            self.input_vector(sig, [f"{sig}[{i}]" for i in JOINTS], REF_UNITS[sig],
+                              {"yr": "reference", "yr_d": "reference velocity",
+                               "yr_dd": "reference acceleration"}[sig])
+        self.output_vector("tau", [f"tau[{i}]" for i in JOINTS], [joint_unit(i, "N.m", "N") for i in JOINTS],
+                           "actuator torque (force for the slide)", depends=torque_dependencies())
+
+    def configure(self):
+        self.fb = ComputedTorque(scara_params(self), lambda1=self.lambda1.copy(), lambda2=self.lambda2.copy())
+
+    def compute_outputs(self):
+        self.tau[:] = self.fb.torque(self.q_in, self.qd_in, np.vstack([self.yr, self.yr_d, self.yr_dd]))
