@@ -42,10 +42,12 @@ class Unit:
 
     Examples
     --------
-    >>> with Unit("build/fmus/ScaraPlant.fmu", "plant") as plant:  # doctest: +SKIP
-    ...     plant.initialize({"m4": 2.0})
-    ...     plant.step(0.0, 1e-3)
-    ...     plant.get(["q[1]", "q[2]"])
+    After ``varload build``::
+
+        with Unit("build/fmus/ScaraPlant.fmu", "plant") as plant:
+            plant.initialize({"m4": 2.0})
+            plant.step(0.0, 1e-3)
+            plant.get(["q[1]", "q[2]"])
     """
 
     def __init__(self, path, name: str, *, logging_on: bool = True):

@@ -8,7 +8,10 @@ importing machine and, for the sized units, ``unit_config.json``.
 from __future__ import annotations
 
 import json
+import shutil
+import subprocess
 import tempfile
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -22,6 +25,8 @@ from controllers.closed_loop import SCARA_STEP
 from controllers.reference import crane_sinusoid
 
 HERE = Path(__file__).resolve().parent
+SHIM_SOURCE = HERE / "shim" / "status_shim.c"
+INNER_NAME = "varload-pythonfmu-export.so"  # the name status_shim.c loads
 PACKAGES = [Path(plants.__file__).parent, Path(controllers.__file__).parent, HERE]
 
 CHANNEL_UNITS = {"scara": ["rad", "rad", "m", "rad"], "crane": ["m", "m"]}
@@ -71,8 +76,42 @@ FIXED_UNITS = [UnitSpec("ScaraPlant", "varload_scara_plant.py"),
                UnitSpec("CraneFeedback", "varload_crane_feedback.py")]
 
 
-def build_unit(spec: UnitSpec, out_dir: Path) -> Path:
-    """Write ``out_dir/<model_name>.fmu`` and return its path."""
+class BuildError(RuntimeError):
+    """The FMUs cannot be built on this machine (message says what is missing)."""
+
+
+def compile_shim(dest: Path) -> Path:
+    """Compile fmus/shim/status_shim.c into ``dest`` (a C compiler is needed at build time)."""
+    import fmpy
+
+    cc = shutil.which("cc") or shutil.which("gcc")
+    if cc is None:
+        raise BuildError("no C compiler (cc/gcc) on PATH: it builds the FMUs' status shim "
+                         "(apt-get install -y gcc), or pass --no-shim to ship pythonfmu's binary as it is")
+    headers = Path(fmpy.__file__).parent / "c-code"
+    cmd = [cc, "-shared", "-fPIC", "-O2", "-Wall", f"-I{headers}", "-o", str(dest), str(SHIM_SOURCE), "-ldl"]
+    done = subprocess.run(cmd, capture_output=True, text=True)
+    if done.returncode != 0:
+        raise BuildError(f"compiling the status shim failed: {' '.join(cmd)}\n{done.stderr}")
+    return dest
+
+
+def install_shim(fmu: Path, model_identifier: str, shim: Path) -> None:
+    """Make the shim the FMU's linux64 entry point, pythonfmu's library the one it loads."""
+    entry = f"binaries/linux64/{model_identifier}.so"
+    tmp = fmu.with_suffix(".fmu.tmp")
+    with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as dst:
+        for item in src.infolist():
+            data = src.read(item)
+            if item.filename == entry:
+                dst.writestr(f"binaries/linux64/{INNER_NAME}", data)
+                data = shim.read_bytes()
+            dst.writestr(item, data)
+    tmp.replace(fmu)
+
+
+def build_unit(spec: UnitSpec, out_dir: Path, shim: Path | None = None) -> Path:
+    """Write ``out_dir/<model_name>.fmu`` (with the status shim if given) and return its path."""
     out_dir.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="varload_build_") as tmp:
         extra = []
@@ -83,13 +122,18 @@ def build_unit(spec: UnitSpec, out_dir: Path) -> Path:
             cfg = Path(tmp) / "unit_config.json"
             cfg.write_text(json.dumps(spec.config, indent=1))
             extra.append(cfg)
-        return Path(FmuBuilder.build_FMU(HERE / spec.script, dest=out_dir / f"{spec.model_name}.fmu",
-                                         project_files=[*PACKAGES, *extra]))
+        fmu = Path(FmuBuilder.build_FMU(HERE / spec.script, dest=out_dir / f"{spec.model_name}.fmu",
+                                        project_files=[*PACKAGES, *extra]))
+    if shim is not None:
+        install_shim(fmu, spec.model_name, shim)
+    return fmu
 
 
-def build_all(out_dir: Path, designs: list[Path] = ()) -> list[Path]:
+def build_all(out_dir: Path, designs: list[Path] = (), *, use_shim: bool = True) -> list[Path]:
     """Build the fixed units, both references and one PreFilter per design file."""
     specs = FIXED_UNITS + reference_configs()
     for path in designs:
         specs.append(prefilter_spec(json.loads(Path(path).read_text())))
-    return [build_unit(s, out_dir) for s in specs]
+    with tempfile.TemporaryDirectory(prefix="varload_shim_") as tmp:
+        shim = compile_shim(Path(tmp) / "shim.so") if use_shim else None
+        return [build_unit(s, out_dir, shim) for s in specs]

@@ -44,7 +44,7 @@ class CranePlant(VarloadSlave):
         if not np.all(np.isfinite(self.x0)):
             raise ParameterError(f"initial state {self.x0.tolist()} must be finite")
         if not self.x0[1] > 0:
-            raise ParameterError(f"parameter L0 = {self.x0[1]!r} (rope length) must be > 0")
+            raise ParameterError(f"parameter L0 = {float(self.x0[1])!r} (rope length) must be > 0")
         crane.check_configuration(self.x0[1], self.x0[2])
         self.x = self.x0.copy()
 

@@ -67,7 +67,7 @@ class PreFilter(VarloadSlave):
         extra = (D != 0) & ~self.declared_D_pattern
         if extra.any():
             i, j = np.argwhere(extra)[0]
-            raise ParameterError(f"parameter D[{i + 1},{j + 1}] = {D[i, j]!r}: this FMU was built with "
+            raise ParameterError(f"parameter D[{i + 1},{j + 1}] = {float(D[i, j])!r}: this FMU was built with "
                                  "D[i,j] = 0 there, so its output does not declare that feedthrough")
         self.K = LinearFilter(self.A.reshape(n, n), self.B.reshape(n, p), self.C.reshape(p, n), D)
         self._phi = {}
