@@ -36,7 +36,7 @@ def _build(args) -> int:
     for d in designs:
         if not d.is_file():
             raise OSError(f"design file {d} does not exist")
-    paths = build_all(out / "fmus", designs)
+    paths = build_all(out / "fmus", designs, use_shim=not args.no_shim)
     for p in paths:
         print(f"  {p}  ({p.stat().st_size // 1024} KiB)")
     if not designs:
@@ -57,6 +57,9 @@ def build_parser() -> argparse.ArgumentParser:
     bld.add_argument("--out", default="build", help="build folder (default: build)")
     bld.add_argument("--design", action="append", metavar="FILE",
                      help="pre-filter design JSON (repeatable; default: OUT/designs/*.json)")
+    bld.add_argument("--no-shim", action="store_true",
+                     help="ship pythonfmu's binary unchanged (no C compiler needed; errors become "
+                          "fmi2Fatal/fmi2Discard and are silent with logging off)")
     bld.set_defaults(func=_build)
     return parser
 

@@ -43,11 +43,16 @@ class Declared:
     fixed: bool = False  # parameters only: cannot change after initialisation
 
 
-def _dedupe_sys_path(resources: str | None) -> None:
-    # pythonfmu inserts the resources folder on every instantiation: keep one entry
-    if resources and sys.path.count(resources) > 1:
-        first = sys.path.index(resources)
-        sys.path[:] = sys.path[: first + 1] + [p for p in sys.path[first + 1:] if p != resources]
+def _forget_resources_path(resources: str | None) -> None:
+    """Remove the entries pythonfmu put on sys.path for this instance.
+
+    pythonfmu inserts the resources folder on every instantiation and never removes it, so a
+    batch of thousands of runs grows sys.path without bound (and keeps paths of deleted
+    folders). By the time a slave is constructed its module and everything it imports are
+    loaded, so the entry is no longer needed when the experiment is set up.
+    """
+    if resources:
+        sys.path[:] = [p for p in sys.path if p != resources]
 
 
 def _plain(value):
@@ -88,7 +93,6 @@ class VarloadSlave(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        _dedupe_sys_path(self.resources)
         self.version = VERSION
         self.declared: dict[str, Declared] = {}
         self._storage: list[str] = []  # attributes backing variables, saved in the FMU state
@@ -239,6 +243,8 @@ class VarloadSlave(Fmi2Slave):
             getattr(self, attr)[:] = np.nan
 
     def setup_experiment(self, start_time: float, stop_time=None, tolerance=None):
+        # not in __init__: pythonfmu's builder also constructs the slave and removes the entry itself
+        _forget_resources_path(self.resources)
         self.time = float(start_time)
 
     def exit_initialization_mode(self):

@@ -248,3 +248,17 @@ def test_declared_dependencies_equal_numerical_sparsity(unit, model):
                 found[o].add(n)
     declared = {o.variable.name: {d.name for d in (o.dependencies or [])} for o in u.md.outputs}
     assert found == declared
+
+
+def test_many_instances_leave_sys_path_and_temp_folders_as_they_were(fmu_dir):
+    import sys
+
+    before = list(sys.path)
+    folders = []
+    for k in range(20):
+        with Unit(fmu_dir / ("ScaraPlant.fmu" if k % 2 else "CraneReference.fmu"), f"u{k}") as u:
+            u.initialize()
+            u.step(0.0, 0.01)
+            folders.append(u._dir)
+    assert sys.path == before
+    assert not any(__import__("os").path.exists(f) for f in folders)
