@@ -120,29 +120,73 @@ class ClosedLoop:
             xK0 = np.zeros(0) if self.prefilter is None else self.prefilter.x0
         return np.concatenate([x0, zeta0, np.asarray(xK0, dtype=float)])
 
-    def signals(self, t_ref: float, z):
-        """(r, ybar, y, u, zeta_dot, xK_dot) at state z, with the reference taken at t_ref."""
-        x, zeta, xK = self.split(z)
+    def controller_inputs(self, t_ref: float, z):
+        """(r, y, e, fb_ref): reference, output, pre-filter input r - y and the reference rows
+        the feedback sees (ybar_r and, unless the wiring is "error", r's derivatives)."""
+        x, _, xK = self.split(z)
         ref = self.reference.evaluate(t_ref, self.feedback.n_ref_derivatives)
         y = self.plant.output(x)
         fb_ref = ref.copy()
-        xK_dot = np.zeros(0)
+        e = ref[0] - y
         if self.prefilter is not None:
-            e = ref[0] - y
             k = self.prefilter.output(xK, e)
-            xK_dot = self.prefilter.derivative(xK, e)
             if self.wiring == "error":
                 fb_ref[:] = 0.0
                 fb_ref[0] = k
             else:
                 fb_ref[0] = ref[0] + k
+        return ref[0], y, e, fb_ref
+
+    def signals(self, t_ref: float, z):
+        """(r, ybar, y, u, zeta_dot, xK_dot) at state z, with the reference taken at t_ref."""
+        x, zeta, xK = self.split(z)
+        r, y, e, fb_ref = self.controller_inputs(t_ref, z)
+        xK_dot = np.zeros(0) if self.prefilter is None else self.prefilter.derivative(xK, e)
         u, zeta_dot = self.feedback.control(x, zeta, fb_ref)
-        return ref[0], fb_ref[0], y, u, zeta_dot, xK_dot
+        return r, fb_ref[0], y, u, zeta_dot, xK_dot
 
     def derivative(self, t_ref: float, z) -> np.ndarray:
         x = self.split(z)[0]
         *_, u, zeta_dot, xK_dot = self.signals(t_ref, z)
         return np.concatenate([self.plant.rhs(x, u), zeta_dot, xK_dot])
+
+    def simulate_sampled(self, t_final: float, h: float, z0=None, *, t0: float = 0.0,
+                         rtol: float = 1e-11, atol: float = 1e-12) -> LoopResult:
+        """The loop as a co-simulation master runs it: sample-and-hold at the step h.
+
+        At t_k = t0 + k h the controller inputs are sampled from the state; over [t_k, t_k + h]
+        the plant sees u_k held, the feedback's zeta integrates with (x_k, reference_k) held and
+        the pre-filter's state with e_k held -- what each FMU does with its inputs held. Each
+        interval is solved by solve_ivp (not the FMUs' RK4), so this is an independent check of
+        the packaging.
+        """
+        n = _step_count(t0, t_final, h)
+        times = t0 + h * np.arange(n + 1)
+        z = self.initial_state() if z0 is None else np.asarray(z0, dtype=float)
+        Z = [z]
+        for k in range(n):
+            x_k, zeta_k, xK_k = self.split(z)
+            _, _, e_k, fb_ref = self.controller_inputs(times[k], z)
+            u_k, _ = self.feedback.control(x_k, zeta_k, fb_ref)
+            K = self.prefilter
+            zeta_rate = self.feedback.zeta_rate
+
+            def f(t, zz):
+                x, zeta, xK = self.split(zz)
+                parts = [self.plant.rhs(x, u_k), zeta_rate(x_k, zeta, fb_ref)]
+                if K is not None:
+                    parts.append(K.derivative(xK, e_k))
+                return np.concatenate(parts)
+
+            try:
+                sol = solve_ivp(f, (times[k], times[k + 1]), z, method="DOP853", rtol=rtol, atol=atol)
+            except SingularityError as err:
+                raise SingularityError(f"t = {times[k]:.9g} s: {err}") from err
+            if not sol.success:
+                raise RuntimeError(f"sampled loop integration failed after t = {times[k]}: {sol.message}")
+            z = sol.y[:, -1]
+            Z.append(z)
+        return self._sample(times, np.array(Z))
 
     def simulate(self, t_final: float, dt: float, z0=None, *, t0: float = 0.0, rtol: float = 1e-10,
                  atol: float = 1e-10, method: str = "DOP853") -> LoopResult:
@@ -152,9 +196,7 @@ class ClosedLoop:
         step straddles a jump; inside [a, b) the reference is taken just before b.
         A SingularityError is re-raised with the time at which it happened.
         """
-        n_steps = int(round((t_final - t0) / dt))
-        if n_steps < 1 or abs(t0 + n_steps * dt - t_final) > 1e-9 * max(1.0, abs(t_final)):
-            raise ValueError(f"(t_final - t0) = {t_final - t0} is not a positive multiple of dt = {dt}")
+        n_steps = _step_count(t0, t_final, dt)
         times = t0 + dt * np.arange(n_steps + 1)
         z = self.initial_state() if z0 is None else np.asarray(z0, dtype=float)
         edges = [t0] + [b for b in sorted(self.reference.breakpoints) if t0 < b < t_final] + [t_final]
@@ -188,6 +230,13 @@ class ClosedLoop:
         n2 = n1 + self.feedback.n_states
         return LoopResult(times, Z[:, :n1], Z[:, n1:n2], Z[:, n2:], r, ybar, y, u,
                           self.plant.output_names, self.plant.input_names)
+
+
+def _step_count(t0: float, t_final: float, dt: float) -> int:
+    n = int(round((t_final - t0) / dt))
+    if n < 1 or abs(t0 + n * dt - t_final) > 1e-9 * max(1.0, abs(t_final)):
+        raise ValueError(f"(t_final - t0) = {t_final - t0} is not a positive multiple of dt = {dt}")
+    return n
 
 
 def scara_loop(p: ScaraParams | None = None, p0: ScaraParams | None = None, *, reference=None,

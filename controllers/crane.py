@@ -100,21 +100,32 @@ class CraneFeedback:
         e = ref[:4] - self.flat_output_derivatives(x, zeta)
         return ref[4] + np.array([self.lambda_x @ e[:, 0], self.lambda_z @ e[:, 1]])
 
-    def control(self, x, zeta, ref):
-        """(u, zeta_dot) = ([F, T], [zeta2, zeta2']) for plant state x and feedback state zeta."""
+    def _block_a(self, x, zeta, ref):
+        """Checks, then block A (eq 28): (zeta2', thetadd, sin, cos) for the tracking law's v."""
         p0 = self.p0
-        L, th, Ld, thd = x[1], x[2], x[4], x[5]
+        L, th, thd = x[1], x[2], x[5]
         z1, z2 = zeta[0], zeta[1]
         if not (math.isfinite(z1) and z1 > 0.0):
             raise SingularityError(f"crane feedback: rope tension zeta1 = {float(z1)!r} must stay > 0 (slack rope)")
         crane.check_configuration(L, th)  # |theta| < pi/2 keeps cos(theta) != 0 in block B
         s, c = math.sin(th), math.cos(th)
         v1, v2 = self.v(x, zeta, ref)
-        # block A, eq 28: [[-S, -z1 C], [-C, z1 S]] [zeta2', thdd] = a; its determinant is -z1
+        # [[-S, -z1 C], [-C, z1 S]] [zeta2', thdd] = a; its determinant is -z1
         a1 = p0.m * v1 + 2.0 * z2 * thd * c - z1 * thd**2 * s
         a2 = p0.m * v2 - 2.0 * z2 * thd * s - z1 * thd**2 * c
-        z2_dot = -(s * a1 + c * a2)
-        thdd = (s * a2 - c * a1) / z1
+        return -(s * a1 + c * a2), (s * a2 - c * a1) / z1, s, c
+
+    def zeta_rate(self, x, zeta, ref) -> np.ndarray:
+        """d/dt [zeta1, zeta2] only (block A): what integrating the feedback's state needs."""
+        z2_dot = self._block_a(x, zeta, ref)[0]
+        return np.array([zeta[1], z2_dot])
+
+    def control(self, x, zeta, ref):
+        """(u, zeta_dot) = ([F, T], [zeta2, zeta2']) for plant state x and feedback state zeta."""
+        p0 = self.p0
+        L, Ld, thd = x[1], x[4], x[5]
+        z1, z2 = zeta[0], zeta[1]
+        z2_dot, thdd, s, c = self._block_a(x, zeta, ref)
         # block B, eq 29 solved for Ldd (needs C != 0) and then Rdd
         Ldd = (p0.g - z1 * c / p0.m + L * s * thdd + 2.0 * Ld * thd * s + L * thd**2 * c) / c
         Rdd = -z1 * s / p0.m - L * c * thdd - 2.0 * Ld * thd * c + L * thd**2 * s - Ldd * s

@@ -82,5 +82,8 @@ class ScaraFeedback:
         """Uniform controller interface: (u, zeta_dot) from plant state x = [q, qd]."""
         return self.torque(x[:4], x[4:], ref), np.empty(0)
 
+    def zeta_rate(self, x, zeta, ref) -> np.ndarray:
+        return np.empty(0)  # static feedback: no state to integrate
+
     def initial_state(self) -> np.ndarray:
         return np.empty(0)

@@ -36,12 +36,19 @@ def _build(args) -> int:
     for d in designs:
         if not d.is_file():
             raise OSError(f"design file {d} does not exist")
+    from .ssp import pack
+    from .systems import SYSTEMS
+
     paths = build_all(out / "fmus", designs, use_shim=not args.no_shim)
+    built = {p.stem for p in paths}
+    for name, spec in SYSTEMS.items():
+        if set(spec.components.values()) <= built:
+            paths.append(pack(spec, out / "fmus", out / "ssp"))
     for p in paths:
         print(f"  {p}  ({p.stat().st_size // 1024} KiB)")
     if not designs:
-        print(f"note: no pre-filter design in {out / 'designs'}: the PreFilter FMUs were not built "
-              "(give --design FILE; the design pipeline is issue 5)")
+        print(f"note: no pre-filter design in {out / 'designs'}: the PreFilter FMUs and the *_prefilter "
+              "systems were not built (give --design FILE; the design pipeline is issue 5)")
     return 0
 
 

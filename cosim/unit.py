@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2Real, fmi2ValueReference
 
 STATUS = ["OK", "Warning", "Discard", "Error", "Fatal", "Pending"]
 
@@ -111,6 +111,41 @@ class Unit:
             else:
                 raise TypeError(f"unit '{self.name}': cannot set variables of type {kind}")
 
+    def reader(self, vrs):
+        """A function returning the Real values of ``vrs`` as a numpy array: one fmi2GetReal
+        call into preallocated ctypes buffers (the step loop's hot path)."""
+        n = len(vrs)
+        refs = (fmi2ValueReference * n)(*vrs)
+        buf = (fmi2Real * n)()
+        view = np.frombuffer(buf, dtype=np.float64)
+        fmu = self._fmu
+
+        def read() -> np.ndarray:
+            try:
+                fmu.fmi2GetReal(fmu.component, refs, n, buf)
+            except FMICallException as err:
+                raise UnitError(self.name, "GetReal", err.status, self.time, self.log_text(1)) from None
+            return view.copy()
+
+        return read
+
+    def writer(self, vrs):
+        """A function setting the Real values of ``vrs`` from a numpy array (one fmi2SetReal)."""
+        n = len(vrs)
+        refs = (fmi2ValueReference * n)(*vrs)
+        buf = (fmi2Real * n)()
+        view = np.frombuffer(buf, dtype=np.float64)
+        fmu = self._fmu
+
+        def write(values) -> None:
+            view[:] = values
+            try:
+                fmu.fmi2SetReal(fmu.component, refs, n, buf)
+            except FMICallException as err:
+                raise UnitError(self.name, "SetReal", err.status, self.time, self.log_text(1)) from None
+
+        return write
+
     def set_real(self, vrs, values) -> None:
         self._call("SetReal", self._fmu.setReal, vrs, values)
 
@@ -123,12 +158,15 @@ class Unit:
     # -- life cycle --------------------------------------------------------------------------
     def initialize(self, parameters: dict | None = None, start_time: float = 0.0, stop_time=None) -> None:
         """setupExperiment, set ``parameters`` in initialisation mode, exitInitializationMode."""
-        self.time = start_time
-        self._call("SetupExperiment", self._fmu.setupExperiment, startTime=start_time, stopTime=stop_time)
+        self.setup_experiment(start_time, stop_time)
         self.enter_initialization()
         if parameters:
             self.set(parameters)
         self.exit_initialization()
+
+    def setup_experiment(self, start_time: float = 0.0, stop_time=None) -> None:
+        self.time = start_time
+        self._call("SetupExperiment", self._fmu.setupExperiment, startTime=start_time, stopTime=stop_time)
 
     def enter_initialization(self) -> None:
         self._call("EnterInitializationMode", self._fmu.enterInitializationMode)

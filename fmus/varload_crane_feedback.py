@@ -1,6 +1,7 @@
 """CraneFeedback FMU: the dynamic flatness-based feedback of ``controllers.crane`` (eqs 26-33)."""
 
 import numpy as np
+from pythonfmu import Boolean
 
 from controllers.crane import CraneFeedback as FlatFeedback
 from fmus.base import VarloadSlave
@@ -37,6 +38,8 @@ class CraneFeedback(VarloadSlave):
         self.parameter("zeta1_0", p0.m * p0.g, "N", "initial rope tension zeta1 (m0 g for an idle start)")
         self.parameter("zeta2_0", 0.0, "N/s", "initial rate of the rope tension zeta2")
         self.parameter("max_substep", 1e-3, "s", "largest RK4 substep for zeta inside a communication step")
+        self.parameter("feedforward", True, None, "use the reference derivatives (flat feed-forward, eq 32); "
+                       "false: treat them as 0, the error wiring of eqs 8-11", kind=Boolean)
         self.input_vector("x_in", [n for n, _, _ in STATES], [u for _, u, _ in STATES], "measured crane state")
         self.input_vector("ref", REF_NAMES, [u for u in REF_UNITS for _ in (0, 1)],
                           "load reference and its derivatives")
@@ -55,7 +58,10 @@ class CraneFeedback(VarloadSlave):
         self.zeta = np.array([self.zeta1_0, self.zeta2_0])
 
     def _ref(self):
-        return self.ref.reshape(5, 2)
+        ref = self.ref.reshape(5, 2).copy()
+        if not self.feedforward:
+            ref[1:] = 0.0
+        return ref
 
     def compute_outputs(self):
         zeta = self.zeta if self.initialized else np.array([self.zeta1_0, self.zeta2_0])
@@ -63,5 +69,5 @@ class CraneFeedback(VarloadSlave):
         self.zeta_out[:] = zeta
 
     def step(self, t, h):
-        x, ref, fb = self.x_in.copy(), self._ref().copy(), self.fb
-        self.zeta = rk4(lambda z: fb.control(x, z, ref)[1], self.zeta, h, substeps(h, self.max_substep))
+        x, ref, fb = self.x_in.copy(), self._ref(), self.fb
+        self.zeta = rk4(lambda z: fb.zeta_rate(x, z, ref), self.zeta, h, substeps(h, self.max_substep))

@@ -2,12 +2,16 @@
 
 import numpy as np
 
+from pythonfmu import Boolean
+
 from controllers.scara import ScaraFeedback as ComputedTorque
 from fmus.base import VarloadSlave
 from fmus.units import joint_unit
 from fmus.varload_scara_plant import JOINTS, Q_UNITS, QD_UNITS, declare_scara_parameters, scara_params
 
 SIGNALS = ("q", "qd", "yr", "yr_d", "yr_dd")
+FEEDFORWARD = ("use the reference derivatives (flat feed-forward, eq 5); false: treat them as 0, "
+               "the error wiring of eqs 8-11 where the pre-filter output is the only reference")
 REF_UNITS = {"yr": Q_UNITS, "yr_d": QD_UNITS, "yr_dd": [joint_unit(i, "rad/s2", "m/s2") for i in JOINTS]}
 
 
@@ -31,6 +35,7 @@ class ScaraFeedback(VarloadSlave):
         default = ComputedTorque()
         self.parameter_vector("lambda1", default.lambda1, "1/s", "tracking gain lambda1 of joint")
         self.parameter_vector("lambda2", default.lambda2, "1/s2", "tracking gain lambda2 of joint")
+        self.parameter("feedforward", True, None, FEEDFORWARD, kind=Boolean)
         self.input_vector("q_in", [f"q[{i}]" for i in JOINTS], Q_UNITS, "measured joint position")
         self.input_vector("qd_in", [f"qd[{i}]" for i in JOINTS], QD_UNITS, "measured joint velocity")
         for sig in ("yr", "yr_d", "yr_dd"):
@@ -44,4 +49,7 @@ class ScaraFeedback(VarloadSlave):
         self.fb = ComputedTorque(scara_params(self), lambda1=self.lambda1.copy(), lambda2=self.lambda2.copy())
 
     def compute_outputs(self):
-        self.tau[:] = self.fb.torque(self.q_in, self.qd_in, np.vstack([self.yr, self.yr_d, self.yr_dd]))
+        ref = np.vstack([self.yr, self.yr_d, self.yr_dd])
+        if not self.feedforward:
+            ref[1:] = 0.0
+        self.tau[:] = self.fb.torque(self.q_in, self.qd_in, ref)

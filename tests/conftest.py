@@ -7,15 +7,18 @@ import pytest
 
 
 def make_designs(folder):
-    """Two small stable pre-filter designs (a real design comes from issue 5's pipeline):
-    SCARA with D != 0 on the diagonal (feedthrough), crane with D = 0 (none)."""
-    rng = np.random.default_rng(8)
+    """Two small pre-filter designs (a real design comes from issue 5's pipeline) that keep
+    their loops stable at every Table corner: per channel a lag 0.5/(s + a) + d with a weak
+    coupling between channels (A sub-diagonal 0.1, C[1, n] = 0.01). SCARA: a = 0.05,
+    d = 0.8 (feedthrough, error wiring: closed-loop poles <= -0.35); crane: a = 1, d = 0
+    (no feedthrough, additive wiring)."""
     designs = []
-    for system, n_ch, n_x, with_d in (("scara", 4, 6, True), ("crane", 2, 3, False)):
-        A = -np.diag(rng.uniform(0.5, 3.0, n_x)) + 0.1 * rng.normal(size=(n_x, n_x))
-        B = rng.normal(size=(n_x, n_ch))
-        C = rng.normal(size=(n_ch, n_x))
-        D = np.diag(rng.uniform(0.1, 0.5, n_ch)) if with_d else np.zeros((n_ch, n_ch))
+    for system, n, a, d in (("scara", 4, 0.05, 0.8), ("crane", 2, 1.0, 0.0)):
+        A = -a * np.eye(n) + np.diag([0.1] * (n - 1), -1)
+        B = np.eye(n)
+        C = 0.5 * np.eye(n)
+        C[0, -1] = 0.01
+        D = d * np.eye(n)
         path = folder / f"{system}.json"
         path.write_text(json.dumps({"system": system, "K": {"A": A.tolist(), "B": B.tolist(),
                                                             "C": C.tolist(), "D": D.tolist()}}))
@@ -30,3 +33,22 @@ def fmu_dir(tmp_path_factory):
     root = tmp_path_factory.mktemp("fmus")
     build_all(root, make_designs(root))
     return root
+
+
+@pytest.fixture(scope="session")
+def ssp_dir(fmu_dir):
+    from cosim.ssp import pack
+    from cosim.systems import SYSTEMS
+
+    out = fmu_dir / "ssp"
+    for spec in SYSTEMS.values():
+        pack(spec, fmu_dir, out)
+    return out
+
+
+def design_filter(fmu_dir, system):
+    """The test design of ``system`` as the LinearFilter the monolithic loop uses."""
+    from controllers.linear import LinearFilter
+
+    K = json.loads((fmu_dir / f"{system}.json").read_text())["K"]
+    return LinearFilter(*(np.array(K[k], dtype=float) for k in "ABCD"))

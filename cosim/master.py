@@ -1,0 +1,287 @@
+"""The co-simulation master (design.md section 4): an SSP system of FMUs, fixed step.
+
+* Order: a unit whose output reads an input (declared ``dependencies``) comes after the unit
+  that feeds that input -- Gauss-Seidel over the feedthrough graph; a cycle in it is an
+  algebraic loop and an error naming the units.
+* Exchange at a communication point: for each unit in that order, set the inputs whose sources
+  are already evaluated, then get its outputs; afterwards set the remaining (non-feedthrough)
+  inputs. One vectorised get and normally one set per unit.
+* Initialisation: parameters from the SSP's bindings and the caller's overrides, then the same
+  exchange inside initialisation mode, so every unit leaves it with consistent inputs.
+* Time is ``t0 + k h`` from the integer k; ``n`` steps record ``n + 1`` points.
+* Every exit path frees the units and removes the extracted folders.
+"""
+
+from __future__ import annotations
+
+import tempfile
+import zipfile
+from contextlib import ExitStack
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .ssp import read_system
+from .unit import Unit, UnitError
+
+
+class AlgebraicLoopError(ValueError):
+    """The feedthrough graph has a cycle (the message names the units on it)."""
+
+
+class SimulationError(RuntimeError):
+    """A unit failed during a run; ``result`` holds the points recorded before the failure."""
+
+    def __init__(self, message: str, unit: str | None, time: float | None, result=None):
+        super().__init__(message)
+        self.unit, self.time, self.result = unit, time, result
+
+
+def feedthrough_order(names: list[str], edges: set[tuple[str, str]]) -> list[str]:
+    """Topological order of ``names`` under ``edges`` (a, b): a before b; stable (Kahn).
+
+    Examples
+    --------
+    >>> feedthrough_order(["plant", "feedback", "reference"], {("reference", "feedback"), ("plant", "feedback")})
+    ['plant', 'reference', 'feedback']
+    """
+    indegree = {n: 0 for n in names}
+    for _, b in edges:
+        indegree[b] += 1
+    ready = [n for n in names if indegree[n] == 0]
+    order = []
+    while ready:
+        n = ready.pop(0)
+        order.append(n)
+        for a, b in sorted(edges, key=lambda e: names.index(e[1])):
+            if a == n:
+                indegree[b] -= 1
+                if indegree[b] == 0:
+                    ready.append(b)
+    if len(order) < len(names):
+        stuck = [n for n in names if n not in order]
+        raise AlgebraicLoopError("algebraic loop: the feedthrough outputs of units "
+                                 f"{', '.join(repr(n) for n in stuck)} depend on each other in a cycle")
+    return order
+
+
+@dataclass
+class _Port:
+    """How one unit is fed: which of its inputs come from which buffer slots, early or late."""
+
+    early_vrs: list[int]
+    early_src: np.ndarray
+    late_vrs: list[int]
+    late_src: np.ndarray
+
+
+class Master:
+    """Load an ``.ssp``, instantiate its FMUs and run it.
+
+    Parameters
+    ----------
+    ssp : path to the ``.ssp``
+    parameters : ``{unit: {variable: value}}`` applied after the SSP's own parameter sets
+    record : ``["unit.variable", ...]`` outputs (or connected inputs) to record; default all outputs
+
+    Examples
+    --------
+    After ``varload build``::
+
+        with Master("build/ssp/scara_nominal.ssp", {"plant": {"m4": 2.0}}) as m:
+            result = m.run(stop_time=10.0, step_size=1e-3)
+    """
+
+    def __init__(self, ssp, parameters: dict | None = None, record: list[str] | None = None):
+        self.ssp = Path(ssp)
+        self._stack = ExitStack()
+        try:
+            self._open(parameters or {}, record)
+        except BaseException:
+            self._stack.close()
+            raise
+
+    def _open(self, parameters, record):
+        if not zipfile.is_zipfile(self.ssp):
+            raise ValueError(f"{self.ssp}: not an SSP archive (zip)")
+        folder = Path(self._stack.enter_context(tempfile.TemporaryDirectory(prefix="varload_ssp_")))
+        with zipfile.ZipFile(self.ssp) as zf:
+            zf.extractall(folder)
+        self.description = desc = read_system(self.ssp, folder)
+        self.units: dict[str, Unit] = {}
+        for name, path in desc.components.items():
+            unit = Unit(path, name)
+            self._stack.callback(unit.free)
+            self.units[name] = unit
+        for name in parameters:
+            if name not in self.units:
+                raise ValueError(f"{self.ssp.name}: parameter override for unknown unit {name!r} "
+                                 f"(units: {', '.join(self.units)})")
+        self.parameters = {n: {**desc.parameters.get(n, {}), **parameters.get(n, {})} for n in self.units}
+        for n, values in self.parameters.items():
+            for var in values:
+                if var not in self.units[n].variables:
+                    raise ValueError(f"{self.ssp.name}: unit {n!r} ({self.units[n].path.name}) has no "
+                                     f"variable {var!r} to set")
+        self._wire(desc.connections)
+        self._columns(record)
+
+    def _var(self, unit: str, var: str, causality: str):
+        v = self.units[unit].variables.get(var)
+        if v is None:
+            raise ValueError(f"{self.ssp.name}: unit {unit!r} has no variable {var!r}")
+        if v.causality != causality:
+            raise ValueError(f"{self.ssp.name}: {unit}.{var} is a {v.causality}, not an {causality}")
+        return v
+
+    def _wire(self, connections):
+        names = list(self.units)
+        self.outputs = {n: [v for v in u.md.modelVariables if v.causality == "output"] for n, u in self.units.items()}
+        self.slot, offset = {}, 0  # (unit, output name) -> buffer index
+        for n in names:
+            for v in self.outputs[n]:
+                self.slot[(n, v.name)] = offset
+                offset += 1
+        self.buffer = np.zeros(offset)
+        feeds = {}  # (unit, input) -> source slot
+        edges = set()
+        read_inputs = {n: {d.name for o in u.md.outputs for d in (o.dependencies or [])} for n, u in self.units.items()}
+        for src, out, dst, inp in connections:
+            self._var(src, out, "output")
+            self._var(dst, inp, "input")
+            if (dst, inp) in feeds:
+                raise ValueError(f"{self.ssp.name}: input {dst}.{inp} is connected twice")
+            feeds[(dst, inp)] = self.slot[(src, out)]
+            if inp in read_inputs[dst] and src != dst:
+                edges.add((src, dst))
+            elif inp in read_inputs[dst]:
+                raise AlgebraicLoopError(f"algebraic loop: {dst}.{out} feeds its own input {inp}")
+        self.order = feedthrough_order(names, edges)
+        position = {n: i for i, n in enumerate(self.order)}
+        slot_owner = {s: n for (n, _), s in self.slot.items()}
+        self.ports = {}
+        for n in names:
+            early, late = [], []
+            for (dst, inp), s in feeds.items():
+                if dst == n:
+                    vr = self.units[n].variables[inp].valueReference
+                    (early if position[slot_owner[s]] < position[n] else late).append((vr, s))
+            self.ports[n] = _Port([vr for vr, _ in early], np.array([s for _, s in early], dtype=int),
+                                  [vr for vr, _ in late], np.array([s for _, s in late], dtype=int))
+        self.feeds = feeds
+
+    def _columns(self, record):
+        if record is None:
+            record = [f"{n}.{v.name}" for n in self.units for v in self.outputs[n]]
+        self.columns, slots = [], []
+        for name in record:
+            unit, _, var = name.partition(".")
+            if unit not in self.units:
+                raise ValueError(f"cannot record {name!r}: no unit {unit!r}")
+            if (unit, var) in self.slot:
+                slots.append(self.slot[(unit, var)])
+            elif (unit, var) in self.feeds:
+                slots.append(self.feeds[(unit, var)])
+            else:
+                raise ValueError(f"cannot record {name!r}: neither an output nor a connected input")
+            self.columns.append(name)
+        self.record_slots = np.array(slots, dtype=int)
+
+    # -- running -----------------------------------------------------------------------------
+    def _prepare_calls(self):
+        self._read, self._write_early, self._write_late = {}, {}, {}
+        for n, u in self.units.items():
+            outs = self.outputs[n]
+            start = self.slot[(n, outs[0].name)] if outs else 0  # a unit's outputs are contiguous
+            self._read[n] = (u.reader([v.valueReference for v in outs]) if outs else None, start, len(outs))
+            port = self.ports[n]
+            self._write_early[n] = u.writer(port.early_vrs) if port.early_vrs else None
+            self._write_late[n] = u.writer(port.late_vrs) if port.late_vrs else None
+
+    def exchange(self) -> None:
+        """Evaluate the loop at the current communication point (Gauss-Seidel)."""
+        buf = self.buffer
+        for n in self.order:
+            write = self._write_early[n]
+            if write is not None:
+                write(buf[self.ports[n].early_src])
+            read, start, count = self._read[n]
+            if count:
+                buf[start:start + count] = read()
+        for n in self.order:
+            write = self._write_late[n]
+            if write is not None:
+                write(buf[self.ports[n].late_src])
+
+    def initialize(self, start_time: float = 0.0, stop_time: float | None = None) -> None:
+        self._prepare_calls()
+        for u in self.units.values():
+            u.setup_experiment(start_time, stop_time)
+            u.enter_initialization()
+        for n, u in self.units.items():
+            if self.parameters[n]:
+                u.set(self.parameters[n])
+        self.exchange()
+        for u in self.units.values():
+            u.exit_initialization()
+
+    def run(self, stop_time: float | None = None, step_size: float = 1e-3, start_time: float = 0.0,
+            progress: bool = False) -> np.ndarray:
+        """Initialise and run; returns the recorded points as a structured array (fmpy style)."""
+        stop = self.description.stop_time if stop_time is None else stop_time
+        if stop is None:
+            raise ValueError(f"{self.ssp.name} has no DefaultExperiment stopTime: give stop_time")
+        n = int(round((stop - start_time) / step_size))
+        if n < 1 or abs(start_time + n * step_size - stop) > 1e-9 * max(1.0, abs(stop)):
+            raise ValueError(f"stop time {stop} - start {start_time} is not a positive multiple of step {step_size}")
+        data = np.empty((n + 1, 1 + len(self.columns)))
+        data[:, 0] = start_time + step_size * np.arange(n + 1)
+        k, bar = 0, None
+        if progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=n, unit="step", desc=self.description.name, leave=False)
+        try:
+            self.initialize(start_time, stop)
+            units = list(self.units.values())
+            for k in range(n + 1):
+                t = data[k, 0]
+                self.exchange()
+                data[k, 1:] = self.buffer[self.record_slots]
+                if k == n:
+                    break
+                for u in units:
+                    u.step(t, step_size)
+                if bar is not None:
+                    bar.update()
+        except UnitError as err:
+            partial = self._result(data[:k])
+            raise SimulationError(f"{self.description.name}: {err}", err.unit, err.time, partial) from None
+        finally:
+            if bar is not None:
+                bar.close()
+        return self._result(data)
+
+    def _result(self, data: np.ndarray) -> np.ndarray:
+        dtype = [("time", np.float64)] + [(c, np.float64) for c in self.columns]
+        out = np.empty(len(data), dtype=dtype)
+        for i, (name, _) in enumerate(dtype):
+            out[name] = data[:, i]
+        return out
+
+    def close(self) -> None:
+        self._stack.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
+
+
+def simulate(ssp, stop_time=None, step_size=1e-3, parameters=None, record=None, progress=False) -> np.ndarray:
+    """Load, run and close: the one-call form of ``Master``."""
+    with Master(ssp, parameters, record) as master:
+        return master.run(stop_time, step_size, progress=progress)

@@ -1,0 +1,189 @@
+"""SSP 1.0 files: write the sources of ``ssp/``, pack ``.ssp`` archives, read them back.
+
+Rules for third-party hosts (design.md 3): parameter bindings on the components, all with
+the one ParameterSet name ``varload``; no system-level connectors; a component declares only
+connectors that are connected. Reading uses fmpy's SSP reader (with schema validation).
+
+Run ``python -m cosim.ssp`` to rewrite ``ssp/`` from ``cosim.systems``.
+"""
+
+from __future__ import annotations
+
+import sys
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+from xml.etree import ElementTree as ET
+
+from .systems import PARAMETER_SET, SYSTEMS, SystemSpec
+
+NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+      "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
+      "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues"}
+for _prefix, _uri in NS.items():
+    ET.register_namespace(_prefix, _uri)
+FMU_TYPE = "application/x-fmu-sharedlibrary"
+SSV_TYPE = "application/x-ssp-parameter-set"
+SOURCE_DIR = Path(__file__).resolve().parent.parent / "ssp"
+
+
+def _q(prefix: str, tag: str) -> str:
+    return f"{{{NS[prefix]}}}{tag}"
+
+
+def _xml(root: ET.Element) -> bytes:
+    ET.indent(root, space="  ")
+    return ET.tostring(root, encoding="UTF-8", xml_declaration=True) + b"\n"
+
+
+def _literal(value) -> tuple[str, str]:
+    if isinstance(value, bool):
+        return "Boolean", "true" if value else "false"
+    if isinstance(value, int):
+        return "Integer", str(value)
+    return "Real", repr(float(value))
+
+
+def parameter_set_xml(values: dict) -> bytes:
+    """An .ssv ParameterSet named ``varload`` with the given {variable: value}."""
+    root = ET.Element(_q("ssv", "ParameterSet"), {"version": "1.0", "name": PARAMETER_SET})
+    params = ET.SubElement(root, _q("ssv", "Parameters"))
+    for name, value in values.items():
+        p = ET.SubElement(params, _q("ssv", "Parameter"), {"name": name})
+        kind, text = _literal(value)
+        ET.SubElement(p, _q("ssv", kind), {"value": text})
+    return _xml(root)
+
+
+def ssd_xml(spec: SystemSpec) -> bytes:
+    """SystemStructure.ssd of a system (components reference resources/<Model>.fmu)."""
+    root = ET.Element(_q("ssd", "SystemStructureDescription"), {"version": "1.0", "name": spec.name})
+    system = ET.SubElement(root, _q("ssd", "System"), {"name": spec.name, "description": spec.description})
+    elements = ET.SubElement(system, _q("ssd", "Elements"))
+    for comp, model in spec.components.items():
+        c = ET.SubElement(elements, _q("ssd", "Component"),
+                          {"name": comp, "type": FMU_TYPE, "source": f"resources/{model}.fmu"})
+        connectors = ET.SubElement(c, _q("ssd", "Connectors"))
+        for kind, names in (("input", [e[3] for e in spec.connections if e[2] == comp]),
+                            ("output", [e[1] for e in spec.connections if e[0] == comp])):
+            for name in dict.fromkeys(names):
+                conn = ET.SubElement(connectors, _q("ssd", "Connector"), {"name": name, "kind": kind})
+                ET.SubElement(conn, _q("ssc", "Real"))
+        if spec.parameters.get(comp):
+            bindings = ET.SubElement(c, _q("ssd", "ParameterBindings"))
+            ET.SubElement(bindings, _q("ssd", "ParameterBinding"),
+                          {"type": SSV_TYPE, "source": f"resources/{comp}.ssv"})
+    connections = ET.SubElement(system, _q("ssd", "Connections"))
+    for src, out, dst, inp in spec.connections:
+        ET.SubElement(connections, _q("ssd", "Connection"),
+                      {"startElement": src, "startConnector": out, "endElement": dst, "endConnector": inp})
+    ET.SubElement(root, _q("ssd", "DefaultExperiment"), {"startTime": "0.0", "stopTime": repr(spec.stop_time)})
+    return _xml(root)
+
+
+def source_files(spec: SystemSpec) -> dict[str, bytes]:
+    """The archive members of a system except its FMUs: the .ssd and one .ssv per unit."""
+    files = {"SystemStructure.ssd": ssd_xml(spec)}
+    for comp, values in spec.parameters.items():
+        if values:
+            files[f"resources/{comp}.ssv"] = parameter_set_xml(values)
+    return files
+
+
+def write_sources(folder: Path = SOURCE_DIR) -> list[Path]:
+    """Rewrite ``ssp/<system>/`` from ``cosim.systems`` (the committed sources)."""
+    written = []
+    for spec in SYSTEMS.values():
+        for member, data in source_files(spec).items():
+            path = folder / spec.name / member
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_bytes(data)
+            written.append(path)
+    return written
+
+
+def pack(spec: SystemSpec, fmu_dir: Path, out_dir: Path, sources: Path | None = SOURCE_DIR) -> Path:
+    """``out_dir/<name>.ssp`` with the built FMUs, from the committed ``sources/<name>/`` files
+    (``sources=None``: generated from ``spec`` in memory, for test systems)."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    target = out_dir / f"{spec.name}.ssp"
+    tmp = target.with_suffix(".ssp.tmp")
+    if sources is None:
+        members = source_files(spec)
+    else:
+        folder = sources / spec.name
+        members = {p.relative_to(folder).as_posix(): p.read_bytes()
+                   for p in sorted(folder.rglob("*")) if p.is_file()}
+        if "SystemStructure.ssd" not in members:
+            raise FileNotFoundError(f"{folder} has no SystemStructure.ssd")
+    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
+        for member, data in members.items():
+            zf.writestr(member, data)
+        for model in dict.fromkeys(spec.components.values()):
+            fmu = fmu_dir / f"{model}.fmu"
+            if not fmu.is_file():
+                raise FileNotFoundError(f"{spec.name}.ssp needs {fmu}: build the FMUs first (varload build)")
+            zf.write(fmu, f"resources/{model}.fmu")
+    tmp.replace(target)
+    return target
+
+
+@dataclass(frozen=True)
+class SystemDescription:
+    """What the master needs from an .ssp, read once (paths point into an extracted folder)."""
+
+    name: str
+    components: dict[str, Path]
+    connections: tuple[tuple[str, str, str, str], ...]
+    parameters: dict[str, dict[str, object]]
+    stop_time: float | None
+
+
+def _value(parameter):
+    if parameter.type == "Real":
+        return float(parameter.value)
+    if parameter.type == "Integer":
+        return int(parameter.value)
+    if parameter.type == "Boolean":
+        return parameter.value in ("true", "1")
+    raise ValueError(f"parameter {parameter.name}: type {parameter.type} is not supported")
+
+
+def read_system(ssp: Path, extracted: Path) -> SystemDescription:
+    """Read ``ssp`` (validated against the SSP 1.0 schema) whose members are in ``extracted``."""
+    from fmpy.ssp.ssd import Component, read_ssd
+
+    ssd = read_ssd(str(ssp), validate=True)
+    system = ssd.system
+    components, parameters = {}, {}
+    for element in system.elements:
+        if not isinstance(element, Component):
+            raise ValueError(f"{ssp.name}: element {element.name!r} is not an FMU component (nested "
+                             "systems and signal dictionaries are not supported)")
+        path = extracted / element.source
+        if not path.is_file():
+            raise FileNotFoundError(f"{ssp.name}: component {element.name!r} refers to missing {element.source}")
+        components[element.name] = path
+        values = {}
+        for binding in element.parameterBindings:
+            for pset in binding.parameterValues:
+                values.update({p.name: _value(p) for p in pset.parameters})
+        parameters[element.name] = values
+    connections = []
+    for c in system.connections:
+        if c.startElement is None or c.endElement is None:
+            raise ValueError(f"{ssp.name}: connection {c.startConnector} -> {c.endConnector} touches the "
+                             "system's own connectors, which are not supported")
+        for unit in (c.startElement, c.endElement):
+            if unit not in components:
+                raise ValueError(f"{ssp.name}: connection refers to unknown component {unit!r}")
+        connections.append((c.startElement, c.startConnector, c.endElement, c.endConnector))
+    # fmpy's reader skips DefaultExperiment: read it here
+    exp = ET.parse(extracted / "SystemStructure.ssd").getroot().find("ssd:DefaultExperiment", NS)
+    stop = None if exp is None or exp.get("stopTime") is None else float(exp.get("stopTime"))
+    return SystemDescription(system.name, components, tuple(connections), parameters, stop)
+
+
+if __name__ == "__main__":
+    for p in write_sources(Path(sys.argv[1]) if len(sys.argv) > 1 else SOURCE_DIR):
+        print(p)

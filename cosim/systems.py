@@ -1,0 +1,131 @@
+"""The four closed loops of design.md section 3 as plain data: units, wiring, parameter sets.
+
+``ssp/`` holds these as SSP 1.0 sources (written by ``python -m cosim.ssp``); ``varload build``
+packs them with the FMUs into ``build/ssp/*.ssp``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+from plants import crane, scara
+
+JOINTS = range(1, scara.N_JOINTS + 1)
+CRANE_STATES = ("R", "L", "theta", "Rd", "Ld", "thetad")
+CRANE_REF_SUFFIX = ("", "_d", "_dd", "_d3", "_d4")
+PARAMETER_SET = "varload"  # the one ParameterSet name shared by every component (third-party hosts)
+
+
+@dataclass(frozen=True)
+class SystemSpec:
+    name: str
+    description: str
+    components: dict[str, str]  # instance name -> FMU model name
+    connections: tuple[tuple[str, str, str, str], ...]  # (from unit, output, to unit, input)
+    parameters: dict[str, dict[str, float | int | bool]]  # the nominal parameter set per unit
+    stop_time: float
+    step_size: float = 1e-3
+
+
+def _scara_connections(prefilter: bool):
+    c = []
+    for i in JOINTS:
+        if prefilter:
+            c += [("reference", f"y[{i}]", "prefilter", f"r[{i}]"), ("plant", f"q[{i}]", "prefilter", f"y[{i}]"),
+                  ("prefilter", f"u[{i}]", "feedback", f"yr[{i}]")]
+        else:
+            c.append(("reference", f"y[{i}]", "feedback", f"yr[{i}]"))
+        c += [("reference", f"y_d[{i}]", "feedback", f"yr_d[{i}]"),
+              ("reference", f"y_dd[{i}]", "feedback", f"yr_dd[{i}]"),
+              ("plant", f"q[{i}]", "feedback", f"q[{i}]"), ("plant", f"qd[{i}]", "feedback", f"qd[{i}]"),
+              ("feedback", f"tau[{i}]", "plant", f"tau[{i}]")]
+    return tuple(c)
+
+
+def _crane_connections(prefilter: bool):
+    c = []
+    for i, axis in enumerate(("x", "z"), start=1):
+        if prefilter:
+            c += [("reference", f"y[{i}]", "prefilter", f"r[{i}]"), ("plant", f"{axis}m", "prefilter", f"y[{i}]"),
+                  ("prefilter", f"u[{i}]", "feedback", f"{axis}r")]
+        else:
+            c.append(("reference", f"y[{i}]", "feedback", f"{axis}r"))
+        c += [("reference", f"y{d}[{i}]", "feedback", f"{axis}r{d}") for d in CRANE_REF_SUFFIX[1:]]
+    c += [("plant", s, "feedback", s) for s in CRANE_STATES]
+    c += [("feedback", "F", "plant", "F"), ("feedback", "T", "plant", "T")]
+    return tuple(c)
+
+
+def _nominal_uncertain(uncertain, rename=lambda n: n):
+    return {rename(u.name): u.nominal for u in uncertain}
+
+
+def _fv(name: str) -> str:
+    return f"Fv[{name[2]}]" if name.startswith("Fv") else name  # Fv1 -> Fv[1] (FMI structured name)
+
+
+SCARA_UNCERTAIN = _nominal_uncertain(scara.UNCERTAIN, _fv)
+CRANE_UNCERTAIN = _nominal_uncertain(crane.UNCERTAIN)
+
+# Per wiring, what the pre-filter loops set (design.md 3): K on the error with the feedback
+# told to ignore the reference derivatives, or ybar_r = r + K (r - y) with the flat feed-forward
+# (for the SCARA with r = M y_r, the Reference's kind 1).
+WIRINGS = {
+    "scara_prefilter": {
+        "error": {"prefilter": {"additive": False}, "feedback": {"feedforward": False}, "reference": {"kind": 0}},
+        "additive": {"prefilter": {"additive": True}, "feedback": {"feedforward": True}, "reference": {"kind": 1}},
+    },
+    "crane_prefilter": {
+        "error": {"prefilter": {"additive": False}, "feedback": {"feedforward": False}},
+        "additive": {"prefilter": {"additive": True}, "feedback": {"feedforward": True}},
+    },
+}
+DEFAULT_WIRING = {"scara_prefilter": "error", "crane_prefilter": "additive"}
+
+
+def _with_wiring(name: str, params: dict) -> dict:
+    out = {k: dict(v) for k, v in params.items()}
+    for unit, values in WIRINGS[name][DEFAULT_WIRING[name]].items():
+        out.setdefault(unit, {}).update(values)
+    return out
+
+
+def _scara(prefilter: bool) -> SystemSpec:
+    name = "scara_prefilter" if prefilter else "scara_nominal"
+    components = {"reference": "ScaraReference", "feedback": "ScaraFeedback", "plant": "ScaraPlant"}
+    params = {"reference": {"kind": 0}, "feedback": {**SCARA_UNCERTAIN, "feedforward": True},
+              "plant": dict(SCARA_UNCERTAIN)}
+    if prefilter:
+        components["prefilter"] = "ScaraPreFilter"
+        params = _with_wiring(name, params)
+    text = ("SCARA: steps at t = 1 s through the computed-torque feedback (nominal p0) to the arm"
+            + (", with the H-infinity pre-filter K(s) between reference and feedback" if prefilter else ""))
+    return SystemSpec(name, text, components, _scara_connections(prefilter), params, stop_time=10.0)
+
+
+def _crane(prefilter: bool) -> SystemSpec:
+    name = "crane_prefilter" if prefilter else "crane_nominal"
+    components = {"reference": "CraneReference", "feedback": "CraneFeedback", "plant": "CranePlant"}
+    params = {"reference": {"kind": 2}, "feedback": {"m0": CRANE_UNCERTAIN["m"], "M0": CRANE_UNCERTAIN["M"],
+                                                     "feedforward": True},
+              "plant": dict(CRANE_UNCERTAIN)}
+    if prefilter:
+        components["prefilter"] = "CranePreFilter"
+        params = _with_wiring(name, params)
+    text = ("2-D crane: the sinusoid of eq 36 through the dynamic flatness-based feedback (nominal p0)"
+            + (", with the H-infinity pre-filter K(s)" if prefilter else ""))
+    return SystemSpec(name, text, components, _crane_connections(prefilter), params, stop_time=20.0)
+
+
+SYSTEMS = {s.name: s for s in (_scara(False), _scara(True), _crane(False), _crane(True))}
+
+
+def vertex_parameters(system: str, params) -> dict[str, dict[str, float]]:
+    """Overrides that put the *plant* of ``system`` at a grid vertex (a Scara/CraneParams)."""
+    names = SCARA_UNCERTAIN if system.startswith("scara") else CRANE_UNCERTAIN
+    values = {f.name: getattr(params, f.name) for f in fields(params)}
+    out = {}
+    for n in names:
+        key = n if not n.startswith("Fv[") else f"Fv{n[3]}"
+        out[n] = values[key]
+    return {"plant": out}
