@@ -52,6 +52,89 @@ def _build(args) -> int:
     return 0
 
 
+def parse_assignment(text: str) -> tuple[str, str, object]:
+    """``unit.variable=value`` -> (unit, variable, value); true/false, integers, floats."""
+    target, sep, raw = text.partition("=")
+    unit, dot, var = target.partition(".")
+    if not (sep and dot and unit and var and raw):
+        raise ValueError(f"--set {text!r}: expected UNIT.VARIABLE=VALUE, e.g. plant.m4=4")
+    low = raw.strip().lower()
+    if low in ("true", "false"):
+        return unit, var, low == "true"
+    try:
+        return unit, var, int(raw)
+    except ValueError:
+        pass
+    try:
+        return unit, var, float(raw)
+    except ValueError:
+        raise ValueError(f"--set {text!r}: {raw!r} is not a number or true/false") from None
+
+
+def _run(args) -> int:
+    from fmpy.util import write_csv
+
+    from .master import Master, SimulationError
+    from .systems import WIRINGS
+
+    ssp = Path(args.ssp)
+    if not ssp.is_file():
+        raise OSError(f"{ssp}: no such file")
+    params: dict = {}
+    if args.wiring:
+        system = ssp.stem
+        if system not in WIRINGS:
+            raise ValueError(f"--wiring applies to {', '.join(WIRINGS)}, not {system}")
+        for unit, values in WIRINGS[system][args.wiring].items():
+            params.setdefault(unit, {}).update(values)
+    for text in args.set or []:
+        unit, var, value = parse_assignment(text)
+        params.setdefault(unit, {})[var] = value
+    with Master(ssp, params, record=args.record) as master:
+        try:
+            result = master.run(args.stop, args.step, progress=not args.no_progress)
+            failure = None
+        except SimulationError as err:
+            result, failure = err.result, err
+    if args.out:
+        tmp = Path(args.out).with_suffix(".csv.tmp")
+        write_csv(tmp, result)
+        tmp.replace(args.out)
+        print(f"written: {args.out} ({len(result)} points{', up to the failure' if failure else ''})")
+    if args.plot:
+        plot_result(result, Path(args.plot), f"{ssp.stem}" + (f" ({args.wiring} wiring)" if args.wiring else ""))
+        print(f"written: {args.plot}")
+    if failure is not None:
+        raise failure
+    last = result[-1]
+    shown = [c for c in result.dtype.names[1:] if c.startswith("plant.")][:8]
+    print(f"t = {last['time']:g} s: " + ", ".join(f"{c} = {last[c]:.6g}" for c in shown))
+    return 0
+
+
+def plot_result(result, path: Path, title: str) -> None:
+    """One panel per unit with its recorded outputs against time."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    by_unit: dict[str, list[str]] = {}
+    for c in result.dtype.names[1:]:
+        by_unit.setdefault(c.split(".")[0], []).append(c)
+    fig, axes = plt.subplots(len(by_unit), 1, figsize=(9, 2.6 * len(by_unit)), sharex=True, squeeze=False)
+    for ax, (unit, cols) in zip(axes[:, 0], by_unit.items()):
+        for c in cols[:12]:
+            ax.plot(result["time"], result[c], lw=0.9, label=c.split(".", 1)[1])
+        ax.set_ylabel(unit)
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7, ncol=4, loc="upper right")
+    axes[-1, 0].set_xlabel("time (s)")
+    fig.suptitle(title)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="varload", description=__doc__)
     parser.add_argument("--debug", action="store_true", help="show tracebacks")
@@ -68,6 +151,17 @@ def build_parser() -> argparse.ArgumentParser:
                      help="ship pythonfmu's binary unchanged (no C compiler needed; errors become "
                           "fmi2Fatal/fmi2Discard and are silent with logging off)")
     bld.set_defaults(func=_build)
+    run = sub.add_parser("run", help="co-simulate an .ssp with the varload master")
+    run.add_argument("ssp", help="system, e.g. build/ssp/scara_nominal.ssp")
+    run.add_argument("--stop", type=float, default=None, help="stop time in s (default: the SSP's)")
+    run.add_argument("--step", type=float, default=1e-3, help="communication step in s (default 1e-3)")
+    run.add_argument("--set", action="append", metavar="UNIT.VAR=VALUE", help="parameter override (repeatable)")
+    run.add_argument("--wiring", choices=["error", "additive"], help="pre-filter wiring (the *_prefilter systems)")
+    run.add_argument("--record", nargs="+", metavar="UNIT.VAR", help="variables to record (default: all outputs)")
+    run.add_argument("--out", help="CSV file (fmpy's format)")
+    run.add_argument("--plot", help="PNG file with the recorded signals")
+    run.add_argument("--no-progress", action="store_true", help="no progress bar")
+    run.set_defaults(func=_run)
     return parser
 
 
@@ -75,10 +169,10 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (ParameterError, SingularityError, ValueError, OSError) as err:
+    except (ParameterError, SingularityError, ValueError, OSError, KeyError, RuntimeError) as err:
         if args.debug:
             raise
-        print(f"varload: error: {err}", file=sys.stderr)
+        print(f"varload: error: {err.args[0] if isinstance(err, KeyError) else err}", file=sys.stderr)
         return 2
 
 

@@ -241,7 +241,8 @@ class Master:
         if progress:
             from tqdm import tqdm
 
-            bar = tqdm(total=n, unit="step", desc=self.description.name, leave=False)
+            bar = tqdm(total=n, unit="step", desc=self.description.name, leave=False, disable=None,
+                       mininterval=0.5)  # disable=None: off when stderr is not a terminal
         try:
             self.initialize(start_time, stop)
             units = list(self.units.values())

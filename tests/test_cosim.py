@@ -158,3 +158,23 @@ def test_unknown_parameter_or_unit_is_a_clear_error(ssp_dir):
         Master(ssp_dir / "scara_nominal.ssp", {"plnt": {"m4": 2.0}})
     with pytest.raises(ValueError, match="unit 'plant' .ScaraPlant.fmu. has no variable 'm5'"):
         Master(ssp_dir / "scara_nominal.ssp", {"plant": {"m5": 2.0}})
+
+
+@pytest.mark.parametrize("system, p, names", [
+    ("scara_nominal", SCARA_POINTS[1], [f"plant.q[{i}]" for i in range(1, 5)]),
+    ("crane_nominal", CRANE_POINTS[2], ["plant.xm", "plant.zm"]),
+])
+def test_sampled_controller_converges_to_the_continuous_loop(ssp_dir, system, p, names):
+    """Against the continuous loop (solve_ivp, rtol 1e-12): < 5e-3 at h = 1 ms and >= 5x smaller
+    at h = 0.1 ms (first order). Over the first 3 s, which hold the largest deviation (the SCARA
+    step at 1 s, the crane's start-up); the full horizons: benchmarks/convergence.py."""
+    loop = scara_loop(p) if system.startswith("scara") else crane_loop(p)
+    ref = loop.simulate(3.0, 1e-3, rtol=1e-12, atol=1e-12).y
+    dev = {}
+    for h in (1e-3, 1e-4):
+        with Master(ssp_dir / f"{system}.ssp", vertex_parameters(system, p), record=names) as m:
+            res = m.run(3.0, h)
+        co = np.column_stack([res[n] for n in names])[:: int(round(1e-3 / h))]
+        dev[h] = np.abs(co - ref).max()
+    assert dev[1e-3] < 5e-3
+    assert dev[1e-4] <= dev[1e-3] / 5

@@ -1,0 +1,58 @@
+"""Co-simulation vs the continuous monolithic loop over the full horizons (issue 4 (b)).
+
+    python benchmarks/convergence.py [build/ssp] [--out benchmarks/results/convergence.json]
+
+For each system without pre-filter, at the nominal point and at Table corners, the largest
+deviation of the co-simulated outputs from solve_ivp (rtol 1e-12) at h = 1 ms and 0.1 ms.
+Needs ``varload build`` first. Takes a few minutes (0.1 ms runs).
+"""
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from controllers.closed_loop import crane_loop, scara_loop
+from cosim.master import Master
+from cosim.systems import SYSTEMS, vertex_parameters
+from plants.crane import CraneParams
+from plants.scara import ScaraParams
+
+CASES = [
+    ("scara_nominal", ScaraParams(), scara_loop, [f"plant.q[{i}]" for i in range(1, 5)]),
+    ("scara_nominal", ScaraParams(m4=2.0, Fv1=0.8, Fv3=0.02), scara_loop, [f"plant.q[{i}]" for i in range(1, 5)]),
+    ("crane_nominal", CraneParams(), crane_loop, ["plant.xm", "plant.zm"]),
+    ("crane_nominal", CraneParams(m=1.6, M=0.2), crane_loop, ["plant.xm", "plant.zm"]),
+    ("crane_nominal", CraneParams(m=1.6, M=0.6), crane_loop, ["plant.xm", "plant.zm"]),
+]
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("ssp_dir", nargs="?", default="build/ssp")
+    ap.add_argument("--out", default="benchmarks/results/convergence.json")
+    args = ap.parse_args()
+    rows = []
+    print(f"{'system':15s} {'vertex':32s} {'dev h=1ms':>10s} {'dev h=0.1ms':>12s} {'ratio':>6s} {'s':>6s}")
+    for system, p, make, names in CASES:
+        T = SYSTEMS[system].stop_time
+        ref = make(p).simulate(T, 1e-3, rtol=1e-12, atol=1e-12).y
+        dev, t0 = {}, time.perf_counter()
+        for h in (1e-3, 1e-4):
+            with Master(Path(args.ssp_dir) / f"{system}.ssp", vertex_parameters(system, p), record=names) as m:
+                res = m.run(T, h)
+            co = np.column_stack([res[n] for n in names])[:: int(round(1e-3 / h))]
+            dev[h] = float(np.abs(co - ref).max())
+        vertex = ", ".join(f"{k}={v:g}" for k, v in vertex_parameters(system, p)["plant"].items())
+        rows.append({"system": system, "vertex": vertex, "dev_1ms": dev[1e-3], "dev_0.1ms": dev[1e-4],
+                     "seconds": time.perf_counter() - t0})
+        print(f"{system:15s} {vertex[:32]:32s} {dev[1e-3]:10.2e} {dev[1e-4]:12.2e} "
+              f"{dev[1e-3] / dev[1e-4]:6.1f} {rows[-1]['seconds']:6.1f}")
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(rows, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()
