@@ -32,7 +32,9 @@ def _build(args) -> int:
     from fmus.build import build_all
 
     out = Path(args.out)
-    designs = [Path(d) for d in args.design] if args.design else sorted((out / "designs").glob("*.json"))
+    # default: the fitted designs varload design writes (scara.json, crane.json), not *_paper.json
+    designs = ([Path(d) for d in args.design] if args.design else
+               [p for p in (out / "designs" / "scara.json", out / "designs" / "crane.json") if p.is_file()])
     for d in designs:
         if not d.is_file():
             raise OSError(f"design file {d} does not exist")
@@ -135,6 +137,35 @@ def plot_result(result, path: Path, title: str) -> None:
     plt.close(fig)
 
 
+def _design(args) -> int:
+    from controllers.prefilter.design import design
+    from controllers.prefilter.plots import plot_design
+
+    d = design(args.system, paper_weights=args.paper_weights, reduce_to=args.reduce)
+    suffix = "_paper" if args.paper_weights else ""
+    path = d.save(Path(args.out) / f"{args.system}{suffix}.json")
+    c = d.checks
+    print(f"{args.system} pre-filter ({c['weights']}), {c['vertices']} vertices, {c['wall_time_s']:.2f} s")
+    print(f"  {'channel':>8s} {'gamma_lb':>10s} {'gamma_opt':>10s} {'gamma':>10s} {'RS index':>9s}")
+    for k in range(len(c["gamma_per_channel"])):
+        print(f"  {k + 1:8d} {c['gamma_lower_bound_per_channel'][k]:10.1f} {c['gamma_opt_per_channel'][k]:10.1f} "
+              f"{c['gamma_per_channel'][k]:10.1f} {c['rs_index_per_channel'][k]:9.4f}")
+    print(f"  gamma = {c['gamma']:.1f}, RS index ||W2 G0 K So W1|| = {c['rs_index']:.4f} "
+          f"(paper: {'0.5025' if args.system == 'scara' else '0.2021'}), K order {c['K_order']}, "
+          f"K stable: {c['K_stable']}")
+    print(f"  cover index max {c['cover_index_max']:.4f} (all vertices covered: {c['all_vertices_covered']}), "
+          f"every vertex loop with K stable: {c['vertex_loops_stable']}")
+    if "reduced" in c:
+        r = c["reduced"]
+        print(f"  reduced to order {r['order']}: RS index {r['rs_index']:.4f}, vertex loops stable: "
+              f"{r['vertex_loops_stable']}, largest change of K(jw) {r['max_response_change']:.3g}")
+    print(f"written: {path}")
+    if not args.no_plots:
+        for p in plot_design(d, Path(args.out)):
+            print(f"written: {p}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="varload", description=__doc__)
     parser.add_argument("--debug", action="store_true", help="show tracebacks")
@@ -151,6 +182,13 @@ def build_parser() -> argparse.ArgumentParser:
                      help="ship pythonfmu's binary unchanged (no C compiler needed; errors become "
                           "fmi2Fatal/fmi2Discard and are silent with logging off)")
     bld.set_defaults(func=_build)
+    des = sub.add_parser("design", help="design the H-infinity pre-filter (writes OUT/<system>.json)")
+    des.add_argument("system", choices=["scara", "crane"])
+    des.add_argument("--paper-weights", action="store_true", help="use the printed W1, W2 (eqs 19, 34)")
+    des.add_argument("--reduce", type=int, metavar="ORDER", help="also report balanced truncation per channel")
+    des.add_argument("--out", default="build/designs", help="folder (default build/designs)")
+    des.add_argument("--no-plots", action="store_true")
+    des.set_defaults(func=_design)
     run = sub.add_parser("run", help="co-simulate an .ssp with the varload master")
     run.add_argument("ssp", help="system, e.g. build/ssp/scara_nominal.ssp")
     run.add_argument("--stop", type=float, default=None, help="stop time in s (default: the SSP's)")

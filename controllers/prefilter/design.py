@@ -1,0 +1,202 @@
+"""The pre-filter design of section 2, end to end: grid -> set-point linearisation -> cover
+(W1, W2) -> augmented plant (eqs 8-11) -> H-infinity synthesis -> checks -> design file.
+
+Examples
+--------
+>>> d = design("crane", n_freq=60)
+>>> d.checks["rs_index"] < 1, d.checks["all_vertices_covered"], d.K.nstates
+(True, True, 22)
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import control as ct
+import numpy as np
+import scipy
+import slycot
+
+from controllers.crane import CraneFeedback
+from controllers.scara import ScaraFeedback
+from plants.crane import CraneParams
+from plants.scara import ScaraParams
+
+from .cover import cover_index, diagonal_scaling, fit_weight, relative_error
+from .grid import crane_grid, scara_grid
+from .linearize import crane_model_loop, linearize, scara_model_loop
+from .synthesis import ChannelDesign, augmented_plant, gamma_lower_bound, hinf_norm, synthesize
+from .weights import Weights, coefficients, crane_weights, response, scara_weights
+
+OPERATING_POINTS = {"scara": (0.0, math.pi / 2, 0.1, 0.0), "crane": (0.0, 2.0)}
+UNITY = ct.ss([], [], [], [[1.0]])
+
+
+def nominal_G0(system: str) -> list[ct.TransferFunction]:
+    """G0 of eq 7 per channel, from the feedback's default gains."""
+    if system == "scara":
+        fb = ScaraFeedback()
+        return [ct.tf([l2], [1.0, l1, l2]) for l1, l2 in zip(fb.lambda1, fb.lambda2)]
+    fb = CraneFeedback()
+    return [ct.tf([lam[0]], [1.0, *lam[::-1][:-1], lam[0]]) for lam in (fb.lambda_x, fb.lambda_z)]
+
+
+@dataclass
+class Design:
+    system: str
+    K: ct.StateSpace
+    channels: list[ChannelDesign]
+    weights: Weights
+    G0: list
+    omega: np.ndarray
+    grid: object
+    operating_point: tuple
+    E: np.ndarray = field(repr=False)
+    d: np.ndarray | None = field(repr=False)
+    loops: list = field(repr=False)
+    checks: dict = field(default_factory=dict)
+
+    def to_json(self) -> dict:
+        w = self.weights
+        return {
+            "system": self.system,
+            "K": {k: np.atleast_2d(getattr(self.K, k)).tolist() for k in "ABCD"},
+            "weights": {name: [coefficients(f) for f in getattr(w, name)] if getattr(w, name) is not None else None
+                        for name in ("M", "We", "Wu", "W1", "W2")},
+            "G0": [coefficients(g) for g in self.G0],
+            "operating_point": list(self.operating_point),
+            "omega": {"min": float(self.omega[0]), "max": float(self.omega[-1]), "n": int(self.omega.size)},
+            "grid": self.grid.to_json(),
+            "checks": self.checks,
+            "versions": {"numpy": np.__version__, "scipy": scipy.__version__, "control": ct.__version__,
+                         "slycot": slycot.__version__},
+        }
+
+    def save(self, path: Path) -> Path:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps(self.to_json(), indent=1) + "\n")
+        tmp.replace(path)
+        return path
+
+
+def _vertex_loops(system, grid, operating_point):
+    if system == "scara":
+        fb = ScaraFeedback()
+        return [linearize(scara_model_loop(p, fb, operating_point), operating_point)
+                for p in grid.params(ScaraParams())]
+    fb = CraneFeedback()
+    return [linearize(crane_model_loop(p, fb, operating_point), operating_point) for p in grid.params(CraneParams())]
+
+
+def _stable(sys) -> bool:
+    return bool(sys.nstates == 0 or np.all(np.linalg.eigvals(sys.A).real < 0))
+
+
+def robust_stability_index(G0, K, W1, W2) -> float:
+    """||W2 G0 K So W1||_inf, So = (1 + G0 K)^-1, one SISO channel."""
+    G0, K = ct.ss(G0), ct.ss(K)
+    So = ct.feedback(UNITY, G0 * K)
+    chain = ct.ss(W2) * G0 * K * So * ct.ss(W1) if W2 is not None else G0 * K * So * ct.ss(W1)
+    return hinf_norm(chain)
+
+
+def design(system: str, *, paper_weights: bool = False, operating_point=None, n_freq: int = 200,
+           grid=None, suboptimal: float = 1.05, reduce_to: int | None = None) -> Design:
+    """Run the pipeline for ``system`` ("scara" or "crane") and return the checked design.
+
+    Parameters
+    ----------
+    paper_weights : use the printed W1, W2 (eqs 19, 34) instead of fitting the cover
+    operating_point : y* of the set-point linearisation (default OPERATING_POINTS)
+    n_freq : points of the log frequency grid 1e-3 .. 1e3 rad/s
+    grid : a ``Grid`` (default: the 50-vertex grid of the system)
+    suboptimal : K is built at this factor times the smallest verified gamma
+    reduce_to : balanced truncation of each channel's K to this order (effect in checks)
+    """
+    if system not in OPERATING_POINTS:
+        raise ValueError(f"system {system!r}: expected 'scara' or 'crane'")
+    start = time.perf_counter()
+    y_star = tuple(OPERATING_POINTS[system] if operating_point is None else operating_point)
+    grid = (scara_grid() if system == "scara" else crane_grid()) if grid is None else grid
+    omega = np.logspace(-3, 3, n_freq)
+    G0 = nominal_G0(system)
+    n = len(G0)
+    loops = _vertex_loops(system, grid, y_star)
+    G = np.array([lp.frequency_response(omega) for lp in loops])
+    G0w = np.zeros((n_freq, n, n), complex)
+    for k, g in enumerate(G0):
+        G0w[:, k, k] = response(g, omega)
+    E = relative_error(G, G0w)
+    base = scara_weights(paper_weights) if system == "scara" else crane_weights(paper_weights)
+    d = None
+    if paper_weights:
+        weights = base
+    else:
+        d = diagonal_scaling(E)
+        weights = Weights(base.M, base.We, base.Wu, W1=[fit_weight(omega, d[:, k]) for k in range(n)], W2=None)
+    W1w = np.array([response(f, omega) for f in weights.W1]).T
+    W2w = None if weights.W2 is None else np.array([response(f, omega) for f in weights.W2]).T
+    cover = cover_index(E, np.abs(W1w), None if W2w is None else np.abs(W2w))
+
+    channels, rs, lower = [], [], []
+    for k in range(n):
+        W2k = None if weights.W2 is None else weights.W2[k]
+        P = augmented_plant(G0[k], weights.W1[k], W2k, weights.M[k], weights.We[k], weights.Wu[k])
+        lower.append(gamma_lower_bound(weights.W1[k], weights.M[k], weights.We[k], omega))
+        ch = synthesize(P, lower[-1], suboptimal=suboptimal)
+        channels.append(ch)
+        rs.append(robust_stability_index(G0[k], ch.K, weights.W1[k], W2k))
+    K = ct.append(*[ch.K for ch in channels]) if n > 1 else channels[0].K
+    K = ct.ss(K.A, K.B, K.C, K.D)
+
+    def vertex_stable(Kx):
+        return [bool(_stable(ct.feedback(ct.ss(lp.A, lp.B, lp.C, 0) * Kx, np.eye(n)))) for lp in loops]
+
+    checks = {
+        "gamma_per_channel": [ch.gamma for ch in channels],
+        "gamma_opt_per_channel": [ch.gamma_opt for ch in channels],
+        "gamma_lower_bound_per_channel": lower,
+        "closed_loop_norm_per_channel": [ch.achieved for ch in channels],
+        "gamma": max(ch.gamma for ch in channels),
+        "suboptimal_factor_per_channel": [ch.gamma / ch.gamma_opt for ch in channels],
+        "K_order": int(K.nstates),
+        "K_stable": _stable(K),
+        "nominal_closed_loop_stable": all(_stable(ct.feedback(ct.ss(G0[k]) * ch.K, UNITY))
+                                          for k, ch in enumerate(channels)),
+        "rs_index_per_channel": rs,
+        "rs_index": max(rs),
+        "cover_index_max": float(cover.max()),
+        "all_vertices_covered": bool(cover.max() <= 1.0 + 1e-9),
+        "vertex_loops_stable": all(vertex_stable(K)),
+        "vertices": len(loops),
+        "open_loops_stable": all(lp.is_stable() for lp in loops),
+        "weights": "paper (eqs 19, 34)" if paper_weights else "fitted cover, W2 = I",
+    }
+    if reduce_to is not None:
+        red = [ct.balred(ct.ss(ch.K), min(reduce_to, ch.K.nstates)) for ch in channels]
+        Kr = ct.append(*red) if n > 1 else red[0]
+        checks["reduced"] = {
+            "order": int(Kr.nstates),
+            "rs_index": max(robust_stability_index(G0[k], red[k], weights.W1[k],
+                                                   None if weights.W2 is None else weights.W2[k]) for k in range(n)),
+            "vertex_loops_stable": all(vertex_stable(ct.ss(Kr.A, Kr.B, Kr.C, Kr.D))),
+            "max_response_change": float(max(np.max(np.abs(response_ss(red[k], omega) - response_ss(channels[k].K, omega)))
+                                             for k in range(n))),
+        }
+    checks["wall_time_s"] = time.perf_counter() - start
+    return Design(system, K, channels, weights, G0, omega, grid, y_star, E, d, loops, checks)
+
+
+def response_ss(sys, omega) -> np.ndarray:
+    """SISO state-space frequency response on omega."""
+    A, B, C, D = (np.atleast_2d(m) for m in (sys.A, sys.B, sys.C, sys.D))
+    if A.size == 0:
+        return np.full(len(omega), D[0, 0], complex)
+    n = A.shape[0]
+    X = np.linalg.solve(1j * omega[:, None, None] * np.eye(n) - A, np.broadcast_to(B, (len(omega), n, 1)))
+    return (C @ X)[:, 0, 0] + D[0, 0]

@@ -1,0 +1,63 @@
+"""Vertices of the uncertainty box (section 2: "a grid of 50 vertices").
+
+SCARA (Table 1, 5 parameters): the nominal point, the 32 corners and 17 seeded Latin-hypercube
+points (scipy.stats.qmc). Crane (Table 2): a 10 (m) x 5 (M) lattice, which holds the corners
+and the nominal point (m = 1, M = 0.3). Both reproducible: method and seed are recorded.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.stats import qmc
+
+from plants import crane, scara
+from plants.crane import CraneParams
+from plants.scara import ScaraParams
+
+DEFAULT_SEED = 20190912
+
+
+@dataclass(frozen=True)
+class Grid:
+    names: tuple[str, ...]
+    values: np.ndarray  # (n_vertices, n_parameters)
+    method: str
+    seed: int | None
+
+    def params(self, base):
+        """The vertices as parameter objects (``base`` gives the fixed parameters)."""
+        return [base.with_values(**dict(zip(self.names, row))) for row in self.values]
+
+    def to_json(self) -> dict:
+        return {"names": list(self.names), "values": self.values.tolist(), "method": self.method, "seed": self.seed}
+
+
+def scara_grid(n: int = 50, seed: int = DEFAULT_SEED) -> Grid:
+    box = scara.UNCERTAIN
+    names = tuple(u.name for u in box)
+    lo, hi = np.array([u.low for u in box]), np.array([u.high for u in box])
+    rows = [np.array([u.nominal for u in box])]
+    rows += [np.array(c) for c in itertools.product(*zip(lo, hi))]
+    if n < len(rows):
+        raise ValueError(f"the SCARA grid needs at least {len(rows)} vertices (nominal + 32 corners), got {n}")
+    lhs = qmc.LatinHypercube(d=len(box), seed=seed).random(n - len(rows))
+    rows += list(qmc.scale(lhs, lo, hi))
+    return Grid(names, np.array(rows), "nominal + 32 corners + Latin hypercube", seed)
+
+
+def crane_grid(n_m: int = 10, n_M: int = 5) -> Grid:
+    m, M = crane.UNCERTAIN
+    values = np.array([(a, b) for a in np.linspace(m.low, m.high, n_m) for b in np.linspace(M.low, M.high, n_M)])
+    # put the nominal vertex first, as for the SCARA
+    nominal = np.array([m.nominal, M.nominal])
+    k = int(np.argmin(np.abs(values - nominal).sum(axis=1)))
+    if not np.allclose(values[k], nominal):
+        raise ValueError(f"a {n_m} x {n_M} lattice misses the nominal point {nominal.tolist()}")
+    values = np.vstack([values[k], np.delete(values, k, axis=0)])
+    return Grid(("m", "M"), values, f"{n_m} x {n_M} lattice", None)
+
+
+GRIDS = {"scara": (scara_grid, ScaraParams), "crane": (crane_grid, CraneParams)}
