@@ -10,21 +10,16 @@ from plants import ParameterError, SingularityError
 
 
 def _reproduce(args) -> int:
-    from .study import reproduce_monolithic
+    from .reproduce import run_study
 
-    summary = reproduce_monolithic(Path(args.out), plots=not args.no_plots)
-    s, c = summary["scara"], summary["crane"]
-    fmt = lambda xs: "  ".join(f"{x:8.4f}" for x in xs)  # noqa: E731
-    print(f"SCARA, {s['vertices']} vertices (nominal + Table 1 corners), no pre-filter; joints 1..4:")
-    print(f"  worst |q - q_nominal|          {fmt(s['worst_deviation_from_nominal'])}")
-    print(f"  spread of q at t = 3 s         {fmt(s['spread_at_3s'])}")
-    print(f"  worst offset at t = 10 s       {fmt(s['worst_final_offset'])}")
-    print(f"crane, {c['vertices']} vertices (nominal + Table 2 corners), no pre-filter; xm, zm from t = {c['from_t']} s:")
-    print(f"  worst |r - y|                  {fmt(c['worst_error'])}")
-    print(f"  worst mean bias                {fmt(c['worst_mean_bias'])}")
-    print(f"  spread across vertices         {fmt(c['spread'])}")
-    print(f"written: {args.out}/summary.json" + ("" if args.no_plots else ", scara_no_prefilter.png, crane_no_prefilter.png"))
-    print("note: monolithic closed loops only; pre-filter design, FMUs and co-simulation are not built yet.")
+    quick = args.quick
+    n = args.vertices if args.vertices is not None else (3 if quick else 50)
+    step = args.step if args.step is not None else (1e-2 if quick else 1e-3)
+    horizons = {"scara": 4.0, "crane": 8.0} if quick else None
+    summary = run_study(Path(args.out), n_vertices=n, step=step, horizons=horizons, workers=args.workers,
+                        scheduler=args.scheduler, progress=not args.no_progress)
+    print((Path(args.out) / "report.md").read_text())
+    print(f"written: {args.out}/report.md, metrics.json, figures; {summary['wall_time_s']:.0f} s")
     return 0
 
 
@@ -170,9 +165,14 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="varload", description=__doc__)
     parser.add_argument("--debug", action="store_true", help="show tracebacks")
     sub = parser.add_subparsers(dest="command", required=True)
-    rep = sub.add_parser("reproduce", help="run the study (currently: monolithic loops, no pre-filter)")
+    rep = sub.add_parser("reproduce", help="the whole study: design, build, batch co-simulation, report")
     rep.add_argument("--out", default="out", help="output folder (default: out)")
-    rep.add_argument("--no-plots", action="store_true", help="skip the figures")
+    rep.add_argument("--vertices", type=int, help="vertices per system (default 50; --quick: 3)")
+    rep.add_argument("--step", type=float, help="communication step in s (default 1e-3; --quick: 1e-2)")
+    rep.add_argument("--quick", action="store_true", help="3 vertices, short horizons, h = 10 ms")
+    rep.add_argument("--workers", type=int, default=2, help="local worker processes (default 2)")
+    rep.add_argument("--scheduler", metavar="ADDRESS", help="dask.distributed scheduler instead of local workers")
+    rep.add_argument("--no-progress", action="store_true")
     rep.set_defaults(func=_reproduce)
     bld = sub.add_parser("build", help="build the FMUs into OUT/fmus")
     bld.add_argument("--out", default="build", help="build folder (default: build)")

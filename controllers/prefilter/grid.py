@@ -51,13 +51,18 @@ def scara_grid(n: int = 50, seed: int = DEFAULT_SEED) -> Grid:
 def crane_grid(n_m: int = 10, n_M: int = 5) -> Grid:
     m, M = crane.UNCERTAIN
     values = np.array([(a, b) for a in np.linspace(m.low, m.high, n_m) for b in np.linspace(M.low, M.high, n_M)])
-    # put the nominal vertex first, as for the SCARA
+    # nominal first, then the corners, as for the SCARA (a study of the first n vertices sees both)
     nominal = np.array([m.nominal, M.nominal])
-    k = int(np.argmin(np.abs(values - nominal).sum(axis=1)))
-    if not np.allclose(values[k], nominal):
-        raise ValueError(f"a {n_m} x {n_M} lattice misses the nominal point {nominal.tolist()}")
-    values = np.vstack([values[k], np.delete(values, k, axis=0)])
-    return Grid(("m", "M"), values, f"{n_m} x {n_M} lattice", None)
+    first = [nominal] + [np.array(c) for c in itertools.product((m.low, m.high), (M.low, M.high))]
+    idx = []
+    for point in first:
+        k = int(np.argmin(np.abs(values - point).sum(axis=1)))
+        if not np.allclose(values[k], point):
+            raise ValueError(f"a {n_m} x {n_M} lattice misses the point {point.tolist()}")
+        if k not in idx:
+            idx.append(k)
+    values = np.vstack([values[idx], np.delete(values, idx, axis=0)])
+    return Grid(("m", "M"), values, f"{n_m} x {n_M} lattice (nominal, corners first)", None)
 
 
 GRIDS = {"scara": (scara_grid, ScaraParams), "crane": (crane_grid, CraneParams)}

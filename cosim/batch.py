@@ -1,0 +1,136 @@
+"""Batch runner: one SSP over many parameter sets, in worker processes or on dask.distributed.
+
+Results go to one folder: ``<key>.csv`` per finished run (written atomically), the points of a
+failed run up to its failure as ``<key>.failed.csv``, and ``index.csv`` with one row per run
+(key, status, seconds, file, message and the run's parameters), rewritten after every result so
+that a killed batch still lists what finished. Workers are ``multiprocessing.Pool`` processes
+recycled every ``maxtasksperchild`` runs (pythonfmu grows memory per instance;
+``ProcessPoolExecutor(max_tasks_per_child=...)`` hangs on CPython 3.11).
+"""
+
+from __future__ import annotations
+
+import csv
+import multiprocessing
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+INDEX = "index.csv"
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run: a file-name-safe key, parameter overrides ``{unit: {var: value}}``, metadata."""
+
+    key: str
+    parameters: dict
+    meta: dict = field(default_factory=dict)
+
+
+def _write_csv_atomic(path: Path, result) -> None:
+    from fmpy.util import write_csv
+
+    tmp = path.with_name(path.name + ".tmp")
+    write_csv(tmp, result)
+    os.replace(tmp, path)
+
+
+def run_one(ssp: str, spec: RunSpec, stop: float, step: float, record, out_dir: str) -> dict:
+    """Run one parameter set; never raises: failures come back as a row with the message."""
+    from .master import Master, SimulationError
+
+    start = time.perf_counter()
+    row = {"key": spec.key, "status": "ok", "seconds": 0.0, "file": f"{spec.key}.csv", "message": "", **spec.meta}
+    try:
+        with Master(ssp, spec.parameters, record) as m:
+            result = m.run(stop, step)
+        _write_csv_atomic(Path(out_dir) / row["file"], result)
+    except SimulationError as err:
+        row.update(status="failed", message=str(err), file="")
+        if err.result is not None and len(err.result):
+            row["file"] = f"{spec.key}.failed.csv"
+            _write_csv_atomic(Path(out_dir) / row["file"], err.result)
+    except Exception as err:  # a bad parameter set must not end the batch
+        row.update(status="failed", message=f"{type(err).__name__}: {err}", file="")
+    row["seconds"] = round(time.perf_counter() - start, 3)
+    return row
+
+
+def _run_packed(args):
+    return run_one(*args)
+
+
+def read_index(out_dir: Path) -> list[dict]:
+    path = Path(out_dir) / INDEX
+    if not path.is_file():
+        return []
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def _write_index(out_dir: Path, rows: list[dict]) -> None:
+    columns = list(dict.fromkeys(k for r in rows for k in r))
+    tmp = out_dir / (INDEX + ".tmp")
+    with open(tmp, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=columns)
+        w.writeheader()
+        w.writerows(sorted(rows, key=lambda r: r["key"]))
+    os.replace(tmp, out_dir / INDEX)
+
+
+def run_batch(ssp, specs: list[RunSpec], out_dir, *, stop: float, step: float, record=None, workers: int = 2,
+              maxtasksperchild: int = 10, scheduler: str | None = None, progress: bool = True,
+              resume: bool = False) -> list[dict]:
+    """Run every spec; returns the index rows (also in ``out_dir/index.csv``).
+
+    ``scheduler``: address of a dask.distributed scheduler (or a ``distributed.Client``)
+    instead of local processes. ``resume``: skip keys the index lists as ok.
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    keys = [s.key for s in specs]
+    if len(set(keys)) != len(keys):
+        raise ValueError("run keys must be unique")
+    done = {r["key"]: r for r in read_index(out_dir)} if resume else {}
+    todo = [s for s in specs if done.get(s.key, {}).get("status") != "ok"]
+    rows = {k: r for k, r in done.items() if r.get("status") == "ok"}
+    jobs = [(str(ssp), s, stop, step, record, str(out_dir)) for s in todo]
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(jobs), unit="run", desc=Path(ssp).stem, leave=False, disable=None)
+
+    def collect(row):
+        rows[row["key"]] = row
+        _write_index(out_dir, list(rows.values()))
+        if bar is not None:
+            bar.update()
+
+    try:
+        if scheduler is not None:
+            from distributed import Client, as_completed
+
+            client = scheduler if isinstance(scheduler, Client) else Client(scheduler)
+            try:
+                futures = [client.submit(run_one, *job, pure=False) for job in jobs]
+                for fut in as_completed(futures):
+                    collect(fut.result())
+            finally:
+                if client is not scheduler:
+                    client.close()
+        elif workers <= 1:
+            for job in jobs:
+                collect(run_one(*job))
+        else:
+            ctx = multiprocessing.get_context("spawn")  # no inherited FMU libraries or threads
+            with ctx.Pool(processes=workers, maxtasksperchild=maxtasksperchild) as pool:
+                for row in pool.imap_unordered(_run_packed, jobs):
+                    collect(row)
+    finally:
+        if bar is not None:
+            bar.close()
+    _write_index(out_dir, list(rows.values()))
+    return sorted(rows.values(), key=lambda r: r["key"])

@@ -1,0 +1,218 @@
+"""The main job (``varload reproduce``): the paper's study by batch co-simulation.
+
+design both pre-filters -> build FMUs and SSPs -> run every vertex with and without the
+pre-filter (crane: both wirings; SCARA: both wirings) -> metrics, figures, ``report.md``.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from controllers.prefilter.design import design
+from controllers.prefilter.grid import crane_grid, scara_grid
+from fmpy.util import read_csv
+
+from .batch import RunSpec, read_index, run_batch
+from .ssp import pack
+from .systems import SYSTEMS, WIRINGS, vertex_parameters
+
+SCARA_OUT = [f"plant.q[{i}]" for i in range(1, 5)]
+CRANE_OUT = ["plant.xm", "plant.zm"]
+RECORD = {"scara": SCARA_OUT + [f"reference.y[{i}]" for i in range(1, 5)],
+          "crane": CRANE_OUT + ["plant.theta", "feedback.F", "feedback.T", "reference.y[1]", "reference.y[2]"]}
+PAPER_RS = {"scara": 0.5025, "crane": 0.2021}
+SETTLE = {"scara": 3.0, "crane": 5.0}  # s: after the SCARA step transient / the crane's start-up
+
+
+@dataclass(frozen=True)
+class Study:
+    label: str  # folder of the batch
+    system: str  # scara | crane
+    ssp: str  # SSP system name
+    wiring: str | None
+
+
+STUDIES = [Study("scara_nominal", "scara", "scara_nominal", None),
+           Study("scara_error", "scara", "scara_prefilter", "error"),
+           Study("scara_additive", "scara", "scara_prefilter", "additive"),
+           Study("crane_nominal", "crane", "crane_nominal", None),
+           Study("crane_additive", "crane", "crane_prefilter", "additive"),
+           Study("crane_error", "crane", "crane_prefilter", "error")]
+
+
+def model_response(t: np.ndarray, r: np.ndarray, omega_m: float, xi_m: float) -> np.ndarray:
+    """M(s) (eq 20) driven by the sampled reference r (held between samples), from rest at r(0)."""
+    A = np.array([[0.0, 1.0], [-omega_m**2, -2 * xi_m * omega_m]])
+    B = np.array([0.0, omega_m**2])
+    from scipy.linalg import expm
+
+    out = np.empty_like(r)
+    x = np.array([r[0], 0.0])
+    out[0] = x[0]
+    cache = {}
+    for k in range(1, len(t)):
+        h = round(t[k] - t[k - 1], 12)
+        if h not in cache:
+            E = expm(np.block([[A, B[:, None]], [np.zeros((1, 3))]]) * h)
+            cache[h] = (E[:2, :2], E[:2, 2])
+        Phi, Gam = cache[h]
+        x = Phi @ x + Gam * r[k - 1]
+        out[k] = x[0]
+    return out
+
+
+def metrics(system: str, runs: list[tuple[dict, np.ndarray]], settle: float) -> dict:
+    """Per output: worst and RMS error to the reference (from ``settle``) and to M's response
+    (whole run), spread across vertices (from ``settle``), offset (SCARA) or bias (crane)."""
+    outs = SCARA_OUT if system == "scara" else CRANE_OUT
+    refs = [f"reference.y[{i + 1}]" for i in range(len(outs))]
+    wm = 2.0 if system == "scara" else 0.5
+    res = {}
+    ok = [r for _, r in runs if r is not None]
+    if not ok:
+        return {"vertices_ok": 0}
+    t = ok[0]["time"]
+    keep = t >= settle
+    for out, ref in zip(outs, refs):
+        y = np.array([r[out] for r in ok])
+        if system == "scara":  # the step itself, not the Reference unit's (M-filtered in one wiring)
+            target = np.array([np.where(t >= 1.0, r[ref][-1], 0.0) for r in ok])
+        else:
+            target = np.array([r[ref] for r in ok])
+        m_resp = np.array([model_response(t, tr, wm, 0.8) for tr in target])
+        e_ref, e_m = (y - target)[:, keep], y - m_resp
+        entry = {
+            "worst_to_reference": float(np.abs(e_ref).max()),
+            "rms_to_reference": float(np.sqrt(np.mean(e_ref**2))),
+            "worst_to_M": float(np.abs(e_m).max()),
+            "rms_to_M": float(np.sqrt(np.mean(e_m**2))),
+            "spread": float(np.ptp(y[:, keep], axis=0).max()),
+        }
+        if system == "scara":
+            k3 = int(np.argmin(np.abs(t - 3.0)))
+            entry["spread_at_3s"] = float(np.ptp(y[:, k3]))
+            entry["offset_at_end"] = float(np.abs(y[:, -1] - target[:, -1]).max())
+        else:
+            entry["bias"] = float(np.abs((y - target)[:, keep].mean(axis=1)).max())
+        res[out] = entry
+    res["vertices_ok"] = len(ok)
+    return res
+
+
+def _grid_vertices(system: str, n: int):
+    grid = scara_grid() if system == "scara" else crane_grid()
+    from plants.crane import CraneParams
+    from plants.scara import ScaraParams
+
+    params = grid.params(ScaraParams() if system == "scara" else CraneParams())[:n]
+    return grid.names, params
+
+
+def run_study(out: Path, *, n_vertices: int = 50, step: float = 1e-3, horizons=None, workers: int = 2,
+              scheduler: str | None = None, progress: bool = True) -> dict:
+    """The whole study into ``out``; returns the summary written to ``out/metrics.json``."""
+    t_start = time.perf_counter()
+    horizons = horizons or {"scara": SYSTEMS["scara_nominal"].stop_time, "crane": SYSTEMS["crane_nominal"].stop_time}
+    build = out / "build"
+    designs = {}
+    for system in ("scara", "crane"):
+        d = design(system)
+        d.save(build / "designs" / f"{system}.json")
+        designs[system] = d.checks
+    from fmus.build import build_all
+
+    build_all(build / "fmus", [build / "designs" / "scara.json", build / "designs" / "crane.json"])
+    for spec in SYSTEMS.values():
+        pack(spec, build / "fmus", build / "ssp")
+    summary = {"settings": {"vertices": n_vertices, "step": step, "horizons": horizons, "workers": workers},
+               "designs": {s: {k: designs[s][k] for k in ("gamma", "rs_index", "K_order", "K_stable",
+                                                           "all_vertices_covered", "vertex_loops_stable")}
+                           for s in designs}, "studies": {}}
+    for st in STUDIES:
+        names, params = _grid_vertices(st.system, n_vertices)
+        wiring = WIRINGS[st.ssp][st.wiring] if st.wiring else {}
+        specs = []
+        for i, p in enumerate(params):
+            over = {u: dict(v) for u, v in wiring.items()}
+            for u, v in vertex_parameters(st.ssp, p).items():
+                over.setdefault(u, {}).update(v)
+            meta = {n: getattr(p, n) for n in names}
+            specs.append(RunSpec(f"v{i:03d}", over, meta))
+        rows = run_batch(build / "ssp" / f"{st.ssp}.ssp", specs, out / st.label, stop=horizons[st.system],
+                         step=step, record=RECORD[st.system], workers=workers, scheduler=scheduler,
+                         progress=progress)
+        summary["studies"][st.label] = study_metrics(out / st.label, st.system)
+        summary["studies"][st.label]["failed"] = [{"key": r["key"], "message": r["message"]}
+                                                  for r in rows if r["status"] != "ok"]
+    summary["wall_time_s"] = time.perf_counter() - t_start
+    (out / "metrics.json").write_text(json.dumps(summary, indent=1) + "\n")
+    write_report(out, summary)
+    from .figures import study_figures
+
+    study_figures(out, [s.label for s in STUDIES])
+    return summary
+
+
+def load_runs(folder: Path) -> list[tuple[dict, np.ndarray | None]]:
+    """(index row, result or None for a failed run) for every run of a batch folder."""
+    return [(row, read_csv(folder / row["file"]) if row["status"] == "ok" else None) for row in read_index(folder)]
+
+
+def study_metrics(folder: Path, system: str) -> dict:
+    return metrics(system, load_runs(folder), settle=SETTLE[system])
+
+
+def crane_wiring_sentence(studies: dict) -> str:
+    """Which crane wiring tracks the 2 rad/s sinusoid, from the numbers, and why."""
+    a, e = studies.get("crane_additive", {}), studies.get("crane_error", {})
+    if "plant.xm" not in a or "plant.xm" not in e:
+        return "Crane wirings: not enough finished runs to compare."
+    wa = max(a[o]["worst_to_reference"] for o in CRANE_OUT)
+    we = max(e[o]["worst_to_reference"] for o in CRANE_OUT)
+    better, worse, bw, ww = ("additive", "error", wa, we) if wa <= we else ("error", "additive", we, wa)
+    return (f"Crane: the **{better}** wiring tracks the 2 rad/s sinusoid of eq 36 (worst error {bw:.3g} m from "
+            f"t = 5 s, against {ww:.3g} m with the {worse} wiring). In the additive wiring the feedback keeps "
+            "r's derivatives (the flat feed-forward of eq 32), so the nominal loop tracks exactly and K only "
+            "corrects the mismatch; in the error wiring of eqs 8-11 the feedback sees only ybar_r = K (r - y), "
+            "the loop follows M(s), and M's 0.5 rad/s bandwidth cannot follow 2 rad/s.")
+
+
+def write_report(out: Path, summary: dict) -> Path:
+    lines = ["# varload: reproduction of Wang & Kiss (2019)", "",
+             f"Vertices: {summary['settings']['vertices']}, communication step {summary['settings']['step']} s, "
+             f"horizons {summary['settings']['horizons']}; wall time {summary['wall_time_s']:.0f} s. "
+             "Numbers: `metrics.json`; runs: one folder per study with `index.csv` and a CSV per vertex.", "",
+             "## Pre-filter designs", "",
+             "| system | gamma | RS index (paper) | K order | K stable | grid covered | vertex loops stable |",
+             "|---|---|---|---|---|---|---|"]
+    for s, c in summary["designs"].items():
+        lines.append(f"| {s} | {c['gamma']:.0f} | {c['rs_index']:.4f} ({PAPER_RS[s]}) | {c['K_order']} | "
+                     f"{c['K_stable']} | {c['all_vertices_covered']} | {c['vertex_loops_stable']} |")
+    lines += ["", "## Tracking over the vertices", "",
+              "Errors in rad (SCARA joints 1, 2, 4), m (SCARA joint 3, crane). 'to ref' and 'spread' from "
+              "t = 3 s (SCARA, step at 1 s) / 5 s (crane); 'to M' over the whole run, M(s) of eq 20 driven "
+              "by the reference; offset: SCARA |r - q| at the end; bias: crane mean error from 5 s.", "",
+              "| study | output | worst to ref | RMS to ref | worst to M | RMS to M | spread | offset / bias | ok |",
+              "|---|---|---|---|---|---|---|---|---|"]
+    for label, m in summary["studies"].items():
+        for out_name, e in m.items():
+            if not isinstance(e, dict):
+                continue
+            extra = e.get("offset_at_end", e.get("bias"))
+            lines.append(f"| {label} | {out_name} | {e['worst_to_reference']:.4g} | {e['rms_to_reference']:.4g} | "
+                         f"{e['worst_to_M']:.4g} | {e['rms_to_M']:.4g} | {e['spread']:.4g} | {extra:.4g} | "
+                         f"{m['vertices_ok']} |")
+        for f in m.get("failed", []):
+            lines.append(f"| {label} | **failed {f['key']}** | {f['message'][:120]} | | | | | | |")
+    lines += ["", crane_wiring_sentence(summary["studies"]), ""]
+    lines += ["", "Paper figures: SCARA Figs. 4-5 (`scara_joints.png`), crane Figs. 8-12 "
+              "(`crane_zm.png`, `crane_xm.png`, `crane_theta.png`, `crane_F.png`, `crane_T.png`); the paper "
+              "gives no tracking numbers, only the RS indices above.", ""]
+    path = out / "report.md"
+    path.write_text("\n".join(lines))
+    return path

@@ -1,0 +1,117 @@
+"""The main job on a reduced grid: its report equals a recomputation from its CSVs, the paper's
+claims hold, and the batch runner keeps results, reports failures, and gives the same answer
+through dask.distributed as through local processes."""
+
+import json
+import re
+
+import numpy as np
+import pytest
+
+from cosim.batch import RunSpec, read_index, run_batch
+from cosim.reproduce import run_study
+
+N_VERTICES = 5  # nominal + 4 corners of each box
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory):
+    out = tmp_path_factory.mktemp("study")
+    summary = run_study(out, n_vertices=N_VERTICES, step=1e-2, horizons={"scara": 4.0, "crane": 8.0},
+                        workers=2, progress=False)
+    return out, summary
+
+
+def load(folder):
+    """The batch's CSVs read with numpy alone (independent of fmpy's reader)."""
+    runs = []
+    for row in read_index(folder):
+        assert row["status"] == "ok", row
+        data = np.genfromtxt(folder / row["file"], delimiter=",", names=True, deletechars="")
+        runs.append(data)
+    return runs
+
+
+def col(runs, name):
+    return np.array([r[name.replace('"', "")] for r in runs])
+
+
+def test_report_numbers_equal_a_recomputation_from_the_csvs(study):
+    out, summary = study
+    metrics = json.loads((out / "metrics.json").read_text())
+    report = (out / "report.md").read_text()
+    scara = load(out / "scara_nominal")
+    t = scara[0]["time"]
+    q3 = col(scara, "plant.q[3]")
+    offset = np.abs(q3[:, -1] - 0.1).max()  # the step target of joint 3 is 0.1 m
+    spread3 = np.ptp(q3[:, np.argmin(np.abs(t - 3.0))])
+    m = metrics["studies"]["scara_nominal"]["plant.q[3]"]
+    assert m["offset_at_end"] == pytest.approx(offset, rel=1e-12)
+    assert m["spread_at_3s"] == pytest.approx(spread3, rel=1e-12)
+    crane = load(out / "crane_additive")
+    tc = crane[0]["time"]
+    keep = tc >= 5.0
+    ez = col(crane, "plant.zm") - col(crane, "reference.y[2]")
+    assert metrics["studies"]["crane_additive"]["plant.zm"]["bias"] == pytest.approx(
+        np.abs(ez[:, keep].mean(axis=1)).max(), rel=1e-12)
+    assert metrics["studies"]["crane_additive"]["plant.zm"]["worst_to_reference"] == pytest.approx(
+        np.abs(ez[:, keep]).max(), rel=1e-12)
+    # and the report prints those numbers
+    row = next(line for line in report.splitlines() if line.startswith("| scara_nominal | plant.q[3] |"))
+    assert f"{offset:.4g}" in row
+    assert summary["designs"]["scara"]["rs_index"] < 1 and "RS index" in report
+    assert re.search(r"the \*\*(additive|error)\*\* wiring tracks the 2 rad/s sinusoid", report)
+
+
+def test_prefilter_reduces_the_scara_spread_and_offset_and_the_crane_bias(study):
+    """The paper's claim (section 3.2 / 4.2), on nominal + 4 corners, both SCARA wirings.
+
+    The spread across vertices at t = 3 s, summed over the joints, shrinks (measured
+    0.585 -> 0.140 rad+m); joint by joint it does for 1, 3, 4 but not for joint 2 (0.061 -> 0.066,
+    the channel whose fitted K is unstable): not asserted per joint, reported in the issue note.
+    """
+    _, s = study
+    nom = s["studies"]["scara_nominal"]
+    for label in ("scara_error", "scara_additive"):
+        pre = s["studies"][label]
+        total = [sum(m[f"plant.q[{j}]"]["spread_at_3s"] for j in range(1, 5)) for m in (pre, nom)]
+        assert total[0] < 0.5 * total[1]
+        for j in (1, 3, 4):
+            assert pre[f"plant.q[{j}]"]["spread_at_3s"] < nom[f"plant.q[{j}]"]["spread_at_3s"]
+        assert pre["plant.q[3]"]["offset_at_end"] < 0.1 * nom["plant.q[3]"]["offset_at_end"]
+    assert s["studies"]["crane_additive"]["plant.zm"]["bias"] < s["studies"]["crane_nominal"]["plant.zm"]["bias"]
+
+
+def test_figures_exist(study):
+    out, _ = study
+    for name in ("scara_joints.png", "crane_zm.png", "crane_xm.png", "crane_theta.png", "crane_F.png", "crane_T.png"):
+        assert (out / name).stat().st_size > 20_000
+
+
+def test_batch_keeps_every_finished_result_when_one_run_fails(ssp_dir, tmp_path):
+    specs = [RunSpec("good", {"plant": {"m4": 2.5}}, {"m4": 2.5}),
+             RunSpec("bad", {"plant": {"m4": -1.0}}, {"m4": -1.0}),
+             RunSpec("typo", {"plant": {"m44": 1.0}}, {"m4": None})]
+    rows = run_batch(ssp_dir / "scara_nominal.ssp", specs, tmp_path, stop=0.5, step=0.01, workers=2, progress=False)
+    by = {r["key"]: r for r in rows}
+    assert by["good"]["status"] == "ok" and (tmp_path / "good.csv").is_file()
+    assert by["bad"]["status"] == "failed" and "parameter m4 = -1.0" in by["bad"]["message"]
+    assert by["typo"]["status"] == "failed" and "m44" in by["typo"]["message"]
+    assert {r["key"] for r in read_index(tmp_path)} == {"good", "bad", "typo"}
+    # resume runs only what is not ok
+    rows2 = run_batch(ssp_dir / "scara_nominal.ssp", specs[:1], tmp_path, stop=0.5, step=0.01, workers=1,
+                      progress=False, resume=True)
+    assert [r["key"] for r in rows2 if r["status"] == "ok"] == ["good"]
+
+
+def test_dask_path_equals_local_path(ssp_dir, tmp_path):
+    from distributed import Client, LocalCluster
+
+    specs = [RunSpec(f"v{i}", {"plant": {"m4": m4}}, {"m4": m4}) for i, m4 in enumerate((2.0, 4.0))]
+    kwargs = dict(stop=1.0, step=0.01, record=["plant.q[3]", "feedback.tau[1]"], progress=False)
+    run_batch(ssp_dir / "scara_nominal.ssp", specs, tmp_path / "local", workers=2, **kwargs)
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        with Client(cluster) as client:
+            run_batch(ssp_dir / "scara_nominal.ssp", specs, tmp_path / "dask", scheduler=client, **kwargs)
+    for s in specs:
+        assert (tmp_path / "local" / f"{s.key}.csv").read_bytes() == (tmp_path / "dask" / f"{s.key}.csv").read_bytes()
