@@ -3,7 +3,8 @@
     python benchmarks/convergence.py [build/ssp] [--out benchmarks/results/convergence.json]
 
 For each system without pre-filter, at the nominal point and at Table corners, the largest
-deviation of the co-simulated outputs from solve_ivp (rtol 1e-12) at h = 1 ms and 0.1 ms.
+deviation of the co-simulated outputs from solve_ivp (rtol 1e-12) at h = 10 ms (the study's
+step, one RK4 substep), 1 ms and 0.1 ms.
 Needs ``varload build`` first. Takes a few minutes (0.1 ms runs).
 """
 
@@ -35,20 +36,27 @@ def main():
     ap.add_argument("--out", default="benchmarks/results/convergence.json")
     args = ap.parse_args()
     rows = []
-    print(f"{'system':15s} {'vertex':32s} {'dev h=1ms':>10s} {'dev h=0.1ms':>12s} {'ratio':>6s} {'s':>6s}")
+    print(f"{'system':15s} {'vertex':32s} {'h=10ms':>9s} {'h=1ms':>9s} {'h=0.1ms':>9s} {'ratio':>6s} {'s':>6s}")
     for system, p, make, names in CASES:
         T = SYSTEMS[system].stop_time
         ref = make(p).simulate(T, 1e-3, rtol=1e-12, atol=1e-12).y
         dev, t0 = {}, time.perf_counter()
-        for h in (1e-3, 1e-4):
-            with Master(Path(args.ssp_dir) / f"{system}.ssp", vertex_parameters(system, p), record=names) as m:
+        for h in (1e-2, 1e-3, 1e-4):
+            over = vertex_parameters(system, p)
+            if h == 1e-2:  # as varload reproduce runs it
+                over["plant"]["max_substep"] = h
+                if system.startswith("crane"):
+                    over["feedback"] = {"max_substep": h}
+            with Master(Path(args.ssp_dir) / f"{system}.ssp", over, record=names) as m:
                 res = m.run(T, h)
-            co = np.column_stack([res[n] for n in names])[:: int(round(1e-3 / h))]
-            dev[h] = float(np.abs(co - ref).max())
+            co = np.column_stack([res[n] for n in names])
+            co = co[:: int(round(1e-3 / h))] if h < 1e-3 else co
+            ref_h = ref[:: int(round(h / 1e-3))] if h > 1e-3 else ref
+            dev[h] = float(np.abs(co - ref_h).max())
         vertex = ", ".join(f"{k}={v:g}" for k, v in vertex_parameters(system, p)["plant"].items())
-        rows.append({"system": system, "vertex": vertex, "dev_1ms": dev[1e-3], "dev_0.1ms": dev[1e-4],
-                     "seconds": time.perf_counter() - t0})
-        print(f"{system:15s} {vertex[:32]:32s} {dev[1e-3]:10.2e} {dev[1e-4]:12.2e} "
+        rows.append({"system": system, "vertex": vertex, "dev_10ms": dev[1e-2], "dev_1ms": dev[1e-3],
+                     "dev_0.1ms": dev[1e-4], "seconds": time.perf_counter() - t0})
+        print(f"{system:15s} {vertex[:32]:32s} {dev[1e-2]:9.2e} {dev[1e-3]:9.2e} {dev[1e-4]:9.2e} "
               f"{dev[1e-3] / dev[1e-4]:6.1f} {rows[-1]['seconds']:6.1f}")
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(rows, indent=1) + "\n")

@@ -95,10 +95,23 @@ class CraneFeedback:
         out[3] = (-(z2 * s + z1 * thd * c) / p0.m, (z1 * thd * s - z2 * c) / p0.m)
         return out
 
-    def v(self, x, zeta, ref) -> np.ndarray:
-        """New input v = y^(4) of eq 32; ``ref`` rows are y_r, y_r', ..., y_r^(4)."""
-        e = ref[:4] - self.flat_output_derivatives(x, zeta)
-        return ref[4] + np.array([self.lambda_x @ e[:, 0], self.lambda_z @ e[:, 1]])
+    def v(self, x, zeta, ref) -> tuple[float, float]:
+        """New input v = y^(4) of eq 32; ``ref`` rows are y_r, y_r', ..., y_r^(4).
+
+        In scalars (the integrator of zeta calls it four times per substep); the same
+        derivatives as ``flat_output_derivatives``, which tests/test_closed_loop.py checks.
+        """
+        p0 = self.p0
+        R, L, th, Rd, Ld, thd = (float(v) for v in x[:6])
+        s, c = math.sin(th), math.cos(th)
+        z1, z2 = float(zeta[0]), float(zeta[1])
+        ex = (ref[0][0] - (R + p0.rho + L * s), ref[1][0] - (Rd + Ld * s + L * thd * c),
+              ref[2][0] + z1 * s / p0.m, ref[3][0] + (z2 * s + z1 * thd * c) / p0.m)
+        ez = (ref[0][1] - L * c, ref[1][1] - (Ld * c - L * thd * s),
+              ref[2][1] - (-z1 * c / p0.m + p0.g), ref[3][1] - (z1 * thd * s - z2 * c) / p0.m)
+        lx, lz = self.lambda_x, self.lambda_z
+        return (ref[4][0] + lx[0] * ex[0] + lx[1] * ex[1] + lx[2] * ex[2] + lx[3] * ex[3],
+                ref[4][1] + lz[0] * ez[0] + lz[1] * ez[1] + lz[2] * ez[2] + lz[3] * ez[3])
 
     def _block_a(self, x, zeta, ref):
         """Checks, then block A (eq 28): (zeta2', thetadd, sin, cos) for the tracking law's v."""
@@ -129,6 +142,8 @@ class CraneFeedback:
         # block B, eq 29 solved for Ldd (needs C != 0) and then Rdd
         Ldd = (p0.g - z1 * c / p0.m + L * s * thdd + 2.0 * Ld * thd * s + L * thd**2 * c) / c
         Rdd = -z1 * s / p0.m - L * c * thdd - 2.0 * Ld * thd * c + L * thd**2 * s - Ldd * s
-        # block C: the first two rows of eq 23 at p0 give [F, -T]
-        gen = crane.mass_matrix(x, p0)[:2] @ np.array([Rdd, Ldd, thdd]) + crane.bias_forces(x, p0)[:2]
-        return np.array([gen[0], -gen[1]]), np.array([z2, z2_dot])
+        # block C: the first two rows of eq 23 at p0 give [F, -T] (mass_matrix, bias_forces)
+        m0 = p0.m
+        F = (p0.M + m0) * Rdd + m0 * s * Ldd + m0 * L * c * thdd + 2.0 * m0 * Ld * thd * c - m0 * L * thd**2 * s
+        T = -(m0 * s * Rdd + (m0 + p0.Jw) * Ldd - m0 * L * thd**2 - p0.g * m0 * c)
+        return np.array([F, T]), np.array([z2, z2_dot])

@@ -84,8 +84,12 @@ class Sinusoid:
     def evaluate(self, t: float, order: int) -> np.ndarray:
         out = np.empty((order + 1, self.n))
         arg = self.omega * t + self.phase
+        # d^k/dt^k sin = sin(. + k pi/2): the cycle sin, cos, -sin, -cos from one sin and one cos
+        cycle = (np.sin(arg), np.cos(arg))
+        scale = self.amplitude.copy()
         for k in range(order + 1):
-            out[k] = self.amplitude * self.omega**k * np.sin(arg + k * math.pi / 2.0)
+            out[k] = scale * (cycle[k % 2] if k % 4 < 2 else -cycle[k % 2])
+            scale = scale * self.omega
         out[0] += self.offset
         return out
 

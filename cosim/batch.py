@@ -62,6 +62,13 @@ def _run_packed(args):
     return run_one(*args)
 
 
+def _single_threaded_blas() -> None:
+    """Pool initializer: one BLAS thread per worker. With 2 workers on 2 cores, OpenBLAS's
+    spinning thread pools made the small matrix work of a run 6x slower (measured)."""
+    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
+
+
 def read_index(out_dir: Path) -> list[dict]:
     path = Path(out_dir) / INDEX
     if not path.is_file():
@@ -126,7 +133,8 @@ def run_batch(ssp, specs: list[RunSpec], out_dir, *, stop: float, step: float, r
                 collect(run_one(*job))
         else:
             ctx = multiprocessing.get_context("spawn")  # no inherited FMU libraries or threads
-            with ctx.Pool(processes=workers, maxtasksperchild=maxtasksperchild) as pool:
+            with ctx.Pool(processes=workers, maxtasksperchild=maxtasksperchild,
+                          initializer=_single_threaded_blas) as pool:
                 for row in pool.imap_unordered(_run_packed, jobs):
                     collect(row)
     finally:

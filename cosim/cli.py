@@ -14,7 +14,7 @@ def _reproduce(args) -> int:
 
     quick = args.quick
     n = args.vertices if args.vertices is not None else (3 if quick else 50)
-    step = args.step if args.step is not None else (1e-2 if quick else 1e-3)
+    step = args.step if args.step is not None else 1e-2
     horizons = {"scara": 4.0, "crane": 8.0} if quick else None
     summary = run_study(Path(args.out), n_vertices=n, step=step, horizons=horizons, workers=args.workers,
                         scheduler=args.scheduler, progress=not args.no_progress)
@@ -168,8 +168,8 @@ def build_parser() -> argparse.ArgumentParser:
     rep = sub.add_parser("reproduce", help="the whole study: design, build, batch co-simulation, report")
     rep.add_argument("--out", default="out", help="output folder (default: out)")
     rep.add_argument("--vertices", type=int, help="vertices per system (default 50; --quick: 3)")
-    rep.add_argument("--step", type=float, help="communication step in s (default 1e-3; --quick: 1e-2)")
-    rep.add_argument("--quick", action="store_true", help="3 vertices, short horizons, h = 10 ms")
+    rep.add_argument("--step", type=float, help="communication step in s (default 1e-2)")
+    rep.add_argument("--quick", action="store_true", help="3 vertices, short horizons")
     rep.add_argument("--workers", type=int, default=2, help="local worker processes (default 2)")
     rep.add_argument("--scheduler", metavar="ADDRESS", help="dask.distributed scheduler instead of local workers")
     rep.add_argument("--no-progress", action="store_true")

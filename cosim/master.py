@@ -245,15 +245,15 @@ class Master:
                        mininterval=0.5)  # disable=None: off when stderr is not a terminal
         try:
             self.initialize(start_time, stop)
-            units = list(self.units.values())
+            steppers = [u.stepper() for u in self.units.values()]
             for k in range(n + 1):
                 t = data[k, 0]
                 self.exchange()
                 data[k, 1:] = self.buffer[self.record_slots]
                 if k == n:
                     break
-                for u in units:
-                    u.step(t, step_size)
+                for step in steppers:
+                    step(t, step_size)
                 if bar is not None:
                     bar.update()
         except UnitError as err:

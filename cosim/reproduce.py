@@ -113,7 +113,7 @@ def _grid_vertices(system: str, n: int):
     return grid.names, params
 
 
-def run_study(out: Path, *, n_vertices: int = 50, step: float = 1e-3, horizons=None, workers: int = 2,
+def run_study(out: Path, *, n_vertices: int = 50, step: float = 1e-2, horizons=None, workers: int = 2,
               scheduler: str | None = None, progress: bool = True) -> dict:
     """The whole study into ``out``; returns the summary written to ``out/metrics.json``."""
     t_start = time.perf_counter()
@@ -139,6 +139,10 @@ def run_study(out: Path, *, n_vertices: int = 50, step: float = 1e-3, horizons=N
         specs = []
         for i, p in enumerate(params):
             over = {u: dict(v) for u, v in wiring.items()}
+            # one RK4 substep per communication step: the sampled controller, not RK4, limits accuracy
+            over.setdefault("plant", {})["max_substep"] = step
+            if st.system == "crane":
+                over.setdefault("feedback", {})["max_substep"] = step
             for u, v in vertex_parameters(st.ssp, p).items():
                 over.setdefault(u, {}).update(v)
             meta = {n: getattr(p, n) for n in names}
@@ -147,7 +151,8 @@ def run_study(out: Path, *, n_vertices: int = 50, step: float = 1e-3, horizons=N
                          step=step, record=RECORD[st.system], workers=workers, scheduler=scheduler,
                          progress=progress)
         summary["studies"][st.label] = study_metrics(out / st.label, st.system)
-        summary["studies"][st.label]["failed"] = [{"key": r["key"], "message": r["message"]}
+        summary["studies"][st.label]["failed"] = [{"key": r["key"], "message": r["message"],
+                                                   "vertex": {n: r.get(n) for n in names}}
                                                   for r in rows if r["status"] != "ok"]
     summary["wall_time_s"] = time.perf_counter() - t_start
     (out / "metrics.json").write_text(json.dumps(summary, indent=1) + "\n")
@@ -172,14 +177,16 @@ def crane_wiring_sentence(studies: dict) -> str:
     a, e = studies.get("crane_additive", {}), studies.get("crane_error", {})
     if "plant.xm" not in a or "plant.xm" not in e:
         return "Crane wirings: not enough finished runs to compare."
-    wa = max(a[o]["worst_to_reference"] for o in CRANE_OUT)
-    we = max(e[o]["worst_to_reference"] for o in CRANE_OUT)
-    better, worse, bw, ww = ("additive", "error", wa, we) if wa <= we else ("error", "additive", we, wa)
-    return (f"Crane: the **{better}** wiring tracks the 2 rad/s sinusoid of eq 36 (worst error {bw:.3g} m from "
-            f"t = 5 s, against {ww:.3g} m with the {worse} wiring). In the additive wiring the feedback keeps "
-            "r's derivatives (the flat feed-forward of eq 32), so the nominal loop tracks exactly and K only "
-            "corrects the mismatch; in the error wiring of eqs 8-11 the feedback sees only ybar_r = K (r - y), "
-            "the loop follows M(s), and M's 0.5 rad/s bandwidth cannot follow 2 rad/s.")
+    # RMS over vertices and time, not the single worst point: a sinusoid is tracked or not on average
+    ra = sum(a[o]["rms_to_reference"] for o in CRANE_OUT)
+    re_ = sum(e[o]["rms_to_reference"] for o in CRANE_OUT)
+    better, worse, rb, rw = ("additive", "error", ra, re_) if ra <= re_ else ("error", "additive", re_, ra)
+    return (f"Crane: the **{better}** wiring tracks the 2 rad/s sinusoid of eq 36 (RMS error in xm plus zm "
+            f"{rb:.3g} m from t = 5 s, against {rw:.3g} m with the {worse} wiring; the RMS of the sinusoid "
+            "itself is 0.71 m per axis). In the additive wiring the feedback keeps r's derivatives (the flat "
+            "feed-forward of eq 32), so the nominal loop tracks exactly and K only corrects the mismatch; in the "
+            "error wiring of eqs 8-11 the feedback sees only ybar_r = K (r - y), the loop follows M(s), and M's "
+            "0.5 rad/s bandwidth cannot follow 2 rad/s.")
 
 
 def write_report(out: Path, summary: dict) -> Path:
@@ -208,7 +215,8 @@ def write_report(out: Path, summary: dict) -> Path:
                          f"{e['worst_to_M']:.4g} | {e['rms_to_M']:.4g} | {e['spread']:.4g} | {extra:.4g} | "
                          f"{m['vertices_ok']} |")
         for f in m.get("failed", []):
-            lines.append(f"| {label} | **failed {f['key']}** | {f['message'][:120]} | | | | | | |")
+            vertex = ", ".join(f"{k}={v}" for k, v in f.get("vertex", {}).items())
+            lines.append(f"| {label} | **failed {f['key']}** ({vertex}) | {f['message'][:160]} | | | | | | |")
     lines += ["", crane_wiring_sentence(summary["studies"]), ""]
     lines += ["", "Paper figures: SCARA Figs. 4-5 (`scara_joints.png`), crane Figs. 8-12 "
               "(`crane_zm.png`, `crane_xm.png`, `crane_theta.png`, `crane_F.png`, `crane_T.png`); the paper "

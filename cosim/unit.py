@@ -8,7 +8,6 @@ unit's name, the call, the time and the unit's own log messages.
 from __future__ import annotations
 
 import shutil
-from ctypes import byref
 from pathlib import Path
 
 import numpy as np
@@ -118,13 +117,12 @@ class Unit:
         refs = (fmi2ValueReference * n)(*vrs)
         buf = (fmi2Real * n)()
         view = np.frombuffer(buf, dtype=np.float64)
-        fmu = self._fmu
+        raw, component = self._fmu.dll.fmi2GetReal, self._fmu.component  # ctypes, set up by fmpy
 
         def read() -> np.ndarray:
-            try:
-                fmu.fmi2GetReal(fmu.component, refs, n, buf)
-            except FMICallException as err:
-                raise UnitError(self.name, "GetReal", err.status, self.time, self.log_text(1)) from None
+            status = raw(component, refs, n, buf)
+            if status > 1:
+                raise UnitError(self.name, "GetReal", status, self.time, self.log_text(1))
             return view.copy()
 
         return read
@@ -135,16 +133,28 @@ class Unit:
         refs = (fmi2ValueReference * n)(*vrs)
         buf = (fmi2Real * n)()
         view = np.frombuffer(buf, dtype=np.float64)
-        fmu = self._fmu
+        raw, component = self._fmu.dll.fmi2SetReal, self._fmu.component
 
         def write(values) -> None:
             view[:] = values
-            try:
-                fmu.fmi2SetReal(fmu.component, refs, n, buf)
-            except FMICallException as err:
-                raise UnitError(self.name, "SetReal", err.status, self.time, self.log_text(1)) from None
+            status = raw(component, refs, n, buf)
+            if status > 1:
+                raise UnitError(self.name, "SetReal", status, self.time, self.log_text(1))
 
         return write
+
+    def stepper(self):
+        """A function ``step(t, h)`` calling fmi2DoStep directly (no per-call Python wrapper)."""
+        raw, component = self._fmu.dll.fmi2DoStep, self._fmu.component
+
+        def step(t: float, h: float) -> None:
+            self.time = t
+            status = raw(component, t, h, 1)
+            if status > 1:
+                raise UnitError(self.name, "DoStep", status, t, self.log_text(1))
+            self.time = t + h
+
+        return step
 
     def set_real(self, vrs, values) -> None:
         self._call("SetReal", self._fmu.setReal, vrs, values)

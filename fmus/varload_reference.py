@@ -7,7 +7,6 @@ time within 1e-9 s of t counts as reached, so a step at t = 1 s lands on the gri
 whether the host's time is 1.0 or 0.9999999999999999.
 """
 
-import numpy as np
 from pythonfmu import Integer
 
 from controllers.reference import ModelStep, Sinusoid, Step

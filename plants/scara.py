@@ -147,9 +147,42 @@ def solve_inertia(H: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def accelerations(q, qd, tau, p: ScaraParams) -> np.ndarray:
-    """Joint accelerations qdd of eq 13 for torques/forces tau."""
-    rhs = np.asarray(tau, dtype=float) - coriolis(q, qd, p) - friction(qd, p) - gravity(p)
-    return solve_inertia(inertia(q, p), rhs)
+    """Joint accelerations qdd of eq 13 for torques/forces tau.
+
+    Written out in scalars (the FMU's integrator calls it four times per substep): the same
+    H, C, B, G as ``inertia``/``coriolis``/``friction``/``gravity`` and the LDL^T of
+    ``solve_inertia``; tests/test_scara.py checks it against the matrix form.
+    """
+    c2, s2 = math.cos(q[1]), math.sin(q[1])
+    qd1, qd2, qd3, qd4 = float(qd[0]), float(qd[1]), float(qd[2]), float(qd[3])
+    m2, m34, l1, l2 = p.m2, p.m3 + p.m4, p.l1, p.l2
+    disc = p.m4 * p.r * p.r / 2.0
+    l1l2c2 = l1 * l2 * c2
+    d11 = p.m1 * l1 * l1 / 3.0 + m2 * (l2 * l2 / 3.0 + l1 * l1 + l1l2c2) + disc + m34 * (l1 * l1 + l2 * l2 + 2.0 * l1l2c2)
+    d12 = m2 * (l2 * l2 / 3.0 + l1l2c2 / 2.0) + m34 * (l2 * l2 + l1l2c2) + disc
+    d22 = m2 * l2 * l2 / 3.0 + p.m3 * l2 * l2 + p.m4 * (l2 * l2 + p.r * p.r / 2.0)
+    h = -(m2 / 2.0 + m34) * l1 * l2 * s2
+    b1 = float(tau[0]) - h * (2.0 * qd1 * qd2 + qd2 * qd2) - p.Fv1 * qd1
+    b2 = float(tau[1]) + h * qd1 * qd1 - p.Fv2 * qd2
+    b3 = float(tau[2]) - p.Fv3 * qd3 + m34 * p.g
+    b4 = float(tau[3]) - p.Fv4 * qd4
+    # L D L^T of the (1, 2, 4) block [[d11, d12, -disc], [d12, d22, -disc], [-disc, -disc, disc]]
+    if not d11 > 0.0:
+        raise SingularityError(f"SCARA inertia matrix not positive definite: pivot D11 = {d11!r}")
+    l21, l41 = d12 / d11, -disc / d11
+    e2 = d22 - l21 * d12
+    if not e2 > 0.0:
+        raise SingularityError(f"SCARA inertia matrix not positive definite: 2nd pivot = {e2!r}")
+    l42 = (-disc - l41 * d12) / e2
+    e4 = disc + l41 * disc - l42 * l42 * e2
+    if not (e4 > 0.0 and m34 > 0.0):
+        raise SingularityError(f"SCARA inertia matrix not positive definite: 3rd pivot = {e4!r}, D33 = {m34!r}")
+    z2 = b2 - l21 * b1
+    z4 = b4 - l41 * b1 - l42 * z2
+    x4 = z4 / e4
+    x2 = z2 / e2 - l42 * x4
+    x1 = b1 / d11 - l21 * x2 - l41 * x4
+    return np.array([x1, x2, b3 / m34, x4])
 
 
 def rhs(x, tau, p: ScaraParams) -> np.ndarray:

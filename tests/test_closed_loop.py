@@ -152,3 +152,14 @@ def test_crane_feedback_refuses_horizontal_rope():
     x = np.array([0.0, 2.0, math.pi / 2, 0.0, 0.0, 0.0])
     with pytest.raises(SingularityError, match="theta"):
         fb.control(x, fb.initial_state(), np.zeros((5, 2)))
+
+
+def test_scalar_tracking_law_equals_the_flat_output_derivatives():
+    rng = np.random.default_rng(11)
+    fb = CraneFeedback(CraneParams(m=1.2), lambda_z=coefficients_from_poles([-1.0, -1.5, -2.0, -3.0])[::-1])
+    for _ in range(50):
+        x = np.array([rng.normal(), rng.uniform(1, 3), rng.uniform(-1, 1), *rng.normal(size=3)])
+        zeta, ref = np.array([rng.uniform(5, 15), rng.normal()]), rng.normal(size=(5, 2))
+        e = ref[:4] - fb.flat_output_derivatives(x, zeta)
+        expected = ref[4] + np.array([fb.lambda_x @ e[:, 0], fb.lambda_z @ e[:, 1]])
+        np.testing.assert_allclose(fb.v(x, zeta, ref), expected, rtol=1e-12, atol=1e-12)

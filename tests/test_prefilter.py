@@ -14,10 +14,10 @@ from controllers.prefilter.design import design, response_ss
 from controllers.prefilter.grid import crane_grid, scara_grid
 from controllers.prefilter.linearize import crane_model_loop, linearize
 from controllers.prefilter.synthesis import augmented_plant, closed_loop, gamma_lower_bound, synthesize
-from controllers.prefilter.weights import crane_weights, response, scara_weights
+from controllers.prefilter.weights import response, scara_weights
 from cosim.unit import Unit
 from fmus.build import build_unit, compile_shim, prefilter_spec
-from plants import crane, scara
+from plants import scara
 from plants.crane import CraneParams
 
 

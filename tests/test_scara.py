@@ -146,3 +146,11 @@ def test_non_positive_definite_inertia_raises_instead_of_nan():
     H[3, 3] = -1.0  # what a negative disc inertia would give
     with pytest.raises(SingularityError, match="not positive definite"):
         scara.solve_inertia(H, np.ones(4))
+
+
+def test_scalar_accelerations_equal_the_matrix_form():
+    for p in [ScaraParams(), *random_params(20)]:
+        q, qd, tau = RNG.uniform(-np.pi, np.pi, 4), RNG.uniform(-3, 3, 4), RNG.uniform(-50, 50, 4)
+        rhs = tau - scara.coriolis(q, qd, p) - scara.friction(qd, p) - scara.gravity(p)
+        np.testing.assert_allclose(scara.accelerations(q, qd, tau, p),
+                                   np.linalg.solve(scara.inertia(q, p), rhs), rtol=1e-11, atol=1e-11)
