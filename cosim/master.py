@@ -214,6 +214,29 @@ class Master:
             if write is not None:
                 write(buf[self.ports[n].late_src])
 
+    def _prepare_jacobi(self):
+        """All inputs of a unit from the buffer in one call (sources' outputs of the last exchange)."""
+        self._write_all = {}
+        for n, u in self.units.items():
+            port = self.ports[n]
+            vrs = port.early_vrs + port.late_vrs
+            src = np.concatenate([port.early_src, port.late_src]).astype(int)
+            self._write_all[n] = (u.writer(vrs), src) if vrs else (None, src)
+
+    def jacobi_step(self, t: float, h: float, steppers) -> None:
+        """Jacobi step as libcosim's fixed-step algorithm does it: every unit gets the inputs of
+        the previous exchange, steps, and its outputs are read; then all values move at once."""
+        new = np.empty_like(self.buffer)
+        for (n, u), step in zip(self.units.items(), steppers):
+            write, src = self._write_all[n]
+            if write is not None:
+                write(self.buffer[src])
+            step(t, h)
+            read, start, count = self._read[n]
+            if count:
+                new[start:start + count] = read()
+        self.buffer[:] = new
+
     def initialize(self, start_time: float = 0.0, stop_time: float | None = None) -> None:
         self._prepare_calls()
         for u in self.units.values():
@@ -227,8 +250,15 @@ class Master:
             u.exit_initialization()
 
     def run(self, stop_time: float | None = None, step_size: float = 1e-3, start_time: float = 0.0,
-            progress: bool = False) -> np.ndarray:
-        """Initialise and run; returns the recorded points as a structured array (fmpy style)."""
+            progress: bool = False, order: str = "gauss-seidel") -> np.ndarray:
+        """Initialise and run; returns the recorded points as a structured array (fmpy style).
+
+        ``order="jacobi"`` steps every unit on the values of the previous exchange (a one-step
+        delay through every feedthrough), as libcosim's fixed-step algorithm does: it exists to
+        compare with such hosts, not to run studies.
+        """
+        if order not in ("gauss-seidel", "jacobi"):
+            raise ValueError(f"order {order!r}: expected 'gauss-seidel' or 'jacobi'")
         stop = self.description.stop_time if stop_time is None else stop_time
         if stop is None:
             raise ValueError(f"{self.ssp.name} has no DefaultExperiment stopTime: give stop_time")
@@ -246,14 +276,21 @@ class Master:
         try:
             self.initialize(start_time, stop)
             steppers = [u.stepper() for u in self.units.values()]
+            if order == "jacobi":
+                self._prepare_jacobi()
+                self.exchange()  # consistent values at t0, as after initialisation
             for k in range(n + 1):
                 t = data[k, 0]
-                self.exchange()
+                if order == "gauss-seidel":
+                    self.exchange()
                 data[k, 1:] = self.buffer[self.record_slots]
                 if k == n:
                     break
-                for step in steppers:
-                    step(t, step_size)
+                if order == "jacobi":
+                    self.jacobi_step(t, step_size, steppers)
+                else:
+                    for step in steppers:
+                        step(t, step_size)
                 if bar is not None:
                     bar.update()
         except UnitError as err:

@@ -7,7 +7,7 @@ from controllers.crane import CraneFeedback as FlatFeedback
 from fmus.base import VarloadSlave
 from fmus.integrate import rk4, substeps
 from fmus.varload_crane_plant import STATES
-from plants import ParameterError
+from plants import ParameterError, crane
 from plants.crane import CraneParams
 
 DERIVATIVES = ("", "_d", "_dd", "_d3", "_d4")
@@ -40,9 +40,15 @@ class CraneFeedback(VarloadSlave):
         self.parameter("max_substep", 1e-3, "s", "largest RK4 substep for zeta inside a communication step")
         self.parameter("feedforward", True, None, "use the reference derivatives (flat feed-forward, eq 32); "
                        "false: treat them as 0, the error wiring of eqs 8-11", kind=Boolean)
-        self.input_vector("x_in", [n for n, _, _ in STATES], [u for _, u, _ in STATES], "measured crane state")
+        # start values at the idle load (0, 2) m, not zeros: a host may read F, T before it
+        # propagates the inputs (libcosim does), and L = 0 is a singular point
+        idle = crane.idle_state(0.0, 2.0, p0)
+        self.input_vector("x_in", [n for n, _, _ in STATES], [u for _, u, _ in STATES], "measured crane state",
+                          start=idle)
+        ref0 = np.zeros(len(REF_NAMES))
+        ref0[1] = idle[1]  # zr
         self.input_vector("ref", REF_NAMES, [u for u in REF_UNITS for _ in (0, 1)],
-                          "load reference and its derivatives")
+                          "load reference and its derivatives", start=ref0)
         inputs = tuple(n for n, _, _ in STATES) + tuple(REF_NAMES)
         self.output_vector("u", ["F", "T"], "N", "input force (F on the cart, T on the rope)", depends=inputs)
         self.output_vector("zeta_out", ["zeta1", "zeta2"], ["N", "N/s"], "feedback state")

@@ -30,7 +30,8 @@ class CranePlant(VarloadSlave):
         self.parameter_vector("x0", idle, [u for _, u, _ in STATES], "initial state",
                               names=[f"{n}0" for n, _, _ in STATES])
         self.parameter("max_substep", 1e-3, "s", "largest RK4 substep inside a communication step")
-        self.input_vector("u", ["F", "T"], "N", "input force (F on the cart, T = tau/rho pulling the rope)")
+        self.input_vector("u", ["F", "T"], "N", "input force (F on the cart, T = tau/rho pulling the rope)",
+                          start=[0.0, p.m * p.g])  # T holding the nominal load at rest
         self.output_vector("y_state", [n for n, _, _ in STATES], [u for _, u, _ in STATES], "crane state")
         self.output_vector("y_load", ["xm", "zm"], "m", "load position (flat output, eq 24)")
         self.x = idle.copy()
