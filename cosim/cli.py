@@ -210,7 +210,8 @@ def main(argv: list[str] | None = None) -> int:
     except (ParameterError, SingularityError, ValueError, OSError, KeyError, RuntimeError) as err:
         if args.debug:
             raise
-        print(f"varload: error: {err.args[0] if isinstance(err, KeyError) else err}", file=sys.stderr)
+        text = str(err.args[0] if isinstance(err, KeyError) else err)
+        print("varload: error: " + "; ".join(p.strip() for p in text.splitlines() if p.strip()), file=sys.stderr)
         return 2
 
 

@@ -15,13 +15,13 @@
 from __future__ import annotations
 
 import tempfile
-import zipfile
 from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from .archive import safe_extract
 from .ssp import read_system
 from .unit import Unit, UnitError
 
@@ -103,12 +103,16 @@ class Master:
             raise
 
     def _open(self, parameters, record):
-        if not zipfile.is_zipfile(self.ssp):
-            raise ValueError(f"{self.ssp}: not an SSP archive (zip)")
+        if not self.ssp.is_file():
+            raise FileNotFoundError(f"{self.ssp}: no such file")
         folder = Path(self._stack.enter_context(tempfile.TemporaryDirectory(prefix="varload_ssp_")))
-        with zipfile.ZipFile(self.ssp) as zf:
-            zf.extractall(folder)
-        self.description = desc = read_system(self.ssp, folder)
+        safe_extract(self.ssp, folder)
+        try:
+            self.description = desc = read_system(self.ssp, folder)
+        except (ValueError, FileNotFoundError):
+            raise
+        except Exception as err:  # fmpy's reader raises plain Exception (schema, XML syntax)
+            raise ValueError(f"{self.ssp}: {err}") from None
         self.units: dict[str, Unit] = {}
         for name, path in desc.components.items():
             unit = Unit(path, name)

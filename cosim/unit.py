@@ -8,12 +8,15 @@ unit's name, the call, the time and the unit's own log messages.
 from __future__ import annotations
 
 import shutil
+import tempfile
 from pathlib import Path
 
 import numpy as np
-from fmpy import extract, read_model_description
+from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2Real, fmi2ValueReference
+
+from .archive import safe_extract
 
 STATUS = ["OK", "Warning", "Discard", "Error", "Fatal", "Pending"]
 
@@ -52,11 +55,20 @@ class Unit:
     def __init__(self, path, name: str, *, logging_on: bool = True):
         self.name = name
         self.path = Path(path)
-        self.md = read_model_description(str(self.path))
+        if not self.path.is_file():
+            raise FileNotFoundError(f"unit '{name}': {self.path} does not exist")
+        self._dir = tempfile.mkdtemp(prefix="varload_fmu_")
+        try:
+            safe_extract(self.path, self._dir)
+            self.md = read_model_description(self._dir)
+        except Exception as err:
+            shutil.rmtree(self._dir, ignore_errors=True)
+            if isinstance(err, ValueError):
+                raise
+            raise ValueError(f"unit '{name}': {self.path.name} has no valid modelDescription.xml: {err}") from None
         self.variables = {v.name: v for v in self.md.modelVariables}
         self.messages: list[tuple[int, str]] = []
         self.time: float | None = None
-        self._dir = extract(str(self.path))
         self._callbacks = fmi2CallbackFunctions()
         self._logger = fmi2CallbackLoggerTYPE(self._on_log)  # kept: ctypes must not collect it
         self._callbacks.logger = self._logger

@@ -61,12 +61,27 @@ def prefilter_spec(design: dict) -> UnitSpec:
     system = design["system"]
     if system not in CHANNEL_UNITS:
         raise ValueError(f"design system {system!r}: expected one of {sorted(CHANNEL_UNITS)}")
-    K = design["K"]
+    K = design.get("K")
+    if not isinstance(K, dict) or set("ABCD") - set(K):
+        raise ValueError(f"{system} design: K needs the matrices A, B, C, D")
+    p = len(CHANNEL_UNITS[system])
+    try:
+        A, B, C, D = (np.atleast_2d(np.asarray(K[k], dtype=float)) for k in "ABCD")
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"{system} design: K is not numeric: {err}") from None
+    n = A.shape[0] if A.size else 0
+    expected = {"A": (n, n), "B": (n, p), "C": (p, n), "D": (p, p)}
+    for key, mat in zip("ABCD", (A, B, C, D)):
+        if mat.size and mat.shape != expected[key] or (not mat.size and n and key != "D"):
+            raise ValueError(f"{system} design: K.{key} has shape {mat.shape}, expected {expected[key]} "
+                             f"({p} channels, {n} states)")
+        if not np.all(np.isfinite(mat)):
+            raise ValueError(f"{system} design: K.{key} has non-finite entries")
     name = f"{system.capitalize()}PreFilter"
     cfg = {"model_name": name, "system": system, "units": CHANNEL_UNITS[system],
            "additive": bool(design.get("additive", False))}
-    for key in "ABCD":
-        cfg[key] = np.asarray(K[key], dtype=float).tolist()
+    for key, mat in zip("ABCD", (A, B, C, D)):
+        cfg[key] = mat.tolist()
     return UnitSpec(name, "varload_prefilter.py", cfg)
 
 
@@ -133,7 +148,11 @@ def build_all(out_dir: Path, designs: list[Path] = (), *, use_shim: bool = True)
     """Build the fixed units, both references and one PreFilter per design file."""
     specs = FIXED_UNITS + reference_configs()
     for path in designs:
-        specs.append(prefilter_spec(json.loads(Path(path).read_text())))
+        try:
+            design = json.loads(Path(path).read_text())
+            specs.append(prefilter_spec(design))
+        except (ValueError, KeyError, TypeError) as err:
+            raise ValueError(f"{path}: {err}") from None
     with tempfile.TemporaryDirectory(prefix="varload_shim_") as tmp:
         shim = compile_shim(Path(tmp) / "shim.so") if use_shim else None
         return [build_unit(s, out_dir, shim) for s in specs]
