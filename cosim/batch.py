@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 INDEX = "index.csv"
+RUNNING = ".running"
 
 
 @dataclass(frozen=True)
@@ -43,6 +44,9 @@ def run_one(ssp: str, spec: RunSpec, stop: float, step: float, record, out_dir: 
 
     start = time.perf_counter()
     row = {"key": spec.key, "status": "ok", "seconds": 0.0, "file": f"{spec.key}.csv", "message": "", **spec.meta}
+    marker = Path(out_dir) / RUNNING / f"{spec.key}.pid"  # lets the parent find a run whose worker died
+    marker.parent.mkdir(exist_ok=True)
+    marker.write_text(str(os.getpid()))
     try:
         with Master(ssp, spec.parameters, record) as m:
             result = m.run(stop, step)
@@ -54,8 +58,37 @@ def run_one(ssp: str, spec: RunSpec, stop: float, step: float, record, out_dir: 
             _write_csv_atomic(Path(out_dir) / row["file"], err.result)
     except Exception as err:  # a bad parameter set must not end the batch
         row.update(status="failed", message=f"{type(err).__name__}: {err}", file="")
+    finally:
+        marker.unlink(missing_ok=True)
     row["seconds"] = round(time.perf_counter() - start, 3)
     return row
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    try:  # a dead worker the pool has not reaped yet is a zombie
+        return Path(f"/proc/{pid}/stat").read_text().split(") ")[-1][:1] != "Z"
+    except OSError:
+        return True
+
+
+def _lost_runs(out_dir: Path, pending: dict) -> list[tuple[str, int]]:
+    """(key, pid) of pending runs whose worker process is gone."""
+    lost = []
+    for marker in (out_dir / RUNNING).glob("*.pid"):
+        try:
+            pid = int(marker.read_text())
+        except (OSError, ValueError):
+            continue
+        if marker.stem in pending and not _alive(pid):
+            lost.append((marker.stem, pid))
+            marker.unlink(missing_ok=True)
+    return lost
 
 
 def _run_packed(args):
@@ -135,8 +168,19 @@ def run_batch(ssp, specs: list[RunSpec], out_dir, *, stop: float, step: float, r
             ctx = multiprocessing.get_context("spawn")  # no inherited FMU libraries or threads
             with ctx.Pool(processes=workers, maxtasksperchild=maxtasksperchild,
                           initializer=_single_threaded_blas) as pool:
-                for row in pool.imap_unordered(_run_packed, jobs):
-                    collect(row)
+                specs_by_key = {job[1].key: job[1] for job in jobs}
+                pending = {job[1].key: pool.apply_async(_run_packed, (job,)) for job in jobs}
+                while pending:
+                    ready = [k for k, res in pending.items() if res.ready()]
+                    for k in ready:
+                        collect(pending.pop(k).get())
+                    for k, pid in ([] if ready else _lost_runs(out_dir, pending)):
+                        pending.pop(k)  # the pool replaces the worker; this run's result never comes
+                        collect({"key": k, "status": "failed", "seconds": 0.0, "file": "",
+                                 "message": f"worker process {pid} died during the run (killed or crashed)",
+                                 **specs_by_key[k].meta})
+                    if not ready:
+                        time.sleep(0.05)
     finally:
         if bar is not None:
             bar.close()

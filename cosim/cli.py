@@ -17,7 +17,7 @@ def _reproduce(args) -> int:
     step = args.step if args.step is not None else 1e-2
     horizons = {"scara": 4.0, "crane": 8.0} if quick else None
     summary = run_study(Path(args.out), n_vertices=n, step=step, horizons=horizons, workers=args.workers,
-                        scheduler=args.scheduler, progress=not args.no_progress)
+                        scheduler=args.scheduler, progress=not args.no_progress, resume=args.resume)
     print((Path(args.out) / "report.md").read_text())
     print(f"written: {args.out}/report.md, metrics.json, figures; {summary['wall_time_s']:.0f} s")
     return 0
@@ -173,6 +173,7 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--workers", type=int, default=2, help="local worker processes (default 2)")
     rep.add_argument("--scheduler", metavar="ADDRESS", help="dask.distributed scheduler instead of local workers")
     rep.add_argument("--no-progress", action="store_true")
+    rep.add_argument("--resume", action="store_true", help="keep the runs OUT already has, do the missing ones")
     rep.set_defaults(func=_reproduce)
     bld = sub.add_parser("build", help="build the FMUs into OUT/fmus")
     bld.add_argument("--out", default="build", help="build folder (default: build)")

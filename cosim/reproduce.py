@@ -114,7 +114,7 @@ def _grid_vertices(system: str, n: int):
 
 
 def run_study(out: Path, *, n_vertices: int = 50, step: float = 1e-2, horizons=None, workers: int = 2,
-              scheduler: str | None = None, progress: bool = True) -> dict:
+              scheduler: str | None = None, progress: bool = True, resume: bool = False) -> dict:
     """The whole study into ``out``; returns the summary written to ``out/metrics.json``."""
     t_start = time.perf_counter()
     horizons = horizons or {"scara": SYSTEMS["scara_nominal"].stop_time, "crane": SYSTEMS["crane_nominal"].stop_time}
@@ -149,7 +149,7 @@ def run_study(out: Path, *, n_vertices: int = 50, step: float = 1e-2, horizons=N
             specs.append(RunSpec(f"v{i:03d}", over, meta))
         rows = run_batch(build / "ssp" / f"{st.ssp}.ssp", specs, out / st.label, stop=horizons[st.system],
                          step=step, record=RECORD[st.system], workers=workers, scheduler=scheduler,
-                         progress=progress)
+                         progress=progress, resume=resume)
         summary["studies"][st.label] = study_metrics(out / st.label, st.system)
         summary["studies"][st.label]["failed"] = [{"key": r["key"], "message": r["message"],
                                                    "vertex": {n: r.get(n) for n in names}}

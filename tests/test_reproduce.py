@@ -115,3 +115,38 @@ def test_dask_path_equals_local_path(ssp_dir, tmp_path):
             run_batch(ssp_dir / "scara_nominal.ssp", specs, tmp_path / "dask", scheduler=client, **kwargs)
     for s in specs:
         assert (tmp_path / "local" / f"{s.key}.csv").read_bytes() == (tmp_path / "dask" / f"{s.key}.csv").read_bytes()
+
+
+def test_a_killed_worker_is_reported_and_the_others_are_kept(ssp_dir, tmp_path):
+    """SIGKILL the worker of one run: that run is 'failed' with the pid, the others finish."""
+    import os
+    import signal
+    import threading
+    import time
+
+    specs = [RunSpec(f"v{i}", {"plant": {"m": m}}, {"m": m}) for i, m in enumerate((1.0, 1.3, 1.6))]
+    killed = {}
+
+    def killer():
+        deadline = time.time() + 60
+        while time.time() < deadline and not killed:
+            for marker in (tmp_path / ".running").glob("v1.pid"):
+                pid = int(marker.read_text())
+                os.kill(pid, signal.SIGKILL)
+                killed["pid"] = pid
+            time.sleep(0.02)
+
+    t = threading.Thread(target=killer)
+    t.start()
+    rows = run_batch(ssp_dir / "crane_nominal.ssp", specs, tmp_path, stop=4.0, step=1e-3, workers=2,
+                     progress=False, record=["plant.zm"])
+    t.join()
+    by = {r["key"]: r for r in rows}
+    assert killed, "the run never started"
+    assert by["v1"]["status"] == "failed" and str(killed["pid"]) in by["v1"]["message"]
+    assert by["v0"]["status"] == by["v2"]["status"] == "ok"
+    assert {r["key"] for r in read_index(tmp_path)} == {"v0", "v1", "v2"}
+    # --resume redoes only the killed one
+    again = run_batch(ssp_dir / "crane_nominal.ssp", specs, tmp_path, stop=4.0, step=1e-3, workers=2,
+                      progress=False, record=["plant.zm"], resume=True)
+    assert all(r["status"] == "ok" for r in again)
