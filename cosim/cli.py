@@ -13,7 +13,7 @@ def _reproduce(args) -> int:
     from .reproduce import run_study
 
     quick = args.quick
-    n = args.vertices if args.vertices is not None else (3 if quick else 50)
+    n = args.vertices if args.vertices is not None else (5 if quick else 50)
     step = args.step if args.step is not None else 1e-2
     horizons = {"scara": 4.0, "crane": 8.0} if quick else None
     summary = run_study(Path(args.out), n_vertices=n, step=step, horizons=horizons, workers=args.workers,
@@ -167,9 +167,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     rep = sub.add_parser("reproduce", help="the whole study: design, build, batch co-simulation, report")
     rep.add_argument("--out", default="out", help="output folder (default: out)")
-    rep.add_argument("--vertices", type=int, help="vertices per system (default 50; --quick: 3)")
+    rep.add_argument("--vertices", type=int, help="vertices per system (default 50; --quick: 5)")
     rep.add_argument("--step", type=float, help="communication step in s (default 1e-2)")
-    rep.add_argument("--quick", action="store_true", help="3 vertices, short horizons")
+    rep.add_argument("--quick", action="store_true", help="nominal + 4 corners, short horizons (4 s, 8 s)")
     rep.add_argument("--workers", type=int, default=2, help="local worker processes (default 2)")
     rep.add_argument("--scheduler", metavar="ADDRESS", help="dask.distributed scheduler instead of local workers")
     rep.add_argument("--no-progress", action="store_true")

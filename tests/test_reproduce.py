@@ -9,16 +9,18 @@ import numpy as np
 import pytest
 
 from cosim.batch import RunSpec, read_index, run_batch
-from cosim.reproduce import run_study
+from cosim.cli import main
 
 N_VERTICES = 5  # nominal + 4 corners of each box
 
 
 @pytest.fixture(scope="module")
 def study(tmp_path_factory):
+    """`varload reproduce --quick`: nominal + 4 corners, SCARA 4 s, crane 8 s, h = 10 ms."""
     out = tmp_path_factory.mktemp("study")
-    summary = run_study(out, n_vertices=N_VERTICES, step=1e-2, horizons={"scara": 4.0, "crane": 8.0},
-                        workers=2, progress=False)
+    assert main(["reproduce", "--quick", "--out", str(out), "--no-progress"]) == 0
+    summary = json.loads((out / "metrics.json").read_text())
+    assert summary["settings"]["vertices"] == N_VERTICES
     return out, summary
 
 
