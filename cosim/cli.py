@@ -216,5 +216,17 @@ def main(argv: list[str] | None = None) -> int:
         return 2
 
 
+def entry() -> None:
+    """The ``varload`` console script: main(), then an exit without C-level teardown.
+
+    pythonfmu's library, once loaded, stays mapped and its static destructors occasionally
+    corrupt the heap after the interpreter is finalised (see cosim.batch._worker_setup); every
+    file has been written and every unit freed when main() returns.
+    """
+    from .batch import hard_exit
+
+    hard_exit(main())
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()
