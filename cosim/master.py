@@ -226,11 +226,12 @@ class Master:
             vrs = port.early_vrs + port.late_vrs
             src = np.concatenate([port.early_src, port.late_src]).astype(int)
             self._write_all[n] = (u.writer(vrs), src) if vrs else (None, src)
+        self._next = np.empty_like(self.buffer)  # the exchange being filled (no per-step allocation)
 
     def jacobi_step(self, t: float, h: float, steppers) -> None:
         """Jacobi step as libcosim's fixed-step algorithm does it: every unit gets the inputs of
         the previous exchange, steps, and its outputs are read; then all values move at once."""
-        new = np.empty_like(self.buffer)
+        new = self._next
         for (n, u), step in zip(self.units.items(), steppers):
             write, src = self._write_all[n]
             if write is not None:

@@ -28,7 +28,7 @@ from plants.scara import ScaraParams
 
 from .cover import cover_index, diagonal_scaling, fit_weight, relative_error
 from .grid import crane_grid, scara_grid
-from .linearize import crane_model_loop, linearize, scara_model_loop
+from .linearize import crane_model_loop, linearize, scara_model_loop, state_space_response
 from .synthesis import ChannelDesign, augmented_plant, gamma_lower_bound, hinf_norm, synthesize
 from .weights import Weights, coefficients, crane_weights, response, scara_weights
 
@@ -194,9 +194,4 @@ def design(system: str, *, paper_weights: bool = False, operating_point=None, n_
 
 def response_ss(sys, omega) -> np.ndarray:
     """SISO state-space frequency response on omega."""
-    A, B, C, D = (np.atleast_2d(m) for m in (sys.A, sys.B, sys.C, sys.D))
-    if A.size == 0:
-        return np.full(len(omega), D[0, 0], complex)
-    n = A.shape[0]
-    X = np.linalg.solve(1j * omega[:, None, None] * np.eye(n) - A, np.broadcast_to(B, (len(omega), n, 1)))
-    return (C @ X)[:, 0, 0] + D[0, 0]
+    return state_space_response(sys.A, sys.B, sys.C, sys.D, omega)[:, 0, 0]

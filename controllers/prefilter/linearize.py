@@ -17,6 +17,17 @@ from plants import crane as crane_model
 from plants import scara as scara_model
 
 
+def state_space_response(A, B, C, D, omega) -> np.ndarray:
+    """C (jw I - A)^-1 B + D for every w: shape (len(omega), p, m)."""
+    A, B, C, D = (np.atleast_2d(np.asarray(m, dtype=float)) for m in (A, B, C, D))
+    omega = np.asarray(omega)
+    if A.size == 0:
+        return np.broadcast_to(D.astype(complex), (len(omega),) + D.shape).copy()
+    n = A.shape[0]
+    X = np.linalg.solve(1j * omega[:, None, None] * np.eye(n) - A, np.broadcast_to(B, (len(omega),) + B.shape))
+    return C @ X + D
+
+
 @dataclass(frozen=True)
 class LinearLoop:
     A: np.ndarray
@@ -27,9 +38,7 @@ class LinearLoop:
 
     def frequency_response(self, omega: np.ndarray) -> np.ndarray:
         """G(jw) for every w: shape (len(omega), p, m)."""
-        n = self.A.shape[0]
-        M = 1j * np.asarray(omega)[:, None, None] * np.eye(n) - self.A
-        return self.C @ np.linalg.solve(M, np.broadcast_to(self.B, (len(omega),) + self.B.shape))
+        return state_space_response(self.A, self.B, self.C, np.zeros((self.C.shape[0], self.B.shape[1])), omega)
 
     def is_stable(self) -> bool:
         return bool(np.all(np.linalg.eigvals(self.A).real < 0))
