@@ -96,32 +96,10 @@ def _run_packed(args):
 
 
 def _worker_setup() -> None:
-    """Pool initializer.
-
-    One BLAS thread per worker: with 2 workers on 2 cores, OpenBLAS's spinning thread pools made
-    the small matrix work of a run 6x slower (measured). And a hard exit when the worker is
-    recycled: the first copy of pythonfmu's library a process loads stays mapped after its FMU
-    is freed, and its static destructors, run after the interpreter is finalised, occasionally
-    corrupt the heap ("corrupted double-linked list", 2 of ~30 worker exits). Every result has
-    been sent by then, so nothing is lost by skipping that teardown.
-    """
-    import atexit
-
+    """Pool initializer: one BLAS thread per worker (with 2 workers on 2 cores, OpenBLAS's
+    spinning thread pools made the small matrix work of a run 6x slower, measured)."""
     for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")
-    atexit.register(hard_exit, 0)
-
-
-def hard_exit(code: int = 0) -> None:
-    """Flush stdio and leave without C-level teardown (see ``_worker_setup``)."""
-    import sys
-
-    for stream in (sys.stdout, sys.stderr):
-        try:
-            stream.flush()
-        except Exception:
-            pass
-    os._exit(code)
 
 
 def read_index(out_dir: Path) -> list[dict]:

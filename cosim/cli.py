@@ -211,21 +211,16 @@ def main(argv: list[str] | None = None) -> int:
     except (ParameterError, SingularityError, ValueError, OSError, KeyError, RuntimeError) as err:
         if args.debug:
             raise
+        from .master import SimulationError
+
         text = str(err.args[0] if isinstance(err, KeyError) else err)
         print("varload: error: " + "; ".join(p.strip() for p in text.splitlines() if p.strip()), file=sys.stderr)
-        return 2
+        return 1 if isinstance(err, SimulationError) else 2  # 1: a unit failed, 2: bad input
 
 
 def entry() -> None:
-    """The ``varload`` console script: main(), then an exit without C-level teardown.
-
-    pythonfmu's library, once loaded, stays mapped and its static destructors occasionally
-    corrupt the heap after the interpreter is finalised (see cosim.batch._worker_setup); every
-    file has been written and every unit freed when main() returns.
-    """
-    from .batch import hard_exit
-
-    hard_exit(main())
+    """The ``varload`` console script."""
+    sys.exit(main())
 
 
 if __name__ == "__main__":

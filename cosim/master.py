@@ -272,7 +272,7 @@ class Master:
             raise ValueError(f"stop time {stop} - start {start_time} is not a positive multiple of step {step_size}")
         data = np.empty((n + 1, 1 + len(self.columns)))
         data[:, 0] = start_time + step_size * np.arange(n + 1)
-        k, bar = 0, None
+        recorded, bar = 0, None  # rows of data that hold a completed exchange
         if progress:
             from tqdm import tqdm
 
@@ -285,10 +285,11 @@ class Master:
                 self._prepare_jacobi()
                 self.exchange()  # consistent values at t0, as after initialisation
             for k in range(n + 1):
-                t = data[k, 0]
+                t = float(data[k, 0])  # a plain float: it appears in every message
                 if order == "gauss-seidel":
                     self.exchange()
                 data[k, 1:] = self.buffer[self.record_slots]
+                recorded = k + 1
                 if k == n:
                     break
                 if order == "jacobi":
@@ -299,7 +300,7 @@ class Master:
                 if bar is not None:
                     bar.update()
         except UnitError as err:
-            partial = self._result(data[:k])
+            partial = self._result(data[:recorded])  # the failing step's start point included
             raise SimulationError(f"{self.description.name}: {err}", err.unit, err.time, partial) from None
         finally:
             if bar is not None:

@@ -235,6 +235,12 @@ class VarloadSlave(Fmi2Slave):
             self.fail(f"at t = {self.time!r} s: {err}")
             self._fill_outputs_nan()
             return
+        for attr in self._output_attrs:
+            values = getattr(self, attr)
+            if not np.isfinite(values).all():
+                self.fail(f"output {attr} = {values.tolist()!r} at t = {self.time!r} s is not finite")
+                self._fill_outputs_nan()
+                return
         self._outputs_stale = False
 
     def _fill_outputs_nan(self):
@@ -271,9 +277,21 @@ class VarloadSlave(Fmi2Slave):
         except MODEL_ERRORS as err:
             self.fail(f"during the step from t = {current_time!r} s (h = {step_size!r} s): {err}")
             return False
+        blown = self._non_finite_state()
+        if blown:  # an fmi2OK with NaN/Inf inside would poison every unit downstream silently
+            self.fail(f"the step from t = {current_time!r} s (h = {step_size!r} s) left {blown} not finite")
+            return False
         self.time = current_time + step_size
         self._outputs_stale = True
         return True
+
+    def _non_finite_state(self) -> str | None:
+        """Name of the first hidden state (``hidden_state``) holding a NaN or Inf, if any."""
+        for name in self.hidden_state:
+            value = getattr(self, name, None)
+            if isinstance(value, np.ndarray) and value.dtype.kind == "f" and not np.isfinite(value).all():
+                return f"the state {name} = {value.tolist()!r}"
+        return None
 
     # -- FMU state ---------------------------------------------------------------------------
     def _get_fmu_state(self):

@@ -1,14 +1,17 @@
 """Build every unit as an FMI 2.0 co-simulation FMU with pythonfmu (``varload build``).
 
-Each FMU's resources hold its slave module, the ``plants``, ``controllers`` and ``fmus``
-packages it wraps (the same code the monolithic loop runs), a ``requirements.txt`` for the
-importing machine and, for the sized units, ``unit_config.json``.
+Each FMU's resources hold a small entry module (``ENTRY``, below), the ``plants``,
+``controllers`` and ``fmus`` packages it wraps (the same code the monolithic loop runs), a
+``requirements.txt`` for the importing machine and, for the sized units, ``unit_config.json``.
 """
 
 from __future__ import annotations
 
+import importlib
+import inspect
 import json
 import shutil
+import sys
 import subprocess
 import tempfile
 import zipfile
@@ -28,6 +31,18 @@ HERE = Path(__file__).resolve().parent
 SHIM_SOURCE = HERE / "shim" / "status_shim.c"
 INNER_NAME = "varload-pythonfmu-export.so"  # the name status_shim.c loads
 PACKAGES = [Path(plants.__file__).parent, Path(controllers.__file__).parent, HERE]
+
+# pythonfmu 0.7's fmi2Instantiate compiles and runs the slave module's file again in the
+# module's namespace and then drops a reference to that namespace it never took (measured:
+# the dict's refcount falls one behind its referrers per instance). Run on the full module
+# that re-creates every class and function per instance (~60 kB leaked each) and only those
+# leaked functions keep the namespace alive; an entry module that only imports the class
+# makes nothing new and gives the reference back.
+ENTRY = '''"""Entry module of the {model} FMU, written by fmus/build.py (see ENTRY there)."""
+import ctypes as _ctypes
+_ctypes.pythonapi.Py_IncRef(_ctypes.py_object(globals()))  # pythonfmu 0.7 releases one per run
+from fmus.{module} import {cls}
+'''
 
 CHANNEL_UNITS = {"scara": ["rad", "rad", "m", "rad"], "crane": ["m", "m"]}
 
@@ -125,10 +140,32 @@ def install_shim(fmu: Path, model_identifier: str, shim: Path) -> None:
     tmp.replace(fmu)
 
 
+def slave_class(script: str) -> type:
+    """The VarloadSlave subclass defined in ``fmus/<script>``."""
+    from .base import VarloadSlave
+
+    module = importlib.import_module(f"fmus.{Path(script).stem}")
+    found = [c for _, c in inspect.getmembers(module, inspect.isclass)
+             if issubclass(c, VarloadSlave) and c.__module__ == module.__name__]
+    if len(found) != 1:
+        raise BuildError(f"fmus/{script} must define exactly one VarloadSlave class, found {found}")
+    return found[0]
+
+
+def write_entry(spec: UnitSpec, folder: Path) -> Path:
+    """The entry module pythonfmu loads for ``spec`` (``ENTRY``)."""
+    cls = slave_class(spec.script)
+    entry = folder / f"entry_{spec.model_name}.py"
+    entry.write_text(ENTRY.format(model=spec.model_name, module=Path(spec.script).stem, cls=cls.__name__))
+    return entry
+
+
 def build_unit(spec: UnitSpec, out_dir: Path, shim: Path | None = None) -> Path:
     """Write ``out_dir/<model_name>.fmu`` (with the status shim if given) and return its path."""
     out_dir.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="varload_build_") as tmp:
+        (Path(tmp) / "entry").mkdir()
+        entry = write_entry(spec, Path(tmp) / "entry")  # its own folder: pythonfmu puts it on sys.path
         extra = []
         req = Path(tmp) / "requirements.txt"
         req.write_text(f"numpy>={np.__version__}\nscipy>={scipy.__version__}\n")
@@ -137,8 +174,12 @@ def build_unit(spec: UnitSpec, out_dir: Path, shim: Path | None = None) -> Path:
             cfg = Path(tmp) / "unit_config.json"
             cfg.write_text(json.dumps(spec.config, indent=1))
             extra.append(cfg)
-        fmu = Path(FmuBuilder.build_FMU(HERE / spec.script, dest=out_dir / f"{spec.model_name}.fmu",
-                                        project_files=[*PACKAGES, *extra]))
+        try:
+            fmu = Path(FmuBuilder.build_FMU(entry, dest=out_dir / f"{spec.model_name}.fmu",
+                                            project_files=[*PACKAGES, *extra]))
+        finally:  # the builder leaves the entry's folder on sys.path and the module imported
+            sys.path[:] = [p for p in sys.path if p != str(entry.parent)]
+            sys.modules.pop(entry.stem, None)
     if shim is not None:
         install_shim(fmu, spec.model_name, shim)
     return fmu

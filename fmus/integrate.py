@@ -7,9 +7,25 @@ import math
 import numpy as np
 
 
+# a bound on the work of one fmi2DoStep: an absurd h / max_substep would otherwise hang the host
+MAX_SUBSTEPS = 100_000
+
+
 def substeps(h: float, max_substep: float) -> int:
-    """Number of equal substeps of at most ``max_substep`` that make up ``h``."""
-    return max(1, math.ceil(h / max_substep - 1e-9))
+    """Number of equal substeps of at most ``max_substep`` that make up ``h``.
+
+    Raises ValueError (the unit reports fmi2Error) beyond ``MAX_SUBSTEPS``.
+
+    Examples
+    --------
+    >>> substeps(0.01, 1e-3), substeps(1e-4, 1e-3)
+    (10, 1)
+    """
+    ratio = h / max_substep
+    if not ratio <= MAX_SUBSTEPS:
+        raise ValueError(f"a communication step of h = {h!r} s needs more than {MAX_SUBSTEPS} RK4 substeps of "
+                         f"max_substep = {max_substep!r} s: take smaller communication steps or raise max_substep")
+    return max(1, math.ceil(ratio - 1e-9))
 
 
 def rk4(f, x: np.ndarray, h: float, n: int) -> np.ndarray:

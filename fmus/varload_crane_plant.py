@@ -56,4 +56,6 @@ class CranePlant(VarloadSlave):
 
     def step(self, t, h):
         u, p = self.u.copy(), self.p
+        crane.check_taut(self.x, u, p)
         self.x = rk4(lambda x: crane.rhs(x, u, p), self.x, h, substeps(h, self.max_substep))
+        crane.check_taut(self.x, u, p)

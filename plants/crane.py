@@ -125,6 +125,16 @@ def rope_tension(x, u, p: CraneParams) -> float:
     return float(u[1] + p.Jw * accelerations(x, u, p)[1])
 
 
+def check_taut(x, u, p: CraneParams) -> float:
+    """The rope tension, or SingularityError when it is <= 0: eq 23 models a rigid rope,
+    which a slack rope is not (the load would fall freely, the rope could push)."""
+    tension = rope_tension(x, u, p)
+    if not tension > 0.0:
+        raise SingularityError(f"slack rope: tension T_L = {tension!r} N must stay > 0 "
+                               f"(the rigid-rope model of eq 23 no longer holds)")
+    return tension
+
+
 def load_position(x, p: CraneParams) -> np.ndarray:
     """Flat output y = [xm, zm] of eq 24."""
     return np.array([x[0] + p.rho + x[1] * math.sin(x[2]), x[1] * math.cos(x[2])])

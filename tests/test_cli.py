@@ -39,7 +39,7 @@ def test_failed_run_keeps_what_ran(ssp_dir, tmp_path, capsys):
     rc = main(["run", str(ssp_dir / "crane_nominal.ssp"), "--stop", "2", "--step", "0.01", "--no-progress",
                "--set", "reference.omega[2]=10", "--set", "reference.amplitude[2]=0.5",
                "--set", "reference.phase[2]=0", "--out", str(out)])
-    assert rc == 2
+    assert rc == 1  # a unit failed (2 is for bad input)
     assert "unit 'feedback'" in capsys.readouterr().err
     assert 1 < len(read_csv(out)) < 201
 

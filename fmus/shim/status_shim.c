@@ -12,6 +12,17 @@
  *      the host's logger always, and fmi2OK messages only when the host enabled logging.
  *
  * Everything else (state, values, time) passes through unchanged.
+ *
+ * It also works around a teardown bug of that library. Its C++ static `pyState` (a
+ * shared_ptr) is destroyed by the exit handlers, and afterwards its ELF destructor
+ * `onLibraryUnload` assigns nullptr to the destroyed shared_ptr: a read of freed memory and,
+ * depending on what was reallocated there, a double free ("corrupted double-linked list" at
+ * exit; valgrind: invalid read in finalizePythonInterpreter of a block freed by
+ * __run_exit_handlers). Only a copy of the library that stays mapped until exit is hit: the
+ * first one a process loads is pinned by its STB_GNU_UNIQUE symbols. When the last instance
+ * of this shim's copy is freed and that copy is still mapped, the shim pins itself and
+ * registers an exit handler that calls the library's own finalizePythonInterpreter() first,
+ * while the shared_ptr is alive; the later destructors then find it empty.
  */
 #define _GNU_SOURCE
 #include <dlfcn.h>
@@ -70,6 +81,36 @@ typedef struct {
     int error_seen;               /* an fmi2Error message arrived during the current call */
 } Shim;
 
+typedef void finalize_fn(void);
+static int live_instances;            /* instances created through this copy of the shim */
+static char inner_path[PATH_MAX];
+static finalize_fn *inner_finalize;   /* the inner library's finalizePythonInterpreter */
+static finalize_fn *pinned_finalize;  /* set once the inner copy is known to stay until exit */
+static int exit_handler_registered;
+
+static void finalize_pinned_inner(void) {
+    if (pinned_finalize != NULL) pinned_finalize();
+    pinned_finalize = NULL;
+}
+
+/* After the last instance: if the inner library is still mapped it stays until exit. */
+static void guard_inner_teardown(void) {
+    Dl_info self;
+    void *inner, *me;
+    if (live_instances > 0 || inner_finalize == NULL) return;
+    inner = dlopen(inner_path, RTLD_NOW | RTLD_NOLOAD);
+    if (inner == NULL) return;  /* unloaded normally: its destructors already ran, in order */
+    if (!exit_handler_registered && dladdr((void *)&finalize_pinned_inner, &self) && self.dli_fname != NULL) {
+        me = dlopen(self.dli_fname, RTLD_NOW | RTLD_NOLOAD | RTLD_NODELETE);  /* keep the handler mapped */
+        if (me != NULL) {
+            if (atexit(finalize_pinned_inner) == 0) exit_handler_registered = 1;
+            dlclose(me);
+        }
+    }
+    if (exit_handler_registered) pinned_finalize = inner_finalize;
+    dlclose(inner);
+}
+
 static void shim_logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status,
                         fmi2String category, fmi2String message, ...) {
     Shim *s = (Shim *)env;
@@ -98,6 +139,8 @@ static int load_inner(Shim *s) {
     snprintf(path, sizeof path, "%s/%s", dirname(dir), INNER_NAME);
     s->handle = dlopen(path, RTLD_NOW | RTLD_LOCAL);
     if (s->handle == NULL) return 0;
+    memcpy(inner_path, path, sizeof inner_path);
+    inner_finalize = (finalize_fn *)dlsym(s->handle, "finalizePythonInterpreter");  /* optional */
 #define LOAD(name) if (!(s->f.name = (fmi2##name##TYPE *)dlsym(s->handle, "fmi2" #name))) return 0
     LOAD(Instantiate); LOAD(FreeInstance); LOAD(SetDebugLogging); LOAD(SetupExperiment);
     LOAD(EnterInitializationMode); LOAD(ExitInitializationMode); LOAD(Terminate); LOAD(Reset);
@@ -123,9 +166,14 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     if (functions != NULL) s->host = *functions;
     s->host_logging = loggingOn;
     if (!load_inner(s)) {
+        const char *why = dlerror();
+        const char *hint = (why != NULL && strstr(why, "undefined symbol: _Py") != NULL)
+            ? " -- the host process has no libpython: start it with LD_PRELOAD=<libpython3.x.so> and "
+              "PYTHONPATH=<site-packages with numpy and scipy> (README: Using the FMUs in other tools)" : "";
         if (s->host.logger)
             s->host.logger(s->host.componentEnvironment, instanceName, fmi2Fatal, "logStatusFatal",
-                           "varload shim: cannot load %s beside the FMU binary: %s", INNER_NAME, dlerror());
+                           "varload shim: cannot load %s beside the FMU binary: %s%s", INNER_NAME,
+                           why ? why : "unknown error", hint);
         if (s->handle) dlclose(s->handle);
         free(s);
         return NULL;
@@ -140,6 +188,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         return NULL;
     }
     s->error_seen = 0;
+    live_instances++;
     return s;
 }
 
@@ -149,17 +198,21 @@ void fmi2FreeInstance(fmi2Component c) {
     s->f.FreeInstance(s->inner);
     dlclose(s->handle);
     free(s);
+    live_instances--;
+    guard_inner_teardown();
 }
 
 fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t n, const fmi2String cats[]) {
     Shim *s = (Shim *)c;
-    (void)n; (void)cats;  /* categories are not filtered: errors must always reach the host */
+    (void)n; (void)cats;
+    if (s == NULL) return fmi2Error;  /* categories are not filtered: errors must always reach the host */
     s->host_logging = loggingOn;
     return fmi2OK;
 }
 
 #define S ((Shim *)c)
-#define FORWARD(call) do { S->error_seen = 0; return mapped(S, S->f.call); } while (0)
+/* a host that ignores a failed fmi2Instantiate passes NULL on: answer fmi2Error, do not crash */
+#define FORWARD(call) do { if (c == NULL) return fmi2Error; S->error_seen = 0; return mapped(S, S->f.call); } while (0)
 
 fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean td, fmi2Real tol, fmi2Real t0, fmi2Boolean sd, fmi2Real t1)
 { FORWARD(SetupExperiment(S->inner, td, tol, t0, sd, t1)); }
