@@ -49,6 +49,22 @@ def _build(args) -> int:
     return 0
 
 
+def _export_crosscheck(args) -> int:
+    from .crosscheck import export_crosscheck
+
+    build = Path(args.build)
+    if not (build / "fmus").is_dir():
+        raise OSError(f"{build / 'fmus'} does not exist: run `varload build --out {build}` first")
+    folders, missing = export_crosscheck(build / "fmus", build / "ssp", Path(args.dir))
+    for f in folders:
+        print(f"  {f}")
+    for m in missing:
+        print(f"note: not exported, {m}")
+    if not folders:
+        raise OSError(f"nothing to export from {build}")
+    return 0
+
+
 def parse_assignment(text: str) -> tuple[str, str, object]:
     """``unit.variable=value`` -> (unit, variable, value); true/false, integers, floats."""
     target, sep, raw = text.partition("=")
@@ -190,6 +206,10 @@ def build_parser() -> argparse.ArgumentParser:
     des.add_argument("--out", default="build/designs", help="folder (default build/designs)")
     des.add_argument("--no-plots", action="store_true")
     des.set_defaults(func=_design)
+    cc = sub.add_parser("export-crosscheck", help="the FMUs in the FMI Cross-Check layout under DIR")
+    cc.add_argument("dir", help="output folder (gets fmus/2.0/cs/linux64/varload/<version>/<Model>/)")
+    cc.add_argument("--build", default="build", help="folder of `varload build` (its fmus/ and ssp/; default build)")
+    cc.set_defaults(func=_export_crosscheck)
     run = sub.add_parser("run", help="co-simulate an .ssp with the varload master")
     run.add_argument("ssp", help="system, e.g. build/ssp/scara_nominal.ssp")
     run.add_argument("--stop", type=float, default=None, help="stop time in s (default: the SSP's)")

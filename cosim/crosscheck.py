@@ -1,0 +1,142 @@
+"""The FMUs in the FMI Cross-Check layout (``varload export-crosscheck DIR``).
+
+Per FMU: ``fmus/2.0/cs/linux64/varload/<version>/<Model>/`` with the FMU, ``<Model>_in.csv``
+(where it has inputs), ``<Model>_ref.csv`` (time and at most 10 outputs), ``<Model>_ref.opt``
+and a README.md. The inputs are what the unit receives inside its closed loop (recorded by
+the master from the SSP system the unit belongs to); the reference is the unit alone, at its
+default parameters, driven by exactly those inputs -- what an importing tool computes.
+"""
+
+from __future__ import annotations
+
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from fmpy.util import write_csv
+
+from fmus.base import VERSION
+
+from .master import Master
+from .ssp import read_system
+from .archive import safe_extract
+from .unit import Unit
+
+MAX_REF_VARIABLES = 10  # the cross-check rules' limit on _ref.csv columns besides time
+
+
+@dataclass(frozen=True)
+class Source:
+    """Where a model's input signals come from: an SSP system, the unit's instance name in
+    it, the horizon and the communication step of the exported experiment."""
+
+    system: str
+    instance: str
+    stop_time: float
+    step_size: float
+
+
+SCARA, CRANE = (5.0, 0.01), (10.0, 0.02)  # 501 samples each: under the rules' 1000
+SOURCES = {
+    "ScaraReference": Source("scara_nominal", "reference", *SCARA),
+    "ScaraFeedback": Source("scara_nominal", "feedback", *SCARA),
+    "ScaraPlant": Source("scara_nominal", "plant", *SCARA),
+    "ScaraPreFilter": Source("scara_prefilter", "prefilter", *SCARA),
+    "CraneReference": Source("crane_nominal", "reference", *CRANE),
+    "CraneFeedback": Source("crane_nominal", "feedback", *CRANE),
+    "CranePlant": Source("crane_nominal", "plant", *CRANE),
+    "CranePreFilter": Source("crane_prefilter", "prefilter", *CRANE),
+}
+
+
+def closed_loop_inputs(ssp: Path, instance: str, source: Source) -> tuple[list[str], np.ndarray]:
+    """The inputs of ``instance`` over the experiment, as the master delivers them (the
+    outputs feeding them, at every communication point)."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix="varload_cc_") as tmp:
+        safe_extract(ssp, tmp)
+        wiring = [(a, out, inp) for a, out, b, inp in read_system(ssp, Path(tmp)).connections if b == instance]
+    if not wiring:
+        return [], np.empty((0, 0))
+    with Master(ssp, record=[f"{a}.{out}" for a, out, _ in wiring]) as master:
+        res = master.run(source.stop_time, source.step_size)
+    names = [inp for _, _, inp in wiring]
+    return names, np.column_stack([res["time"]] + [res[f"{a}.{out}"] for a, out, _ in wiring])
+
+
+def unit_alone(fmu: Path, inputs: list[str], table: np.ndarray, source: Source, outputs: list[str]) -> np.ndarray:
+    """The unit at its default parameters, inputs held from each row of ``table`` over a step;
+    outputs read at every communication point after that point's inputs are set."""
+    n = int(round(source.stop_time / source.step_size))
+    times = source.step_size * np.arange(n + 1)
+    rows = np.empty((n + 1, len(outputs)))
+    with Unit(fmu, "crosscheck") as unit:
+        unit.initialize(stop_time=source.stop_time)
+        write = unit.writer(unit.refs(inputs)) if inputs else None
+        read, step = unit.reader(unit.refs(outputs)), unit.stepper()
+        for k, t in enumerate(times):
+            if write is not None:
+                write(table[k, 1:])
+            rows[k] = read()
+            if k < n:
+                step(float(t), source.step_size)
+    return np.column_stack([times, rows])
+
+
+def _structured(names: list[str], data: np.ndarray) -> np.ndarray:
+    return np.rec.fromarrays(data.T, dtype=[(n, np.float64) for n in names])
+
+
+README = """# {model} (varload {version})
+
+FMI 2.0 co-simulation unit of varload (Wang & Kiss 2019 pre-filter design for exact
+linearisation-based tracking of variable-load systems), exported with pythonfmu 0.7 and the
+varload status shim (linux64).
+
+- `{model}_in.csv`: {inputs}
+- `{model}_ref.csv`: the unit alone at its default parameters driven by that input, read at
+  every communication point after that point's inputs are set.
+- `{model}_ref.opt`: a fixed communication step of {step} s from 0 to {stop} s.
+
+The importing process must be able to load CPython 3.11 with numpy and scipy
+(`resources/requirements.txt`); a non-Python host preloads libpython (LD_PRELOAD) and sets
+PYTHONPATH. Regenerate with `varload export-crosscheck DIR`.
+"""
+
+
+def export_model(model: str, fmu: Path, ssp: Path, root: Path) -> Path:
+    source = SOURCES[model]
+    folder = root / "fmus" / "2.0" / "cs" / "linux64" / "varload" / VERSION / model
+    if folder.exists():
+        shutil.rmtree(folder)
+    folder.mkdir(parents=True)
+    shutil.copy2(fmu, folder / f"{model}.fmu")
+    inputs, table = closed_loop_inputs(ssp, source.instance, source)
+    with Unit(fmu, "describe") as unit:
+        outputs = [v.name for v in unit.md.modelVariables if v.causality == "output"][:MAX_REF_VARIABLES]
+    ref = unit_alone(fmu, inputs, table, source, outputs)
+    write_csv(str(folder / f"{model}_ref.csv"), _structured(["time", *outputs], ref))
+    if inputs:
+        write_csv(str(folder / f"{model}_in.csv"), _structured(["time", *inputs], table))
+    (folder / f"{model}_ref.opt").write_text(
+        f"StartTime, 0.0\nStopTime, {source.stop_time!r}\nStepSize, {source.step_size!r}\nRelTol, 0.0001\n")
+    what = (f"the unit's inputs inside the `{source.system}` closed loop (`{source.instance}` there), "
+            "recorded by the varload master" if inputs else "none (the unit has no inputs)")
+    (folder / "README.md").write_text(README.format(model=model, version=VERSION, inputs=what,
+                                                    step=source.step_size, stop=source.stop_time))
+    return folder
+
+
+def export_crosscheck(fmu_dir: Path, ssp_dir: Path, out_dir: Path) -> tuple[list[Path], list[str]]:
+    """Export every model of ``SOURCES`` whose FMU and source system exist; returns the model
+    folders and a note per model left out."""
+    done, missing = [], []
+    for model, source in SOURCES.items():
+        fmu, ssp = Path(fmu_dir) / f"{model}.fmu", Path(ssp_dir) / f"{source.system}.ssp"
+        if not fmu.is_file() or not ssp.is_file():
+            missing.append(f"{model}: needs {fmu if not fmu.is_file() else ssp}")
+            continue
+        done.append(export_model(model, fmu, ssp, Path(out_dir)))
+    return done, missing

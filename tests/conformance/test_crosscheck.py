@@ -1,0 +1,79 @@
+"""``varload export-crosscheck``: the FMI Cross-Check layout, checked by fmpy's own tools.
+
+fmpy's report marks ScaraReference's _ref.csv with a warning (not an error): its checker
+expects every output in the file, the rules allow at most 10 of its 12.
+"""
+
+import re
+import subprocess
+import sys
+
+import fmpy
+import numpy as np
+import pytest
+from fmpy.cross_check import validate_result
+from fmpy.cross_check.validate_vendor_repo import validate_repo
+from fmpy.util import read_csv, read_ref_opt_file
+
+from cosim.cli import main
+from cosim.crosscheck import MAX_REF_VARIABLES, SOURCES, export_crosscheck
+from fmus.base import VERSION
+
+NO_FEEDTHROUGH = {"ScaraPlant", "CranePlant", "ScaraReference", "CraneReference", "CranePreFilter"}
+
+
+@pytest.fixture(scope="module")
+def exported(fmu_dir, ssp_dir, tmp_path_factory):
+    root = tmp_path_factory.mktemp("crosscheck")
+    folders, missing = export_crosscheck(fmu_dir, ssp_dir, root)
+    assert missing == [] and len(folders) == len(SOURCES)
+    return root
+
+
+def test_layout_passes_fmpys_vendor_repository_check(exported):
+    fmu_count, result_count, problems = validate_repo(str(exported))
+    assert (fmu_count, problems) == (len(SOURCES), [])
+    for model in SOURCES:
+        folder = exported / "fmus" / "2.0" / "cs" / "linux64" / "varload" / VERSION / model
+        names = read_csv(folder / f"{model}_ref.csv").dtype.names
+        assert names[0] == "time" and 1 <= len(names) - 1 <= MAX_REF_VARIABLES
+        assert (folder / "README.md").is_file() and (folder / f"{model}.fmu").is_file()
+        assert read_ref_opt_file(str(folder / f"{model}_ref.opt"))["StopTime"] == SOURCES[model].stop_time
+
+
+def test_fmpy_cross_check_simulates_every_model_to_100_percent(exported, tmp_path):
+    report = tmp_path / "report.html"
+    done = subprocess.run([sys.executable, "-m", "fmpy.cross_check", "--fmus_dir", str(exported / "fmus"),
+                           "--report", str(report), "--simulate"], capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    rows = report.read_text().split("<tr>")[2:]
+    seen = {}
+    for row in rows:
+        model = re.search(r"<td>([^<]*)</td>", row).group(1).rstrip("/").split("/")[-1]
+        labels = re.findall(r'label label-(\w+)"[^>]*>([^<]*)<', row)
+        seen[model] = labels
+        assert not [lab for lab in labels if lab[0] == "danger"], (model, labels)
+        assert labels[-1] == ("success", "100 %"), (model, labels)
+    assert set(seen) == set(SOURCES)
+
+
+@pytest.mark.parametrize("model", sorted(SOURCES))
+def test_fmpy_simulation_of_the_in_file_gives_the_ref_file(exported, model):
+    folder = exported / "fmus" / "2.0" / "cs" / "linux64" / "varload" / VERSION / model
+    opts = read_ref_opt_file(str(folder / f"{model}_ref.opt"))
+    ref = read_csv(folder / f"{model}_ref.csv")
+    in_file = folder / f"{model}_in.csv"
+    res = fmpy.simulate_fmu(str(folder / f"{model}.fmu"), step_size=opts["StepSize"], stop_time=opts["StopTime"],
+                            output_interval=opts["StepSize"], input=read_csv(in_file) if in_file.is_file() else None,
+                            output=list(ref.dtype.names[1:]))
+    assert validate_result(res, ref, opts["StartTime"], opts["StopTime"]) is None
+    if model in NO_FEEDTHROUGH:
+        # fmpy records after each step, with that step's inputs still set: the same values as
+        # the reference for outputs that read no input
+        assert max(np.abs(res[n] - ref[n]).max() for n in ref.dtype.names[1:]) < 1e-9
+
+
+def test_cli_without_a_build_is_a_one_line_error(tmp_path, capsys):
+    assert main(["export-crosscheck", str(tmp_path / "cc"), "--build", str(tmp_path / "nothing")]) == 2
+    err = capsys.readouterr().err
+    assert "nothing/fmus does not exist" in err and "varload build" in err and err.count("\n") == 1
