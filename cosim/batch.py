@@ -38,7 +38,8 @@ def _write_csv_atomic(path: Path, result) -> None:
     os.replace(tmp, path)
 
 
-def run_one(ssp: str, spec: RunSpec, stop: float, step: float, record, out_dir: str) -> dict:
+def run_one(ssp: str, spec: RunSpec, stop: float, step: float, record, out_dir: str,
+            order: str = "gauss-seidel") -> dict:
     """Run one parameter set; never raises: failures come back as a row with the message."""
     from .master import Master, SimulationError
 
@@ -49,7 +50,7 @@ def run_one(ssp: str, spec: RunSpec, stop: float, step: float, record, out_dir: 
     marker.write_text(str(os.getpid()))
     try:
         with Master(ssp, spec.parameters, record) as m:
-            result = m.run(stop, step)
+            result = m.run(stop, step, order=order)
         _write_csv_atomic(Path(out_dir) / row["file"], result)
     except SimulationError as err:
         row.update(status="failed", message=str(err), file="")
@@ -122,9 +123,11 @@ def _write_index(out_dir: Path, rows: list[dict]) -> None:
 
 def run_batch(ssp, specs: list[RunSpec], out_dir, *, stop: float, step: float, record=None, workers: int = 2,
               maxtasksperchild: int = 10, scheduler: str | None = None, progress: bool = True,
-              resume: bool = False) -> list[dict]:
+              resume: bool = False, order: str = "gauss-seidel") -> list[dict]:
     """Run every spec; returns the index rows (also in ``out_dir/index.csv``).
 
+    ``order``: the master's step order (``Master.run``), e.g. "sequential" to compare with
+    the container FMUs.
     ``scheduler``: address of a dask.distributed scheduler (or a ``distributed.Client``)
     instead of local processes. ``resume``: skip keys the index lists as ok.
     """
@@ -136,7 +139,7 @@ def run_batch(ssp, specs: list[RunSpec], out_dir, *, stop: float, step: float, r
     done = {r["key"]: r for r in read_index(out_dir)} if resume else {}
     todo = [s for s in specs if done.get(s.key, {}).get("status") != "ok"]
     rows = {k: r for k, r in done.items() if r.get("status") == "ok"}
-    jobs = [(str(ssp), s, stop, step, record, str(out_dir)) for s in todo]
+    jobs = [(str(ssp), s, stop, step, record, str(out_dir), order) for s in todo]
     bar = None
     if progress:
         from tqdm import tqdm

@@ -40,7 +40,12 @@ def _build(args) -> int:
     built = {p.stem for p in paths}
     for name, spec in SYSTEMS.items():
         if set(spec.components.values()) <= built:
-            paths.append(pack(spec, out / "fmus", out / "ssp"))
+            ssp = pack(spec, out / "fmus", out / "ssp")
+            paths.append(ssp)
+            if not args.no_containers:
+                from .container import build_container
+
+                paths.append(build_container(ssp, out / "systems"))
     for p in paths:
         print(f"  {p}  ({p.stat().st_size // 1024} KiB)")
     if not designs:
@@ -191,13 +196,15 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--no-progress", action="store_true")
     rep.add_argument("--resume", action="store_true", help="keep the runs OUT already has, do the missing ones")
     rep.set_defaults(func=_reproduce)
-    bld = sub.add_parser("build", help="build the FMUs into OUT/fmus")
+    bld = sub.add_parser("build", help="build the FMUs into OUT/fmus, the systems into OUT/ssp and OUT/systems")
     bld.add_argument("--out", default="build", help="build folder (default: build)")
     bld.add_argument("--design", action="append", metavar="FILE",
                      help="pre-filter design JSON (repeatable; default: OUT/designs/*.json)")
     bld.add_argument("--no-shim", action="store_true",
                      help="ship pythonfmu's binary unchanged (no C compiler needed; errors become "
                           "fmi2Fatal/fmi2Discard and are silent with logging off)")
+    bld.add_argument("--no-containers", action="store_true",
+                     help="skip OUT/systems/<system>.fmu (each closed loop as one container FMU)")
     bld.set_defaults(func=_build)
     des = sub.add_parser("design", help="design the H-infinity pre-filter (writes OUT/<system>.json)")
     des.add_argument("system", choices=["scara", "crane"])

@@ -242,6 +242,27 @@ class Master:
                 new[start:start + count] = read()
         self.buffer[:] = new
 
+    def sequence(self) -> list[str]:
+        """The default order of ``order="sequential"``: units without feedthrough first, then
+        the others in feedthrough order (a unit whose outputs read an input steps after the
+        units producing it, so it sees their outputs of t + h)."""
+        through = {n for n, u in self.units.items() if any(o.dependencies for o in u.md.outputs)}
+        return [n for n in self.order if n not in through] + [n for n in self.order if n in through]
+
+    def sequential_step(self, t: float, h: float, steppers, sequence) -> None:
+        """One macro step in ``sequence``: each unit takes its inputs from the buffer as the
+        units before it left it (their outputs at t + h), steps, and puts its outputs there."""
+        stepper = dict(zip(self.units, steppers))
+        buf = self.buffer
+        for n in sequence:
+            write, src = self._write_all[n]
+            if write is not None:
+                write(buf[src])
+            stepper[n](t, h)
+            read, start, count = self._read[n]
+            if count:
+                buf[start:start + count] = read()
+
     def initialize(self, start_time: float = 0.0, stop_time: float | None = None) -> None:
         self._prepare_calls()
         for u in self.units.values():
@@ -255,15 +276,20 @@ class Master:
             u.exit_initialization()
 
     def run(self, stop_time: float | None = None, step_size: float = 1e-3, start_time: float = 0.0,
-            progress: bool = False, order: str = "gauss-seidel") -> np.ndarray:
+            progress: bool = False, order: str = "gauss-seidel", sequence: list[str] | None = None) -> np.ndarray:
         """Initialise and run; returns the recorded points as a structured array (fmpy style).
 
         ``order="jacobi"`` steps every unit on the values of the previous exchange (a one-step
-        delay through every feedthrough), as libcosim's fixed-step algorithm does: it exists to
-        compare with such hosts, not to run studies.
+        delay through every feedthrough), as libcosim's fixed-step algorithm does; and
+        ``order="sequential"`` steps the units one after the other in ``sequence`` (default:
+        ``self.sequence()``), each on the outputs the units before it have just computed, as
+        fmu-manipulation-toolbox's container does. Both exist to compare with such hosts.
         """
-        if order not in ("gauss-seidel", "jacobi"):
-            raise ValueError(f"order {order!r}: expected 'gauss-seidel' or 'jacobi'")
+        if order not in ("gauss-seidel", "jacobi", "sequential"):
+            raise ValueError(f"order {order!r}: expected 'gauss-seidel', 'jacobi' or 'sequential'")
+        sequence = list(self.sequence() if sequence is None else sequence)
+        if sorted(sequence) != sorted(self.units):
+            raise ValueError(f"sequence {sequence} must name every unit once ({', '.join(self.units)})")
         stop = self.description.stop_time if stop_time is None else stop_time
         if stop is None:
             raise ValueError(f"{self.ssp.name} has no DefaultExperiment stopTime: give stop_time")
@@ -281,7 +307,7 @@ class Master:
         try:
             self.initialize(start_time, stop)
             steppers = [u.stepper() for u in self.units.values()]
-            if order == "jacobi":
+            if order in ("jacobi", "sequential"):
                 self._prepare_jacobi()
                 self.exchange()  # consistent values at t0, as after initialisation
             for k in range(n + 1):
@@ -294,6 +320,8 @@ class Master:
                     break
                 if order == "jacobi":
                     self.jacobi_step(t, step_size, steppers)
+                elif order == "sequential":
+                    self.sequential_step(t, step_size, steppers, sequence)
                 else:
                     for step in steppers:
                         step(t, step_size)

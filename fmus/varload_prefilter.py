@@ -1,6 +1,7 @@
 """PreFilter FMU: the linear pre-filter K(s) of the paper in state space.
 
-u = K (r - y) (wiring "error", eqs 8-11) or u = r + K (r - y) (wiring "additive"), with
+u = K (r - y) (wiring "error", eqs 8-11) or u = r + K (r - y) (wiring "additive"), or u = r
+with ``enabled`` false (the same loop without K), with
 K: xK' = A xK + B e, k = C xK + D e, e = r - y. The state is advanced exactly over each
 communication step with e held (the matrix exponential of [[A, B], [0, 0]] h, cached per h).
 Dimensions come from the design the FMU was built from (``unit_config.json``).
@@ -53,6 +54,8 @@ class PreFilter(VarloadSlave):
         self.parameter_vector("x0", np.zeros(n), None, "initial state of K(s)")
         self.parameter("additive", bool(cfg.get("additive", False)), None,
                        "wiring: true gives u = r + K (r - y), false gives u = K (r - y)", kind=Boolean)
+        self.parameter("enabled", True, None, "false bypasses K(s): u = r (the loop without pre-filter)",
+                       kind=Boolean)
         ch = [f"{i + 1}" for i in range(p)]
         self.input_vector("r", [f"r[{c}]" for c in ch], unit, "reference")
         self.input_vector("y", [f"y[{c}]" for c in ch], unit, "measured output")
@@ -78,6 +81,9 @@ class PreFilter(VarloadSlave):
     def compute_outputs(self):
         e = self.r - self.y
         xK = self.xK if self.initialized else self.x0
+        if not self.enabled:
+            self.u[:] = self.r
+            return
         k = self.K.output(xK, e)
         self.u[:] = self.r + k if self.additive else k
 

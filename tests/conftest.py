@@ -52,3 +52,14 @@ def design_filter(fmu_dir, system):
 
     K = json.loads((fmu_dir / f"{system}.json").read_text())["K"]
     return LinearFilter(*(np.array(K[k], dtype=float) for k in "ABCD"))
+
+
+@pytest.fixture(scope="session")
+def container_dir(ssp_dir):
+    """The four closed loops as container FMUs (cosim/container.py), built once."""
+    from cosim.container import build_container
+
+    out = ssp_dir.parent / "systems"
+    for ssp in sorted(ssp_dir.glob("*.ssp")):
+        build_container(ssp, out)
+    return out
