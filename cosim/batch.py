@@ -4,7 +4,8 @@ Results go to one folder: ``<key>.csv`` per finished run (written atomically), t
 failed run up to its failure as ``<key>.failed.csv``, and ``index.csv`` with one row per run
 (key, status, seconds, file, message and the run's parameters), rewritten after every result so
 that a killed batch still lists what finished. Workers are ``multiprocessing.Pool`` processes
-recycled every ``maxtasksperchild`` runs (pythonfmu grows memory per instance;
+recycled every ``maxtasksperchild`` runs (default 200: a spawned worker costs ~0.5 s of imports,
+and pythonfmu's leak is down to ~2 kB per instance, tests/test_lifetime.py;
 ``ProcessPoolExecutor(max_tasks_per_child=...)`` hangs on CPython 3.11).
 """
 
@@ -122,7 +123,7 @@ def _write_index(out_dir: Path, rows: list[dict]) -> None:
 
 
 def run_batch(ssp, specs: list[RunSpec], out_dir, *, stop: float, step: float, record=None, workers: int = 2,
-              maxtasksperchild: int = 10, scheduler: str | None = None, progress: bool = True,
+              maxtasksperchild: int = 200, scheduler: str | None = None, progress: bool = True,
               resume: bool = False, order: str = "gauss-seidel") -> list[dict]:
     """Run every spec; returns the index rows (also in ``out_dir/index.csv``).
 

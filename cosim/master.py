@@ -310,7 +310,11 @@ class Master:
             if order in ("jacobi", "sequential"):
                 self._prepare_jacobi()
                 self.exchange()  # consistent values at t0, as after initialisation
-            for k in range(n + 1):
+            kernel = self._kernel() if order == "gauss-seidel" else None
+            if kernel is not None:  # the same loop in C (cosim/kernel.py)
+                recorded = kernel.run(data, start_time, step_size, n, chunk=1000 if bar is not None else None,
+                                      on_chunk=bar.update if bar is not None else None)
+            for k in range(n + 1 if kernel is None else 0):
                 t = float(data[k, 0])  # a plain float: it appears in every message
                 if order == "gauss-seidel":
                     self.exchange()
@@ -328,12 +332,20 @@ class Master:
                 if bar is not None:
                     bar.update()
         except UnitError as err:
+            recorded = getattr(err, "recorded", recorded)
             partial = self._result(data[:recorded])  # the failing step's start point included
             raise SimulationError(f"{self.description.name}: {err}", err.unit, err.time, partial) from None
         finally:
             if bar is not None:
                 bar.close()
         return self._result(data)
+
+    def _kernel(self):
+        """The C Gauss-Seidel loop for these units, or None (then the Python loop runs)."""
+        from .kernel import GaussSeidelKernel, library
+
+        lib = library()
+        return GaussSeidelKernel(self, lib) if lib is not None else None
 
     def _result(self, data: np.ndarray) -> np.ndarray:
         dtype = [("time", np.float64)] + [(c, np.float64) for c in self.columns]

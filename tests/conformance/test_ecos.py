@@ -10,10 +10,8 @@ PYTHONPATH set (``python_host_env``); the ecos CSV has 6 decimals, hence 1e-6 th
 
 import csv
 import os
-import shutil
 import stat
 import subprocess
-import sys
 import sysconfig
 import zipfile
 from pathlib import Path
@@ -23,6 +21,7 @@ import pytest
 
 from controllers.closed_loop import crane_loop, scara_loop
 from cosim.master import Master
+from cosim.ssp import parameter_set_xml
 from cosim.systems import SYSTEMS, vertex_parameters
 
 from .conftest import require_host
@@ -107,16 +106,21 @@ def test_ecos_in_process_equals_master_in_jacobi_order(ssp_dir, name, vertex):
         assert np.abs(theirs - cont).max() < CONTINUOUS_TOL[system]
 
 
-def proxy_variant(ssp: Path, dest: Path) -> Path:
-    """The same .ssp with every FMU source as ``proxyfmu://localhost?file=...``."""
+def variant(ssp: Path, dest: Path, *, proxy: bool, values: dict) -> Path:
+    """The same .ssp with every FMU source as ``proxyfmu://localhost?file=...`` (``proxy``) and
+    the parameter sets of the units in ``values`` rewritten with them (the CLI's only way to
+    run a vertex)."""
     with zipfile.ZipFile(ssp) as src, zipfile.ZipFile(dest, "w", zipfile.ZIP_DEFLATED) as dst:
         for item in src.infolist():
             data = src.read(item)
-            if item.filename == "SystemStructure.ssd":
+            if item.filename == "SystemStructure.ssd" and proxy:
                 text = data.decode()
                 for fmu in {n for n in src.namelist() if n.endswith(".fmu")}:
                     text = text.replace(f'source="{fmu}"', f'source="proxyfmu://localhost?file={fmu}"')
                 data = text.encode()
+            unit = Path(item.filename).stem
+            if item.filename.endswith(".ssv") and unit in values:
+                data = parameter_set_xml(values[unit])
             dst.writestr(item, data)
     return dest
 
@@ -153,21 +157,25 @@ def run_ecos_cli(ssp: Path, workdir: Path, steps: int, env: dict, columns) -> su
                           cwd=workdir, env=env, capture_output=True, text=True, timeout=600)
 
 
-@pytest.mark.parametrize("name", ["scara_nominal", "crane_prefilter"])
-@pytest.mark.parametrize("proxy", [False, True], ids=["ecos-cli", "ecos-cli+proxyfmu"])
-def test_ecos_out_of_process_equals_master(ssp_dir, tmp_path, name, proxy):
+OUT_OF_PROCESS = [(name, vertex, proxy) for name in sorted(SYSTEMS) for vertex in (0, 1) for proxy in (False, True)
+                  if proxy or vertex == 0]  # proxyfmu at both points, the plain CLI at the nominal one
+
+
+@pytest.mark.parametrize("name, vertex, proxy", OUT_OF_PROCESS,
+                         ids=[f"{n}-{v}-{'proxyfmu' if p else 'cli'}" for n, v, p in OUT_OF_PROCESS])
+def test_ecos_out_of_process_equals_master(ssp_dir, tmp_path, name, vertex, proxy):
     """The ecos executable is a non-Python host; with proxyfmu every FMU runs in a process of
-    its own. Both at the SSP's own parameters (the CLI has no per-run overrides)."""
+    its own. A vertex goes in as the plant's parameter set (the CLI has no per-run overrides)."""
     system = "scara" if name.startswith("scara") else "crane"
-    ssp = ssp_dir / f"{name}.ssp"
-    if proxy:
-        ssp = proxy_variant(ssp, tmp_path / f"{name}_proxy.ssp")
+    overrides = vertex_parameters(name, POINTS[system][vertex])
+    values = {"plant": {**SYSTEMS[name].parameters["plant"], **overrides["plant"]}}
+    ssp = variant(ssp_dir / f"{name}.ssp", tmp_path / f"{name}_{vertex}.ssp", proxy=proxy, values=values)
     steps = n_steps(name) // 4  # the first quarter: every transient of the reference
     columns = [f"plant.{o}" for o in OUTPUTS[system]]
     done = run_ecos_cli(ssp, tmp_path / "run", steps, python_host_env(), columns)
     assert done.returncode == 0, f"ecos failed ({done.returncode}):\n{done.stdout[-2000:]}\n{done.stderr[-2000:]}"
     theirs = read_ecos_csv(tmp_path / "run" / f"{ssp.stem}.csv", columns)
-    ours = master_jacobi(ssp_dir / f"{name}.ssp", {}, columns, steps)
+    ours = master_jacobi(ssp_dir / f"{name}.ssp", overrides, columns, steps)
     assert theirs.shape == ours.shape
     assert np.abs(ours - theirs).max() < 1e-6  # ecos writes 6 decimals
 

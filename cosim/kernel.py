@@ -1,0 +1,156 @@
+"""The Gauss-Seidel step loop in C (``kernel.c``), compiled once per machine and cached.
+
+A Python loop costs about 20 us per macro step even when the FMUs cost nothing (four to six
+ctypes calls and the buffer gathers); the same loop in C costs about 1 us
+(``python benchmarks/two_fmu_loop.py``). ``Master.run`` uses it for ``order="gauss-seidel"``
+when it is available and falls back to its Python loop otherwise (no C compiler, or
+``VARLOAD_NO_KERNEL=1``); both give bit-identical results (tests/test_kernel.py).
+
+The library is built with ``cc`` into ``$VARLOAD_CACHE`` (default ``~/.cache/varload``),
+named by the hash of its source, written atomically (parallel workers may race to build it).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+from ctypes import POINTER, c_double, c_int, c_long, c_size_t, c_uint, c_void_p
+from pathlib import Path
+
+import numpy as np
+
+SOURCE = Path(__file__).with_name("kernel.c")
+CALLS = {1: "SetReal", 2: "GetReal", 3: "DoStep"}
+
+
+class UnitT(ctypes.Structure):
+    _fields_ = [("component", c_void_p), ("set_real", c_void_p), ("get_real", c_void_p), ("do_step", c_void_p),
+                ("n_early", c_size_t), ("early_vr", POINTER(c_uint)), ("early_src", POINTER(c_long)),
+                ("n_late", c_size_t), ("late_vr", POINTER(c_uint)), ("late_src", POINTER(c_long)),
+                ("n_out", c_size_t), ("out_vr", POINTER(c_uint)), ("out_start", c_long)]
+
+
+class FailureT(ctypes.Structure):
+    _fields_ = [("k", c_long), ("unit", c_int), ("call", c_int), ("status", c_int)]
+
+
+_LIB: ctypes.CDLL | None | bool = False  # False: not tried yet; None: unavailable
+
+
+def cache_dir() -> Path:
+    return Path(os.environ.get("VARLOAD_CACHE", Path.home() / ".cache" / "varload"))
+
+
+def library() -> ctypes.CDLL | None:
+    """The compiled kernel, or None when it cannot be had (then the master loops in Python)."""
+    global _LIB
+    if os.environ.get("VARLOAD_NO_KERNEL") == "1":
+        return None
+    if _LIB is not False:
+        return _LIB
+    _LIB = None
+    source = SOURCE.read_bytes()
+    target = cache_dir() / f"kernel-{hashlib.sha256(source).hexdigest()[:16]}.so"
+    if not target.is_file():
+        cc = shutil.which("cc") or shutil.which("gcc")
+        if cc is None:
+            return None
+        try:
+            target.parent.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(dir=target.parent, suffix=".so.tmp")
+            os.close(fd)
+            done = subprocess.run([cc, "-shared", "-fPIC", "-O2", "-o", tmp, str(SOURCE)], capture_output=True)
+            if done.returncode != 0:
+                os.unlink(tmp)
+                return None
+            os.replace(tmp, target)
+        except OSError:
+            return None
+    lib = ctypes.CDLL(str(target))
+    lib.run_gauss_seidel.restype = c_int
+    lib.run_gauss_seidel.argtypes = [POINTER(UnitT), c_int, POINTER(c_double), POINTER(c_double), c_double,
+                                     c_double, c_long, c_long, c_long, POINTER(c_long), c_size_t,
+                                     POINTER(c_double), POINTER(FailureT)]
+    _LIB = lib
+    return lib
+
+
+def _ptr(arr: np.ndarray, ctype):
+    return arr.ctypes.data_as(POINTER(ctype))
+
+
+class GaussSeidelKernel:
+    """The C loop prepared for one master: units in feedthrough order, their value references,
+    buffer slots and fmpy's function pointers (the arrays are kept alive here)."""
+
+    def __init__(self, master, lib: ctypes.CDLL):
+        self.lib, self.master = lib, master
+        self.names = list(master.order)
+        self._keep = []
+        self.units = (UnitT * len(self.names))()
+        width = 1
+        for j, name in enumerate(self.names):
+            unit, port = master.units[name], master.ports[name]
+            outs = master.outputs[name]
+            dll = unit._fmu.dll
+            u = self.units[j]
+            u.component = unit._fmu.component
+            u.set_real = ctypes.cast(dll.fmi2SetReal, c_void_p).value
+            u.get_real = ctypes.cast(dll.fmi2GetReal, c_void_p).value
+            u.do_step = ctypes.cast(dll.fmi2DoStep, c_void_p).value
+            for prefix, vrs, src in (("early", port.early_vrs, port.early_src), ("late", port.late_vrs, port.late_src)):
+                vr = np.ascontiguousarray(vrs, dtype=np.uintc)
+                sl = np.ascontiguousarray(src, dtype=np.int_)
+                self._keep += [vr, sl]
+                setattr(u, f"n_{prefix}", len(vr))
+                setattr(u, f"{prefix}_vr", _ptr(vr, c_uint))
+                setattr(u, f"{prefix}_src", _ptr(sl, c_long))
+                width = max(width, len(vr))
+            out_vr = np.ascontiguousarray([v.valueReference for v in outs], dtype=np.uintc)
+            self._keep.append(out_vr)
+            u.n_out = len(out_vr)
+            u.out_vr = _ptr(out_vr, c_uint)
+            u.out_start = master.slot[(name, outs[0].name)] if outs else 0
+        self.scratch = np.empty(width)
+        self.rec = np.ascontiguousarray(master.record_slots, dtype=np.int_)
+
+    def run(self, data: np.ndarray, t0: float, h: float, n: int, chunk: int | None = None, on_chunk=None) -> int:
+        """Fill ``data[:, 1:]`` for the points 0..n; returns the number of rows recorded.
+
+        On the first failing call raises ``UnitError`` (from cosim.unit) with ``recorded``
+        set to the rows that hold a completed exchange."""
+        from .unit import UnitError
+
+        buf = self.master.buffer
+        assert buf.flags.c_contiguous and buf.dtype == np.float64
+        rows = np.empty((n + 1, len(self.rec)))
+        fail = FailureT()
+        k0, step = 0, (n + 1 if chunk is None else chunk)
+        while k0 <= n:
+            k1 = min(n, k0 + step - 1)
+            status = self.lib.run_gauss_seidel(self.units, len(self.names), _ptr(buf, c_double),
+                                               _ptr(self.scratch, c_double), t0, h, k0, k1, n,
+                                               _ptr(self.rec, c_long), len(self.rec),
+                                               _ptr(rows[k0:], c_double), ctypes.byref(fail))
+            if status > 1:
+                k, name = fail.k, self.names[fail.unit]
+                recorded = k + 1 if fail.call == 3 else k
+                data[:recorded, 1:] = rows[:recorded]
+                unit = self.master.units[name]
+                t = float(t0 + h * k)
+                unit.time = t
+                err = UnitError(name, CALLS[fail.call], fail.status, t, unit.log_text(1))
+                err.recorded = recorded
+                raise err
+            if on_chunk is not None:
+                on_chunk(k1 - k0 + (0 if k1 == n else 1))
+            k0 = k1 + 1
+        data[:, 1:] = rows
+        end = float(t0 + h * n)
+        for u in self.master.units.values():
+            u.time = end
+        return n + 1
