@@ -42,7 +42,7 @@ def _write_csv_atomic(path: Path, result) -> None:
 def run_one(ssp: str, spec: RunSpec, stop: float, step: float, record, out_dir: str,
             order: str = "gauss-seidel") -> dict:
     """Run one parameter set; never raises: failures come back as a row with the message."""
-    from .master import Master, SimulationError
+    from .master import SimulationError
 
     start = time.perf_counter()
     row = {"key": spec.key, "status": "ok", "seconds": 0.0, "file": f"{spec.key}.csv", "message": "", **spec.meta}
@@ -50,8 +50,8 @@ def run_one(ssp: str, spec: RunSpec, stop: float, step: float, record, out_dir: 
     marker.parent.mkdir(exist_ok=True)
     marker.write_text(str(os.getpid()))
     try:
-        with Master(ssp, spec.parameters, record) as m:
-            result = m.run(stop, step, order=order)
+        m = _reusable_master(ssp, spec.parameters, record)
+        result = m.run(stop, step, order=order)
         _write_csv_atomic(Path(out_dir) / row["file"], result)
     except SimulationError as err:
         row.update(status="failed", message=str(err), file="")
@@ -64,6 +64,43 @@ def run_one(ssp: str, spec: RunSpec, stop: float, step: float, record, out_dir: 
         marker.unlink(missing_ok=True)
     row["seconds"] = round(time.perf_counter() - start, 3)
     return row
+
+
+_MASTERS: dict = {}  # (ssp, record) -> Master kept open in this process between runs
+
+
+def _reusable_master(ssp: str, parameters: dict, record):
+    """The process's open Master for ``ssp``, reset for ``parameters``, or a new one.
+
+    Reusing the units through fmi2Reset saves unpacking and instantiating them per run (about
+    60 ms of a 0.35 s study run); a master that cannot be reset (a unit failed fatally, or bad
+    overrides) is closed and replaced. ``close_masters`` frees them (at exit, and when an
+    in-process batch ends)."""
+    from .master import Master
+
+    key = (str(ssp), None if record is None else tuple(record))
+    master = _MASTERS.pop(key, None)
+    if master is not None:
+        try:
+            master.reset(parameters)
+        except Exception:  # noqa: BLE001 -- unusable: start afresh (a real error repeats below)
+            master.close()
+            master = None
+    if master is None:
+        if not _MASTERS:
+            import atexit
+
+            atexit.register(close_masters)  # free the units before the interpreter goes
+        master = Master(ssp, parameters, record)
+    _MASTERS[key] = master
+    return master
+
+
+def close_masters() -> None:
+    """Free every master this process keeps for reuse."""
+    while _MASTERS:
+        _, master = _MASTERS.popitem()
+        master.close()
 
 
 def _alive(pid: int) -> bool:
@@ -166,8 +203,11 @@ def run_batch(ssp, specs: list[RunSpec], out_dir, *, stop: float, step: float, r
                 if client is not scheduler:
                     client.close()
         elif workers <= 1:
-            for job in jobs:
-                collect(run_one(*job))
+            try:
+                for job in jobs:
+                    collect(run_one(*job))
+            finally:
+                close_masters()  # this process is the caller's: do not keep its FMUs loaded
         else:
             ctx = multiprocessing.get_context("spawn")  # no inherited FMU libraries or threads
             with ctx.Pool(processes=workers, maxtasksperchild=maxtasksperchild,

@@ -118,18 +118,32 @@ class Master:
             unit = Unit(path, name)
             self._stack.callback(unit.free)
             self.units[name] = unit
+        self._set_parameters(parameters)
+        self._wire(desc.connections)
+        self._columns(record)
+
+    def _set_parameters(self, parameters: dict) -> None:
         for name in parameters:
             if name not in self.units:
                 raise ValueError(f"{self.ssp.name}: parameter override for unknown unit {name!r} "
                                  f"(units: {', '.join(self.units)})")
+        desc = self.description
         self.parameters = {n: {**desc.parameters.get(n, {}), **parameters.get(n, {})} for n in self.units}
         for n, values in self.parameters.items():
             for var in values:
                 if var not in self.units[n].variables:
                     raise ValueError(f"{self.ssp.name}: unit {n!r} ({self.units[n].path.name}) has no "
                                      f"variable {var!r} to set")
-        self._wire(desc.connections)
-        self._columns(record)
+
+    def reset(self, parameters: dict | None = None) -> None:
+        """Make the same units ready for another run with other parameter overrides: fmi2Reset
+        on every unit (allowed after fmi2Error, not after fmi2Fatal: then UnitError) instead
+        of unpacking and instantiating them again (0.4-1.7 ms against ~20 ms per unit,
+        benchmarks/instantiate_cost.py)."""
+        self._set_parameters(parameters or {})
+        for unit in self.units.values():
+            unit.reset()
+        self.buffer[:] = 0.0
 
     def _var(self, unit: str, var: str, causality: str):
         v = self.units[unit].variables.get(var)

@@ -202,6 +202,12 @@ class Unit:
         self._call("DoStep", self._fmu.doStep, t, h)
         self.time = t + h
 
+    def reset(self) -> None:
+        """fmi2Reset: back to the state after instantiation (the log is cleared too)."""
+        self._call("Reset", self._fmu.reset)
+        self.messages.clear()
+        self.time = None
+
     def get_state(self):
         return self._call("GetFMUstate", self._fmu.getFMUstate)
 

@@ -1,0 +1,47 @@
+"""Batch runs reuse their units through fmi2Reset (cosim.batch._reusable_master): the results
+must not depend on what ran before in the same process, failed runs included."""
+
+import numpy as np
+from fmpy.util import read_csv
+
+from cosim import batch
+from cosim.batch import RunSpec, run_batch
+from cosim.master import Master
+
+
+def test_reused_units_give_the_fresh_answer_after_other_and_failed_runs(ssp_dir, tmp_path):
+    ssp = ssp_dir / "crane_prefilter.ssp"
+    slack = {"reference": {"amplitude[2]": 0.3, "omega[2]": 7.0, "phase[2]": 0.0}}
+    specs = [RunSpec("a", {"plant": {"m": 1.4}}),
+             RunSpec("heavy", {"plant": {"m": 1.6, "M": 0.6}}),
+             RunSpec("slack", slack),                      # fails at t = 0.49 s
+             RunSpec("typo", {"plant": {"mm": 1.0}}),      # refused before it runs
+             RunSpec("a_again", {"plant": {"m": 1.4}})]
+    rows = {r["key"]: r for r in run_batch(ssp, specs, tmp_path, stop=2.0, step=1e-2, workers=1, progress=False)}
+    assert [rows[k]["status"] for k in ("a", "heavy", "slack", "typo", "a_again")] == \
+        ["ok", "ok", "failed", "failed", "ok"]
+    assert batch._MASTERS == {}  # an in-process batch frees what it kept
+    first, again = read_csv(tmp_path / "a.csv"), read_csv(tmp_path / "a_again.csv")
+    with Master(ssp, {"plant": {"m": 1.4}}) as m:
+        fresh = m.run(2.0, 1e-2)
+    for name in fresh.dtype.names:
+        assert np.array_equal(first[name], again[name]), name
+        assert np.allclose(first[name], fresh[name], rtol=0, atol=1e-15), name  # CSV keeps 17 digits
+    assert (tmp_path / "a.csv").read_bytes() == (tmp_path / "a_again.csv").read_bytes()
+
+
+def test_a_reused_master_is_faster_to_get_than_a_new_one(ssp_dir):
+    """The point of the reuse (benchmarks/instantiate_cost.py has the per-unit figures)."""
+    import time
+
+    ssp = str(ssp_dir / "scara_nominal.ssp")
+    try:
+        t0 = time.perf_counter()
+        batch._reusable_master(ssp, {}, None)
+        new = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        batch._reusable_master(ssp, {"plant": {"m4": 2.0}}, None)
+        reused = time.perf_counter() - t0
+    finally:
+        batch.close_masters()
+    assert reused < 0.5 * new, (reused, new)
