@@ -11,6 +11,7 @@ and pythonfmu's leak is down to ~2 kB per instance, tests/test_lifetime.py;
 
 from __future__ import annotations
 
+import atexit
 import csv
 import multiprocessing
 import os
@@ -87,10 +88,6 @@ def _reusable_master(ssp: str, parameters: dict, record):
             master.close()
             master = None
     if master is None:
-        if not _MASTERS:
-            import atexit
-
-            atexit.register(close_masters)  # free the units before the interpreter goes
         master = Master(ssp, parameters, record)
     _MASTERS[key] = master
     return master
@@ -101,6 +98,9 @@ def close_masters() -> None:
     while _MASTERS:
         _, master = _MASTERS.popitem()
         master.close()
+
+
+atexit.register(close_masters)  # free the units before the interpreter goes (a no-op if none)
 
 
 def _alive(pid: int) -> bool:

@@ -61,9 +61,9 @@ def _json_value(value):
     return float(value)
 
 
-def description(ssp: Path, step_size: float = STEP_SIZE) -> tuple[dict, dict]:
-    """The container's JSON description (fmucontainer's format) and the variables it exposes
-    as ``{container name: (unit, variable)}``."""
+def description(ssp: Path, step_size: float = STEP_SIZE) -> tuple[dict, dict, dict]:
+    """The container's JSON description (fmucontainer's format), the variables it exposes as
+    ``{container name: (unit, variable)}`` and the FMU file of each unit."""
     with Master(ssp) as master:
         sequence = master.sequence()
         files = {n: master.units[n].path.name for n in master.units}
@@ -84,7 +84,7 @@ def description(ssp: Path, step_size: float = STEP_SIZE) -> tuple[dict, dict]:
         "input": [[f"{u}.{v}", files[u], v] for u, v in chosen["parameters"]],
         "output": [[files[u], v, f"{u}.{v}"] for u, v in chosen["outputs"]],
     }
-    return desc, names
+    return desc, names, files
 
 
 def patch_model_description(fmu: Path, names: dict, unit_fmus: dict[str, Path]) -> None:
@@ -141,12 +141,10 @@ def build_container(ssp: Path, out_dir: Path, step_size: float = STEP_SIZE) -> P
 
     ssp, out_dir = Path(ssp), Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    desc, names = description(ssp, step_size)
+    desc, names, unit_files = description(ssp, step_size)
     with tempfile.TemporaryDirectory(prefix="varload_container_") as tmp:
         work = Path(tmp)
         safe_extract(ssp, work / "ssp")
-        with Master(ssp) as master:
-            unit_files = {n: u.path.name for n, u in master.units.items()}
         for fmu_name in unit_files.values():
             shutil.copy2(work / "ssp" / "resources" / fmu_name, work / fmu_name)
         (work / "container.json").write_text(json.dumps(desc, indent=1))

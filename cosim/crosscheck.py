@@ -14,13 +14,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from fmpy import read_model_description
 from fmpy.util import write_csv
 
 from fmus.base import VERSION
 
 from .master import Master
-from .ssp import read_system
-from .archive import safe_extract
 from .unit import Unit
 
 MAX_REF_VARIABLES = 10  # the cross-check rules' limit on _ref.csv columns besides time
@@ -53,17 +52,13 @@ SOURCES = {
 def closed_loop_inputs(ssp: Path, instance: str, source: Source) -> tuple[list[str], np.ndarray]:
     """The inputs of ``instance`` over the experiment, as the master delivers them (the
     outputs feeding them, at every communication point)."""
-    import tempfile
-
-    with tempfile.TemporaryDirectory(prefix="varload_cc_") as tmp:
-        safe_extract(ssp, tmp)
-        wiring = [(a, out, inp) for a, out, b, inp in read_system(ssp, Path(tmp)).connections if b == instance]
-    if not wiring:
-        return [], np.empty((0, 0))
-    with Master(ssp, record=[f"{a}.{out}" for a, out, _ in wiring]) as master:
+    with Master(ssp, record=[]) as master:
+        names = [inp for _, _, b, inp in master.description.connections if b == instance]
+        if not names:
+            return [], np.empty((0, 0))
+        master.set_record([f"{instance}.{n}" for n in names])  # connected inputs
         res = master.run(source.stop_time, source.step_size)
-    names = [inp for _, _, inp in wiring]
-    return names, np.column_stack([res["time"]] + [res[f"{a}.{out}"] for a, out, _ in wiring])
+    return names, np.column_stack([res["time"]] + [res[f"{instance}.{n}"] for n in names])
 
 
 def unit_alone(fmu: Path, inputs: list[str], table: np.ndarray, source: Source, outputs: list[str]) -> np.ndarray:
@@ -114,8 +109,8 @@ def export_model(model: str, fmu: Path, ssp: Path, root: Path) -> Path:
     folder.mkdir(parents=True)
     shutil.copy2(fmu, folder / f"{model}.fmu")
     inputs, table = closed_loop_inputs(ssp, source.instance, source)
-    with Unit(fmu, "describe") as unit:
-        outputs = [v.name for v in unit.md.modelVariables if v.causality == "output"][:MAX_REF_VARIABLES]
+    md = read_model_description(str(fmu))
+    outputs = [v.name for v in md.modelVariables if v.causality == "output"][:MAX_REF_VARIABLES]
     ref = unit_alone(fmu, inputs, table, source, outputs)
     write_csv(str(folder / f"{model}_ref.csv"), _structured(["time", *outputs], ref))
     if inputs:

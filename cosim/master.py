@@ -120,7 +120,7 @@ class Master:
             self.units[name] = unit
         self._set_parameters(parameters)
         self._wire(desc.connections)
-        self._columns(record)
+        self.set_record(record)
 
     def _set_parameters(self, parameters: dict) -> None:
         for name in parameters:
@@ -189,7 +189,8 @@ class Master:
                                   [vr for vr, _ in late], np.array([s for _, s in late], dtype=int))
         self.feeds = feeds
 
-    def _columns(self, record):
+    def set_record(self, record: list[str] | None) -> None:
+        """What ``run`` records: ``["unit.variable", ...]`` outputs or connected inputs (None: all outputs)."""
         if record is None:
             record = [f"{n}.{v.name}" for n in self.units for v in self.outputs[n]]
         self.columns, slots = [], []
@@ -263,16 +264,16 @@ class Master:
         through = {n for n, u in self.units.items() if any(o.dependencies for o in u.md.outputs)}
         return [n for n in self.order if n not in through] + [n for n in self.order if n in through]
 
-    def sequential_step(self, t: float, h: float, steppers, sequence) -> None:
-        """One macro step in ``sequence``: each unit takes its inputs from the buffer as the
-        units before it left it (their outputs at t + h), steps, and puts its outputs there."""
-        stepper = dict(zip(self.units, steppers))
+    def sequential_step(self, t: float, h: float, ordered) -> None:
+        """One macro step over ``ordered`` ((name, stepper) pairs in sequence): each unit takes
+        its inputs from the buffer as the units before it left it (their outputs at t + h),
+        steps, and puts its outputs there."""
         buf = self.buffer
-        for n in sequence:
+        for n, step in ordered:
             write, src = self._write_all[n]
             if write is not None:
                 write(buf[src])
-            stepper[n](t, h)
+            step(t, h)
             read, start, count = self._read[n]
             if count:
                 buf[start:start + count] = read()
@@ -321,6 +322,8 @@ class Master:
         try:
             self.initialize(start_time, stop)
             steppers = [u.stepper() for u in self.units.values()]
+            by_name = dict(zip(self.units, steppers))
+            ordered = [(n, by_name[n]) for n in sequence]  # once, not per step
             if order in ("jacobi", "sequential"):
                 self._prepare_jacobi()
                 self.exchange()  # consistent values at t0, as after initialisation
@@ -339,7 +342,7 @@ class Master:
                 if order == "jacobi":
                     self.jacobi_step(t, step_size, steppers)
                 elif order == "sequential":
-                    self.sequential_step(t, step_size, steppers, sequence)
+                    self.sequential_step(t, step_size, ordered)
                 else:
                     for step in steppers:
                         step(t, step_size)

@@ -3,6 +3,8 @@
 
 import importlib
 import os
+import sysconfig
+from pathlib import Path
 
 import pytest
 
@@ -18,3 +20,16 @@ def require_host(name: str, module: str):
             pytest.skip(f"host {name} not installed ({err}); skipped because VARLOAD_SKIP_HOSTS names it")
         pytest.fail(f"host {name} is missing ({err}): pip install '.[test]' installs it; "
                     f"set VARLOAD_SKIP_HOSTS={name} to skip it on purpose", pytrace=False)
+
+
+def non_python_host_env(with_python: bool = True, path_prefix: str | None = None) -> dict:
+    """The environment of a host that is not a Python process: this interpreter's libpython
+    preloaded and this environment's site-packages on PYTHONPATH (README: what the importing
+    machine needs); ``with_python=False`` strips both, to show what happens without them."""
+    env = {k: v for k, v in os.environ.items() if k not in ("LD_PRELOAD", "PYTHONPATH")}
+    if with_python:
+        env["LD_PRELOAD"] = str(Path(sysconfig.get_config_var("LIBDIR")) / sysconfig.get_config_var("LDLIBRARY"))
+        env["PYTHONPATH"] = sysconfig.get_paths()["purelib"]
+    if path_prefix:
+        env["PATH"] = f"{path_prefix}{os.pathsep}{env.get('PATH', '')}"
+    return env

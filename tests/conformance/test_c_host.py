@@ -2,10 +2,8 @@
 libpython preloaded, gets the same numbers as fmpy, the same fmi2Error on bad input, and a
 message saying what to preload when libpython is missing."""
 
-import os
 import shutil
 import subprocess
-import sysconfig
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +11,8 @@ import pytest
 
 from cosim.archive import safe_extract
 from cosim.unit import Unit
+
+from .conftest import non_python_host_env
 
 HERE = Path(__file__).resolve().parent
 H, N = 1e-2, 200
@@ -33,14 +33,6 @@ def host(tmp_path_factory):
     return exe
 
 
-def python_env(with_python: bool = True) -> dict:
-    env = {k: v for k, v in os.environ.items() if k not in ("LD_PRELOAD", "PYTHONPATH")}
-    if with_python:
-        env["LD_PRELOAD"] = str(Path(sysconfig.get_config_var("LIBDIR")) / sysconfig.get_config_var("LDLIBRARY"))
-        env["PYTHONPATH"] = sysconfig.get_paths()["purelib"]
-    return env
-
-
 def run_host(host, fmu_dir, tmp_path, model, sets, gets, env):
     folder = tmp_path / model
     safe_extract(fmu_dir / f"{model}.fmu", folder)
@@ -54,7 +46,7 @@ def run_host(host, fmu_dir, tmp_path, model, sets, gets, env):
 
 def test_c_host_equals_fmpy(host, fmu_dir, tmp_path):
     gets = [f"q[{i}]" for i in range(1, 5)]
-    done = run_host(host, fmu_dir, tmp_path, "ScaraPlant", {"m4": 2.0}, gets, python_env())
+    done = run_host(host, fmu_dir, tmp_path, "ScaraPlant", {"m4": 2.0}, gets, non_python_host_env())
     assert done.returncode == 0, done.stderr[-3000:]
     theirs = np.loadtxt(done.stdout.splitlines(), delimiter=",")
     rows = []
@@ -71,12 +63,12 @@ def test_c_host_equals_fmpy(host, fmu_dir, tmp_path):
 
 
 def test_c_host_gets_fmi2error_with_the_message(host, fmu_dir, tmp_path):
-    done = run_host(host, fmu_dir, tmp_path, "ScaraPlant", {"m4": -1.0}, ["q[1]"], python_env())
+    done = run_host(host, fmu_dir, tmp_path, "ScaraPlant", {"m4": -1.0}, ["q[1]"], non_python_host_env())
     assert done.returncode == 3 + 3, done.stderr  # 3 + fmi2Error
     assert "parameter m4 = -1.0" in done.stderr and "fmi2ExitInitializationMode returned status 3" in done.stderr
 
 
 def test_c_host_without_libpython_is_told_what_to_preload(host, fmu_dir, tmp_path):
-    done = run_host(host, fmu_dir, tmp_path, "ScaraPlant", {}, ["q[1]"], python_env(with_python=False))
+    done = run_host(host, fmu_dir, tmp_path, "ScaraPlant", {}, ["q[1]"], non_python_host_env(with_python=False))
     assert done.returncode == 3 + 4, done.stderr  # fmi2Instantiate failed: fatal
     assert "undefined symbol: _Py" in done.stderr and "LD_PRELOAD=<libpython3.x.so>" in done.stderr

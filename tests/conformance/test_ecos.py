@@ -12,7 +12,6 @@ import csv
 import os
 import stat
 import subprocess
-import sysconfig
 import zipfile
 from pathlib import Path
 
@@ -24,7 +23,7 @@ from cosim.master import Master
 from cosim.ssp import parameter_set_xml
 from cosim.systems import SYSTEMS, vertex_parameters
 
-from .conftest import require_host
+from .conftest import non_python_host_env, require_host
 from .test_libcosim import CONTINUOUS_TOL, OUTPUTS, POINTS
 
 H = 2.0**-7  # exact under repeated addition
@@ -44,13 +43,9 @@ def ecos_binaries() -> Path:
     return folder
 
 
-def python_host_env() -> dict:
-    """What a non-Python host needs to load our FMUs: this interpreter's libpython preloaded
-    and this environment's site-packages on PYTHONPATH; ecos's binaries on PATH (proxyfmu)."""
-    libpython = Path(sysconfig.get_config_var("LIBDIR")) / sysconfig.get_config_var("LDLIBRARY")
-    site = sysconfig.get_paths()["purelib"]
-    return dict(os.environ, LD_PRELOAD=str(libpython), PYTHONPATH=site,
-                PATH=f"{ecos_binaries()}{os.pathsep}{os.environ.get('PATH', '')}")
+def python_host_env(with_python: bool = True) -> dict:
+    """``non_python_host_env`` with ecos's binaries on PATH (proxyfmu)."""
+    return non_python_host_env(with_python, path_prefix=str(ecos_binaries()))
 
 
 def n_steps(name: str) -> int:
@@ -181,7 +176,7 @@ def test_ecos_out_of_process_equals_master(ssp_dir, tmp_path, name, vertex, prox
 
 
 def test_without_libpython_the_non_python_host_is_told_what_is_missing(ssp_dir, tmp_path):
-    env = {k: v for k, v in python_host_env().items() if k not in ("LD_PRELOAD", "PYTHONPATH")}
+    env = python_host_env(with_python=False)
     done = subprocess.run([str(ecos_binaries() / "ecos"), "simulate", "--path", str(ssp_dir / "scara_nominal.ssp"),
                            "--stepSize", repr(H), "--stopTime", "0.1", "-l", "debug"],
                           cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)
