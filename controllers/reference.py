@@ -147,3 +147,84 @@ class ModelStep:
             z = A @ z
         out[0] += self.amplitude
         return out
+
+
+@dataclass(frozen=True)
+class NominalStart:
+    """``base`` as the nominal closed loop follows it from its initial state: base minus the free
+    response of the tracking-error dynamics (eqs 6, 31) to the mismatch at ``t0``.
+
+    The crane starts at rest while eq 36 starts with xm_r' = 2 m/s: without a pre-filter the
+    nominal loop's error e obeys e^(mu) + lambda_{mu-1} e^(mu-1) + ... + lambda_0 e = 0 from
+    e^(k)(t0) = base^(k)(t0) - y0^(k). This reference subtracts that e, so a loop at p = p0 that
+    tracks it has zero error from t0 on and its output equals the loop without pre-filter: a
+    pre-filter comparing the output with it sees only the effect of the parameter mismatch.
+
+    Parameters
+    ----------
+    base : reference with ``evaluate`` (e.g. ``crane_sinusoid()``)
+    lambdas : array_like, shape (n, mu)
+        Per channel [lambda_0, ..., lambda_{mu-1}], lambda_i multiplying e^(i) (the crane
+        feedback's ``lambda_x``, ``lambda_z``).
+    y0 : array_like, shape (mu, n)
+        The plant output and its derivatives 1 .. mu-1 at t0 (a crane at rest: [y, 0, 0, 0]).
+    t0 : start time
+
+    Examples
+    --------
+    >>> ref = NominalStart(crane_sinusoid(), [[16, 32, 24, 8]] * 2, [[0, 2], [0, 0], [0, 0], [0, 0]])
+    >>> np.round(ref.evaluate(0.0, 3), 12).tolist()  # starts where the crane is: at rest
+    [[0.0, 2.0], [0.0, 0.0], [0.0, 0.0], [0.0, 0.0]]
+    """
+
+    base: object
+    lambdas: np.ndarray
+    y0: np.ndarray
+    t0: float = 0.0
+
+    def __post_init__(self):
+        lam = np.atleast_2d(np.asarray(self.lambdas, dtype=float))
+        y0 = np.atleast_2d(np.asarray(self.y0, dtype=float))
+        n, mu = lam.shape
+        if n != self.base.n or y0.shape != (mu, n):
+            raise ParameterError(f"NominalStart: lambdas {lam.shape} and y0 {y0.shape} must be ({self.base.n}, mu) "
+                                 f"and (mu, {self.base.n})")
+        object.__setattr__(self, "lambdas", lam)
+        object.__setattr__(self, "y0", y0)
+        e0 = self.base.evaluate(self.t0, mu - 1) - y0  # (mu, n): the initial tracking error and derivatives
+        object.__setattr__(self, "_e0", e0)
+
+    @property
+    def n(self) -> int:
+        return self.base.n
+
+    @property
+    def breakpoints(self) -> tuple[float, ...]:
+        return tuple(self.base.breakpoints)
+
+    def companion(self, channel: int) -> np.ndarray:
+        """A of [e, e', ..., e^(mu-1)]' = A [e, ...]: the error dynamics of one channel."""
+        lam = self.lambdas[channel]
+        mu = lam.size
+        A = np.zeros((mu, mu))
+        A[:-1, 1:] = np.eye(mu - 1)
+        A[-1] = -lam
+        return A
+
+    def error(self, t: float, order: int) -> np.ndarray:
+        """The nominal loop's free tracking error e and its derivatives 0..order at t."""
+        from scipy.linalg import expm
+
+        out = np.zeros((order + 1, self.n))
+        if t < self.t0:
+            return out
+        for i in range(self.n):
+            A = self.companion(i)
+            z = expm(A * (t - self.t0)) @ self._e0[:, i]
+            for k in range(order + 1):
+                out[k, i] = z[0]
+                z = A @ z
+        return out
+
+    def evaluate(self, t: float, order: int) -> np.ndarray:
+        return self.base.evaluate(t, order) - self.error(t, order)

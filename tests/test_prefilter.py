@@ -23,7 +23,43 @@ from plants.crane import CraneParams
 
 @pytest.fixture(scope="module")
 def designs():
-    return {(s, paper): design(s, paper_weights=paper) for s in ("scara", "crane") for paper in (False, True)}
+    """The paper's literal problem (error wiring, eqs 8-11), fitted and printed covers."""
+    return {(s, paper): design(s, wiring="error", paper_weights=paper) for s in ("scara", "crane") for paper in (False, True)}
+
+
+@pytest.fixture(scope="module")
+def default_designs():
+    """What the study and the SSPs use: each system's default (additive) wiring."""
+    return {s: design(s) for s in ("scara", "crane")}
+
+
+@pytest.mark.parametrize("system", ["scara", "crane"])
+def test_every_design_has_a_stable_offset_free_k(designs, default_designs, system):
+    """Issue 14: K stable in every channel of every design, RS < 1, and a DC gain large enough
+    that So(0) = 1 / (1 + K(0)) leaves < 1e-3 of the SCARA slide's 0.41 m gravity offset."""
+    for d in (designs[(system, False)], designs[(system, True)], default_designs[system]):
+        c = d.checks
+        assert c["K_stable"] and c["K_max_pole_real"] < 0, c["weights"]
+        assert all(np.all(np.linalg.eigvals(ch.K.A).real < 0) for ch in d.channels)  # independent of the check
+        assert c["rs_index"] < 1 and c["vertex_loops_stable"]
+        dc = [float(np.real(response_ss(ch.K, np.array([0.0]))[0])) for ch in d.channels]
+        assert min(dc) > 1000, (c["weights"], dc)
+
+
+def test_additive_k_is_transparent_at_the_nominal_point_by_construction(default_designs):
+    """Monolithic solve at p = p0: with K in the additive wiring and the kind-3 reference the
+    crane's output equals the loop without K (eq 36) to the integration tolerance."""
+    from controllers.closed_loop import crane_loop
+    from controllers.linear import LinearFilter
+    from controllers.reference import NominalStart, crane_sinusoid
+
+    fb = CraneFeedback()
+    ref = NominalStart(crane_sinusoid(), [fb.lambda_x, fb.lambda_z], [[0.0, 2.0], [0, 0], [0, 0], [0, 0]])
+    K = LinearFilter.from_statespace(default_designs["crane"].K)
+    with_k = crane_loop(prefilter=K, wiring="additive", reference=ref).simulate(8.0, 0.05, rtol=1e-10, atol=1e-11)
+    without = crane_loop().simulate(8.0, 0.05, rtol=1e-10, atol=1e-11)
+    assert np.abs(with_k.y - without.y).max() < 1e-6
+    assert np.abs(without.y - without.r).max() > 0.1  # the start-up transient K must not see
 
 
 def test_grids_have_50_reproducible_vertices_with_nominal_and_corners():

@@ -30,9 +30,18 @@ from .cover import cover_index, diagonal_scaling, fit_weight, relative_error
 from .grid import crane_grid, scara_grid
 from .linearize import crane_model_loop, linearize, scara_model_loop, state_space_response
 from .synthesis import ChannelDesign, augmented_plant, gamma_lower_bound, hinf_norm, synthesize
-from .weights import Weights, coefficients, crane_weights, response, scara_weights
+from .weights import WIRINGS, Weights, coefficients, integral_weight, response, system_weights
 
-OPERATING_POINTS = {"scara": (0.0, math.pi / 2, 0.1, 0.0), "crane": (0.0, 2.0)}
+# y* of the set-point linearisation per (system, wiring): the crane's additive design at the mean
+# position of eq 36's load path (0, 3) m, where K works; the paper's at the idle load (0, 2) m
+OPERATING_POINTS = {("scara", "error"): (0.0, math.pi / 2, 0.1, 0.0), ("scara", "additive"): (0.0, math.pi / 2, 0.1, 0.0),
+                    ("crane", "error"): (0.0, 2.0), ("crane", "additive"): (0.0, 3.0)}
+SYSTEMS = ("scara", "crane")
+# error wiring: the printed W1, W2 where they cover our grid (SCARA eq 19, cover index 0.988);
+# the crane's eq 34 does not (index 20), so it is fitted there
+PAPER_COVER_DEFAULT = {("scara", "error"): True, ("crane", "error"): False,
+                       ("scara", "additive"): False, ("crane", "additive"): False}
+WI_FACTOR = 1.0  # error wiring: wi = WI_FACTOR gamma_0 omega_m / (2 xi_m), see weights.py
 UNITY = ct.ss([], [], [], [[1.0]])
 
 
@@ -64,9 +73,11 @@ class Design:
         w = self.weights
         return {
             "system": self.system,
+            "wiring": self.checks.get("wiring"),
+            "additive": self.checks.get("wiring") == "additive",  # the PreFilter FMU's default wiring
             "K": {k: np.atleast_2d(getattr(self.K, k)).tolist() for k in "ABCD"},
             "weights": {name: [coefficients(f) for f in getattr(w, name)] if getattr(w, name) is not None else None
-                        for name in ("M", "We", "Wu", "W1", "W2")},
+                        for name in ("M", "We", "Wu", "W1", "W2")} | {"rho": w.rho},
             "G0": [coefficients(g) for g in self.G0],
             "operating_point": list(self.operating_point),
             "omega": {"min": float(self.omega[0]), "max": float(self.omega[-1]), "n": int(self.omega.size)},
@@ -105,23 +116,31 @@ def robust_stability_index(G0, K, W1, W2) -> float:
     return hinf_norm(chain)
 
 
-def design(system: str, *, paper_weights: bool = False, operating_point=None, n_freq: int = 200,
-           grid=None, suboptimal: float = 1.05, reduce_to: int | None = None) -> Design:
+def design(system: str, *, wiring: str = "additive", paper_weights: bool | None = None, operating_point=None,
+           n_freq: int = 200, grid=None, suboptimal: float = 1.05, reduce_to: int | None = None) -> Design:
     """Run the pipeline for ``system`` ("scara" or "crane") and return the checked design.
 
     Parameters
     ----------
+    wiring : the pre-filter wiring K is designed for, "additive" (default: ybar_r = r + K (r - y)
+        with the flat feed-forward) or "error" (the paper's eqs 8-11, ybar_r = K (r - y));
+        weights.py says how the weights differ
     paper_weights : use the printed W1, W2 (eqs 19, 34) instead of fitting the cover
+        (default PAPER_COVER_DEFAULT: the printed ones for the SCARA's error wiring)
     operating_point : y* of the set-point linearisation (default OPERATING_POINTS)
     n_freq : points of the log frequency grid 1e-3 .. 1e3 rad/s
     grid : a ``Grid`` (default: the 50-vertex grid of the system)
     suboptimal : K is built at this factor times the smallest verified gamma
     reduce_to : balanced truncation of each channel's K to this order (effect in checks)
     """
-    if system not in OPERATING_POINTS:
+    if system not in SYSTEMS:
         raise ValueError(f"system {system!r}: expected 'scara' or 'crane'")
+    if wiring not in WIRINGS:
+        raise ValueError(f"wiring {wiring!r}: expected one of {WIRINGS}")
+    if paper_weights is None:
+        paper_weights = PAPER_COVER_DEFAULT[system, wiring]
     start = time.perf_counter()
-    y_star = tuple(OPERATING_POINTS[system] if operating_point is None else operating_point)
+    y_star = tuple(OPERATING_POINTS[system, wiring] if operating_point is None else operating_point)
     grid = (scara_grid() if system == "scara" else crane_grid()) if grid is None else grid
     omega = np.logspace(-3, 3, n_freq)
     G0 = nominal_G0(system)
@@ -132,23 +151,31 @@ def design(system: str, *, paper_weights: bool = False, operating_point=None, n_
     for k, g in enumerate(G0):
         G0w[:, k, k] = response(g, omega)
     E = relative_error(G, G0w)
-    base = scara_weights(paper_weights) if system == "scara" else crane_weights(paper_weights)
+    base = system_weights(system, wiring, paper_weights)
     d = None
     if paper_weights:
         weights = base
     else:
         d = diagonal_scaling(E)
-        weights = Weights(base.M, base.We, base.Wu, W1=[fit_weight(omega, d[:, k]) for k in range(n)], W2=None)
+        weights = Weights(base.M, base.We, base.Wu, W1=[fit_weight(omega, d[:, k]) for k in range(n)], W2=None,
+                          Wi=None, rho=base.rho, wiring=base.wiring)
     W1w = np.array([response(f, omega) for f in weights.W1]).T
     W2w = None if weights.W2 is None else np.array([response(f, omega) for f in weights.W2]).T
     cover = cover_index(E, np.abs(W1w), None if W2w is None else np.abs(W2w))
 
-    channels, rs, lower = [], [], []
+    channels, rs, lower, wi = [], [], [], []
     for k in range(n):
         W2k = None if weights.W2 is None else weights.W2[k]
-        P = augmented_plant(G0[k], weights.W1[k], W2k, weights.M[k], weights.We[k], weights.Wu[k])
+        args = (G0[k], weights.W1[k], W2k, weights.M[k], weights.We[k], weights.Wu[k])
         lower.append(gamma_lower_bound(weights.W1[k], weights.M[k], weights.We[k], omega))
-        ch = synthesize(P, lower[-1], suboptimal=suboptimal)
+        ch = synthesize(augmented_plant(*args, rho=weights.rho), lower[-1], suboptimal=suboptimal)
+        if wiring == "error":
+            # Wi scaled to the gamma of the paper's problem: |Wi So| ~ wi 2 xi_m / omega_m <= gamma_0
+            # where So ~ 1 - M, so it fixes K's near-integrator without changing the trade-off
+            om, xi = _second_order_parameters(weights.M[k])
+            Wi = integral_weight(WI_FACTOR * ch.gamma_opt * om / (2 * xi))
+            ch = synthesize(augmented_plant(*args, Wi=Wi, rho=weights.rho), lower[-1], suboptimal=suboptimal)
+            wi.append(coefficients(Wi))
         channels.append(ch)
         rs.append(robust_stability_index(G0[k], ch.K, weights.W1[k], W2k))
     K = ct.append(*[ch.K for ch in channels]) if n > 1 else channels[0].K
@@ -158,6 +185,11 @@ def design(system: str, *, paper_weights: bool = False, operating_point=None, n_
         return [bool(_stable(ct.feedback(ct.ss(lp.A, lp.B, lp.C, 0) * Kx, np.eye(n)))) for lp in loops]
 
     checks = {
+        "wiring": wiring,
+        "operating_point": list(y_star),
+        "integral_weight_per_channel": wi or None,
+        "K_dc_gain_per_channel": [float(np.real(response_ss(ct.ss(ch.K), np.array([0.0]))[0])) for ch in channels],
+        "K_max_pole_real": float(max(np.max(np.linalg.eigvals(ch.K.A).real) for ch in channels if ch.K.nstates)),
         "gamma_per_channel": [ch.gamma for ch in channels],
         "gamma_opt_per_channel": [ch.gamma_opt for ch in channels],
         "gamma_lower_bound_per_channel": lower,
@@ -175,7 +207,8 @@ def design(system: str, *, paper_weights: bool = False, operating_point=None, n_
         "vertex_loops_stable": all(vertex_stable(K)),
         "vertices": len(loops),
         "open_loops_stable": all(lp.is_stable() for lp in loops),
-        "weights": "paper (eqs 19, 34)" if paper_weights else "fitted cover, W2 = I",
+        "weights": ("paper (eqs 19, 34)" if paper_weights else "fitted cover, W2 = I")
+                   + (", M of eq 20 + integral weight on e" if wiring == "error" else ", M = 1, We boosted"),
     }
     if reduce_to is not None:
         red = [ct.balred(ct.ss(ch.K), min(reduce_to, ch.K.nstates)) for ch in channels]
@@ -190,6 +223,13 @@ def design(system: str, *, paper_weights: bool = False, operating_point=None, n_
         }
     checks["wall_time_s"] = time.perf_counter() - start
     return Design(system, K, channels, weights, G0, omega, grid, y_star, E, d, loops, checks)
+
+
+def _second_order_parameters(M) -> tuple[float, float]:
+    """(omega_m, xi_m) of M(s) = omega_m^2 / (s^2 + 2 xi_m omega_m s + omega_m^2), eq 20."""
+    den = np.asarray(M.den[0][0], float).ravel()
+    om = math.sqrt(den[2] / den[0])
+    return om, den[1] / (2 * om * den[0])
 
 
 def response_ss(sys, omega) -> np.ndarray:

@@ -28,15 +28,24 @@ INPUTS = ("u_delta", "y_r", "ybar")
 OUTPUTS = ("y_delta", "e_m", "e_u", "e")
 
 
-def augmented_plant(G0, W1, W2, M, We, Wu) -> ct.StateSpace:
-    """The SISO channel plant with inputs INPUTS and outputs OUTPUTS (W2 None: identity)."""
+def augmented_plant(G0, W1, W2, M, We, Wu, Wi=None, rho: float = 1.0) -> ct.StateSpace:
+    """The SISO channel plant with inputs INPUTS and outputs OUTPUTS (W2 None: identity).
+
+    ``Wi``: an integral weight on the measured error, an extra output e_i = Wi e before e
+    (weights.py: it places K's near-integrator); ``rho`` scales the y_Delta row (synthesis only).
+    """
     blocks = [ct.ss(G0, inputs="ybar", outputs="y0"), ct.ss(W1, inputs="u_delta", outputs="w1"),
               ct.ss(M, inputs="y_r", outputs="ym"), ct.ss(We, inputs="em_in", outputs="e_m"),
               ct.ss(Wu, inputs="ybar", outputs="e_u"),
               ct.summing_junction(["y0", "w1"], "y"), ct.summing_junction(["y", "-ym"], "em_in"),
               ct.summing_junction(["y_r", "-y"], "e")]
-    blocks.append(ct.ss(W2 if W2 is not None else ct.tf([1.0], [1.0]), inputs="y0", outputs="y_delta"))
-    P = ct.interconnect(blocks, inplist=list(INPUTS), outlist=list(OUTPUTS))
+    W2 = W2 if W2 is not None else ct.tf([1.0], [1.0])
+    blocks.append(ct.ss(W2 * rho if rho != 1.0 else W2, inputs="y0", outputs="y_delta"))
+    outputs = list(OUTPUTS)
+    if Wi is not None:
+        blocks.append(ct.ss(Wi, inputs="e", outputs="e_i"))
+        outputs.insert(-1, "e_i")
+    P = ct.interconnect(blocks, inplist=list(INPUTS), outlist=outputs)
     return ct.ss(P.A, P.B, P.C, P.D)
 
 

@@ -1,8 +1,23 @@
-"""Weighting functions of the paper as SISO transfer functions (per channel).
+"""Weighting functions of the paper as SISO transfer functions (per channel), per wiring.
 
 SCARA: M eq 20 (omega_m = 2, xi_m = 0.8), Wu eq 21, We eq 22, the printed W1, W2 of eq 19.
 Crane: M with omega_m = 0.5, We and Wu of eq 35, the printed W1 of eq 34, W2 = I.
 Every weight is diagonal, so a system's weight is a list of SISO ``control.TransferFunction``.
+
+Two sets, one per pre-filter wiring (design.md 3, 5):
+
+- ``"error"`` (eqs 8-11 literally, ybar_r = K (r - y)): the paper's M, We, Wu, plus an integral
+  weight Wi = wi / (s + eps) on the loop error e. Model matching T = M with M(0) = 1 needs
+  So(0) = 0, i.e. K(0) infinite: without Wi the H-infinity solution approximates that by a pole
+  near 0 whose side is left undetermined (the fitted SCARA cover got +0.019 and +0.10 rad/s with
+  K(0) < 0 in joints 2 and 4). K inherits the poles of a weight on its measured signal, so Wi
+  puts the near-integrator at s = -eps, stable.
+- ``"additive"`` (ybar_r = r + K (r - y) with the flat feed-forward): the nominal loop already
+  tracks r, so K must only reject what the mismatch adds: e = So e_0 with So = (1 + G K)^-1.
+  The target is r itself, M = 1, and the e_m row becomes We So [W1, -1], a weighted
+  sensitivity. We gets a low-frequency boost (offset-free: gravity on the SCARA slide, the
+  crane's rope-length bias) and, for the crane, a peak at the reference's 2 rad/s (eq 36); the
+  robust-stability row is weighted by ``rho`` so that ||W1 T|| < 1 holds although gamma >> 1.
 """
 
 from __future__ import annotations
@@ -31,10 +46,49 @@ class Weights:
     Wu: list
     W1: list | None = None  # None: fitted by the cover
     W2: list | None = None  # None: identity
+    Wi: list | None = None  # integral weight on the loop error e (an extra row of eq 8), or None
+    rho: float = 1.0  # weight of the y_Delta row in the synthesis only (the RS index uses W1, W2)
+    wiring: str = "error"
 
     @property
     def n(self) -> int:
         return len(self.M)
+
+
+WIRINGS = ("error", "additive")
+UNITY = ct.tf([1.0], [1.0])
+CRANE_REFERENCE_OMEGA = 2.0  # rad/s, omega_x = omega_z of eq 36
+
+
+def lag(corner: float, ratio: float) -> ct.TransferFunction:
+    """(s + corner) / (s + corner / ratio): gain ``ratio`` at DC, 1 above ``corner``."""
+    return ct.tf([1.0, corner], [1.0, corner / ratio])
+
+
+def peak(omega: float, xi_zero: float = 0.5, xi_pole: float = 0.05) -> ct.TransferFunction:
+    """A resonant gain xi_zero / xi_pole at ``omega``, 1 far from it (a known reference frequency)."""
+    return ct.tf([1.0, 2 * xi_zero * omega, omega**2], [1.0, 2 * xi_pole * omega, omega**2])
+
+
+def integral_weight(gain: float, eps: float = 1e-4) -> ct.TransferFunction:
+    """Wi = gain / (s + eps): a near-integrator that K inherits at s = -eps."""
+    return ct.tf([gain], [1.0, eps])
+
+
+def for_wiring(base: Weights, wiring: str, *, boost=None, extra=None, rho: float = 1.0) -> Weights:
+    """The paper's ``base`` weights adapted to a wiring (module docstring).
+
+    ``boost``: the low-frequency factor on We (additive); ``extra``: a further factor on We;
+    Wi of the error wiring is set by the design from the gamma it reaches without Wi.
+    """
+    if wiring not in WIRINGS:
+        raise ValueError(f"wiring = {wiring!r}: expected one of {WIRINGS}")
+    if wiring == "error":
+        return Weights(base.M, base.We, base.Wu, base.W1, base.W2, None, 1.0, "error")
+    factor = UNITY if boost is None else boost
+    if extra is not None:
+        factor = factor * extra
+    return Weights([UNITY] * base.n, [w * factor for w in base.We], base.Wu, base.W1, base.W2, None, rho, "additive")
 
 
 def scara_weights(paper_cover: bool = False) -> Weights:
@@ -59,6 +113,20 @@ def crane_weights(paper_cover: bool = False) -> Weights:
     if paper_cover:  # eq 34 as printed
         W1 = [tf2([0.5, 0.005, 1.9e-5], [1, 14.57, 0.21]), tf2([0.32, 0.01, 2e-6], [1, 0.7913, 0.72])]
     return Weights(M=[reference_model(wm, 0.8)] * 2, We=[we] * 2, Wu=[wu] * 2, W1=W1, W2=None)
+
+
+def system_weights(system: str, wiring: str, paper_cover: bool = False) -> Weights:
+    """The weights the design of ``system`` uses in ``wiring`` (W1 None: fitted by the cover).
+
+    Additive: We x lag(2, 1000) for the SCARA (its slide's gravity offset, 0.41 m at m4 = 2 or 4
+    without K, must come below 1e-3 m); the crane We x lag(1, 1000) x peak(2 rad/s), rho = 2000.
+    """
+    if system == "scara":
+        return for_wiring(scara_weights(paper_cover), wiring, boost=lag(2.0, 1000.0))
+    if system == "crane":
+        return for_wiring(crane_weights(paper_cover), wiring, boost=lag(1.0, 1000.0),
+                          extra=peak(CRANE_REFERENCE_OMEGA), rho=2000.0)
+    raise ValueError(f"system {system!r}: expected 'scara' or 'crane'")
 
 
 def response(tf: ct.TransferFunction, omega: np.ndarray) -> np.ndarray:
