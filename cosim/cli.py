@@ -16,7 +16,8 @@ def _reproduce(args) -> int:
     n = args.vertices if args.vertices is not None else (5 if quick else 50)
     step = args.step if args.step is not None else 1e-2
     horizons = {"scara": 4.0, "crane": 8.0} if quick else None
-    summary = run_study(Path(args.out), n_vertices=n, step=step, horizons=horizons, workers=args.workers,
+    summary = run_study(Path(args.out), n_vertices=n, n_unseen=3 if quick else 20, long_runs=not quick,
+                        step=step, horizons=horizons, workers=args.workers,
                         scheduler=args.scheduler, progress=not args.no_progress, resume=args.resume)
     print((Path(args.out) / "report.md").read_text())
     print(f"written: {args.out}/report.md, metrics.json, figures; {summary['wall_time_s']:.0f} s")
@@ -157,8 +158,8 @@ def _design(args) -> int:
     from controllers.prefilter.design import design
     from controllers.prefilter.plots import plot_design
 
-    d = design(args.system, paper_weights=args.paper_weights, reduce_to=args.reduce)
-    suffix = "_paper" if args.paper_weights else ""
+    d = design(args.system, wiring=args.wiring, paper_weights=args.paper_weights, reduce_to=args.reduce)
+    suffix = ("_error" if args.wiring == "error" else "") + ("_paper" if args.paper_weights else "")
     path = d.save(Path(args.out) / f"{args.system}{suffix}.json")
     c = d.checks
     print(f"{args.system} pre-filter ({c['weights']}), {c['vertices']} vertices, {c['wall_time_s']:.2f} s")
@@ -208,7 +209,10 @@ def build_parser() -> argparse.ArgumentParser:
     bld.set_defaults(func=_build)
     des = sub.add_parser("design", help="design the H-infinity pre-filter (writes OUT/<system>.json)")
     des.add_argument("system", choices=["scara", "crane"])
-    des.add_argument("--paper-weights", action="store_true", help="use the printed W1, W2 (eqs 19, 34)")
+    des.add_argument("--wiring", choices=["additive", "error"], default="additive",
+                     help="the wiring K is designed for (default additive; error: the paper's eqs 8-11)")
+    des.add_argument("--paper-weights", action="store_true", default=None,
+                     help="use the printed W1, W2 (eqs 19, 34; default: only for the SCARA's error wiring)")
     des.add_argument("--reduce", type=int, metavar="ORDER", help="also report balanced truncation per channel")
     des.add_argument("--out", default="build/designs", help="folder (default build/designs)")
     des.add_argument("--no-plots", action="store_true")

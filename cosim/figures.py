@@ -4,12 +4,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 
 from .reproduce import load_runs
 
 TITLES = {"scara_nominal": "without pre-filter", "scara_error": "with K, error wiring (eqs 8-11)",
           "scara_additive": "with K, additive wiring, r = M y_r", "crane_nominal": "without pre-filter",
-          "crane_additive": "with K, additive wiring", "crane_error": "with K, error wiring (eqs 8-11)"}
+          "crane_additive": "with K, additive wiring", "crane_error": "with K, error wiring (eqs 8-11)",
+          "scara_additive_noK": "r = M y_r, feed-forward, K disabled"}
 CRANE_QUANTITIES = [("zm", "plant.zm", "vertical load position zm (m)", "reference.y[2]"),
                     ("xm", "plant.xm", "horizontal load position xm (m)", "reference.y[1]"),
                     ("theta", "plant.theta", "rope angle theta (rad)", None),
@@ -74,4 +76,70 @@ def study_figures(out: Path, labels: list[str]) -> list[Path]:
         written.append(out / f"crane_{short}.png")
         fig.savefig(written[-1], dpi=90)
         plt.close(fig)
+    return written
+
+
+PAPER_FIGURES = [("fig8_crane_zm", "plant.zm", "zm (m)"), ("fig9_crane_xm", "plant.xm", "xm (m)"),
+                 ("fig10_crane_theta", "plant.theta", "theta (rad)"), ("fig11_crane_T", "feedback.T", "T (N)"),
+                 ("fig12_crane_F", "feedback.F", "F (N)")]
+
+
+def representative(system: str, rows: list[dict]) -> list[int]:
+    """Five representative vertices: the nominal one and the four extreme corners of the box
+    (SCARA: payload low/high x friction low/high; crane: m low/high x M low/high)."""
+    names = ["m4", "Fv1"] if system == "scara" else ["m", "M"]
+    vals = np.array([[float(r[n]) for n in names] for r in rows])
+    picks = [0]
+    for a in (vals[:, 0].min(), vals[:, 0].max()):
+        for b in (vals[:, 1].min(), vals[:, 1].max()):
+            hit = np.flatnonzero((vals[:, 0] == a) & (vals[:, 1] == b))
+            if system == "scara" and hit.size:  # all frictions at the same bound as Fv1
+                fr = np.array([[float(rows[i][f"Fv{k}"]) for k in range(1, 5)] for i in hit])
+                same = [h for h, f in zip(hit, fr) if np.ptp(f / np.array([0.5, 0.5, 0.05, 0.05])) < 1e-9]
+                hit = np.array(same or hit)
+            if hit.size and int(hit[0]) not in picks:
+                picks.append(int(hit[0]))
+    return picks
+
+
+def representative_figures(out: Path) -> list[Path]:
+    """The paper's figures for five representative vertices: top without K, bottom with K
+    (default wiring), the same axes (SCARA Figs. 4-5, crane Figs. 8-12)."""
+    matplotlib, plt = _mpl()
+    written = []
+    for system, quantities in (("scara", [(f"plant.q[{j}]", f"q{j} ({u})") for j, u in
+                                          zip(range(1, 5), ("rad", "rad", "m", "rad"))]),
+                               ("crane", None)):
+        pair = [load_runs(out / f"{system}_{kind}") if (out / f"{system}_{kind}").is_dir() else []
+                for kind in ("nominal", "additive")]
+        if not pair[0] or not pair[1]:
+            continue
+        picks = representative(system, [row for row, _ in pair[0]])
+        names = ["m4", "Fv1"] if system == "scara" else ["m", "M"]
+        figs = ([("fig4_5_scara", quantities)] if system == "scara"
+                else [(name, [(col, label)]) for name, col, label in PAPER_FIGURES])
+        for fname, qs in figs:
+            fig, axes = plt.subplots(2, len(qs), figsize=(4.2 * len(qs) + 1, 6), sharex=True, sharey="col",
+                                     squeeze=False)
+            for r, runs in enumerate(pair):
+                for i in picks:
+                    row, res = runs[i]
+                    if res is None:
+                        continue
+                    label = ", ".join(f"{n} = {float(row[n]):.3g}" for n in names)
+                    for c, (col, ylabel) in enumerate(qs):
+                        axes[r, c].plot(res["time"], res[col], lw=0.9, label=label)
+                for c, (col, ylabel) in enumerate(qs):
+                    axes[r, c].set_title(("without K" if r == 0 else "with K (additive wiring)") + f": {ylabel}",
+                                         fontsize=9)
+                    axes[r, c].set_ylabel(ylabel)
+                    axes[r, c].grid(True, alpha=0.3)
+            for c in range(len(qs)):
+                axes[1, c].set_xlabel("time (s)")
+            axes[0, 0].legend(fontsize=7)
+            fig.suptitle(f"{system}: five representative vertices", fontsize=10)
+            fig.tight_layout()
+            written.append(out / f"{fname}.png")
+            fig.savefig(written[-1], dpi=90)
+            plt.close(fig)
     return written

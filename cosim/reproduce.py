@@ -18,6 +18,7 @@ from controllers.prefilter.grid import crane_grid, scara_grid
 from fmpy.util import read_csv
 
 from .batch import RunSpec, read_index, run_batch
+from .claims import target as claims_target
 from .ssp import pack
 from .systems import SYSTEMS, WIRINGS, vertex_parameters
 
@@ -34,15 +35,26 @@ class Study:
     label: str  # folder of the batch
     system: str  # scara | crane
     ssp: str  # SSP system name
-    wiring: str | None
+    wiring: str | None  # the pre-filter wiring, and so the design (build/<wiring>/ssp for "error")
+    vertices: str = "grid"  # grid | unseen | nominal (one run, long horizon)
+    extra: tuple = ()  # further (unit, variable, value) overrides
 
 
 STUDIES = [Study("scara_nominal", "scara", "scara_nominal", None),
-           Study("scara_error", "scara", "scara_prefilter", "error"),
            Study("scara_additive", "scara", "scara_prefilter", "additive"),
+           Study("scara_additive_noK", "scara", "scara_prefilter", "additive", extra=(("prefilter", "enabled", False),)),
+           Study("scara_error", "scara", "scara_prefilter", "error"),
            Study("crane_nominal", "crane", "crane_nominal", None),
            Study("crane_additive", "crane", "crane_prefilter", "additive"),
-           Study("crane_error", "crane", "crane_prefilter", "error")]
+           Study("crane_error", "crane", "crane_prefilter", "error"),
+           Study("scara_unseen_nominal", "scara", "scara_nominal", None, "unseen"),
+           Study("scara_unseen_additive", "scara", "scara_prefilter", "additive", "unseen"),
+           Study("crane_unseen_nominal", "crane", "crane_nominal", None, "unseen"),
+           Study("crane_unseen_additive", "crane", "crane_prefilter", "additive", "unseen"),
+           Study("scara_additive_60s", "scara", "scara_prefilter", "additive", "nominal"),
+           Study("scara_error_60s", "scara", "scara_prefilter", "error", "nominal")]
+LONG_HORIZON = 60.0  # s: the nominal SCARA runs that show K leaves no offset of its own
+UNSEEN_SEED = 14  # the unseen vertices: a Sobol set with its own seed, none on the design grid
 
 
 def model_response(t: np.ndarray, r: np.ndarray, omega_m: float, xi_m: float) -> np.ndarray:
@@ -80,10 +92,8 @@ def metrics(system: str, runs: list[tuple[dict, np.ndarray]], settle: float) -> 
     keep = t >= settle
     for out, ref in zip(outs, refs):
         y = np.array([r[out] for r in ok])
-        if system == "scara":  # the step itself, not the Reference unit's (M-filtered in one wiring)
-            target = np.array([np.where(t >= 1.0, r[ref][-1], 0.0) for r in ok])
-        else:
-            target = np.array([r[ref] for r in ok])
+        # the paper's reference itself (steps, eq 36), whatever signal the wiring's Reference unit emits
+        target = np.broadcast_to(claims_target(system, t)[:, outs.index(out)], (len(ok), t.size))
         m_resp = np.array([model_response(t, tr, wm, 0.8) for tr in target])
         e_ref, e_m = (y - target)[:, keep], y - m_resp
         entry = {
@@ -104,41 +114,68 @@ def metrics(system: str, runs: list[tuple[dict, np.ndarray]], settle: float) -> 
     return res
 
 
-def _grid_vertices(system: str, n: int):
-    grid = scara_grid() if system == "scara" else crane_grid()
+def _grid_vertices(system: str, n: int, which: str = "grid"):
+    """(names, parameter objects) of the design grid's first n vertices, n unseen ones, or the nominal one."""
+    from scipy.stats import qmc
+
+    from plants import crane, scara
     from plants.crane import CraneParams
     from plants.scara import ScaraParams
 
-    params = grid.params(ScaraParams() if system == "scara" else CraneParams())[:n]
-    return grid.names, params
+    grid = scara_grid() if system == "scara" else crane_grid()
+    base = ScaraParams() if system == "scara" else CraneParams()
+    if which == "grid":
+        return grid.names, grid.params(base)[:n]
+    if which == "nominal":
+        return grid.names, grid.params(base)[:1]
+    box = scara.UNCERTAIN if system == "scara" else crane.UNCERTAIN
+    lo, hi = np.array([u.low for u in box]), np.array([u.high for u in box])
+    pts = qmc.scale(qmc.Sobol(d=len(box), seed=UNSEEN_SEED).random(n), lo, hi)
+    return grid.names, [base.with_values(**dict(zip(grid.names, row))) for row in pts]
 
 
-def run_study(out: Path, *, n_vertices: int = 50, step: float = 1e-2, horizons=None, workers: int = 2,
-              scheduler: str | None = None, progress: bool = True, resume: bool = False) -> dict:
+def run_study(out: Path, *, n_vertices: int = 50, n_unseen: int = 20, step: float = 1e-2, horizons=None,
+              long_runs: bool = True, workers: int = 2, scheduler: str | None = None, progress: bool = True,
+              resume: bool = False) -> dict:
     """The whole study into ``out``; returns the summary written to ``out/metrics.json``."""
+    from fmus.build import build_all
+
+    from . import claims
+
     t_start = time.perf_counter()
     horizons = horizons or {"scara": SYSTEMS["scara_nominal"].stop_time, "crane": SYSTEMS["crane_nominal"].stop_time}
     build = out / "build"
-    designs = {}
-    for system in ("scara", "crane"):
-        d = design(system)
-        d.save(build / "designs" / f"{system}.json")
-        designs[system] = d.checks
-    from fmus.build import build_all
-
-    build_all(build / "fmus", [build / "designs" / "scara.json", build / "designs" / "crane.json"])
-    for spec in SYSTEMS.values():
-        pack(spec, build / "fmus", build / "ssp")
-    summary = {"settings": {"vertices": n_vertices, "step": step, "horizons": horizons, "workers": workers},
-               "designs": {s: {k: designs[s][k] for k in ("gamma", "rs_index", "K_order", "K_stable",
-                                                           "all_vertices_covered", "vertex_loops_stable")}
-                           for s in designs}, "studies": {}}
+    designs, ssp_dirs = {}, {None: build / "ssp", "additive": build / "ssp", "error": build / "error" / "ssp"}
+    for wiring in ("additive", "error"):
+        files = []
+        for system in ("scara", "crane"):
+            d = design(system, wiring=wiring)
+            name = system if wiring == "additive" else f"{system}_{wiring}"  # the default wiring keeps scara.json
+            files.append(d.save(build / "designs" / f"{name}.json"))
+            designs[system, wiring] = d.checks
+        fmus = build / "fmus" if wiring == "additive" else build / wiring / "fmus"
+        build_all(fmus, files)
+        for spec in SYSTEMS.values():
+            if wiring == "additive" or spec.name.endswith("_prefilter"):
+                pack(spec, fmus, ssp_dirs[wiring])
+    summary = {"settings": {"vertices": n_vertices, "unseen": n_unseen, "step": step, "horizons": horizons,
+                            "workers": workers},
+               "designs": {f"{s}_{w}": {k: c[k] for k in ("wiring", "gamma", "rs_index", "K_order", "K_stable",
+                                                         "K_max_pole_real", "all_vertices_covered",
+                                                         "vertex_loops_stable", "weights")}
+                           for (s, w), c in designs.items()}, "studies": {}}
+    data = {}
     for st in STUDIES:
-        names, params = _grid_vertices(st.system, n_vertices)
+        count = {"grid": n_vertices, "unseen": n_unseen, "nominal": 1}[st.vertices]
+        if count == 0 or (st.vertices == "nominal" and not long_runs):
+            continue
+        names, params = _grid_vertices(st.system, count, st.vertices)
         wiring = WIRINGS[st.ssp][st.wiring] if st.wiring else {}
         specs = []
         for i, p in enumerate(params):
             over = {u: dict(v) for u, v in wiring.items()}
+            for unit, var, value in st.extra:
+                over.setdefault(unit, {})[var] = value
             # one RK4 substep per communication step: the sampled controller, not RK4, limits accuracy
             over.setdefault("plant", {})["max_substep"] = step
             if st.system == "crane":
@@ -147,19 +184,39 @@ def run_study(out: Path, *, n_vertices: int = 50, step: float = 1e-2, horizons=N
                 over.setdefault(u, {}).update(v)
             meta = {n: getattr(p, n) for n in names}
             specs.append(RunSpec(f"v{i:03d}", over, meta))
-        rows = run_batch(build / "ssp" / f"{st.ssp}.ssp", specs, out / st.label, stop=horizons[st.system],
+        stop = LONG_HORIZON if st.vertices == "nominal" else horizons[st.system]
+        rows = run_batch(ssp_dirs[st.wiring] / f"{st.ssp}.ssp", specs, out / st.label, stop=stop,
                          step=step, record=RECORD[st.system], workers=workers, scheduler=scheduler,
                          progress=progress, resume=resume)
-        summary["studies"][st.label] = study_metrics(out / st.label, st.system)
+        runs = load_runs(out / st.label)
+        data[st.label] = claims.per_vertex(runs, st.system)
+        summary["studies"][st.label] = metrics(st.system, runs, settle=SETTLE[st.system])
         summary["studies"][st.label]["failed"] = [{"key": r["key"], "message": r["message"],
                                                    "vertex": {n: r.get(n) for n in names}}
                                                   for r in rows if r["status"] != "ok"]
+    rows = []
+    for system in ("scara", "crane"):
+        for wiring in ("additive", "error"):
+            rows += claims.design_rows(system, wiring, designs[system, wiring])
+        if system == "scara":
+            for label in ("scara_additive", "scara_error", "scara_additive_60s", "scara_error_60s"):
+                h = LONG_HORIZON if label.endswith("60s") else horizons["scara"]
+                if label in data and h >= 10.0:  # the claim is about 10 s (9 s after the step) and 60 s
+                    h = LONG_HORIZON if label.endswith("60s") else horizons["scara"]
+                    rows += claims.offset_rows(system, label, data[label], h)
+        rows += claims.check(system, data[f"{system}_nominal"], data[f"{system}_additive"], where="design grid")
+        if f"{system}_unseen_additive" in data:
+            rows += claims.check(system, data[f"{system}_unseen_nominal"], data[f"{system}_unseen_additive"],
+                                 where="unseen vertices")
+    claims.write(rows, out / "claims.csv")
+    summary["claims"] = {"total": len(rows), "failed": [r for r in rows if not r["pass"]]}
     summary["wall_time_s"] = time.perf_counter() - t_start
     (out / "metrics.json").write_text(json.dumps(summary, indent=1) + "\n")
-    write_report(out, summary)
-    from .figures import study_figures
+    write_report(out, summary, claims.markdown(rows))
+    from .figures import representative_figures, study_figures
 
-    study_figures(out, [s.label for s in STUDIES])
+    study_figures(out, [s.label for s in STUDIES if s.vertices == "grid" and (out / s.label).is_dir()])
+    representative_figures(out)
     return summary
 
 
@@ -189,17 +246,23 @@ def crane_wiring_sentence(studies: dict) -> str:
             "0.5 rad/s bandwidth cannot follow 2 rad/s.")
 
 
-def write_report(out: Path, summary: dict) -> Path:
+def write_report(out: Path, summary: dict, claim_lines=()) -> Path:
     lines = ["# varload: reproduction of Wang & Kiss (2019)", "",
              f"Vertices: {summary['settings']['vertices']}, communication step {summary['settings']['step']} s, "
              f"horizons {summary['settings']['horizons']}; wall time {summary['wall_time_s']:.0f} s. "
              "Numbers: `metrics.json`; runs: one folder per study with `index.csv` and a CSV per vertex.", "",
+             "## The paper's claims, measured", "",
+             "Default wiring of both systems: additive (ybar_r = r + K (r - y) with the flat feed-forward; "
+             "SCARA r = M y_r, crane r = eq 36 as the nominal loop follows it from rest), against the loop "
+             "without K (the paper's Figs. 4 and 8-12, top). Errors to the paper's reference (the steps, eq 36) "
+             "from t = 3 s (SCARA) / 5 s (crane). `claims.csv` holds the same rows.", "", *claim_lines, "",
              "## Pre-filter designs", "",
-             "| system | gamma | RS index (paper) | K order | K stable | grid covered | vertex loops stable |",
-             "|---|---|---|---|---|---|---|"]
+             "| design | weights | gamma | RS index (paper) | K order | K stable (max pole) | grid covered | vertex loops stable |",
+             "|---|---|---|---|---|---|---|---|"]
     for s, c in summary["designs"].items():
-        lines.append(f"| {s} | {c['gamma']:.0f} | {c['rs_index']:.4f} ({PAPER_RS[s]}) | {c['K_order']} | "
-                     f"{c['K_stable']} | {c['all_vertices_covered']} | {c['vertex_loops_stable']} |")
+        lines.append(f"| {s} | {c['weights']} | {c['gamma']:.0f} | {c['rs_index']:.4f} ({PAPER_RS[s.split('_')[0]]}) | "
+                     f"{c['K_order']} | {c['K_stable']} ({c['K_max_pole_real']:.2g}) | {c['all_vertices_covered']} | "
+                     f"{c['vertex_loops_stable']} |")
     lines += ["", "## Tracking over the vertices", "",
               "Errors in rad (SCARA joints 1, 2, 4), m (SCARA joint 3, crane). 'to ref' and 'spread' from "
               "t = 3 s (SCARA, step at 1 s) / 5 s (crane); 'to M' over the whole run, M(s) of eq 20 driven "

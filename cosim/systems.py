@@ -69,7 +69,8 @@ CRANE_UNCERTAIN = _nominal_uncertain(crane.UNCERTAIN)
 
 # Per wiring, what the pre-filter loops set (design.md 3): K on the error with the feedback
 # told to ignore the reference derivatives, or ybar_r = r + K (r - y) with the flat feed-forward
-# (for the SCARA with r = M y_r, the Reference's kind 1).
+# (for the SCARA with r = M y_r, the Reference's kind 1; for the crane kind 3). Each wiring has
+# its own design (controllers/prefilter/weights.py): the SSP's PreFilter holds the additive one.
 WIRINGS = {
     "scara_prefilter": {
         "error": {"prefilter": {"additive": False}, "feedback": {"feedforward": False}, "reference": {"kind": 0}},
@@ -77,10 +78,12 @@ WIRINGS = {
     },
     "crane_prefilter": {
         "error": {"prefilter": {"additive": False}, "feedback": {"feedforward": False}},
-        "additive": {"prefilter": {"additive": True}, "feedback": {"feedforward": True}},
+        "additive": {"prefilter": {"additive": True}, "feedback": {"feedforward": True}, "reference": {"kind": 3}},
     },
 }
-DEFAULT_WIRING = {"scara_prefilter": "error", "crane_prefilter": "additive"}
+# additive for both: the nominal loop tracks its reference exactly, so K sees only the mismatch
+# (crane: eq 36 from rest as the nominal loop follows it, Reference kind 3; SCARA: M's step response)
+DEFAULT_WIRING = {"scara_prefilter": "additive", "crane_prefilter": "additive"}
 
 
 def _with_wiring(name: str, params: dict) -> dict:

@@ -57,17 +57,23 @@ class UnitSpec:
 
 
 def reference_configs() -> list[UnitSpec]:
+    from controllers.crane import CraneFeedback
+    from controllers.scara import ScaraFeedback
+
     sine = crane_sinusoid()
+    scara_fb, crane_fb = ScaraFeedback(), CraneFeedback()  # kind 3 assumes the feedback's default lambda
     return [
         UnitSpec("ScaraReference", "varload_reference.py", {
             "model_name": "ScaraReference", "system": "SCARA", "order": 2, "kind": 0,
             "amplitude": list(SCARA_STEP), "t_step": 1.0, "omega_m": 2.0, "xi_m": 0.8,
+            "lambda": [[l2, l1] for l1, l2 in zip(scara_fb.lambda1.tolist(), scara_fb.lambda2.tolist())],
             "units": CHANNEL_UNITS["scara"]}),
         UnitSpec("CraneReference", "varload_reference.py", {
             "model_name": "CraneReference", "system": "crane", "order": 4, "kind": 2,
             "amplitude": sine.amplitude.tolist(), "offset": sine.offset.tolist(),
             "omega": sine.omega.tolist(), "phase": sine.phase.tolist(), "t_step": 0.0,
-            "omega_m": 0.5, "xi_m": 0.8, "units": CHANNEL_UNITS["crane"]}),
+            "omega_m": 0.5, "xi_m": 0.8, "lambda": [crane_fb.lambda_x.tolist(), crane_fb.lambda_z.tolist()],
+            "units": CHANNEL_UNITS["crane"]}),
     ]
 
 

@@ -1,4 +1,4 @@
-"""Reference FMU: step, step through M(s), or sinusoid, with time derivatives (no inputs).
+"""Reference FMU: step, step through M(s), sinusoid, or sinusoid from the nominal start, with derivatives.
 
 Wraps ``controllers.reference``. The size (channels, derivative order) and the defaults come
 from ``unit_config.json`` written by the build (ScaraReference: 4 channels, derivatives up to
@@ -9,12 +9,15 @@ whether the host's time is 1.0 or 0.9999999999999999.
 
 from pythonfmu import Integer
 
-from controllers.reference import ModelStep, Sinusoid, Step
+import numpy as np
+
+from controllers.reference import ModelStep, NominalStart, Sinusoid, Step
 from fmus.base import VarloadSlave
 from fmus.config import read_config
 from plants import ParameterError
 
-KINDS = {0: "step", 1: "step through M(s)", 2: "sinusoid"}
+KINDS = {0: "step", 1: "step through M(s)", 2: "sinusoid",
+         3: "sinusoid as the nominal loop follows it from rest (minus the free error of the lambda dynamics)"}
 SUFFIX = ("", "_d", "_dd", "_d3", "_d4")
 SNAP = 1e-9  # s
 
@@ -28,7 +31,8 @@ class Reference(VarloadSlave):
         self.modelName = cfg["model_name"]
         n, self.order = len(cfg["amplitude"]), int(cfg["order"])
         self.description = (f"Reference for the {cfg['system']}: {n} channels with derivatives up to "
-                            f"order {self.order}; kind 0 = step, 1 = step through M(s), 2 = sinusoid")
+                            f"order {self.order}; kind 0 = step, 1 = step through M(s), 2 = sinusoid, "
+                            "3 = sinusoid from rest as the nominal loop follows it")
         units = cfg["units"]  # per channel, position unit; derivatives get /s^k
         self.parameter("kind", int(cfg["kind"]), None, "; ".join(f"{k} = {v}" for k, v in KINDS.items()),
                        kind=Integer)
@@ -40,6 +44,11 @@ class Reference(VarloadSlave):
         self.parameter_vector("offset", cfg.get("offset", [0.0] * n), units, "sine offset of channel")
         self.parameter_vector("omega", cfg.get("omega", [1.0] * n), "rad/s", "sine frequency of channel")
         self.parameter_vector("phase", cfg.get("phase", [0.0] * n), "rad", "sine phase of channel")
+        # kind 3: the feedback's error-polynomial coefficients (must equal the feedback's lambda)
+        lam = np.asarray(cfg["lambda"], dtype=float)  # (n, order)
+        self.parameter_vector("lam", lam.reshape(-1), None, "tracking-law coefficient lambda[channel, k] of "
+                              "e^(k) that kind 3 assumes (the feedback's)",
+                              names=[f"lambda[{i + 1},{k}]" for i in range(n) for k in range(self.order)])
         self._attrs = []
         for k in range(self.order + 1):
             attr = f"out{k}"
@@ -55,8 +64,13 @@ class Reference(VarloadSlave):
         elif kind == 1:
             self.ref = ModelStep(self.amplitude.copy(), t_step=self.t_step, omega_m=self.omega_m,
                                  xi_m=self.xi_m, initial=self.initial.copy())
-        elif kind == 2:
+        elif kind in (2, 3):
             self.ref = Sinusoid(self.offset.copy(), self.amplitude.copy(), self.omega.copy(), self.phase.copy())
+            if kind == 3:  # from rest at the sinusoid's start position
+                n = self.ref.n
+                y0 = np.zeros((self.order, n))
+                y0[0] = self.ref.evaluate(0.0, 0)[0]
+                self.ref = NominalStart(self.ref, self.lam.reshape(n, self.order), y0)
         else:
             raise ParameterError(f"parameter kind = {kind!r}: expected one of {KINDS}")
 

@@ -53,7 +53,7 @@ def test_report_numbers_equal_a_recomputation_from_the_csvs(study):
     crane = load(out / "crane_additive")
     tc = crane[0]["time"]
     keep = tc >= 5.0
-    ez = col(crane, "plant.zm") - col(crane, "reference.y[2]")
+    ez = col(crane, "plant.zm") - (3.0 - np.cos(2.0 * tc))  # eq 36 itself, not the Reference unit's kind 3
     assert metrics["studies"]["crane_additive"]["plant.zm"]["bias"] == pytest.approx(
         np.abs(ez[:, keep].mean(axis=1)).max(), rel=1e-12)
     assert metrics["studies"]["crane_additive"]["plant.zm"]["worst_to_reference"] == pytest.approx(
@@ -65,23 +65,44 @@ def test_report_numbers_equal_a_recomputation_from_the_csvs(study):
     assert re.search(r"the \*\*(additive|error)\*\* wiring tracks the 2 rad/s sinusoid", report)
 
 
-def test_prefilter_reduces_the_scara_spread_and_offset_and_the_crane_bias(study):
-    """The paper's claim (section 3.2 / 4.2), on nominal + 4 corners, both SCARA wirings.
+def worst_after(runs, name, target, settle):
+    t = runs[0]["time"]
+    return np.abs(col(runs, name) - target(t))[:, t >= settle].max(axis=1)
 
-    The spread across vertices at t = 3 s, summed over the joints, shrinks (measured
-    0.585 -> 0.140 rad+m); joint by joint it does for 1, 3, 4 but not for joint 2 (0.061 -> 0.066,
-    the channel whose fitted K is unstable): not asserted per joint, reported in the issue note.
-    """
-    _, s = study
-    nom = s["studies"]["scara_nominal"]
-    for label in ("scara_error", "scara_additive"):
-        pre = s["studies"][label]
-        total = [sum(m[f"plant.q[{j}]"]["spread_at_3s"] for j in range(1, 5)) for m in (pre, nom)]
-        assert total[0] < 0.5 * total[1]
-        for j in (1, 3, 4):
-            assert pre[f"plant.q[{j}]"]["spread_at_3s"] < nom[f"plant.q[{j}]"]["spread_at_3s"]
-        assert pre["plant.q[3]"]["offset_at_end"] < 0.1 * nom["plant.q[3]"]["offset_at_end"]
-    assert s["studies"]["crane_additive"]["plant.zm"]["bias"] < s["studies"]["crane_nominal"]["plant.zm"]["bias"]
+
+SCARA_TARGET = {j: (lambda t, a=a: np.where(t >= 1.0, a, 0.0)) for j, a in zip(range(1, 5), (1.0, 1.0, 0.1, 1.0))}
+CRANE_TARGET = {"plant.xm": lambda t: np.sin(2.0 * t), "plant.zm": lambda t: 3.0 - np.cos(2.0 * t)}
+
+
+def test_claims_table_equals_a_recomputation_and_the_paper_claims_hold(study):
+    """Issue 14 on nominal + 4 corners (+ 3 unseen vertices), default wiring, from the CSVs with
+    numpy alone: K transparent at p0, and lower worst error at every vertex, every output."""
+    import csv
+
+    out, s = study
+    with open(out / "claims.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    by = {(r["system"], r["output"], r["claim"], r["where"]): r for r in rows}
+    for system, names, target, settle in (("scara", [f"plant.q[{j}]" for j in range(1, 5)], None, 3.0),
+                                          ("crane", ["plant.xm", "plant.zm"], CRANE_TARGET, 5.0)):
+        for where, nominal, with_k in (("design grid", f"{system}_nominal", f"{system}_additive"),
+                                       ("unseen vertices", f"{system}_unseen_nominal", f"{system}_unseen_additive")):
+            a, b = load(out / nominal), load(out / with_k)
+            for j, name in enumerate(names, start=1):
+                tg = SCARA_TARGET[j] if system == "scara" else target[name]
+                wa, wb = worst_after(a, name, tg, settle), worst_after(b, name, tg, settle)
+                share = by[system, name, "share of vertices whose worst error K lowers", where]
+                assert float(share["value"]) == pytest.approx(np.mean(wb < wa), abs=1e-12)
+                worst = by[system, name, "worst error over the vertices with K", where]
+                assert float(worst["value"]) == pytest.approx(wb.max(), rel=1e-5)
+                assert wb.max() < wa.max() and np.mean(wb < wa) >= 0.9, (system, name, where, wa, wb)
+                if where == "design grid":  # vertex 0 is the nominal point
+                    assert wb[0] <= max(1.1 * wa[0], wa[0] + 1e-3), (system, name, wa[0], wb[0])
+    for system in ("scara", "crane"):
+        for wiring in ("additive", "error"):
+            assert by[system, "all", f"K stable ({wiring} design)", wiring]["pass"] == "True"
+            assert float(by[system, "all", f"RS index ||W2 G0 K So W1|| ({wiring} design)", wiring]["value"]) < 1
+    assert not s["claims"]["failed"], s["claims"]["failed"]
 
 
 def test_figures_exist(study):

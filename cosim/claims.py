@@ -1,0 +1,125 @@
+"""The paper's claims about K(s), checked on the study's CSVs (issue 14).
+
+Per system and output, in each system's default wiring against the loop without K:
+K stable and RS index < 1 (every design), no offset of K's own (SCARA, every wiring),
+transparency at the nominal point, smaller worst error and spread over the vertices, and the
+share of vertices whose worst error K lowers -- on the design grid and on unseen vertices.
+
+The tracking error is taken against the paper's reference itself (SCARA: the step of section
+3.2; crane: eq 36), from the settling window on, whatever reference signal a wiring feeds.
+"""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+
+from controllers.closed_loop import SCARA_STEP
+from controllers.reference import crane_sinusoid
+
+OUTPUTS = {"scara": [f"plant.q[{i}]" for i in range(1, 5)], "crane": ["plant.xm", "plant.zm"]}
+SETTLE = {"scara": 3.0, "crane": 5.0}  # s: after the SCARA step transient / the crane's start-up
+OFFSET_LIMIT = 1e-3  # rad or m: |q_i(end) - step_i| with K
+IMPROVED_SHARE = 0.9
+TRANSPARENT = (1.1, 1e-3)  # with K <= max(1.1 x, x + 1e-3) at p = p0
+
+
+def target(system: str, t: np.ndarray) -> np.ndarray:
+    """The paper's reference at the sample times, shape (len(t), outputs)."""
+    if system == "scara":
+        return np.where(t[:, None] >= 1.0, np.asarray(SCARA_STEP)[None], 0.0)
+    ref = crane_sinusoid()
+    return np.array([ref.evaluate(float(tk), 0)[0] for tk in t])
+
+
+def per_vertex(runs, system: str) -> dict:
+    """Per output: worst |error| after the window, the spread samples and the end error, per run.
+
+    ``runs``: (index row, structured result or None) as ``reproduce.load_runs`` gives them.
+    A failed run counts as an infinite error (it cannot pass a claim).
+    """
+    outs = OUTPUTS[system]
+    ok = [r for _, r in runs if r is not None]
+    res = {"keys": [row["key"] for row, _ in runs], "failed": sum(r is None for _, r in runs)}
+    if not ok:
+        return res
+    t = ok[0]["time"]
+    keep = t >= SETTLE[system] - 1e-9
+    tr = target(system, t)
+    for k, out in enumerate(outs):
+        worst, end, ys = [], [], []
+        for _, r in runs:
+            if r is None:
+                worst.append(np.inf)
+                end.append(np.inf)
+                continue
+            e = r[out] - tr[:, k]
+            worst.append(float(np.abs(e[keep]).max()))
+            end.append(float(abs(e[-1])))
+            ys.append(r[out][keep])
+        res[out] = {"worst": np.array(worst), "end": np.array(end),
+                    "spread": float(np.ptp(np.array(ys), axis=0).max()) if len(ys) > 1 else 0.0}
+    return res
+
+
+def _row(system, output, claim, value, limit, passed, where=""):
+    return {"system": system, "output": output, "claim": claim, "value": f"{value:.6g}", "limit": limit,
+            "pass": bool(passed), "where": where}
+
+
+def check(system: str, without: dict, with_k: dict, *, where: str) -> list[dict]:
+    """Transparency (vertex 0 is the nominal one), worst error, spread and share improved."""
+    rows = []
+    for out in OUTPUTS[system]:
+        if out not in without or out not in with_k:
+            rows.append(_row(system, out, "runs finished", 0, "all", False, where))
+            continue
+        a, b = without[out], with_k[out]
+        if where == "design grid":
+            x, y = a["worst"][0], b["worst"][0]
+            lim = max(TRANSPARENT[0] * x, x + TRANSPARENT[1])
+            rows.append(_row(system, out, "nominal worst error with K (transparent)", y,
+                             f"<= {lim:.4g} (without K {x:.4g})", y <= lim, where))
+        rows.append(_row(system, out, "worst error over the vertices with K", b["worst"].max(),
+                         f"< {a['worst'].max():.4g} (without K)", b["worst"].max() < a["worst"].max(), where))
+        rows.append(_row(system, out, "spread over the vertices with K", b["spread"],
+                         f"< {a['spread']:.4g} (without K)", b["spread"] < a["spread"], where))
+        share = float(np.mean(b["worst"] < a["worst"]))
+        rows.append(_row(system, out, "share of vertices whose worst error K lowers", share,
+                         f">= {IMPROVED_SHARE}", share >= IMPROVED_SHARE, where))
+    return rows
+
+
+def design_rows(system: str, label: str, checks: dict) -> list[dict]:
+    return [_row(system, "all", f"K stable ({label} design)", float(checks["K_max_pole_real"]), "< 0 (largest pole real part)",
+                 checks["K_stable"], label),
+            _row(system, "all", f"RS index ||W2 G0 K So W1|| ({label} design)", checks["rs_index"], "< 1",
+                 checks["rs_index"] < 1, label)]
+
+
+def offset_rows(system: str, label: str, data: dict, horizon: float) -> list[dict]:
+    rows = []
+    for out in OUTPUTS[system]:
+        if out in data:
+            v = float(data[out]["end"].max())
+            rows.append(_row(system, out, f"own offset |q(end) - step| with K at {horizon:g} s", v,
+                             f"<= {OFFSET_LIMIT}", v <= OFFSET_LIMIT, label))
+    return rows
+
+
+def write(rows: list[dict], path: Path) -> Path:
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    return path
+
+
+def markdown(rows: list[dict]) -> list[str]:
+    lines = ["| system | output | claim | where | measured | limit | pass |", "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['system']} | {r['output']} | {r['claim']} | {r['where']} | {r['value']} | {r['limit']} | "
+                     f"{'pass' if r['pass'] else '**FAIL**'} |")
+    return lines
