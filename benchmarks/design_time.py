@@ -17,19 +17,20 @@ def main():
     ap.add_argument("--out", default="benchmarks/results/design_time.json")
     args = ap.parse_args()
     rows = []
-    print(f"{'system':8s} {'weights':8s} {'best s':>8s} {'gamma':>9s} {'RS':>7s} {'K order':>8s}")
+    print(f"{'system':8s} {'wiring':9s} {'weights':8s} {'best s':>8s} {'gamma':>9s} {'RS':>7s} {'K order':>8s} stable")
     for system in ("scara", "crane"):
-        for paper in (False, True):
+        for wiring, paper in (("additive", False), ("error", False), ("error", True)):
             times = []
             for _ in range(args.repeat):
                 t0 = time.perf_counter()
-                d = design(system, paper_weights=paper)
+                d = design(system, wiring=wiring, paper_weights=paper)
                 times.append(time.perf_counter() - t0)
             c = d.checks
-            rows.append({"system": system, "weights": "paper" if paper else "fitted", "seconds": min(times),
-                         "gamma": c["gamma"], "rs_index": c["rs_index"], "K_order": c["K_order"]})
-            print(f"{system:8s} {rows[-1]['weights']:8s} {min(times):8.2f} {c['gamma']:9.1f} "
-                  f"{c['rs_index']:7.4f} {c['K_order']:8d}")
+            rows.append({"system": system, "wiring": wiring, "weights": "paper" if paper else "fitted",
+                         "seconds": min(times), "gamma": c["gamma"], "rs_index": c["rs_index"],
+                         "K_order": c["K_order"], "K_stable": c["K_stable"]})
+            print(f"{system:8s} {wiring:9s} {rows[-1]['weights']:8s} {min(times):8.2f} {c['gamma']:9.1f} "
+                  f"{c['rs_index']:7.4f} {c['K_order']:8d} {c['K_stable']}")
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(rows, indent=1) + "\n")
 

@@ -173,7 +173,7 @@ class NominalStart:
     Examples
     --------
     >>> ref = NominalStart(crane_sinusoid(), [[16, 32, 24, 8]] * 2, [[0, 2], [0, 0], [0, 0], [0, 0]])
-    >>> np.round(ref.evaluate(0.0, 3), 12).tolist()  # starts where the crane is: at rest
+    >>> (np.round(ref.evaluate(0.0, 3), 12) + 0.0).tolist()  # starts where the crane is: at rest
     [[0.0, 2.0], [0.0, 0.0], [0.0, 0.0], [0.0, 0.0]]
     """
 

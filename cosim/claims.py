@@ -123,3 +123,31 @@ def markdown(rows: list[dict]) -> list[str]:
         lines.append(f"| {r['system']} | {r['output']} | {r['claim']} | {r['where']} | {r['value']} | {r['limit']} | "
                      f"{'pass' if r['pass'] else '**FAIL**'} |")
     return lines
+
+
+def continuous_deviation(system: str, label: str, result, design_file: Path | None) -> float:
+    """max |y(co-simulation) - y(continuous loop)| at the nominal vertex, from the monolithic
+    closed loop (controllers.closed_loop, DOP853 at rtol 1e-10): what the step h costs."""
+    import json
+
+    from controllers.closed_loop import crane_loop, scara_loop
+    from controllers.crane import CraneFeedback
+    from controllers.linear import LinearFilter
+    from controllers.reference import ModelStep, NominalStart
+
+    t = result["time"]
+    K, wiring, ref = None, "additive", None
+    if design_file is not None:
+        d = json.loads(Path(design_file).read_text())
+        K = LinearFilter(*(np.array(d["K"][k], dtype=float) for k in "ABCD"))
+        if system == "scara":
+            ref = ModelStep(SCARA_STEP, 1.0)
+        else:
+            fb = CraneFeedback()
+            ref = NominalStart(crane_sinusoid(), [fb.lambda_x, fb.lambda_z], [[0.0, 2.0], [0, 0], [0, 0], [0, 0]])
+    make = scara_loop if system == "scara" else crane_loop
+    loop = make(prefilter=K, wiring=wiring, reference=ref)
+    dt = float(t[1] - t[0])
+    cont = loop.simulate(float(t[-1]), dt, rtol=1e-10, atol=1e-11)
+    y = np.array([result[o] for o in OUTPUTS[system]]).T
+    return float(np.abs(y - cont.y[: len(t)]).max())

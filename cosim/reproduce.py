@@ -208,11 +208,25 @@ def run_study(out: Path, *, n_vertices: int = 50, n_unseen: int = 20, step: floa
         if f"{system}_unseen_additive" in data:
             rows += claims.check(system, data[f"{system}_unseen_nominal"], data[f"{system}_unseen_additive"],
                                  where="unseen vertices")
-    claims.write(rows, out / "claims.csv")
+    info = []  # K's own share in the SCARA: the same M-filtered reference and wiring, K disabled
+    if "scara_additive_noK" in data:
+        info = claims.check("scara", data["scara_additive_noK"], data["scara_additive"],
+                            where="K alone: vs r = M y_r with K disabled (information)")
+    claims.write(rows + info, out / "claims.csv")
+    deviation = {}
+    for system in ("scara", "crane"):  # what the communication step costs, at the nominal vertex
+        for label, dfile in ((f"{system}_nominal", None), (f"{system}_additive", build / "designs" / f"{system}.json")):
+            first = load_runs(out / label)[0][1] if (out / label).is_dir() else None
+            if first is not None:
+                deviation[label] = claims.continuous_deviation(system, label, first, dfile)
+    summary["continuous_deviation"] = deviation
     summary["claims"] = {"total": len(rows), "failed": [r for r in rows if not r["pass"]]}
     summary["wall_time_s"] = time.perf_counter() - t_start
     (out / "metrics.json").write_text(json.dumps(summary, indent=1) + "\n")
-    write_report(out, summary, claims.markdown(rows))
+    write_report(out, summary, claims.markdown(rows) + (
+        ["", "How much of the SCARA's gain is K's own, not M's reference shaping (the same additive "
+         "loop with K disabled as the baseline; information, not a claim of the paper):", ""]
+        + claims.markdown(info) if info else []))
     from .figures import representative_figures, study_figures
 
     study_figures(out, [s.label for s in STUDIES if s.vertices == "grid" and (out / s.label).is_dir()])
@@ -251,6 +265,9 @@ def write_report(out: Path, summary: dict, claim_lines=()) -> Path:
              f"Vertices: {summary['settings']['vertices']}, communication step {summary['settings']['step']} s, "
              f"horizons {summary['settings']['horizons']}; wall time {summary['wall_time_s']:.0f} s. "
              "Numbers: `metrics.json`; runs: one folder per study with `index.csv` and a CSV per vertex.", "",
+             f"Communication step h = {summary['settings']['step']} s; max deviation of the nominal vertex from the "
+             "continuous loop (monolithic solve, DOP853 rtol 1e-10) at this step: "
+             + ", ".join(f"{k} {v:.3g}" for k, v in summary.get("continuous_deviation", {}).items()) + ".", "",
              "## The paper's claims, measured", "",
              "Default wiring of both systems: additive (ybar_r = r + K (r - y) with the flat feed-forward; "
              "SCARA r = M y_r, crane r = eq 36 as the nominal loop follows it from rest), against the loop "

@@ -77,7 +77,7 @@ WIRINGS = {
         "additive": {"prefilter": {"additive": True}, "feedback": {"feedforward": True}, "reference": {"kind": 1}},
     },
     "crane_prefilter": {
-        "error": {"prefilter": {"additive": False}, "feedback": {"feedforward": False}},
+        "error": {"prefilter": {"additive": False}, "feedback": {"feedforward": False}, "reference": {"kind": 2}},
         "additive": {"prefilter": {"additive": True}, "feedback": {"feedforward": True}, "reference": {"kind": 3}},
     },
 }

@@ -12,7 +12,7 @@ from conftest import design_filter
 from controllers.closed_loop import crane_loop, scara_loop
 from cosim.master import AlgebraicLoopError, Master, SimulationError
 from cosim.ssp import SOURCE_DIR, pack, source_files
-from cosim.systems import SYSTEMS, SystemSpec, vertex_parameters
+from cosim.systems import DEFAULT_WIRING, SYSTEMS, WIRINGS, SystemSpec, vertex_parameters
 from cosim.unit import Unit
 from plants import crane, scara
 from plants.crane import CraneParams
@@ -56,28 +56,41 @@ def test_every_declared_input_connector_is_connected():
         assert root.find("ssd:System/ssd:Connectors", ns) is None  # no system-level connectors
 
 
-def monolithic(system, p, fmu_dir, h, t_final):
+def monolithic(system, p, fmu_dir, h, t_final, wiring):
+    """The same loop as one ODE; the references each wiring's Reference unit emits."""
+    from controllers.closed_loop import SCARA_STEP
+    from controllers.crane import CraneFeedback
+    from controllers.reference import ModelStep, NominalStart, crane_sinusoid
+
+    pre = "prefilter" in system
     if system.startswith("scara"):
-        loop = scara_loop(p, prefilter=design_filter(fmu_dir, "scara") if "prefilter" in system else None,
-                          wiring="error")
+        ref = ModelStep(SCARA_STEP, 1.0) if pre and wiring == "additive" else None
+        loop = scara_loop(p, prefilter=design_filter(fmu_dir, "scara") if pre else None, wiring=wiring, reference=ref)
         names = [f"plant.q[{i}]" for i in range(1, 5)]
     else:
-        loop = crane_loop(p, prefilter=design_filter(fmu_dir, "crane") if "prefilter" in system else None,
-                          wiring="additive")
+        fb = CraneFeedback()
+        ref = (NominalStart(crane_sinusoid(), [fb.lambda_x, fb.lambda_z], [[0.0, 2.0], [0, 0], [0, 0], [0, 0]])
+               if pre and wiring == "additive" else None)
+        loop = crane_loop(p, prefilter=design_filter(fmu_dir, "crane") if pre else None, wiring=wiring, reference=ref)
         names = ["plant.xm", "plant.zm"]
     return names, loop.simulate_sampled(t_final, h)
 
 
-CASES = [(s, i) for s in sorted(SYSTEMS) for i in range(3)]
+# every system at three Table points in its default wiring, the pre-filter loops also in the other one
+CASES = ([(s, i, DEFAULT_WIRING.get(s, "additive")) for s in sorted(SYSTEMS) for i in range(3)]
+         + [(s, 1, "error") for s in sorted(WIRINGS)])
 
 
-@pytest.mark.parametrize("system, vertex", CASES)
-def test_cosimulation_equals_sampled_monolithic_loop(ssp_dir, fmu_dir, system, vertex):
+@pytest.mark.parametrize("system, vertex, wiring", CASES)
+def test_cosimulation_equals_sampled_monolithic_loop(ssp_dir, fmu_dir, system, vertex, wiring):
     """Same sample-and-hold controller, same h: only the packaging differs (1e-6 rad, m)."""
     p = (SCARA_POINTS if system.startswith("scara") else CRANE_POINTS)[vertex]
     h, t_final = 0.01, SYSTEMS[system].stop_time
-    names, ref = monolithic(system, p, fmu_dir, h, t_final)
-    with Master(ssp_dir / f"{system}.ssp", vertex_parameters(system, p), record=names) as m:
+    names, ref = monolithic(system, p, fmu_dir, h, t_final, wiring)
+    over = vertex_parameters(system, p)
+    for unit, values in WIRINGS.get(system, {}).get(wiring, {}).items():
+        over.setdefault(unit, {}).update(values)
+    with Master(ssp_dir / f"{system}.ssp", over, record=names) as m:
         res = m.run(t_final, h)
     np.testing.assert_array_equal(res["time"], ref.t)
     co = np.column_stack([res[n] for n in names])

@@ -61,7 +61,7 @@ def test_report_numbers_equal_a_recomputation_from_the_csvs(study):
     # and the report prints those numbers
     row = next(line for line in report.splitlines() if line.startswith("| scara_nominal | plant.q[3] |"))
     assert f"{offset:.4g}" in row
-    assert summary["designs"]["scara"]["rs_index"] < 1 and "RS index" in report
+    assert summary["designs"]["scara_additive"]["rs_index"] < 1 and "RS index" in report
     assert re.search(r"the \*\*(additive|error)\*\* wiring tracks the 2 rad/s sinusoid", report)
 
 
