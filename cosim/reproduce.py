@@ -163,6 +163,8 @@ def run_study(out: Path, *, n_vertices: int = 50, n_unseen: int = 20, step: floa
                "designs": {f"{s}_{w}": {k: c[k] for k in ("wiring", "gamma", "rs_index", "K_order", "K_stable",
                                                          "K_max_pole_real", "all_vertices_covered",
                                                          "vertex_loops_stable", "weights")}
+                                | ({"So_at_reference_frequency": c["So_at_reference_frequency"]}
+                                   if "So_at_reference_frequency" in c else {})
                            for (s, w), c in designs.items()}, "studies": {}}
     data = {}
     for st in STUDIES:
@@ -298,6 +300,18 @@ def write_report(out: Path, summary: dict, claim_lines=()) -> Path:
             vertex = ", ".join(f"{k}={v}" for k, v in f.get("vertex", {}).items())
             lines.append(f"| {label} | **failed {f['key']}** ({vertex}) | {f['message'][:160]} | | | | | | |")
     lines += ["", crane_wiring_sentence(summary["studies"]), ""]
+    so = {k: v["So_at_reference_frequency"] for k, v in summary["designs"].items() if "So_at_reference_frequency" in v}
+    if "crane_error" in so and "crane_additive" in so:
+        from controllers.prefilter.weights import reference_model, response
+
+        e, a = so["crane_error"], so["crane_additive"]
+        one_minus_m = abs(1 - response(reference_model(0.5, 0.8), [e["omega"]])[0])
+        lines += [f"Why the crane's default is the additive wiring (a bound, from the linearised loops of the 50 "
+                  f"vertices): in the error wiring the tracking error is So r, and the paper's model-matching "
+                  f"objective T ~ M (omega_m = 0.5 rad/s, |1 - M(2j)| = {one_minus_m:.3f}) keeps |So(2j)| between {e['min']:.3f} "
+                  f"and {e['max']:.3f} at the vertices, so the 1 m sinusoid of eq 36 leaves an error of about 1 m "
+                  f"whatever K meets that objective -- more than the loop without K. In the additive wiring "
+                  f"the error is So e_0 with |So(2j)| between {a['min']:.3f} and {a['max']:.3f}.", ""]
     lines += ["", "Paper figures: SCARA Figs. 4-5 (`scara_joints.png`), crane Figs. 8-12 "
               "(`crane_zm.png`, `crane_xm.png`, `crane_theta.png`, `crane_F.png`, `crane_T.png`); the paper "
               "gives no tracking numbers, only the RS indices above.", ""]

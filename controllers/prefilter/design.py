@@ -30,7 +30,7 @@ from .cover import cover_index, diagonal_scaling, fit_weight, relative_error
 from .grid import crane_grid, scara_grid
 from .linearize import crane_model_loop, linearize, scara_model_loop, state_space_response
 from .synthesis import ChannelDesign, augmented_plant, gamma_lower_bound, hinf_norm, synthesize
-from .weights import WIRINGS, Weights, coefficients, integral_weight, response, system_weights
+from .weights import CRANE_REFERENCE_OMEGA, WIRINGS, Weights, coefficients, integral_weight, response, system_weights
 
 # y* of the set-point linearisation per (system, wiring): the crane's additive design at the mean
 # position of eq 36's load path (0, 3) m, where K works; the paper's at the idle load (0, 2) m
@@ -210,6 +210,16 @@ def design(system: str, *, wiring: str = "additive", paper_weights: bool | None 
         "weights": ("paper (eqs 19, 34)" if paper_weights else "fitted cover, W2 = I")
                    + (", M of eq 20 + integral weight on e" if wiring == "error" else ", M = 1, We boosted"),
     }
+    if system == "crane":
+        # |So_i(j 2)| over the vertices' linearised loops: the error wiring's tracking error is So r
+        # (1 m amplitude), the additive wiring's So e_0 (what the mismatch adds) -- item 5 of issue 14
+        w_r = np.array([CRANE_REFERENCE_OMEGA])
+        Kw = np.zeros((1, n, n), complex)
+        for k, ch in enumerate(channels):
+            Kw[:, k, k] = response_ss(ch.K, w_r)
+        so = [float(np.linalg.norm(np.linalg.inv(np.eye(n) + lp.frequency_response(w_r) @ Kw)[0], 2))
+              for lp in loops]
+        checks["So_at_reference_frequency"] = {"omega": float(w_r[0]), "min": min(so), "max": max(so)}
     if reduce_to is not None:
         red = [ct.balred(ct.ss(ch.K), min(reduce_to, ch.K.nstates)) for ch in channels]
         Kr = ct.append(*red) if n > 1 else red[0]
