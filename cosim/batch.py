@@ -7,14 +7,25 @@ that a killed batch still lists what finished. Workers are ``multiprocessing.Poo
 recycled every ``maxtasksperchild`` runs (default 200: a spawned worker costs ~0.5 s of imports,
 and pythonfmu's leak is down to ~2 kB per instance, tests/test_lifetime.py;
 ``ProcessPoolExecutor(max_tasks_per_child=...)`` hangs on CPython 3.11).
+
+On dask.distributed nothing assumes a shared file system: the client reads the .ssp once and
+broadcasts its bytes (one transfer per worker), a worker keeps them in its own temporary folder
+under their SHA-256 (``cached_ssp``), runs, and sends the result array back; only the client
+writes files. A worker needs varload installed and nothing else. A run whose worker dies is
+rescheduled by dask on another worker; if dask gives up on it, it is recorded as failed.
+
+``reduce``: a picklable function ``result -> dict`` evaluated where the run ran; the batch then
+keeps that dict in the index row instead of a CSV per run (the robustness map's thousands of runs).
 """
 
 from __future__ import annotations
 
 import atexit
 import csv
+import hashlib
 import multiprocessing
 import os
+import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,6 +43,31 @@ class RunSpec:
     meta: dict = field(default_factory=dict)
 
 
+@dataclass(frozen=True)
+class SspBytes:
+    """An .ssp by content (what a dask worker receives): its file name and bytes."""
+
+    name: str
+    data: bytes
+
+    @property
+    def sha256(self) -> str:
+        return hashlib.sha256(self.data).hexdigest()
+
+
+def cached_ssp(payload: SspBytes, folder: Path | None = None) -> Path:
+    """The payload as a file in this process's cache (``$TMPDIR/varload-ssp/<sha256>/<name>``),
+    written once per content; returns its path."""
+    root = Path(folder or tempfile.gettempdir()) / "varload-ssp" / payload.sha256
+    path = root / Path(payload.name).name
+    if not path.is_file():
+        root.mkdir(parents=True, exist_ok=True)
+        tmp = root / f".{os.getpid()}.tmp"
+        tmp.write_bytes(payload.data)
+        os.replace(tmp, path)
+    return path
+
+
 def _write_csv_atomic(path: Path, result) -> None:
     from fmpy.util import write_csv
 
@@ -40,31 +76,53 @@ def _write_csv_atomic(path: Path, result) -> None:
     os.replace(tmp, path)
 
 
-def run_one(ssp: str, spec: RunSpec, stop: float, step: float, record, out_dir: str,
-            order: str = "gauss-seidel") -> dict:
-    """Run one parameter set; never raises: failures come back as a row with the message."""
+def _simulate(ssp: str, spec: RunSpec, stop: float, step: float, record, order: str, reduce=None):
+    """(row, result or None): the run's index row and the recorded array (partial if it failed)."""
     from .master import SimulationError
 
     start = time.perf_counter()
     row = {"key": spec.key, "status": "ok", "seconds": 0.0, "file": f"{spec.key}.csv", "message": "", **spec.meta}
-    marker = Path(out_dir) / RUNNING / f"{spec.key}.pid"  # lets the parent find a run whose worker died
-    marker.parent.mkdir(exist_ok=True)
-    marker.write_text(str(os.getpid()))
+    result = None
     try:
         m = _reusable_master(ssp, spec.parameters, record)
         result = m.run(stop, step, order=order)
-        _write_csv_atomic(Path(out_dir) / row["file"], result)
     except SimulationError as err:
         row.update(status="failed", message=str(err), file="")
         if err.result is not None and len(err.result):
             row["file"] = f"{spec.key}.failed.csv"
-            _write_csv_atomic(Path(out_dir) / row["file"], err.result)
+            result = err.result
     except Exception as err:  # a bad parameter set must not end the batch
         row.update(status="failed", message=f"{type(err).__name__}: {err}", file="")
+    if reduce is not None:
+        if row["status"] == "ok":
+            try:
+                row.update(reduce(result))
+            except Exception as err:  # noqa: BLE001 -- the metrics of one run must not end the batch
+                row.update(status="failed", message=f"reduce: {type(err).__name__}: {err}")
+        row["file"], result = "", None  # metrics only: no CSV per run
+    row["seconds"] = round(time.perf_counter() - start, 3)
+    return row, result
+
+
+def run_one(ssp: str, spec: RunSpec, stop: float, step: float, record, out_dir: str,
+            order: str = "gauss-seidel", reduce=None) -> dict:
+    """Run one parameter set into ``out_dir``; never raises: failures come back as a row."""
+    marker = Path(out_dir) / RUNNING / f"{spec.key}.pid"  # lets the parent find a run whose worker died
+    marker.parent.mkdir(exist_ok=True)
+    marker.write_text(str(os.getpid()))
+    try:
+        row, result = _simulate(ssp, spec, stop, step, record, order, reduce)
+        if result is not None:
+            _write_csv_atomic(Path(out_dir) / row["file"], result)
     finally:
         marker.unlink(missing_ok=True)
-    row["seconds"] = round(time.perf_counter() - start, 3)
     return row
+
+
+def run_remote(payload: SspBytes, spec: RunSpec, stop: float, step: float, record, order: str = "gauss-seidel",
+               reduce=None):
+    """A dask task: the .ssp from its bytes (cached on this worker by hash), the result back."""
+    return _simulate(str(cached_ssp(payload)), spec, stop, step, record, order, reduce)
 
 
 _MASTERS: dict = {}  # (ssp, record) -> Master kept open in this process between runs
@@ -161,15 +219,31 @@ def _write_index(out_dir: Path, rows: list[dict]) -> None:
 
 def run_batch(ssp, specs: list[RunSpec], out_dir, *, stop: float, step: float, record=None, workers: int = 2,
               maxtasksperchild: int = 200, scheduler: str | None = None, progress: bool = True,
-              resume: bool = False, order: str = "gauss-seidel") -> list[dict]:
+              resume: bool = False, order: str = "gauss-seidel", reduce=None) -> list[dict]:
     """Run every spec; returns the index rows (also in ``out_dir/index.csv``).
 
-    ``order``: the master's step order (``Master.run``), e.g. "sequential" to compare with
-    the container FMUs.
-    ``scheduler``: address of a dask.distributed scheduler (or a ``distributed.Client``)
-    instead of local processes. ``resume``: skip keys the index lists as ok.
+    Parameters
+    ----------
+    ssp : path of the .ssp, or an ``SspBytes`` (dask only: the content, no file needed)
+    specs : the runs (unique keys)
+    out_dir : folder of ``index.csv`` and the CSVs (written by this process or its local workers)
+    stop, step : horizon and communication step of every run
+    record : variables to record (default: every output)
+    workers : local worker processes (1: in this process)
+    scheduler : address of a dask.distributed scheduler (or a ``distributed.Client``) instead of
+        local processes; the .ssp travels by content and the results come back here
+    resume : skip keys the index lists as ok
+    order : the master's step order (``Master.run``), e.g. "sequential" for the container FMUs
+    reduce : ``result -> dict`` run where the run ran (picklable); rows then hold its values and
+        no CSV is written per run
+
+    Returns
+    -------
+    list of dict : one index row per spec, sorted by key
     """
     out_dir = Path(out_dir)
+    if isinstance(ssp, SspBytes) and scheduler is None:
+        raise ValueError("an SspBytes payload needs a dask scheduler; give local runs the .ssp path")
     out_dir.mkdir(parents=True, exist_ok=True)
     keys = [s.key for s in specs]
     if len(set(keys)) != len(keys):
@@ -177,7 +251,7 @@ def run_batch(ssp, specs: list[RunSpec], out_dir, *, stop: float, step: float, r
     done = {r["key"]: r for r in read_index(out_dir)} if resume else {}
     todo = [s for s in specs if done.get(s.key, {}).get("status") != "ok"]
     rows = {k: r for k, r in done.items() if r.get("status") == "ok"}
-    jobs = [(str(ssp), s, stop, step, record, str(out_dir), order) for s in todo]
+    jobs = [(str(ssp), s, stop, step, record, str(out_dir), order, reduce) for s in todo]
     bar = None
     if progress:
         from tqdm import tqdm
@@ -194,11 +268,22 @@ def run_batch(ssp, specs: list[RunSpec], out_dir, *, stop: float, step: float, r
         if scheduler is not None:
             from distributed import Client, as_completed
 
+            payload = ssp if isinstance(ssp, SspBytes) else SspBytes(Path(ssp).name, Path(ssp).read_bytes())
             client = scheduler if isinstance(scheduler, Client) else Client(scheduler)
             try:
-                futures = [client.submit(run_one, *job, pure=False) for job in jobs]
+                shipped = client.scatter(payload, broadcast=True, hash=False)  # once per worker
+                futures = {client.submit(run_remote, shipped, s, stop, step, record, order, reduce, pure=False): s
+                           for s in todo}
                 for fut in as_completed(futures):
-                    collect(fut.result())
+                    spec = futures[fut]
+                    try:
+                        row, result = fut.result()
+                    except Exception as err:  # noqa: BLE001 -- e.g. KilledWorker: recorded, the rest go on
+                        row, result = ({"key": spec.key, "status": "failed", "seconds": 0.0, "file": "",
+                                        "message": f"dask: {type(err).__name__}: {err}", **spec.meta}, None)
+                    if result is not None:
+                        _write_csv_atomic(out_dir / row["file"], result)
+                    collect(row)
             finally:
                 if client is not scheduler:
                     client.close()
