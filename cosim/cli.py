@@ -183,6 +183,21 @@ def _design(args) -> int:
     return 0
 
 
+def _robustness(args) -> int:
+    from .robustness import run_map
+
+    step = args.step if args.step is not None else 1e-2
+    if not step > 0:
+        raise ValueError(f"--step {step}: must be > 0")
+    s = run_map(args.system, Path(args.out), n=args.vertices, method=args.method, seed=args.seed, wiring=args.wiring,
+                step=step, build=Path(args.build) if args.build else None, workers=args.workers,
+                scheduler=args.scheduler, progress=not args.no_progress, resume=args.resume)
+    print((Path(args.out) / "summary.md").read_text())
+    print(f"written: {args.out}/robustness.csv, summary.json, summary.md, robustness_map.png, robustness_cdf.png; "
+          f"{s['settings']['wall_time_s']:.0f} s")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="varload", description=__doc__)
     parser.add_argument("--debug", action="store_true", help="show tracebacks")
@@ -197,6 +212,21 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--no-progress", action="store_true")
     rep.add_argument("--resume", action="store_true", help="keep the runs OUT already has, do the missing ones")
     rep.set_defaults(func=_reproduce)
+    rob = sub.add_parser("robustness", help="K over many unseen vertices of the uncertainty box (a robustness map)")
+    rob.add_argument("system", choices=["scara", "crane"])
+    rob.add_argument("--vertices", type=int, default=2000, help="vertices (default 2000)")
+    rob.add_argument("--method", choices=["sobol", "lhs", "random"], default="sobol", help="sampling (default sobol)")
+    rob.add_argument("--seed", type=int, default=0, help="seed of the sampling (default 0)")
+    rob.add_argument("--wiring", choices=["additive", "error"], default="additive", help="wiring with K (default additive)")
+    rob.add_argument("--step", type=float, help="communication step in s (default 1e-2)")
+    rob.add_argument("--out", default="out/robustness", help="output folder (default out/robustness)")
+    rob.add_argument("--build", metavar="DIR", help="folder with ssp/ (and error/ssp/) from varload reproduce; "
+                                                    "default OUT/build, made when missing")
+    rob.add_argument("--workers", type=int, default=2, help="local worker processes (default 2)")
+    rob.add_argument("--scheduler", metavar="ADDRESS", help="dask.distributed scheduler instead of local workers")
+    rob.add_argument("--no-progress", action="store_true")
+    rob.add_argument("--resume", action="store_true", help="keep the runs OUT already has, do the missing ones")
+    rob.set_defaults(func=_robustness)
     bld = sub.add_parser("build", help="build the FMUs into OUT/fmus, the systems into OUT/ssp and OUT/systems")
     bld.add_argument("--out", default="build", help="build folder (default: build)")
     bld.add_argument("--design", action="append", metavar="FILE",

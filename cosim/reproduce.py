@@ -134,17 +134,15 @@ def _grid_vertices(system: str, n: int, which: str = "grid"):
     return grid.names, [base.with_values(**dict(zip(grid.names, row))) for row in pts]
 
 
-def run_study(out: Path, *, n_vertices: int = 50, n_unseen: int = 20, step: float = 1e-2, horizons=None,
-              long_runs: bool = True, workers: int = 2, scheduler: str | None = None, progress: bool = True,
-              resume: bool = False) -> dict:
-    """The whole study into ``out``; returns the summary written to ``out/metrics.json``."""
+def prepare_build(build: Path) -> tuple[dict, dict]:
+    """Design K for each system and wiring, build the FMUs and pack the SSPs under ``build``.
+
+    Returns ({(system, wiring): design checks}, {wiring or None: folder of its .ssp files}); the
+    additive (default) design is ``designs/<system>.json`` and its systems ``ssp/``, the error
+    wiring's ``designs/<system>_error.json`` and ``error/ssp/``.
+    """
     from fmus.build import build_all
 
-    from . import claims
-
-    t_start = time.perf_counter()
-    horizons = horizons or {"scara": SYSTEMS["scara_nominal"].stop_time, "crane": SYSTEMS["crane_nominal"].stop_time}
-    build = out / "build"
     designs, ssp_dirs = {}, {None: build / "ssp", "additive": build / "ssp", "error": build / "error" / "ssp"}
     for wiring in ("additive", "error"):
         files = []
@@ -158,6 +156,19 @@ def run_study(out: Path, *, n_vertices: int = 50, n_unseen: int = 20, step: floa
         for spec in SYSTEMS.values():
             if wiring == "additive" or spec.name.endswith("_prefilter"):
                 pack(spec, fmus, ssp_dirs[wiring])
+    return designs, ssp_dirs
+
+
+def run_study(out: Path, *, n_vertices: int = 50, n_unseen: int = 20, step: float = 1e-2, horizons=None,
+              long_runs: bool = True, workers: int = 2, scheduler: str | None = None, progress: bool = True,
+              resume: bool = False) -> dict:
+    """The whole study into ``out``; returns the summary written to ``out/metrics.json``."""
+    from . import claims
+
+    t_start = time.perf_counter()
+    horizons = horizons or {"scara": SYSTEMS["scara_nominal"].stop_time, "crane": SYSTEMS["crane_nominal"].stop_time}
+    build = out / "build"
+    designs, ssp_dirs = prepare_build(build)
     summary = {"settings": {"vertices": n_vertices, "unseen": n_unseen, "step": step, "horizons": horizons,
                             "workers": workers},
                "designs": {f"{s}_{w}": {k: c[k] for k in ("wiring", "gamma", "rs_index", "K_order", "K_stable",
