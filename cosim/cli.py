@@ -51,7 +51,7 @@ def _build(args) -> int:
         print(f"  {p}  ({p.stat().st_size // 1024} KiB)")
     if not designs:
         print(f"note: no pre-filter design in {out / 'designs'}: the PreFilter FMUs and the *_prefilter "
-              "systems were not built (give --design FILE; the design pipeline is issue 5)")
+              "systems were not built (give --design FILE, e.g. from `varload design scara`)")
     return 0
 
 

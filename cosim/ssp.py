@@ -4,6 +4,11 @@ Rules for third-party hosts (design.md 3): parameter bindings on the components,
 the one ParameterSet name ``varload``; no system-level connectors; a component declares only
 connectors that are connected. Reading uses fmpy's SSP reader (with schema validation).
 
+OpenModelica's OMSimulator (command line, OMEdit) takes the master algorithm only from its
+vendor annotation on the system (``oms:FixedStepMaster``) and warns unless DefaultExperiment
+carries its ``oms:SimulationInformation``: both are written, inside ``ssc:Annotation``, which
+SSP 1.0 leaves open to vendors, so the files stay schema-valid and other hosts ignore them.
+
 Run ``python -m cosim.ssp`` to rewrite ``ssp/`` from ``cosim.systems``.
 """
 
@@ -19,7 +24,8 @@ from .systems import PARAMETER_SET, SYSTEMS, SystemSpec
 
 NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
       "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
-      "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues"}
+      "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
+      "oms": "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd"}
 for _prefix, _uri in NS.items():
     ET.register_namespace(_prefix, _uri)
 FMU_TYPE = "application/x-fmu-sharedlibrary"
@@ -55,6 +61,16 @@ def parameter_set_xml(values: dict) -> bytes:
     return _xml(root)
 
 
+def _openmodelica(parent: ET.Element, information: dict, master: dict | None = None) -> None:
+    """ssd:Annotations / ssc:Annotation type="org.openmodelica" / oms:Annotations / oms:SimulationInformation."""
+    annotations = ET.SubElement(parent, _q("ssd", "Annotations"))
+    annotation = ET.SubElement(annotations, _q("ssc", "Annotation"), {"type": "org.openmodelica"})
+    info = ET.SubElement(ET.SubElement(annotation, _q("oms", "Annotations")), _q("oms", "SimulationInformation"),
+                         information)
+    if master is not None:
+        ET.SubElement(info, _q("oms", "FixedStepMaster"), master)
+
+
 def ssd_xml(spec: SystemSpec) -> bytes:
     """SystemStructure.ssd of a system (components reference resources/<Model>.fmu)."""
     root = ET.Element(_q("ssd", "SystemStructureDescription"), {"version": "1.0", "name": spec.name})
@@ -77,7 +93,10 @@ def ssd_xml(spec: SystemSpec) -> bytes:
     for src, out, dst, inp in spec.connections:
         ET.SubElement(connections, _q("ssd", "Connection"),
                       {"startElement": src, "startConnector": out, "endElement": dst, "endConnector": inp})
-    ET.SubElement(root, _q("ssd", "DefaultExperiment"), {"startTime": "0.0", "stopTime": repr(spec.stop_time)})
+    _openmodelica(system, {}, {"description": "oms-ma", "stepSize": repr(spec.step_size),
+                               "absoluteTolerance": "0.0001", "relativeTolerance": "0.0001"})
+    experiment = ET.SubElement(root, _q("ssd", "DefaultExperiment"), {"startTime": "0.0", "stopTime": repr(spec.stop_time)})
+    _openmodelica(experiment, {"resultFile": f"{spec.name}_res.csv", "loggingInterval": "0.0", "bufferSize": "1"})
     return _xml(root)
 
 

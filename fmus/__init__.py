@@ -1,4 +1,3 @@
-"""FMI 2.0 co-simulation units (pythonfmu) wrapping ``plants`` and ``controllers``.
-
-Empty so far: the units are issue 3. Nothing here is imported by the rest of the package yet.
-"""
+"""FMI 2.0 co-simulation units (pythonfmu) wrapping ``plants`` and ``controllers``: one slave
+module per unit (``varload_*.py``), their base class (``base.py``), the build (``build.py``) and
+the C status shim (``shim/``)."""

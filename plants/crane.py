@@ -26,7 +26,6 @@ import numpy as np
 from .common import SingularityError, UncertainParameter, require_nonnegative, require_positive
 
 N_STATES = 6  # x = [R, L, theta, Rd, Ld, thetad]
-N_INPUTS = 2  # u = [F, T]
 
 # Table 2: uncertain parameters (nominal, min, max); J and rho are fixed.
 UNCERTAIN = (

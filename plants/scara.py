@@ -189,14 +189,3 @@ def rhs(x, tau, p: ScaraParams) -> np.ndarray:
     """State derivative of x = [q, qd] (first-order form of eq 13)."""
     x = np.asarray(x, dtype=float)
     return np.concatenate([x[4:], accelerations(x[:4], x[4:], tau, p)])
-
-
-def kinetic_energy(q, qd, p: ScaraParams) -> float:
-    """(1/2) qd^T H(q) qd."""
-    qd = np.asarray(qd, dtype=float)
-    return 0.5 * float(qd @ inertia(q, p) @ qd)
-
-
-def potential_energy(q, p: ScaraParams) -> float:
-    """Gravity potential whose gradient is G of eq 18 (q3 positive downwards)."""
-    return -(p.m3 + p.m4) * p.g * float(q[2])

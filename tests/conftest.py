@@ -7,7 +7,7 @@ import pytest
 
 
 def make_designs(folder):
-    """Two small pre-filter designs (a real design comes from issue 5's pipeline) that keep
+    """Two small pre-filter designs (not the H-infinity ones: fast to build, easy to check) that keep
     their loops stable at every Table corner: per channel a lag 0.5/(s + a) + d with a weak
     coupling between channels (A sub-diagonal 0.1, C[1, n] = 0.01). SCARA: a = 0.05,
     d = 0.8 (feedthrough, error wiring: closed-loop poles <= -0.35); crane: a = 1, d = 0

@@ -30,18 +30,14 @@ def test_reused_units_give_the_fresh_answer_after_other_and_failed_runs(ssp_dir,
     assert (tmp_path / "a.csv").read_bytes() == (tmp_path / "a_again.csv").read_bytes()
 
 
-def test_a_reused_master_is_faster_to_get_than_a_new_one(ssp_dir):
-    """The point of the reuse (benchmarks/instantiate_cost.py has the per-unit figures)."""
-    import time
-
+def test_a_batch_process_keeps_and_reuses_its_master(ssp_dir):
+    """The reuse happens (the same Master, reset, not a new one); what it saves is measured in
+    benchmarks/instantiate_cost.py, not asserted here (a timing depends on the machine's load)."""
     ssp = str(ssp_dir / "scara_nominal.ssp")
     try:
-        t0 = time.perf_counter()
-        batch._reusable_master(ssp, {}, None)
-        new = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        batch._reusable_master(ssp, {"plant": {"m4": 2.0}}, None)
-        reused = time.perf_counter() - t0
+        first = batch._reusable_master(ssp, {}, None)
+        again = batch._reusable_master(ssp, {"plant": {"m4": 2.0}}, None)
+        assert again is first and len(batch._MASTERS) == 1
     finally:
         batch.close_masters()
-    assert reused < 0.5 * new, (reused, new)
+    assert batch._MASTERS == {}

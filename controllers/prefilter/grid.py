@@ -14,8 +14,6 @@ import numpy as np
 from scipy.stats import qmc
 
 from plants import crane, scara
-from plants.crane import CraneParams
-from plants.scara import ScaraParams
 
 DEFAULT_SEED = 20190912
 
@@ -64,5 +62,3 @@ def crane_grid(n_m: int = 10, n_M: int = 5) -> Grid:
     values = np.vstack([values[idx], np.delete(values, idx, axis=0)])
     return Grid(("m", "M"), values, f"{n_m} x {n_M} lattice (nominal, corners first)", None)
 
-
-GRIDS = {"scara": (scara_grid, ScaraParams), "crane": (crane_grid, CraneParams)}

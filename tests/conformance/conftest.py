@@ -4,9 +4,12 @@
 import importlib
 import os
 import sysconfig
+import zipfile
 from pathlib import Path
 
 import pytest
+
+from cosim.ssp import parameter_set_xml
 
 
 def require_host(name: str, module: str):
@@ -33,3 +36,22 @@ def non_python_host_env(with_python: bool = True, path_prefix: str | None = None
     if path_prefix:
         env["PATH"] = f"{path_prefix}{os.pathsep}{env.get('PATH', '')}"
     return env
+
+
+def variant(ssp: Path, dest: Path, *, proxy: bool, values: dict) -> Path:
+    """The same .ssp with every FMU source as ``proxyfmu://localhost?file=...`` (``proxy``) and
+    the parameter sets of the units in ``values`` rewritten with them (the CLI's only way to
+    run a vertex)."""
+    with zipfile.ZipFile(ssp) as src, zipfile.ZipFile(dest, "w", zipfile.ZIP_DEFLATED) as dst:
+        for item in src.infolist():
+            data = src.read(item)
+            if item.filename == "SystemStructure.ssd" and proxy:
+                text = data.decode()
+                for fmu in {n for n in src.namelist() if n.endswith(".fmu")}:
+                    text = text.replace(f'source="{fmu}"', f'source="proxyfmu://localhost?file={fmu}"')
+                data = text.encode()
+            unit = Path(item.filename).stem
+            if item.filename.endswith(".ssv") and unit in values:
+                data = parameter_set_xml(values[unit])
+            dst.writestr(item, data)
+    return dest

@@ -12,7 +12,6 @@ import csv
 import os
 import stat
 import subprocess
-import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -20,16 +19,22 @@ import pytest
 
 from controllers.closed_loop import crane_loop, scara_loop
 from cosim.master import Master
-from cosim.ssp import parameter_set_xml
 from cosim.systems import SYSTEMS, vertex_parameters
 
-from .conftest import non_python_host_env, require_host
+from .conftest import non_python_host_env, require_host, variant
 from .test_libcosim import CONTINUOUS_TOL, OUTPUTS, POINTS
 
 H = 2.0**-7  # exact under repeated addition
 # ecos applies an SSP's ParameterBindings only when their parameter set is named (the name
 # of every .ssv varload writes); without it the pre-filter loops run in the wrong wiring
 PARAMETER_SET = "varload"
+
+
+@pytest.fixture(autouse=True)
+def _ecos_tmpdir(tmp_path_factory, monkeypatch):
+    """ecos unpacks every .ssp into $TMPDIR/ecos_ssp_* and leaves it there: point TMPDIR (in this
+    process and the hosts started from it) into pytest's own temporary tree."""
+    monkeypatch.setenv("TMPDIR", str(tmp_path_factory.mktemp("ecos_tmp")))
 
 
 def ecos_binaries() -> Path:
@@ -99,25 +104,6 @@ def test_ecos_in_process_equals_master_in_jacobi_order(ssp_dir, name, vertex):
         loop = scara_loop(p) if system == "scara" else crane_loop(p)
         cont = loop.simulate(steps * H, H).y
         assert np.abs(theirs - cont).max() < CONTINUOUS_TOL[system]
-
-
-def variant(ssp: Path, dest: Path, *, proxy: bool, values: dict) -> Path:
-    """The same .ssp with every FMU source as ``proxyfmu://localhost?file=...`` (``proxy``) and
-    the parameter sets of the units in ``values`` rewritten with them (the CLI's only way to
-    run a vertex)."""
-    with zipfile.ZipFile(ssp) as src, zipfile.ZipFile(dest, "w", zipfile.ZIP_DEFLATED) as dst:
-        for item in src.infolist():
-            data = src.read(item)
-            if item.filename == "SystemStructure.ssd" and proxy:
-                text = data.decode()
-                for fmu in {n for n in src.namelist() if n.endswith(".fmu")}:
-                    text = text.replace(f'source="{fmu}"', f'source="proxyfmu://localhost?file={fmu}"')
-                data = text.encode()
-            unit = Path(item.filename).stem
-            if item.filename.endswith(".ssv") and unit in values:
-                data = parameter_set_xml(values[unit])
-            dst.writestr(item, data)
-    return dest
 
 
 def read_ecos_csv(path: Path, columns) -> np.ndarray:
