@@ -230,8 +230,10 @@ def run_batch(ssp, specs: list[RunSpec], out_dir, *, stop: float, step: float, r
     stop, step : horizon and communication step of every run
     record : variables to record (default: every output)
     workers : local worker processes (1: in this process)
+    maxtasksperchild : runs after which a local worker process is replaced (bounds any leak)
     scheduler : address of a dask.distributed scheduler (or a ``distributed.Client``) instead of
         local processes; the .ssp travels by content and the results come back here
+    progress : show a tqdm bar
     resume : skip keys the index lists as ok
     order : the master's step order (``Master.run``), e.g. "sequential" for the container FMUs
     reduce : ``result -> dict`` run where the run ran (picklable); rows then hold its values and
@@ -240,6 +242,10 @@ def run_batch(ssp, specs: list[RunSpec], out_dir, *, stop: float, step: float, r
     Returns
     -------
     list of dict : one index row per spec, sorted by key
+
+    Raises
+    ------
+    ValueError : duplicate keys, or an SspBytes payload without a scheduler
     """
     out_dir = Path(out_dir)
     if isinstance(ssp, SspBytes) and scheduler is None:

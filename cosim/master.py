@@ -81,9 +81,22 @@ class Master:
 
     Parameters
     ----------
-    ssp : path to the ``.ssp``
-    parameters : ``{unit: {variable: value}}`` applied after the SSP's own parameter sets
-    record : ``["unit.variable", ...]`` outputs (or connected inputs) to record; default all outputs
+    ssp : str or Path
+        The ``.ssp`` archive (SSP 1.0: SystemStructure.ssd, its FMUs and parameter sets).
+    parameters : dict, optional
+        ``{unit: {variable: value}}`` applied after the SSP's own parameter sets.
+    record : list of str, optional
+        ``"unit.variable"`` outputs (or connected inputs) to record; default every output.
+
+    Raises
+    ------
+    FileNotFoundError
+        The .ssp does not exist.
+    ValueError
+        A malformed archive or SSD, an override naming an unknown unit or variable, an
+        algebraic loop (``AlgebraicLoopError``), or an input connected twice.
+    UnitError
+        An FMU could not be instantiated (its log is in the message).
 
     Examples
     --------
@@ -136,10 +149,24 @@ class Master:
                                      f"variable {var!r} to set")
 
     def reset(self, parameters: dict | None = None) -> None:
-        """Make the same units ready for another run with other parameter overrides: fmi2Reset
-        on every unit (allowed after fmi2Error, not after fmi2Fatal: then UnitError) instead
-        of unpacking and instantiating them again (0.4-1.7 ms against ~20 ms per unit,
-        benchmarks/instantiate_cost.py)."""
+        """Make the same units ready for another run with other parameter overrides.
+
+        fmi2Reset on every unit (allowed after fmi2Error, not after fmi2Fatal) instead of
+        unpacking and instantiating them again (0.4-1.7 ms against ~20 ms per unit,
+        benchmarks/instantiate_cost.py).
+
+        Parameters
+        ----------
+        parameters : dict, optional
+            ``{unit: {variable: value}}`` for the next run, replacing the previous overrides.
+
+        Raises
+        ------
+        ValueError
+            An override names an unknown unit or variable.
+        UnitError
+            A unit refused fmi2Reset (e.g. after fmi2Fatal).
+        """
         self._set_parameters(parameters or {})
         for unit in self.units.values():
             unit.reset()
@@ -292,13 +319,38 @@ class Master:
 
     def run(self, stop_time: float | None = None, step_size: float = 1e-3, start_time: float = 0.0,
             progress: bool = False, order: str = "gauss-seidel", sequence: list[str] | None = None) -> np.ndarray:
-        """Initialise and run; returns the recorded points as a structured array (fmpy style).
+        """Initialise and run at the fixed step ``step_size`` on the grid start_time + k h.
 
-        ``order="jacobi"`` steps every unit on the values of the previous exchange (a one-step
-        delay through every feedthrough), as libcosim's fixed-step algorithm does; and
-        ``order="sequential"`` steps the units one after the other in ``sequence`` (default:
-        ``self.sequence()``), each on the outputs the units before it have just computed, as
-        fmu-manipulation-toolbox's container does. Both exist to compare with such hosts.
+        Parameters
+        ----------
+        stop_time : float, optional
+            End of the run (default: the SSD's DefaultExperiment stopTime).
+        step_size : float
+            Communication step h; (stop_time - start_time) must be a multiple of it.
+        start_time : float
+            Start of the run.
+        progress : bool
+            Show a tqdm bar.
+        order : {"gauss-seidel", "jacobi", "sequential"}
+            "gauss-seidel" (default) resolves feedthrough in dependency order; "jacobi" steps
+            every unit on the previous exchange's values, as libcosim does; "sequential" steps
+            the units one after the other in ``sequence``, each on the outputs of those before
+            it, as fmu-manipulation-toolbox's container does.
+        sequence : list of str, optional
+            The unit order of "sequential" (default ``self.sequence()``).
+
+        Returns
+        -------
+        numpy.ndarray
+            Structured array (fmpy style): ``time`` and every recorded ``unit.variable``.
+
+        Raises
+        ------
+        ValueError
+            Bad order, sequence, or a stop time that is not a multiple of the step.
+        SimulationError
+            A unit failed; the message names it, the time and the FMU's log, and ``result``
+            holds the points recorded before.
         """
         if order not in ("gauss-seidel", "jacobi", "sequential"):
             raise ValueError(f"order {order!r}: expected 'gauss-seidel', 'jacobi' or 'sequential'")

@@ -37,10 +37,20 @@ class Unit:
 
     Parameters
     ----------
-    path : path to the ``.fmu``
-    name : instance name (used in every message)
-    logging_on : passed to fmi2Instantiate; pythonfmu drops *every* message, errors included,
-        when it is false, so it is on by default and the messages are kept in ``messages``
+    path : str or Path
+        The ``.fmu`` (FMI 2.0 co-simulation).
+    name : str
+        Instance name, used in every message.
+    logging_on : bool
+        Passed to fmi2Instantiate; pythonfmu drops *every* message, errors included, when it is
+        false, so it is on by default and the messages are kept in ``messages``.
+
+    Raises
+    ------
+    FileNotFoundError
+        The FMU does not exist.
+    UnitError
+        fmi2Instantiate failed (the FMU's log is in the message).
 
     Examples
     --------
@@ -103,7 +113,20 @@ class Unit:
 
     # -- values ------------------------------------------------------------------------------
     def set(self, values: dict) -> None:
-        """Set variables by name; Real, Integer and Boolean are told apart from the description."""
+        """Set variables by name; Real, Integer and Boolean are told apart from the description.
+
+        Parameters
+        ----------
+        values : dict
+            ``{variable name: value}``.
+
+        Raises
+        ------
+        KeyError
+            The FMU has no variable of that name.
+        UnitError
+            The FMU refused a value (fmi2Error with its message, e.g. a negative mass).
+        """
         by_type: dict[str, tuple[list, list]] = {}
         for name, value in values.items():
             var = self.variables.get(name)
@@ -175,11 +198,47 @@ class Unit:
         return self._call("GetReal", self._fmu.getReal, vrs)
 
     def get(self, names) -> np.ndarray:
+        """Real variables by name.
+
+        Parameters
+        ----------
+        names : list of str
+            Variable names of the modelDescription.
+
+        Returns
+        -------
+        numpy.ndarray
+            Their values, in the order of ``names``.
+
+        Raises
+        ------
+        KeyError
+            An unknown name.
+        UnitError
+            fmi2GetReal failed.
+        """
         return np.array(self.get_real(self.refs(names)))
 
     # -- life cycle --------------------------------------------------------------------------
     def initialize(self, parameters: dict | None = None, start_time: float = 0.0, stop_time=None) -> None:
-        """setupExperiment, set ``parameters`` in initialisation mode, exitInitializationMode."""
+        """setupExperiment, set ``parameters`` in initialisation mode, exitInitializationMode.
+
+        Parameters
+        ----------
+        parameters : dict, optional
+            ``{variable name: value}`` set in initialisation mode.
+        start_time : float
+            fmi2SetupExperiment's start time.
+        stop_time : float, optional
+            fmi2SetupExperiment's stop time (none: undefined).
+
+        Raises
+        ------
+        KeyError
+            An unknown variable.
+        UnitError
+            An FMU call failed (bad parameter value, singular start).
+        """
         self.setup_experiment(start_time, stop_time)
         self.enter_initialization()
         if parameters:
@@ -197,6 +256,20 @@ class Unit:
         self._call("ExitInitializationMode", self._fmu.exitInitializationMode)
 
     def step(self, t: float, h: float) -> None:
+        """fmi2DoStep from ``t`` over ``h``.
+
+        Parameters
+        ----------
+        t : float
+            Current communication point.
+        h : float
+            Step size.
+
+        Raises
+        ------
+        UnitError
+            The step returned fmi2Error or worse (message: the unit, the time, the FMU's log).
+        """
         t, h = float(t), float(h)
         self.time = t
         self._call("DoStep", self._fmu.doStep, t, h)

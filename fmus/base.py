@@ -79,11 +79,22 @@ def _restore(value):
 
 
 class VarloadSlave(Fmi2Slave):
-    """Base class: subclasses declare variables in ``__init__`` and implement the hooks.
+    """Base class of every varload unit: subclasses declare variables in ``__init__`` and
+    implement the hooks.
 
     Hooks: ``configure()`` (build the model from parameter values; raise ParameterError),
     ``compute_outputs()`` (feedthrough and state outputs from the current inputs),
     ``step(t, h)`` (advance the internal state over [t, t + h] with inputs held).
+    ``hidden_state`` names attributes that are not FMI variables but belong to the FMU state.
+
+    Parameters
+    ----------
+    **kwargs
+        pythonfmu's instance arguments (instance_name, resources, visible, ...), passed on.
+
+    Examples
+    --------
+    The units in ``fmus/varload_*.py``, e.g. ``fmus/varload_crane_plant.py``.
     """
 
     author = "varload developers"
@@ -110,7 +121,23 @@ class VarloadSlave(Fmi2Slave):
 
     def parameter(self, name: str, start: float, unit: str | None, description: str, *,
                   tunable: bool = False, kind: type = Real) -> None:
-        """A scalar parameter stored as attribute ``name`` (also for Integer/Boolean kinds)."""
+        """A scalar parameter stored as attribute ``name``.
+
+        Parameters
+        ----------
+        name : str
+            FMI variable name and attribute.
+        start : float, int or bool
+            Start value.
+        unit : str or None
+            SI unit (declared in UnitDefinitions); None for Integer/Boolean.
+        description : str
+            The modelDescription's description.
+        tunable : bool
+            Tunable (may change between steps) rather than fixed.
+        kind : type
+            pythonfmu's Real, Integer or Boolean.
+        """
         setattr(self, name, start)
         self._storage.append(name)
         var = kind(name, causality=Fmi2Causality.parameter,
@@ -121,7 +148,23 @@ class VarloadSlave(Fmi2Slave):
 
     def parameter_vector(self, attr: str, start, units, description: str, *, tunable: bool = False,
                          names=None) -> None:
-        """Parameters ``attr[1]``..``attr[n]`` backed by the numpy array ``self.<attr>``."""
+        """Parameters ``attr[1]``..``attr[n]`` backed by the numpy array ``self.<attr>``.
+
+        Parameters
+        ----------
+        attr : str
+            Attribute holding the array (and the default name stem).
+        start : array_like
+            Start values (their number is the number of parameters).
+        units : str, None or list
+            One unit for all, or one per element.
+        description : str
+            Description; each element gets its index appended.
+        tunable : bool
+            Tunable rather than fixed.
+        names : list of str, optional
+            FMI names per element (default ``attr[k]``).
+        """
         arr = np.array(start, dtype=float)
         setattr(self, attr, arr)
         self._storage.append(attr)
@@ -135,7 +178,21 @@ class VarloadSlave(Fmi2Slave):
             self._register(var, Declared(name, "parameter", units[k], fixed=not tunable))
 
     def input_vector(self, attr: str, names, units, description: str, start=None) -> None:
-        """Continuous inputs backed by ``self.<attr>`` (one array, names given per element)."""
+        """Continuous inputs backed by ``self.<attr>`` (one array, names given per element).
+
+        Parameters
+        ----------
+        attr : str
+            Attribute holding the array.
+        names : list of str
+            FMI names per element.
+        units : str, None or list
+            One unit for all, or one per element.
+        description : str
+            Description; each input gets its name appended.
+        start : array_like, optional
+            Start values (default zeros; give regular ones where zero is singular).
+        """
         n = len(names)
         setattr(self, attr, np.zeros(n) if start is None else np.array(start, dtype=float))
         self._storage.append(attr)
@@ -146,8 +203,22 @@ class VarloadSlave(Fmi2Slave):
             self._register(var, Declared(name, "input", units[k]))
 
     def output_vector(self, attr: str, names, units, description: str, depends=()) -> None:
-        """Outputs backed by ``self.<attr>``; ``depends`` lists the inputs they read (per
-        output a tuple, or one tuple for all); reading a stale output recomputes it first."""
+        """Outputs backed by ``self.<attr>``; reading a stale output recomputes it first.
+
+        Parameters
+        ----------
+        attr : str
+            Attribute holding the array.
+        names : list of str
+            FMI names per element.
+        units : str, None or list
+            One unit for all, or one per element.
+        description : str
+            Description; each output gets its name appended.
+        depends : tuple or list of tuples
+            The inputs the outputs read (modelDescription dependencies): one tuple for all, or
+            one per output; empty for state outputs.
+        """
         n = len(names)
         setattr(self, attr, np.zeros(n))
         self._storage.append(attr)

@@ -118,20 +118,41 @@ def robust_stability_index(G0, K, W1, W2) -> float:
 
 def design(system: str, *, wiring: str = "additive", paper_weights: bool | None = None, operating_point=None,
            n_freq: int = 200, grid=None, suboptimal: float = 1.05, reduce_to: int | None = None) -> Design:
-    """Run the pipeline for ``system`` ("scara" or "crane") and return the checked design.
+    """Run the pipeline for ``system`` and return the checked design.
 
     Parameters
     ----------
-    wiring : the pre-filter wiring K is designed for, "additive" (default: ybar_r = r + K (r - y)
-        with the flat feed-forward) or "error" (the paper's eqs 8-11, ybar_r = K (r - y));
-        weights.py says how the weights differ
-    paper_weights : use the printed W1, W2 (eqs 19, 34) instead of fitting the cover
-        (default PAPER_COVER_DEFAULT: the printed ones for the SCARA's error wiring)
-    operating_point : y* of the set-point linearisation (default OPERATING_POINTS)
-    n_freq : points of the log frequency grid 1e-3 .. 1e3 rad/s
-    grid : a ``Grid`` (default: the 50-vertex grid of the system)
-    suboptimal : K is built at this factor times the smallest verified gamma
-    reduce_to : balanced truncation of each channel's K to this order (effect in checks)
+    system : {"scara", "crane"}
+        The plant of section 3 or 4.
+    wiring : {"additive", "error"}
+        The pre-filter wiring K is designed for: "additive" (default, ybar_r = r + K (r - y) with
+        the flat feed-forward) or "error" (the paper's eqs 8-11, ybar_r = K (r - y));
+        weights.py says how the weights differ.
+    paper_weights : bool, optional
+        Use the printed W1, W2 (eqs 19, 34) instead of fitting the cover (default
+        PAPER_COVER_DEFAULT: the printed ones for the SCARA's error wiring).
+    operating_point : sequence of float, optional
+        y* of the set-point linearisation (default OPERATING_POINTS).
+    n_freq : int
+        Points of the log frequency grid 1e-3 .. 1e3 rad/s.
+    grid : Grid, optional
+        The vertices (default: the 50-vertex grid of the system).
+    suboptimal : float
+        K is built at this factor times the smallest verified gamma.
+    reduce_to : int, optional
+        Balanced truncation of each channel's K to this order (its effect is in ``checks``).
+
+    Returns
+    -------
+    Design
+        K, the weights, per-channel syntheses and ``checks`` (gamma, RS index, K stable, cover).
+
+    Raises
+    ------
+    ValueError
+        Unknown system or wiring.
+    ArithmeticError
+        No equilibrium with output y*, or no admissible gamma below 1e12.
     """
     if system not in SYSTEMS:
         raise ValueError(f"system {system!r}: expected 'scara' or 'crane'")
