@@ -130,7 +130,8 @@ def _grid_vertices(system: str, n: int, which: str = "grid"):
         return grid.names, grid.params(base)[:1]
     box = scara.UNCERTAIN if system == "scara" else crane.UNCERTAIN
     lo, hi = np.array([u.low for u in box]), np.array([u.high for u in box])
-    pts = qmc.scale(qmc.Sobol(d=len(box), seed=UNSEEN_SEED).random(n), lo, hi)
+    m = max(int(np.ceil(np.log2(n))), 0)  # a power-of-2 prefix keeps the Sobol set balanced
+    pts = qmc.scale(qmc.Sobol(d=len(box), seed=UNSEEN_SEED).random_base2(m)[:n], lo, hi)
     return grid.names, [base.with_values(**dict(zip(grid.names, row))) for row in pts]
 
 
