@@ -15,6 +15,8 @@ from cosim.container import STEP_SIZE, exposed
 from cosim.master import Master
 from cosim.systems import SYSTEMS
 
+pytestmark = pytest.mark.slow  # container FMUs built and run in three hosts
+
 CORNER = {"scara": {"plant.m4": 2.0, "plant.Fv[1]": 0.8, "plant.Fv[2]": 0.2, "plant.Fv[3]": 0.08, "plant.Fv[4]": 0.02},
           "crane": {"plant.m": 1.6, "plant.M": 0.6}}
 STOP = {"scara": 4.0, "crane": 6.0}

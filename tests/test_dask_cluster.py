@@ -14,6 +14,8 @@ import pytest
 
 from cosim.batch import RunSpec, SspBytes, read_index, run_batch
 
+pytestmark = pytest.mark.slow  # a dask scheduler and workers as processes
+
 DASK = Path(sys.executable).with_name("dask")
 
 

@@ -23,6 +23,8 @@ from hypothesis import strategies as st
 
 from cosim.archive import safe_extract
 
+pytestmark = pytest.mark.slow  # hypothesis drives every FMU
+
 OK, WARNING, DISCARD, ERROR, FATAL = range(5)
 MODELS = ["ScaraPlant", "ScaraFeedback", "CranePlant", "CraneFeedback", "ScaraReference",
           "CraneReference", "ScaraPreFilter", "CranePreFilter"]

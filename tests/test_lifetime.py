@@ -17,6 +17,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.slow  # a thousand FMU cycles and valgrind
+
 HERE = Path(__file__).resolve().parent
 CYCLES = 1000
 # per-cycle growth after the first 10 %: measured 1.5-3 KiB (native memory pythonfmu's

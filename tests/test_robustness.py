@@ -12,6 +12,8 @@ from cosim.master import Master
 from cosim.robustness import read_table, sample, vertex_metrics
 from cosim.systems import WIRINGS
 
+pytestmark = pytest.mark.slow  # a robustness map of 2 x 6 runs
+
 N = 6
 
 

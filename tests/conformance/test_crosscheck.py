@@ -19,6 +19,8 @@ from cosim.cli import main
 from cosim.crosscheck import MAX_REF_VARIABLES, SOURCES, export_crosscheck
 from fmus.base import VERSION
 
+pytestmark = pytest.mark.slow  # fmpy's cross-check of every exported FMU
+
 NO_FEEDTHROUGH = {"ScaraPlant", "CranePlant", "ScaraReference", "CraneReference", "CranePreFilter"}
 
 

@@ -24,6 +24,8 @@ from cosim.systems import SYSTEMS, vertex_parameters
 from .conftest import non_python_host_env, require_host, variant
 from .test_libcosim import CONTINUOUS_TOL, OUTPUTS, POINTS
 
+pytestmark = pytest.mark.slow  # third-party host ecos, in and out of process
+
 H = 2.0**-7  # exact under repeated addition
 # ecos applies an SSP's ParameterBindings only when their parameter set is named (the name
 # of every .ssv varload writes); without it the pre-filter loops run in the wrong wiring

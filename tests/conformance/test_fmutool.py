@@ -10,6 +10,8 @@ import pytest
 
 from .conftest import require_host
 
+pytestmark = pytest.mark.slow  # fmutool -check on every FMU
+
 MODELS = ["ScaraPlant", "ScaraFeedback", "CranePlant", "CraneFeedback", "ScaraReference",
           "CraneReference", "ScaraPreFilter", "CranePreFilter"]
 

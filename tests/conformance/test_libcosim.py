@@ -16,6 +16,8 @@ from plants.scara import ScaraParams
 
 from .conftest import require_host
 
+pytestmark = pytest.mark.slow  # third-party host libcosim
+
 H_NS = 10_000_000  # 10 ms in libcosim's nanoseconds
 H = 1e-2
 POINTS = {"scara": [ScaraParams(), ScaraParams(m4=2.0, Fv1=0.8, Fv2=0.2, Fv3=0.08, Fv4=0.02)],

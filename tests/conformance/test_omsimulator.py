@@ -23,6 +23,8 @@ from cosim.systems import SYSTEMS, vertex_parameters
 from .conftest import non_python_host_env, variant
 from .test_libcosim import OUTPUTS, POINTS
 
+pytestmark = pytest.mark.slow  # third-party host OMSimulator
+
 ROOT = Path(__file__).resolve().parents[2]
 H = 1e-3  # the FixedStepMaster step our SSDs declare (SystemSpec.step_size)
 STOP = {"scara": 2.0, "crane": 3.0}
@@ -80,7 +82,6 @@ def check(t, theirs, t_ours, ours):
     assert np.ptp(ours, axis=0).max() > 1e-3  # a run that moved
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(SYSTEMS))
 @pytest.mark.parametrize("vertex", [0, 1])
 def test_python_api_equals_master(ssp_dir, tmp_path, name, vertex):
@@ -94,7 +95,6 @@ def test_python_api_equals_master(ssp_dir, tmp_path, name, vertex):
     check(*read_result(out, name, columns), t_ours, ours)
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(SYSTEMS))
 @pytest.mark.parametrize("vertex", [0, 1])
 def test_command_line_equals_master(ssp_dir, tmp_path, name, vertex):
