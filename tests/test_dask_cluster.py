@@ -38,16 +38,17 @@ def cluster(tmp_path):
     sched_dir = tmp_path / "scheduler"
     sched_dir.mkdir()
     sched_file = sched_dir / "scheduler.json"
+    sched_env = {**os.environ, "TMPDIR": str(sched_dir), "DASK_TEMPORARY_DIRECTORY": str(sched_dir)}
     procs = [subprocess.Popen([str(DASK), "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
-                               "--scheduler-file", str(sched_file)], cwd=sched_dir, start_new_session=True,
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+                               "--scheduler-file", str(sched_file)], cwd=sched_dir, env=sched_env,
+                              start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
     workers = []
     try:
         _wait(sched_file.is_file, 60, "the scheduler did not write its file")
         for i in range(2):
             wdir = tmp_path / f"worker{i}"
             wdir.mkdir()
-            env = {**os.environ, "TMPDIR": str(wdir), "OPENBLAS_NUM_THREADS": "1"}
+            env = {**os.environ, "TMPDIR": str(wdir), "DASK_TEMPORARY_DIRECTORY": str(wdir), "OPENBLAS_NUM_THREADS": "1"}
             env.pop("PYTHONPATH", None)
             procs.append(subprocess.Popen(
                 [str(DASK), "worker", "--scheduler-file", str(sched_file), "--nworkers", "1", "--nthreads", "1",

@@ -135,8 +135,10 @@ def test_dask_path_equals_local_path(ssp_dir, tmp_path):
     specs = [RunSpec(f"v{i}", {"plant": {"m4": m4}}, {"m4": m4}) for i, m4 in enumerate((2.0, 4.0))]
     kwargs = dict(stop=1.0, step=0.01, record=["plant.q[3]", "feedback.tau[1]"], progress=False)
     run_batch(ssp_dir / "scara_nominal.ssp", specs, tmp_path / "local", workers=2, **kwargs)
-    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None,
-                      local_directory=str(tmp_path / "dask")) as cluster:
+    import dask
+
+    with dask.config.set({"temporary-directory": str(tmp_path / "scratch")}), \
+            LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
         with Client(cluster) as client:
             run_batch(ssp_dir / "scara_nominal.ssp", specs, tmp_path / "dask", scheduler=client, **kwargs)
     for s in specs:
