@@ -14,7 +14,7 @@ from pathlib import Path
 
 from controllers.prefilter.grid import crane_grid, scara_grid
 from cosim.batch import RunSpec, run_batch
-from cosim.systems import SYSTEMS, vertex_parameters
+from study.systems import SYSTEMS, vertex_parameters
 from plants.crane import CraneParams
 from plants.scara import ScaraParams
 

@@ -17,7 +17,7 @@ import numpy as np
 
 from controllers.closed_loop import crane_loop, scara_loop
 from cosim.master import Master
-from cosim.systems import SYSTEMS, vertex_parameters
+from study.systems import SYSTEMS, vertex_parameters
 from plants.crane import CraneParams
 from plants.scara import ScaraParams
 

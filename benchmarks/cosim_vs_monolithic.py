@@ -21,7 +21,7 @@ import numpy as np
 
 from controllers.closed_loop import crane_loop, scara_loop
 from cosim.master import Master
-from cosim.systems import SYSTEMS
+from study.systems import SYSTEMS
 
 H = 1e-2
 TOL = 1e-4

@@ -14,7 +14,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from cosim.robustness import run_map
+from study.robustness import run_map
 
 
 def main() -> None:

@@ -25,7 +25,7 @@ from scipy.linalg import expm
 
 from cosim.master import Master
 from cosim.ssp import pack
-from cosim.systems import SystemSpec
+from study.systems import SystemSpec
 
 HERE = Path(__file__).resolve().parent
 H = 2.0**-10

@@ -1,8 +1,9 @@
 """Each closed loop as one FMU: fmu-manipulation-toolbox's container around our unit FMUs.
 
 The container is built from the packed ``.ssp`` itself -- its components, connections and
-parameter bindings -- so the SSP stays the one source of truth for the wiring; ``EXPOSED``
-only chooses which parameters and outputs the container shows. The container steps its units
+parameter bindings -- so the SSP stays the one source of truth for the wiring; the caller's
+``exposed`` only chooses which parameters and outputs the container shows (the study's choice
+is ``study.containers``). The container steps its units
 one after the other in the order given (``-sequential``), each on the outputs just computed
 by the units before it; the master's ``order="sequential"`` does the same, in the same
 order (``Master.sequence``).
@@ -28,32 +29,6 @@ from .master import Master
 
 STEP_SIZE = 1e-2  # the container's communication step of its units (the study's h)
 
-_SCARA_PLANT = ["m4", "Fv[1]", "Fv[2]", "Fv[3]", "Fv[4]"]
-EXPOSED = {  # (unit, variable) pairs; the container names them "unit.variable"
-    "scara": {
-        "parameters": [("plant", v) for v in _SCARA_PLANT] + [("feedback", v) for v in _SCARA_PLANT],
-        "outputs": ([("plant", f"q[{i}]") for i in range(1, 5)] + [("feedback", f"tau[{i}]") for i in range(1, 5)]
-                    + [("reference", f"y[{i}]") for i in range(1, 5)]),
-    },
-    "crane": {
-        "parameters": [("plant", "m"), ("plant", "M"), ("feedback", "m0"), ("feedback", "M0")],
-        "outputs": ([("plant", v) for v in ("xm", "zm", "theta", "L", "R")] + [("feedback", v) for v in ("F", "T")]
-                    + [("reference", "y[1]"), ("reference", "y[2]")]),
-    },
-}
-PREFILTER_EXPOSED = {"parameters": [("prefilter", "enabled")], "outputs": []}
-
-
-def exposed(system: str, units) -> dict[str, list[tuple[str, str]]]:
-    base = EXPOSED["scara" if system.startswith("scara") else "crane"]
-    out = {k: list(v) for k, v in base.items()}
-    if "prefilter" in units:
-        n = 4 if system.startswith("scara") else 2
-        out["parameters"] += PREFILTER_EXPOSED["parameters"]
-        out["outputs"] += [("prefilter", f"u[{i}]") for i in range(1, n + 1)]
-    return out
-
-
 def _json_value(value):
     """Python values as the container's start values (integers stay integers)."""
     if isinstance(value, bool) or isinstance(value, int):
@@ -61,16 +36,18 @@ def _json_value(value):
     return float(value)
 
 
-def description(ssp: Path, step_size: float = STEP_SIZE) -> tuple[dict, dict, dict]:
+def description(ssp: Path, exposed: dict, step_size: float = STEP_SIZE) -> tuple[dict, dict, dict]:
     """The container's JSON description (fmucontainer's format), the variables it exposes as
-    ``{container name: (unit, variable)}`` and the FMU file of each unit."""
+    ``{container name: (unit, variable)}`` and the FMU file of each unit.
+
+    ``exposed``: ``{"parameters": [(unit, variable), ...], "outputs": [...]}`` to show."""
     with Master(ssp) as master:
         sequence = master.sequence()
         files = {n: master.units[n].path.name for n in master.units}
         links = [[files[a], out, files[b], inp] for a, out, b, inp in master.description.connections]
         starts = [[files[n], var, _json_value(v)] for n, values in master.description.parameters.items()
                   for var, v in values.items()]
-        chosen = exposed(ssp.stem, master.units)
+        chosen = {k: list(v) for k, v in exposed.items()}
         for unit, var in chosen["parameters"] + chosen["outputs"]:
             if unit not in master.units or var not in master.units[unit].variables:
                 raise ValueError(f"{ssp.name}: cannot expose {unit}.{var}: no such variable")
@@ -135,13 +112,14 @@ def patch_model_description(fmu: Path, names: dict, unit_fmus: dict[str, Path]) 
     tmp.replace(fmu)
 
 
-def build_container(ssp: Path, out_dir: Path, step_size: float = STEP_SIZE) -> Path:
-    """Write ``out_dir/<system>.fmu``: the closed loop of ``ssp`` as one co-simulation FMU."""
+def build_container(ssp: Path, out_dir: Path, exposed: dict, step_size: float = STEP_SIZE) -> Path:
+    """Write ``out_dir/<system>.fmu``: the closed loop of ``ssp`` as one co-simulation FMU that
+    shows the ``exposed`` parameters and outputs (see ``description``)."""
     from fmu_manipulation_toolbox.assembly import Assembly
 
     ssp, out_dir = Path(ssp), Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    desc, names, unit_files = description(ssp, step_size)
+    desc, names, unit_files = description(ssp, exposed, step_size)
     with tempfile.TemporaryDirectory(prefix="varload_container_") as tmp:
         work = Path(tmp)
         safe_extract(ssp, work / "ssp")

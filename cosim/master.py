@@ -100,9 +100,9 @@ class Master:
 
     Examples
     --------
-    After ``varload build``::
+    With any SSP 1.0 archive of FMI 2.0 co-simulation FMUs::
 
-        with Master("build/ssp/scara_nominal.ssp", {"plant": {"m4": 2.0}}) as m:
+        with Master("system.ssp", {"plant": {"mass": 2.0}}) as m:
             result = m.run(stop_time=10.0, step_size=1e-3)
     """
 

@@ -9,18 +9,48 @@ vendor annotation on the system (``oms:FixedStepMaster``) and warns unless Defau
 carries its ``oms:SimulationInformation``: both are written, inside ``ssc:Annotation``, which
 SSP 1.0 leaves open to vendors, so the files stay schema-valid and other hosts ignore them.
 
-Run ``python -m cosim.ssp`` to rewrite ``ssp/`` from ``cosim.systems``.
+The study's systems (``study.systems``) are written to ``ssp/`` by ``python -m study.systems``.
 """
 
 from __future__ import annotations
 
-import sys
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
-from .systems import PARAMETER_SET, SYSTEMS, SystemSpec
+PARAMETER_SET = "varload"  # the one ParameterSet name shared by every component (third-party hosts)
+
+
+@dataclass(frozen=True)
+class SystemSpec:
+    """A co-simulation system as plain data: what the SSD and the .ssv files are written from.
+
+    Parameters
+    ----------
+    name : str
+        System (and .ssp) name.
+    description : str
+        The SSD's description.
+    components : dict
+        Instance name -> FMU model name (the FMU is ``resources/<model>.fmu``).
+    connections : tuple
+        ``(from unit, output, to unit, input)`` per connection.
+    parameters : dict
+        The parameter set per unit, ``{unit: {variable: value}}``.
+    stop_time : float
+        DefaultExperiment stopTime.
+    step_size : float
+        The fixed communication step hosts should use (OMSimulator's FixedStepMaster).
+    """
+
+    name: str
+    description: str
+    components: dict[str, str]
+    connections: tuple[tuple[str, str, str, str], ...]
+    parameters: dict[str, dict[str, float | int | bool]]
+    stop_time: float
+    step_size: float = 1e-3
 
 NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
       "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
@@ -30,7 +60,6 @@ for _prefix, _uri in NS.items():
     ET.register_namespace(_prefix, _uri)
 FMU_TYPE = "application/x-fmu-sharedlibrary"
 SSV_TYPE = "application/x-ssp-parameter-set"
-SOURCE_DIR = Path(__file__).resolve().parent.parent / "ssp"
 
 
 def _q(prefix: str, tag: str) -> str:
@@ -109,21 +138,10 @@ def source_files(spec: SystemSpec) -> dict[str, bytes]:
     return files
 
 
-def write_sources(folder: Path = SOURCE_DIR) -> list[Path]:
-    """Rewrite ``ssp/<system>/`` from ``cosim.systems`` (the committed sources)."""
-    written = []
-    for spec in SYSTEMS.values():
-        for member, data in source_files(spec).items():
-            path = folder / spec.name / member
-            path.parent.mkdir(parents=True, exist_ok=True)
-            path.write_bytes(data)
-            written.append(path)
-    return written
 
-
-def pack(spec: SystemSpec, fmu_dir: Path, out_dir: Path, sources: Path | None = SOURCE_DIR) -> Path:
-    """``out_dir/<name>.ssp`` with the built FMUs, from the committed ``sources/<name>/`` files
-    (``sources=None``: generated from ``spec`` in memory, for test systems)."""
+def pack(spec: SystemSpec, fmu_dir: Path, out_dir: Path, sources: Path | None = None) -> Path:
+    """``out_dir/<name>.ssp`` with the built FMUs, from the files in ``sources/<name>/`` (e.g. the
+    study's committed ``ssp/``) or, with ``sources=None``, generated from ``spec`` in memory."""
     out_dir.mkdir(parents=True, exist_ok=True)
     target = out_dir / f"{spec.name}.ssp"
     tmp = target.with_suffix(".ssp.tmp")
@@ -201,8 +219,3 @@ def read_system(ssp: Path, extracted: Path) -> SystemDescription:
     exp = ET.parse(extracted / "SystemStructure.ssd").getroot().find("ssd:DefaultExperiment", NS)
     stop = None if exp is None or exp.get("stopTime") is None else float(exp.get("stopTime"))
     return SystemDescription(system.name, components, tuple(connections), parameters, stop)
-
-
-if __name__ == "__main__":
-    for p in write_sources(Path(sys.argv[1]) if len(sys.argv) > 1 else SOURCE_DIR):
-        print(p)

@@ -54,12 +54,12 @@ class Unit:
 
     Examples
     --------
-    After ``varload build``::
+    With any FMI 2.0 co-simulation FMU::
 
-        with Unit("build/fmus/ScaraPlant.fmu", "plant") as plant:
-            plant.initialize({"m4": 2.0})
+        with Unit("Plant.fmu", "plant") as plant:
+            plant.initialize({"mass": 2.0})
             plant.step(0.0, 1e-3)
-            plant.get(["q[1]", "q[2]"])
+            plant.get(["x[1]", "x[2]"])
     """
 
     def __init__(self, path, name: str, *, logging_on: bool = True):

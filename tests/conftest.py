@@ -38,11 +38,11 @@ def fmu_dir(tmp_path_factory):
 @pytest.fixture(scope="session")
 def ssp_dir(fmu_dir):
     from cosim.ssp import pack
-    from cosim.systems import SYSTEMS
+    from study.systems import SOURCE_DIR, SYSTEMS
 
     out = fmu_dir / "ssp"
     for spec in SYSTEMS.values():
-        pack(spec, fmu_dir, out)
+        pack(spec, fmu_dir, out, sources=SOURCE_DIR)
     return out
 
 
@@ -57,7 +57,7 @@ def design_filter(fmu_dir, system):
 @pytest.fixture(scope="session")
 def container_dir(ssp_dir):
     """The four closed loops as container FMUs (cosim/container.py), built once."""
-    from cosim.container import build_container
+    from study.containers import build as build_container
 
     out = ssp_dir.parent / "systems"
     for ssp in sorted(ssp_dir.glob("*.ssp")):

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from fmpy.util import read_csv
 
-from cosim.cli import main, parse_assignment
+from study.cli import main, parse_assignment
 from cosim.master import simulate
 
 

@@ -11,9 +11,10 @@ from fmpy.util import read_csv
 from fmpy.validation import validate_fmu
 
 from cosim.batch import RunSpec, run_batch
-from cosim.container import STEP_SIZE, exposed
+from cosim.container import STEP_SIZE
+from study.containers import exposed
 from cosim.master import Master
-from cosim.systems import SYSTEMS
+from study.systems import SYSTEMS
 
 pytestmark = pytest.mark.slow  # container FMUs built and run in three hosts
 

@@ -11,8 +11,9 @@ from lxml import etree
 from conftest import design_filter
 from controllers.closed_loop import crane_loop, scara_loop
 from cosim.master import AlgebraicLoopError, Master, SimulationError
-from cosim.ssp import SOURCE_DIR, pack, source_files
-from cosim.systems import DEFAULT_WIRING, SYSTEMS, WIRINGS, SystemSpec, vertex_parameters
+from cosim.ssp import pack, source_files
+from study.systems import SOURCE_DIR
+from study.systems import DEFAULT_WIRING, SYSTEMS, WIRINGS, SystemSpec, vertex_parameters
 from cosim.unit import Unit
 from plants import crane, scara
 from plants.crane import CraneParams
@@ -40,7 +41,7 @@ def test_ssd_and_ssv_sources_validate_and_match_the_generator(name):
     assert ssd_schema.validate(ssd), ssd_schema.error_log
     for ssv in (folder / "resources").glob("*.ssv"):
         assert ssv_schema.validate(etree.parse(str(ssv))), (ssv, ssv_schema.error_log)
-    # the committed sources are exactly what cosim.systems describes (python -m cosim.ssp)
+    # the committed sources are exactly what study.systems describes (python -m cosim.ssp)
     committed = {p.relative_to(folder).as_posix(): p.read_bytes() for p in folder.rglob("*") if p.is_file()}
     assert committed == source_files(SYSTEMS[name])
 

@@ -9,7 +9,7 @@ import pytest
 
 from cosim import kernel
 from cosim.master import Master, SimulationError
-from cosim.systems import SYSTEMS, vertex_parameters
+from study.systems import SYSTEMS, vertex_parameters
 from plants.crane import CraneParams
 from plants.scara import ScaraParams
 

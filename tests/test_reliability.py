@@ -8,7 +8,7 @@ import zipfile
 import pytest
 
 from cosim.archive import ArchiveError, safe_extract
-from cosim.cli import main
+from study.cli import main
 
 
 def make_zip(path, members):

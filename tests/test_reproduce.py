@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from cosim.batch import RunSpec, read_index, run_batch
-from cosim.cli import main
+from study.cli import main
 
 pytestmark = pytest.mark.slow  # the quick study and batch processes
 

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 from cosim.batch import RunSpec, run_batch
-from cosim.cli import main
+from study.cli import main
 from cosim.master import Master
-from cosim.robustness import read_table, sample, vertex_metrics
-from cosim.systems import WIRINGS
+from study.robustness import read_table, sample, vertex_metrics
+from study.systems import WIRINGS
 
 pytestmark = pytest.mark.slow  # a robustness map of 2 x 6 runs
 

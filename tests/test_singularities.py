@@ -5,7 +5,7 @@ the vertex as failed and finishes the others."""
 import pytest
 
 from cosim.batch import RunSpec, read_index, run_batch
-from cosim.cli import main
+from study.cli import main
 from cosim.master import SimulationError, simulate
 
 # eq 36 with offset 2.5 m: zr = 2.5 + A sin(w t); at A w^2 well above g the reference asks the

@@ -15,8 +15,8 @@ from fmpy.cross_check import validate_result
 from fmpy.cross_check.validate_vendor_repo import validate_repo
 from fmpy.util import read_csv, read_ref_opt_file
 
-from cosim.cli import main
-from cosim.crosscheck import MAX_REF_VARIABLES, SOURCES, export_crosscheck
+from study.cli import main
+from study.crosscheck import MAX_REF_VARIABLES, SOURCES, export_crosscheck
 from fmus.base import VERSION
 
 pytestmark = pytest.mark.slow  # fmpy's cross-check of every exported FMU

@@ -19,7 +19,7 @@ import pytest
 
 from controllers.closed_loop import crane_loop, scara_loop
 from cosim.master import Master
-from cosim.systems import SYSTEMS, vertex_parameters
+from study.systems import SYSTEMS, vertex_parameters
 
 from .conftest import non_python_host_env, require_host, variant
 from .test_libcosim import CONTINUOUS_TOL, OUTPUTS, POINTS

@@ -10,7 +10,7 @@ import pytest
 
 from controllers.closed_loop import crane_loop, scara_loop
 from cosim.master import Master
-from cosim.systems import SYSTEMS, vertex_parameters
+from study.systems import SYSTEMS, vertex_parameters
 from plants.crane import CraneParams
 from plants.scara import ScaraParams
 

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from cosim.master import Master
-from cosim.systems import SYSTEMS, vertex_parameters
+from study.systems import SYSTEMS, vertex_parameters
 
 from .conftest import non_python_host_env, variant
 from .test_libcosim import OUTPUTS, POINTS

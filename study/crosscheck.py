@@ -19,8 +19,8 @@ from fmpy.util import write_csv
 
 from fmus.base import VERSION
 
-from .master import Master
-from .unit import Unit
+from cosim.master import Master
+from cosim.unit import Unit
 
 MAX_REF_VARIABLES = 10  # the cross-check rules' limit on _ref.csv columns besides time
 

@@ -17,10 +17,11 @@ from controllers.prefilter.design import design
 from controllers.prefilter.grid import crane_grid, scara_grid
 from fmpy.util import read_csv
 
-from .batch import RunSpec, read_index, run_batch
+from cosim.batch import RunSpec, read_index, run_batch
+from cosim.ssp import pack
+
 from .claims import target as claims_target
-from .ssp import pack
-from .systems import SYSTEMS, WIRINGS, vertex_parameters
+from .systems import SOURCE_DIR, SYSTEMS, WIRINGS, vertex_parameters
 
 SCARA_OUT = [f"plant.q[{i}]" for i in range(1, 5)]
 CRANE_OUT = ["plant.xm", "plant.zm"]
@@ -156,7 +157,7 @@ def prepare_build(build: Path) -> tuple[dict, dict]:
         build_all(fmus, files)
         for spec in SYSTEMS.values():
             if wiring == "additive" or spec.name.endswith("_prefilter"):
-                pack(spec, fmus, ssp_dirs[wiring])
+                pack(spec, fmus, ssp_dirs[wiring], sources=SOURCE_DIR)
     return designs, ssp_dirs
 
 

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .batch import RunSpec, read_index, run_batch
+from cosim.batch import RunSpec, read_index, run_batch
 from .claims import OUTPUTS, SETTLE, target
 from .systems import SYSTEMS, WIRINGS, vertex_parameters
 
@@ -92,7 +92,7 @@ def run_map(system: str, out: Path, *, n: int = 2000, method: str = "sobol", see
             step: float = 1e-2, build: Path | None = None, workers: int = 2, scheduler=None, progress: bool = True,
             resume: bool = False) -> dict:
     """Run the map into ``out``; returns the summary (also ``out/summary.json``)."""
-    from .master import Master
+    from cosim.master import Master
     from .reproduce import RECORD, prepare_build
 
     if system not in OUTPUTS:

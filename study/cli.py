@@ -34,17 +34,17 @@ def _build(args) -> int:
     for d in designs:
         if not d.is_file():
             raise OSError(f"design file {d} does not exist")
-    from .ssp import pack
-    from .systems import SYSTEMS
+    from cosim.ssp import pack
+    from .systems import SOURCE_DIR, SYSTEMS
 
     paths = build_all(out / "fmus", designs, use_shim=not args.no_shim)
     built = {p.stem for p in paths}
     for name, spec in SYSTEMS.items():
         if set(spec.components.values()) <= built:
-            ssp = pack(spec, out / "fmus", out / "ssp")
+            ssp = pack(spec, out / "fmus", out / "ssp", sources=SOURCE_DIR)
             paths.append(ssp)
             if not args.no_containers:
-                from .container import build_container
+                from .containers import build as build_container
 
                 paths.append(build_container(ssp, out / "systems"))
     for p in paths:
@@ -93,7 +93,7 @@ def parse_assignment(text: str) -> tuple[str, str, object]:
 def _run(args) -> int:
     from fmpy.util import write_csv
 
-    from .master import Master, SimulationError
+    from cosim.master import Master, SimulationError
     from .systems import WIRINGS
 
     ssp = Path(args.ssp)
@@ -272,7 +272,7 @@ def main(argv: list[str] | None = None) -> int:
     except (ParameterError, SingularityError, ValueError, OSError, KeyError, RuntimeError) as err:
         if args.debug:
             raise
-        from .master import SimulationError
+        from cosim.master import SimulationError
 
         text = str(err.args[0] if isinstance(err, KeyError) else err)
         print("varload: error: " + "; ".join(p.strip() for p in text.splitlines() if p.strip()), file=sys.stderr)

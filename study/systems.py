@@ -1,30 +1,21 @@
 """The four closed loops of design.md section 3 as plain data: units, wiring, parameter sets.
 
-``ssp/`` holds these as SSP 1.0 sources (written by ``python -m cosim.ssp``); ``varload build``
+``ssp/`` holds these as SSP 1.0 sources (written by ``python -m study.systems``); ``varload build``
 packs them with the FMUs into ``build/ssp/*.ssp``.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+import sys
+from dataclasses import fields
+from pathlib import Path
 
+from cosim.ssp import SystemSpec, source_files
 from plants import crane, scara
 
 JOINTS = range(1, scara.N_JOINTS + 1)
 CRANE_STATES = ("R", "L", "theta", "Rd", "Ld", "thetad")
 CRANE_REF_SUFFIX = ("", "_d", "_dd", "_d3", "_d4")
-PARAMETER_SET = "varload"  # the one ParameterSet name shared by every component (third-party hosts)
-
-
-@dataclass(frozen=True)
-class SystemSpec:
-    name: str
-    description: str
-    components: dict[str, str]  # instance name -> FMU model name
-    connections: tuple[tuple[str, str, str, str], ...]  # (from unit, output, to unit, input)
-    parameters: dict[str, dict[str, float | int | bool]]  # the nominal parameter set per unit
-    stop_time: float
-    step_size: float = 1e-3
 
 
 def _scara_connections(prefilter: bool):
@@ -132,3 +123,23 @@ def vertex_parameters(system: str, params) -> dict[str, dict[str, float]]:
         key = n if not n.startswith("Fv[") else f"Fv{n[3]}"
         out[n] = values[key]
     return {"plant": out}
+
+
+SOURCE_DIR = Path(__file__).resolve().parent.parent / "ssp"  # the committed SSP sources (package data)
+
+
+def write_sources(folder: Path = SOURCE_DIR) -> list[Path]:
+    """Rewrite ``ssp/<system>/`` from ``SYSTEMS`` (the committed sources)."""
+    written = []
+    for spec in SYSTEMS.values():
+        for member, data in source_files(spec).items():
+            path = folder / spec.name / member
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_bytes(data)
+            written.append(path)
+    return written
+
+
+if __name__ == "__main__":
+    for _p in write_sources(Path(sys.argv[1]) if len(sys.argv) > 1 else SOURCE_DIR):
+        print(_p)
