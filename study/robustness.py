@@ -22,6 +22,7 @@ import numpy as np
 
 from cosim.batch import RunSpec, read_index, run_batch
 from .claims import OUTPUTS, SETTLE, target
+from .claims import write as write_table
 from .systems import SYSTEMS, WIRINGS, vertex_parameters
 
 METHODS = ("sobol", "lhs", "random")
@@ -153,14 +154,6 @@ def merge(system: str, names, without: list[dict], with_k: list[dict]) -> list[d
                     row[f"{metric}_{short}_{label}"] = float(v) if v not in ("", None) else np.nan
         table.append(row)
     return table
-
-
-def write_table(table: list[dict], path: Path) -> Path:
-    with open(path, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(table[0]))
-        w.writeheader()
-        w.writerows(table)
-    return path
 
 
 def read_table(path: Path) -> list[dict]:
