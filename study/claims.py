@@ -117,11 +117,12 @@ def write(rows: list[dict], path: Path) -> Path:
     return path
 
 
-def markdown(rows: list[dict]) -> list[str]:
+def markdown(rows: list[dict], verdicts=("pass", "**FAIL**")) -> list[str]:
+    """The rows as a markdown table; ``verdicts``: the words for a met and an unmet limit."""
     lines = ["| system | output | claim | where | measured | limit | pass |", "|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['system']} | {r['output']} | {r['claim']} | {r['where']} | {r['value']} | {r['limit']} | "
-                     f"{'pass' if r['pass'] else '**FAIL**'} |")
+                     f"{verdicts[0] if r['pass'] else verdicts[1]} |")
     return lines
 
 

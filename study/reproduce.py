@@ -241,7 +241,7 @@ def run_study(out: Path, *, n_vertices: int = 50, n_unseen: int = 20, step: floa
     write_report(out, summary, claims.markdown(rows) + (
         ["", "How much of the SCARA's gain is K's own, not M's reference shaping (the same additive "
          "loop with K disabled as the baseline; information, not a claim of the paper):", ""]
-        + claims.markdown(info) if info else []))
+        + claims.markdown(info, verdicts=("met", "not met")) if info else []))
     from .figures import representative_figures, study_figures
 
     study_figures(out, [s.label for s in STUDIES if s.vertices == "grid" and (out / s.label).is_dir()])
