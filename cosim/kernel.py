@@ -85,7 +85,15 @@ def _ptr(arr: np.ndarray, ctype):
 
 class GaussSeidelKernel:
     """The C loop prepared for one master: units in feedthrough order, their value references,
-    buffer slots and fmpy's function pointers (the arrays are kept alive here)."""
+    buffer slots and FMI function pointers (the arrays are kept alive here).
+
+    What it reads of the master (the contract; ``cosim.orders`` lists the orders' part):
+    ``order`` (unit names in feedthrough order), ``units`` (``Unit.c_entry_points()``),
+    ``ports[name]`` (``early_vrs``/``early_src``, ``late_vrs``/``late_src``: inputs set before /
+    after the unit's outputs are read, and their buffer slots), ``outputs[name]`` (its connected
+    outputs, contiguous in the buffer from ``slot[(name, first output)]``), ``record_slots`` and
+    ``buffer``. ``run`` leaves ``buffer`` as the Python Gauss-Seidel loop would.
+    """
 
     def __init__(self, master, lib: ctypes.CDLL):
         self.lib, self.master = lib, master
@@ -96,12 +104,8 @@ class GaussSeidelKernel:
         for j, name in enumerate(self.names):
             unit, port = master.units[name], master.ports[name]
             outs = master.outputs[name]
-            dll = unit._fmu.dll
             u = self.units[j]
-            u.component = unit._fmu.component
-            u.set_real = ctypes.cast(dll.fmi2SetReal, c_void_p).value
-            u.get_real = ctypes.cast(dll.fmi2GetReal, c_void_p).value
-            u.do_step = ctypes.cast(dll.fmi2DoStep, c_void_p).value
+            u.component, u.set_real, u.get_real, u.do_step = unit.c_entry_points()
             for prefix, vrs, src in (("early", port.early_vrs, port.early_src), ("late", port.late_vrs, port.late_src)):
                 vr = np.ascontiguousarray(vrs, dtype=np.uintc)
                 sl = np.ascontiguousarray(src, dtype=np.int_)

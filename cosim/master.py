@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from .archive import safe_extract
+from .orders import ORDERS
 from .ssp import read_system
 from .unit import Unit, UnitError
 
@@ -260,50 +261,12 @@ class Master:
             if write is not None:
                 write(buf[self.ports[n].late_src])
 
-    def _prepare_jacobi(self):
-        """All inputs of a unit from the buffer in one call (sources' outputs of the last exchange)."""
-        self._write_all = {}
-        for n, u in self.units.items():
-            port = self.ports[n]
-            vrs = port.early_vrs + port.late_vrs
-            src = np.concatenate([port.early_src, port.late_src]).astype(int)
-            self._write_all[n] = (u.writer(vrs), src) if vrs else (None, src)
-        self._next = np.empty_like(self.buffer)  # the exchange being filled (no per-step allocation)
-
-    def jacobi_step(self, t: float, h: float, steppers) -> None:
-        """Jacobi step as libcosim's fixed-step algorithm does it: every unit gets the inputs of
-        the previous exchange, steps, and its outputs are read; then all values move at once."""
-        new = self._next
-        for (n, u), step in zip(self.units.items(), steppers):
-            write, src = self._write_all[n]
-            if write is not None:
-                write(self.buffer[src])
-            step(t, h)
-            read, start, count = self._read[n]
-            if count:
-                new[start:start + count] = read()
-        self.buffer[:] = new
-
     def sequence(self) -> list[str]:
         """The default order of ``order="sequential"``: units without feedthrough first, then
         the others in feedthrough order (a unit whose outputs read an input steps after the
         units producing it, so it sees their outputs of t + h)."""
         through = {n for n, u in self.units.items() if any(o.dependencies for o in u.md.outputs)}
         return [n for n in self.order if n not in through] + [n for n in self.order if n in through]
-
-    def sequential_step(self, t: float, h: float, ordered) -> None:
-        """One macro step over ``ordered`` ((name, stepper) pairs in sequence): each unit takes
-        its inputs from the buffer as the units before it left it (their outputs at t + h),
-        steps, and puts its outputs there."""
-        buf = self.buffer
-        for n, step in ordered:
-            write, src = self._write_all[n]
-            if write is not None:
-                write(buf[src])
-            step(t, h)
-            read, start, count = self._read[n]
-            if count:
-                buf[start:start + count] = read()
 
     def initialize(self, start_time: float = 0.0, stop_time: float | None = None) -> None:
         self._prepare_calls()
@@ -352,8 +315,8 @@ class Master:
             A unit failed; the message names it, the time and the FMU's log, and ``result``
             holds the points recorded before.
         """
-        if order not in ("gauss-seidel", "jacobi", "sequential"):
-            raise ValueError(f"order {order!r}: expected 'gauss-seidel', 'jacobi' or 'sequential'")
+        if order not in ORDERS:
+            raise ValueError(f"order {order!r}: expected one of {', '.join(repr(o) for o in ORDERS)}")
         sequence = list(self.sequence() if sequence is None else sequence)
         if sorted(sequence) != sorted(self.units):
             raise ValueError(f"sequence {sequence} must name every unit once ({', '.join(self.units)})")
@@ -373,31 +336,20 @@ class Master:
                        mininterval=0.5)  # disable=None: off when stderr is not a terminal
         try:
             self.initialize(start_time, stop)
-            steppers = [u.stepper() for u in self.units.values()]
-            by_name = dict(zip(self.units, steppers))
-            ordered = [(n, by_name[n]) for n in sequence]  # once, not per step
-            if order in ("jacobi", "sequential"):
-                self._prepare_jacobi()
-                self.exchange()  # consistent values at t0, as after initialisation
-            kernel = self._kernel() if order == "gauss-seidel" else None
+            steps = ORDERS[order](self, [u.stepper() for u in self.units.values()], sequence)
+            steps.start()
+            kernel = self._kernel() if steps.uses_kernel else None
             if kernel is not None:  # the same loop in C (cosim/kernel.py)
                 recorded = kernel.run(data, start_time, step_size, n, chunk=1000 if bar is not None else None,
                                       on_chunk=bar.update if bar is not None else None)
             for k in range(n + 1 if kernel is None else 0):
                 t = float(data[k, 0])  # a plain float: it appears in every message
-                if order == "gauss-seidel":
-                    self.exchange()
+                steps.before_record()
                 data[k, 1:] = self.buffer[self.record_slots]
                 recorded = k + 1
                 if k == n:
                     break
-                if order == "jacobi":
-                    self.jacobi_step(t, step_size, steppers)
-                elif order == "sequential":
-                    self.sequential_step(t, step_size, ordered)
-                else:
-                    for step in steppers:
-                        step(t, step_size)
+                steps.advance(t, step_size)
                 if bar is not None:
                     bar.update()
         except UnitError as err:

@@ -194,6 +194,15 @@ class Unit:
     def set_real(self, vrs, values) -> None:
         self._call("SetReal", self._fmu.setReal, vrs, values)
 
+    def c_entry_points(self) -> tuple[int, int, int, int]:
+        """(fmi2Component, fmi2SetReal, fmi2GetReal, fmi2DoStep) as addresses, for a loop in C
+        (``cosim.kernel``) that calls the FMU without Python in between."""
+        import ctypes
+
+        dll = self._fmu.dll
+        return (self._fmu.component, *(ctypes.cast(f, ctypes.c_void_p).value
+                                       for f in (dll.fmi2SetReal, dll.fmi2GetReal, dll.fmi2DoStep)))
+
     def get_real(self, vrs) -> list[float]:
         return self._call("GetReal", self._fmu.getReal, vrs)
 
