@@ -17,7 +17,7 @@ import numpy as np
 
 from controllers.closed_loop import crane_loop, scara_loop
 from cosim.master import Master
-from study.systems import SYSTEMS, vertex_parameters
+from study.systems import SYSTEMS, substep_overrides, vertex_parameters
 from plants.crane import CraneParams
 from plants.scara import ScaraParams
 
@@ -44,9 +44,8 @@ def main():
         for h in (1e-2, 1e-3, 1e-4):
             over = vertex_parameters(system, p)
             if h == 1e-2:  # as varload reproduce runs it
-                over["plant"]["max_substep"] = h
-                if system.startswith("crane"):
-                    over["feedback"] = {"max_substep": h}
+                for unit, values in substep_overrides(system, h).items():
+                    over.setdefault(unit, {}).update(values)
             with Master(Path(args.ssp_dir) / f"{system}.ssp", over, record=names) as m:
                 res = m.run(T, h)
             co = np.column_stack([res[n] for n in names])

@@ -21,7 +21,7 @@ import numpy as np
 
 from controllers.closed_loop import crane_loop, scara_loop
 from cosim.master import Master
-from study.systems import SYSTEMS
+from study.systems import SYSTEMS, substep_overrides
 
 H = 1e-2
 TOL = 1e-4
@@ -56,9 +56,7 @@ def main():
             mono.append({"rtol": rtol, "s": wall, "error": float(np.abs(res.y - ref).max())})
         cos = []
         for sub in SUBSTEPS:
-            units = {"plant": {"max_substep": sub}}
-            if system.startswith("crane"):
-                units["feedback"] = {"max_substep": sub}
+            units = substep_overrides(system, sub)
 
             def run():
                 with Master(Path(args.ssp_dir) / f"{system}.ssp", units, record=names) as m:

@@ -26,6 +26,7 @@ from typing import Callable
 import numpy as np
 from scipy.integrate import solve_ivp
 
+from machines import SCARA_STEP  # re-exported here: the step amplitudes are declared in machines
 from plants import SingularityError, crane, scara
 from plants.crane import CraneParams
 from plants.scara import ScaraParams
@@ -37,7 +38,6 @@ from .scara import ScaraFeedback
 
 WIRINGS = ("error", "additive")
 
-SCARA_STEP = (1.0, 1.0, 0.1, 1.0)  # default step amplitudes: rad, rad, m, rad (not in the paper)
 
 
 @dataclass(frozen=True)

@@ -23,14 +23,15 @@ import scipy
 from pythonfmu import FmuBuilder
 
 import controllers
+import machines
 import plants
-from controllers.closed_loop import SCARA_STEP
 from controllers.reference import crane_sinusoid
+from machines import MACHINES, SCARA_STEP
 
 HERE = Path(__file__).resolve().parent
 SHIM_SOURCE = HERE / "shim" / "status_shim.c"
 INNER_NAME = "varload-pythonfmu-export.so"  # the name status_shim.c loads
-PACKAGES = [Path(plants.__file__).parent, Path(controllers.__file__).parent, HERE]
+PACKAGES = [Path(plants.__file__).parent, Path(machines.__file__).parent, Path(controllers.__file__).parent, HERE]
 
 # pythonfmu 0.7's fmi2Instantiate compiles and runs the slave module's file again in the
 # module's namespace and then drops a reference to that namespace it never took (measured:
@@ -62,17 +63,18 @@ def reference_configs() -> list[UnitSpec]:
 
     sine = crane_sinusoid()
     scara_fb, crane_fb = ScaraFeedback(), CraneFeedback()  # kind 3 assumes the feedback's default lambda
+    scara_m, crane_m = MACHINES["scara"].model, MACHINES["crane"].model
     return [
         UnitSpec("ScaraReference", "varload_reference.py", {
             "model_name": "ScaraReference", "system": "SCARA", "order": 2, "kind": 0,
-            "amplitude": list(SCARA_STEP), "t_step": 1.0, "omega_m": 2.0, "xi_m": 0.8,
+            "amplitude": list(SCARA_STEP), "t_step": 1.0, "omega_m": scara_m.omega_m, "xi_m": scara_m.xi_m,
             "lambda": [[l2, l1] for l1, l2 in zip(scara_fb.lambda1.tolist(), scara_fb.lambda2.tolist())],
             "units": CHANNEL_UNITS["scara"]}),
         UnitSpec("CraneReference", "varload_reference.py", {
             "model_name": "CraneReference", "system": "crane", "order": 4, "kind": 2,
             "amplitude": sine.amplitude.tolist(), "offset": sine.offset.tolist(),
             "omega": sine.omega.tolist(), "phase": sine.phase.tolist(), "t_step": 0.0,
-            "omega_m": 0.5, "xi_m": 0.8, "lambda": [crane_fb.lambda_x.tolist(), crane_fb.lambda_z.tolist()],
+            "omega_m": crane_m.omega_m, "xi_m": crane_m.xi_m, "lambda": [crane_fb.lambda_x.tolist(), crane_fb.lambda_z.tolist()],
             "units": CHANNEL_UNITS["crane"]}),
     ]
 

@@ -6,11 +6,12 @@ from pythonfmu import Boolean
 from controllers.crane import CraneFeedback as FlatFeedback
 from fmus.base import VarloadSlave
 from fmus.integrate import rk4, substeps
-from fmus.varload_crane_plant import STATES
+from machines import CRANE_STATES, DERIVATIVE_SUFFIX
 from plants import ParameterError, crane
 from plants.crane import CraneParams
 
-DERIVATIVES = ("", "_d", "_dd", "_d3", "_d4")
+STATES = CRANE_STATES
+DERIVATIVES = DERIVATIVE_SUFFIX
 REF_UNITS = ("m", "m/s", "m/s2", "m/s3", "m/s4")
 REF_NAMES = [f"{axis}r{d}" for d in DERIVATIVES for axis in ("x", "z")]
 

@@ -4,11 +4,11 @@ import numpy as np
 
 from fmus.base import VarloadSlave
 from fmus.integrate import rk4, substeps
+from machines import CRANE_STATES
 from plants import ParameterError, crane
 from plants.crane import CraneParams
 
-STATES = [("R", "m", "cart position"), ("L", "m", "rope length"), ("theta", "rad", "rope angle from the vertical"),
-          ("Rd", "m/s", "cart velocity"), ("Ld", "m/s", "rope length rate"), ("thetad", "rad/s", "rope angle rate")]
+STATES = list(CRANE_STATES)
 PHYSICAL = [("m", "kg", "load mass"), ("M", "kg", "cart mass"), ("J", "kg.m2", "winch inertia"),
             ("rho", "m", "winch radius"), ("g", "m/s2", "gravitational acceleration")]
 

@@ -13,12 +13,13 @@ import numpy as np
 
 from controllers.reference import ModelStep, NominalStart, Sinusoid, Step
 from fmus.base import VarloadSlave
+from machines import DERIVATIVE_SUFFIX
 from fmus.config import read_config
 from plants import ParameterError
 
 KINDS = {0: "step", 1: "step through M(s)", 2: "sinusoid",
          3: "sinusoid as the nominal loop follows it from rest (minus the free error of the lambda dynamics)"}
-SUFFIX = ("", "_d", "_dd", "_d3", "_d4")
+SUFFIX = DERIVATIVE_SUFFIX
 SNAP = 1e-9  # s
 
 

@@ -7,7 +7,7 @@ from pythonfmu import Boolean
 from controllers.scara import ScaraFeedback as ComputedTorque
 from fmus.base import VarloadSlave
 from fmus.units import joint_unit
-from fmus.varload_scara_plant import JOINTS, Q_UNITS, QD_UNITS, declare_scara_parameters, scara_params
+from fmus.scara_parameters import JOINTS, Q_UNITS, QD_UNITS, declare_scara_parameters, scara_params
 
 SIGNALS = ("q", "qd", "yr", "yr_d", "yr_dd")
 FEEDFORWARD = ("use the reference derivatives (flat feed-forward, eq 5); false: treat them as 0, "

@@ -16,11 +16,11 @@ from pathlib import Path
 
 import numpy as np
 
-from controllers.closed_loop import SCARA_STEP
+from machines import MACHINES, SCARA_STEP
 from controllers.reference import crane_sinusoid
 
-OUTPUTS = {"scara": [f"plant.q[{i}]" for i in range(1, 5)], "crane": ["plant.xm", "plant.zm"]}
-SETTLE = {"scara": 3.0, "crane": 5.0}  # s: after the SCARA step transient / the crane's start-up
+OUTPUTS = {name: [f"plant.{o}" for o in m.outputs] for name, m in MACHINES.items()}
+SETTLE = {name: m.settle for name, m in MACHINES.items()}  # s: after the SCARA step / the crane's start-up
 OFFSET_LIMIT = 1e-3  # rad or m: |q_i(end) - step_i| with K
 IMPROVED_SHARE = 0.9
 TRANSPARENT = (1.1, 1e-3)  # with K <= max(1.1 x, x + 1e-3) at p = p0

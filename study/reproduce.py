@@ -19,16 +19,17 @@ from fmpy.util import read_csv
 
 from cosim.batch import RunSpec, read_index, run_batch
 from cosim.ssp import pack
+from machines import MACHINES, ReferenceModel
 
 from .claims import target as claims_target
-from .systems import SOURCE_DIR, SYSTEMS, WIRINGS, vertex_parameters
+from .systems import SOURCE_DIR, SYSTEMS, WIRINGS, substep_overrides, vertex_parameters
 
 SCARA_OUT = [f"plant.q[{i}]" for i in range(1, 5)]
 CRANE_OUT = ["plant.xm", "plant.zm"]
 RECORD = {"scara": SCARA_OUT + [f"reference.y[{i}]" for i in range(1, 5)],
           "crane": CRANE_OUT + ["plant.theta", "feedback.F", "feedback.T", "reference.y[1]", "reference.y[2]"]}
 PAPER_RS = {"scara": 0.5025, "crane": 0.2021}
-SETTLE = {"scara": 3.0, "crane": 5.0}  # s: after the SCARA step transient / the crane's start-up
+SETTLE = {name: m.settle for name, m in MACHINES.items()}  # s: after the SCARA step / the crane's start-up
 
 
 @dataclass(frozen=True)
@@ -58,10 +59,9 @@ LONG_HORIZON = 60.0  # s: the nominal SCARA runs that show K leaves no offset of
 UNSEEN_SEED = 14  # the unseen vertices: a Sobol set with its own seed, none on the design grid
 
 
-def model_response(t: np.ndarray, r: np.ndarray, omega_m: float, xi_m: float) -> np.ndarray:
+def model_response(t: np.ndarray, r: np.ndarray, model: ReferenceModel) -> np.ndarray:
     """M(s) (eq 20) driven by the sampled reference r (held between samples), from rest at r(0)."""
-    A = np.array([[0.0, 1.0], [-omega_m**2, -2 * xi_m * omega_m]])
-    B = np.array([0.0, omega_m**2])
+    A, B = model.companion()
     from scipy.linalg import expm
 
     out = np.empty_like(r)
@@ -84,7 +84,7 @@ def metrics(system: str, runs: list[tuple[dict, np.ndarray]], settle: float) -> 
     (whole run), spread across vertices (from ``settle``), offset (SCARA) or bias (crane)."""
     outs = SCARA_OUT if system == "scara" else CRANE_OUT
     refs = [f"reference.y[{i + 1}]" for i in range(len(outs))]
-    wm = 2.0 if system == "scara" else 0.5
+    model = MACHINES[system].model
     res = {}
     ok = [r for _, r in runs if r is not None]
     if not ok:
@@ -95,7 +95,7 @@ def metrics(system: str, runs: list[tuple[dict, np.ndarray]], settle: float) -> 
         y = np.array([r[out] for r in ok])
         # the paper's reference itself (steps, eq 36), whatever signal the wiring's Reference unit emits
         target = np.broadcast_to(claims_target(system, t)[:, outs.index(out)], (len(ok), t.size))
-        m_resp = np.array([model_response(t, tr, wm, 0.8) for tr in target])
+        m_resp = np.array([model_response(t, tr, model) for tr in target])
         e_ref, e_m = (y - target)[:, keep], y - m_resp
         entry = {
             "worst_to_reference": float(np.abs(e_ref).max()),
@@ -192,9 +192,8 @@ def run_study(out: Path, *, n_vertices: int = 50, n_unseen: int = 20, step: floa
             for unit, var, value in st.extra:
                 over.setdefault(unit, {})[var] = value
             # one RK4 substep per communication step: the sampled controller, not RK4, limits accuracy
-            over.setdefault("plant", {})["max_substep"] = step
-            if st.system == "crane":
-                over.setdefault("feedback", {})["max_substep"] = step
+            for unit, values in substep_overrides(st.ssp, step).items():
+                over.setdefault(unit, {}).update(values)
             for u, v in vertex_parameters(st.ssp, p).items():
                 over.setdefault(u, {}).update(v)
             meta = {n: getattr(p, n) for n in names}
@@ -315,13 +314,14 @@ def write_report(out: Path, summary: dict, claim_lines=()) -> Path:
     lines += ["", crane_wiring_sentence(summary["studies"]), ""]
     so = {k: v["So_at_reference_frequency"] for k, v in summary["designs"].items() if "So_at_reference_frequency" in v}
     if "crane_error" in so and "crane_additive" in so:
-        from controllers.prefilter.weights import reference_model, response
+        from controllers.prefilter.weights import response
 
         e, a = so["crane_error"], so["crane_additive"]
-        one_minus_m = abs(1 - response(reference_model(0.5, 0.8), [e["omega"]])[0])
+        crane_m = MACHINES["crane"].model
+        one_minus_m = abs(1 - response(crane_m.transfer_function(), [e["omega"]])[0])
         lines += [f"Why the crane's default is the additive wiring (a bound, from the linearised loops of the 50 "
                   f"vertices): in the error wiring the tracking error is So r, and the paper's model-matching "
-                  f"objective T ~ M (omega_m = 0.5 rad/s, |1 - M(2j)| = {one_minus_m:.3f}) keeps |So(2j)| between {e['min']:.3f} "
+                  f"objective T ~ M (omega_m = {crane_m.omega_m:g} rad/s, |1 - M(2j)| = {one_minus_m:.3f}) keeps |So(2j)| between {e['min']:.3f} "
                   f"and {e['max']:.3f} at the vertices, so the 1 m sinusoid of eq 36 leaves an error of about 1 m "
                   f"whatever K meets that objective -- more than the loop without K. In the additive wiring "
                   f"the error is So e_0 with |So(2j)| between {a['min']:.3f} and {a['max']:.3f}.", ""]

@@ -23,7 +23,7 @@ import numpy as np
 from cosim.batch import RunSpec, read_index, run_batch
 from .claims import OUTPUTS, SETTLE, target
 from .claims import write as write_table
-from .systems import SYSTEMS, WIRINGS, vertex_parameters
+from .systems import SYSTEMS, WIRINGS, substep_overrides, vertex_parameters
 
 METHODS = ("sobol", "lhs", "random")
 PERCENTILES = (50, 90, 99, 100)
@@ -80,9 +80,8 @@ def _specs(system: str, ssp: str, names, values, wiring: dict, step: float) -> l
     specs = []
     for i, row in enumerate(values):
         over = {u: dict(v) for u, v in wiring.items()}
-        over.setdefault("plant", {})["max_substep"] = step
-        if system == "crane":
-            over.setdefault("feedback", {})["max_substep"] = step
+        for unit, values in substep_overrides(ssp, step).items():
+            over.setdefault(unit, {}).update(values)
         for u, v in vertex_parameters(ssp, _params(system, names, row)).items():
             over.setdefault(u, {}).update(v)
         specs.append(RunSpec(f"v{i:05d}", over, {n: float(x) for n, x in zip(names, row)}))

@@ -11,11 +11,13 @@ from dataclasses import fields
 from pathlib import Path
 
 from cosim.ssp import SystemSpec, source_files
+from machines import CRANE_STATES as CRANE_STATE_DECL
+from machines import DERIVATIVE_SUFFIX, MACHINES, fmi_name, parameter_name
 from plants import crane, scara
 
 JOINTS = range(1, scara.N_JOINTS + 1)
-CRANE_STATES = ("R", "L", "theta", "Rd", "Ld", "thetad")
-CRANE_REF_SUFFIX = ("", "_d", "_dd", "_d3", "_d4")
+CRANE_STATES = tuple(name for name, _, _ in CRANE_STATE_DECL)
+CRANE_REF_SUFFIX = DERIVATIVE_SUFFIX
 
 
 def _scara_connections(prefilter: bool):
@@ -51,8 +53,18 @@ def _nominal_uncertain(uncertain, rename=lambda n: n):
     return {rename(u.name): u.nominal for u in uncertain}
 
 
-def _fv(name: str) -> str:
-    return f"Fv[{name[2]}]" if name.startswith("Fv") else name  # Fv1 -> Fv[1] (FMI structured name)
+_fv = fmi_name  # Fv1 -> Fv[1] (FMI structured name)
+
+
+def machine_of(system: str) -> str:
+    """The machine ("scara" or "crane") an SSP system name belongs to."""
+    return "scara" if system.startswith("scara") else "crane"
+
+
+def substep_overrides(system: str, h: float) -> dict[str, dict[str, float]]:
+    """``max_substep = h`` for every unit of ``system`` that integrates (machines.Machine.integrating):
+    one RK4 substep per communication step, as the study runs it."""
+    return {unit: {"max_substep": h} for unit in MACHINES[machine_of(system)].integrating}
 
 
 SCARA_UNCERTAIN = _nominal_uncertain(scara.UNCERTAIN, _fv)
@@ -120,7 +132,7 @@ def vertex_parameters(system: str, params) -> dict[str, dict[str, float]]:
     values = {f.name: getattr(params, f.name) for f in fields(params)}
     out = {}
     for n in names:
-        key = n if not n.startswith("Fv[") else f"Fv{n[3]}"
+        key = parameter_name(n)
         out[n] = values[key]
     return {"plant": out}
 

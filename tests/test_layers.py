@@ -1,4 +1,4 @@
-"""The layers (issue 18): plants -> controllers -> fmus -> cosim (a generic engine) -> study;
+"""The layers (issue 18): plants -> machines -> controllers -> fmus; cosim (a generic engine); study on top;
 every import points down, and the engine names no plant of the paper."""
 
 import ast
@@ -7,11 +7,12 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-LAYERS = ["plants", "controllers", "fmus", "cosim", "study"]
+LAYERS = ["plants", "machines", "controllers", "fmus", "cosim", "study"]
 # what each package may import from the project (cosim is generic: no model, no unit code)
-ALLOWED = {"plants": {"plants"}, "controllers": {"plants", "controllers"},
-           "fmus": {"plants", "controllers", "fmus"}, "cosim": {"cosim"},
-           "study": {"plants", "controllers", "fmus", "cosim", "study", "ssp"}}
+ALLOWED = {"plants": {"plants"}, "machines": {"plants", "machines"},
+           "controllers": {"plants", "machines", "controllers"},
+           "fmus": {"plants", "machines", "controllers", "fmus"}, "cosim": {"cosim"},
+           "study": {"plants", "machines", "controllers", "fmus", "cosim", "study", "ssp"}}
 
 
 def project_imports(path: Path) -> set[str]:

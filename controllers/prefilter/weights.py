@@ -27,10 +27,12 @@ from dataclasses import dataclass
 import control as ct
 import numpy as np
 
+from machines import MACHINES, ReferenceModel
+
 
 def reference_model(omega_m: float, xi_m: float) -> ct.TransferFunction:
     """M(s) = omega_m^2 / (s^2 + 2 xi_m omega_m s + omega_m^2), eq 20."""
-    return ct.tf([omega_m**2], [1.0, 2.0 * xi_m * omega_m, omega_m**2])
+    return ReferenceModel(omega_m, xi_m).transfer_function()
 
 
 def tf2(num, den) -> ct.TransferFunction:
@@ -92,7 +94,7 @@ def for_wiring(base: Weights, wiring: str, *, boost=None, extra=None, rho: float
 
 
 def scara_weights(paper_cover: bool = False) -> Weights:
-    wm = 2.0
+    wm = MACHINES["scara"].model.omega_m  # We and Wu of eqs 21-22 scale with M's omega_m
     we1 = ct.tf([2000.0 * wm], [1.0, 2.0 * wm])
     wu = ct.tf([40.0], [1.0]) * ct.tf([1.0, 10.0 * wm], [1.0, 200.0 * wm]) ** 2
     W1 = W2 = None
@@ -101,18 +103,18 @@ def scara_weights(paper_cover: bool = False) -> Weights:
               tf2([0.45, 0.05, 6.09e-4], [1, 2.26, 0.14]), tf2([1.18, 0.16, 5.04e-4], [1, 1.45, 0.03])]
         W2 = [tf2([0.71, 0.12, 8.13e-4], [1, 1.94, 0.07]), tf2([0.71, 0.10, 2.98e-4], [1, 1.06, 0.02]),
               tf2([0.45, 0.05, 6.09e-4], [1, 2.26, 0.14]), tf2([0.72, 0.11, 3.49e-4], [1, 1.07, 0.02])]
-    return Weights(M=[reference_model(wm, 0.8)] * 4, We=[we1, 10 * we1, (9.0 / 20.0) * we1, 10 * we1],
+    return Weights(M=[MACHINES["scara"].model.transfer_function()] * 4, We=[we1, 10 * we1, (9.0 / 20.0) * we1, 10 * we1],
                    Wu=[wu] * 4, W1=W1, W2=W2)
 
 
 def crane_weights(paper_cover: bool = False) -> Weights:
-    wm = 0.5
+    wm = MACHINES["crane"].model.omega_m  # eq 35
     we = ct.tf([8000.0 * wm], [1.0, 2.0 * wm])
     wu = ct.tf([500.0], [1.0]) * ct.tf([1.0, 10.0 * wm], [1.0, 200.0 * wm]) ** 2
     W1 = None
     if paper_cover:  # eq 34 as printed
         W1 = [tf2([0.5, 0.005, 1.9e-5], [1, 14.57, 0.21]), tf2([0.32, 0.01, 2e-6], [1, 0.7913, 0.72])]
-    return Weights(M=[reference_model(wm, 0.8)] * 2, We=[we] * 2, Wu=[wu] * 2, W1=W1, W2=None)
+    return Weights(M=[MACHINES["crane"].model.transfer_function()] * 2, We=[we] * 2, Wu=[wu] * 2, W1=W1, W2=None)
 
 
 def system_weights(system: str, wiring: str, paper_cover: bool = False) -> Weights:
