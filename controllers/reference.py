@@ -193,6 +193,8 @@ class NominalStart:
         object.__setattr__(self, "y0", y0)
         e0 = self.base.evaluate(self.t0, mu - 1) - y0  # (mu, n): the initial tracking error and derivatives
         object.__setattr__(self, "_e0", e0)
+        # the error dynamics per channel, built once: error() runs at every step of the Reference unit
+        object.__setattr__(self, "_A", [self.companion(i) for i in range(n)])
 
     @property
     def n(self) -> int:
@@ -218,8 +220,7 @@ class NominalStart:
         out = np.zeros((order + 1, self.n))
         if t < self.t0:
             return out
-        for i in range(self.n):
-            A = self.companion(i)
+        for i, A in enumerate(self._A):
             z = expm(A * (t - self.t0)) @ self._e0[:, i]
             for k in range(order + 1):
                 out[k, i] = z[0]

@@ -83,7 +83,6 @@ def metrics(system: str, runs: list[tuple[dict, np.ndarray]], settle: float) -> 
     """Per output: worst and RMS error to the reference (from ``settle``) and to M's response
     (whole run), spread across vertices (from ``settle``), offset (SCARA) or bias (crane)."""
     outs = SCARA_OUT if system == "scara" else CRANE_OUT
-    refs = [f"reference.y[{i + 1}]" for i in range(len(outs))]
     model = MACHINES[system].model
     res = {}
     ok = [r for _, r in runs if r is not None]
@@ -91,10 +90,11 @@ def metrics(system: str, runs: list[tuple[dict, np.ndarray]], settle: float) -> 
         return {"vertices_ok": 0}
     t = ok[0]["time"]
     keep = t >= settle
-    for out, ref in zip(outs, refs):
+    # the paper's reference itself (steps, eq 36), whatever signal the wiring's Reference unit emits
+    paper_ref = claims_target(system, t)
+    for k, out in enumerate(outs):
         y = np.array([r[out] for r in ok])
-        # the paper's reference itself (steps, eq 36), whatever signal the wiring's Reference unit emits
-        target = np.broadcast_to(claims_target(system, t)[:, outs.index(out)], (len(ok), t.size))
+        target = np.broadcast_to(paper_ref[:, k], (len(ok), t.size))
         m_resp = np.array([model_response(t, tr, model) for tr in target])
         e_ref, e_m = (y - target)[:, keep], y - m_resp
         entry = {
