@@ -18,12 +18,11 @@ The third row of eq 23 then holds identically, which is why the linearisation is
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from plants import SingularityError, crane
+from plants import SingularityError, crane, ops
 from plants.crane import CraneParams
 
 from .gains import check_hurwitz, coefficients_from_poles
@@ -68,11 +67,16 @@ class CraneFeedback:
 
     def __post_init__(self):
         for name in ("lambda_x", "lambda_z"):
-            lam = np.asarray(getattr(self, name), dtype=float).reshape(-1)
+            lam = ops.vector(getattr(self, name))
             if lam.size != 4:
                 raise ValueError(f"CraneFeedback {name} must have 4 entries, got {lam.tolist()}")
-            check_hurwitz(f"CraneFeedback {name} (reversed)", lam[::-1])
             object.__setattr__(self, name, lam.copy())
+        self.validate()
+
+    def validate(self) -> None:
+        """Raise ParameterError unless both error polynomials of eq 31 are Hurwitz."""
+        for name in ("lambda_x", "lambda_z"):
+            check_hurwitz(f"CraneFeedback {name} (reversed)", getattr(self, name)[::-1])
 
     @property
     def n_ref_derivatives(self) -> int:
@@ -86,7 +90,7 @@ class CraneFeedback:
         """Rows y, y', y'', y''' (shape (4, 2)) from the state and zeta, eqs 24 and 33."""
         p0 = self.p0
         th, thd = x[2], x[5]
-        s, c = math.sin(th), math.cos(th)
+        s, c = ops.sin(th), ops.cos(th)
         z1, z2 = zeta[0], zeta[1]
         out = np.empty((4, 2))
         out[0] = crane.load_position(x, p0)
@@ -102,9 +106,9 @@ class CraneFeedback:
         derivatives as ``flat_output_derivatives``, which tests/test_closed_loop.py checks.
         """
         p0 = self.p0
-        R, L, th, Rd, Ld, thd = (float(v) for v in x[:6])
-        s, c = math.sin(th), math.cos(th)
-        z1, z2 = float(zeta[0]), float(zeta[1])
+        R, L, th, Rd, Ld, thd = x[:6]
+        s, c = ops.sin(th), ops.cos(th)
+        z1, z2 = zeta[0], zeta[1]
         ex = (ref[0][0] - (R + p0.rho + L * s), ref[1][0] - (Rd + Ld * s + L * thd * c),
               ref[2][0] + z1 * s / p0.m, ref[3][0] + (z2 * s + z1 * thd * c) / p0.m)
         ez = (ref[0][1] - L * c, ref[1][1] - (Ld * c - L * thd * s),
@@ -118,10 +122,10 @@ class CraneFeedback:
         p0 = self.p0
         L, th, thd = x[1], x[2], x[5]
         z1, z2 = zeta[0], zeta[1]
-        if not (math.isfinite(z1) and z1 > 0.0):
-            raise SingularityError(f"crane feedback: rope tension zeta1 = {float(z1)!r} must stay > 0 (slack rope)")
+        ops.check("finite > 0", z1, SingularityError,
+                  "crane feedback: rope tension zeta1 = {} must stay > 0 (slack rope)", z1)
         crane.check_configuration(L, th)  # |theta| < pi/2 keeps cos(theta) != 0 in block B
-        s, c = math.sin(th), math.cos(th)
+        s, c = ops.sin(th), ops.cos(th)
         v1, v2 = self.v(x, zeta, ref)
         # [[-S, -z1 C], [-C, z1 S]] [zeta2', thdd] = a; its determinant is -z1
         a1 = p0.m * v1 + 2.0 * z2 * thd * c - z1 * thd**2 * s

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from plants import ParameterError
+from plants import ParameterError, ops
 
 
 def coefficients_from_poles(poles) -> np.ndarray:
@@ -25,17 +25,36 @@ def coefficients_from_poles(poles) -> np.ndarray:
     return poly[1:].astype(float)
 
 
-def check_hurwitz(name: str, coeffs) -> np.ndarray:
-    """Return coeffs (leading 1 implied) or raise ParameterError if the polynomial is not Hurwitz."""
-    c = np.asarray(coeffs, dtype=float)
-    if not np.all(np.isfinite(c)):
-        raise ParameterError(f"{name} = {c.tolist()} must be finite")
-    roots = np.roots(np.concatenate([[1.0], c]))
-    if not np.all(roots.real < 0):
-        raise ParameterError(
-            f"{name} = {c.tolist()} gives error poles {np.round(roots, 6).tolist()}: not Hurwitz"
-        )
-    return c
+def routh_column(coeffs) -> list:
+    """First column of the Routh array of s^mu + c_1 s^(mu-1) + ... + c_mu (after the leading 1).
+
+    The polynomial is Hurwitz exactly when every entry is > 0; in scalars, so that the native
+    units' configure makes the same check (``ops``).
+
+    Examples
+    --------
+    >>> routh_column([4.0, 4.0])  # (s + 2)^2
+    [4.0, 4.0]
+    """
+    c = list(coeffs)
+    rows = [[1.0, *c[1::2]], list(c[0::2])]
+    width = len(rows[0])
+    rows = [r + [0.0] * (width + 1 - len(r)) for r in rows]
+    for _ in range(len(c) - 1):
+        up, low = rows[-2], rows[-1]
+        rows.append([(low[0] * up[j + 1] - up[0] * low[j + 1]) / low[0] for j in range(width)] + [0.0])
+    return [r[0] for r in rows[1:]]
+
+
+def check_hurwitz(name: str, coeffs):
+    """Return coeffs (leading 1 implied) or raise ParameterError if the polynomial is not Hurwitz
+    (a Routh column entry <= 0, NaN included)."""
+    c = list(coeffs)
+    shown = f"{name} = [{', '.join('{}' for _ in c)}]"
+    for k, entry in enumerate(routh_column(c)):
+        ops.check("finite > 0", entry, ParameterError, f"{shown}: not Hurwitz (Routh column entry {k + 1} = {{}})",
+                  *c, entry)
+    return coeffs
 
 
 def companion(coeffs) -> np.ndarray:

@@ -6,7 +6,21 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from plants import ParameterError
+from plants import ParameterError, ops
+
+
+def _array(x) -> np.ndarray:
+    """A float array, or an object array of traced values (same shape)."""
+    arr = np.asarray(x)
+    return arr if arr.dtype == object else np.asarray(x, dtype=float)
+
+
+def matrix_exponential(M) -> np.ndarray:
+    """expm(M) (scipy's). The one place the model code calls it: the native build traces it as a
+    call of its C runtime's vl_expm."""
+    from scipy.linalg import expm  # not at import: the Reference unit needs it only for kinds 1, 3
+
+    return expm(M)
 
 
 @dataclass(frozen=True)
@@ -34,16 +48,19 @@ class LinearFilter:
     x0: np.ndarray | None = None
 
     def __post_init__(self):
-        D = np.atleast_2d(np.asarray(self.D, dtype=float))
+        D = np.atleast_2d(_array(self.D))
         p, m = D.shape
-        A = np.asarray(self.A, dtype=float)
+        A = _array(self.A)
         n = A.shape[0] if A.size else 0
         A = A.reshape(n, n)
-        B = np.asarray(self.B, dtype=float).reshape(n, m)
-        C = np.asarray(self.C, dtype=float).reshape(p, n)
-        x0 = np.zeros(n) if self.x0 is None else np.asarray(self.x0, dtype=float).reshape(n)
+        B = _array(self.B).reshape(n, m)
+        C = _array(self.C).reshape(p, n)
+        x0 = np.zeros(n) if self.x0 is None else _array(self.x0).reshape(n)
         for name, arr in (("A", A), ("B", B), ("C", C), ("D", D), ("x0", x0)):
-            if not np.all(np.isfinite(arr)):
+            if arr.dtype == object:  # traced (fmus/native): one recorded check per entry
+                for v in arr.reshape(-1):
+                    ops.check("finite", v, ParameterError, f"LinearFilter: {name} has non-finite entries")
+            elif not np.all(np.isfinite(arr)):
                 raise ParameterError(f"LinearFilter: {name} has non-finite entries")
             object.__setattr__(self, name, arr)
 

@@ -13,16 +13,30 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from plants import ParameterError
+from plants import ParameterError, ops
+
+from . import linear
 
 
 def _vector(name: str, value, n: int | None = None) -> np.ndarray:
-    arr = np.atleast_1d(np.asarray(value, dtype=float))
+    arr = np.atleast_1d(np.asarray(value))
     if arr.ndim != 1 or (n is not None and arr.size != n):
         raise ParameterError(f"reference parameter {name} must be a vector of length {n}, got {value!r}")
-    if not np.all(np.isfinite(arr)):
-        raise ParameterError(f"reference parameter {name} = {value!r} must be finite")
+    arr = ops.vector(arr)
+    for v in arr:
+        ops.check("finite", v, ParameterError, f"reference parameter {name} = [{', '.join(['{}'] * arr.size)}] "
+                  "must be finite", *arr)
     return arr
+
+
+def _pick(condition, if_true: np.ndarray, if_false: np.ndarray) -> np.ndarray:
+    """Element-wise ``ops.select`` of two arrays of the same shape."""
+    if not ops.is_symbol(condition):
+        return if_true if condition else if_false
+    out = np.empty(if_true.shape, dtype=object)
+    for idx in np.ndindex(if_true.shape):
+        out[idx] = ops.select(condition, if_true[idx], if_false[idx])
+    return out
 
 
 @dataclass(frozen=True)
@@ -48,11 +62,11 @@ class Step:
 
     @property
     def breakpoints(self) -> tuple[float, ...]:
-        return (float(self.t_step),)
+        return (ops.real(self.t_step),)
 
     def evaluate(self, t: float, order: int) -> np.ndarray:
-        out = np.zeros((order + 1, self.n))
-        out[0] = self.amplitude if t >= self.t_step else self.initial
+        out = np.zeros((order + 1, self.n), dtype=np.result_type(self.amplitude, self.initial))
+        out[0] = _pick(t >= self.t_step, self.amplitude, self.initial)
         return out
 
 
@@ -82,10 +96,11 @@ class Sinusoid:
         return ()
 
     def evaluate(self, t: float, order: int) -> np.ndarray:
-        out = np.empty((order + 1, self.n))
         arg = self.omega * t + self.phase
+        out = np.empty((order + 1, self.n), dtype=arg.dtype)
         # d^k/dt^k sin = sin(. + k pi/2): the cycle sin, cos, -sin, -cos from one sin and one cos
-        cycle = (np.sin(arg), np.cos(arg))
+        cycle = ((np.sin(arg), np.cos(arg)) if arg.dtype != object else
+                 (np.array([ops.sin(a) for a in arg]), np.array([ops.cos(a) for a in arg])))
         scale = self.amplitude.copy()
         for k in range(order + 1):
             out[k] = scale * (cycle[k % 2] if k % 4 < 2 else -cycle[k % 2])
@@ -121,8 +136,9 @@ class ModelStep:
         object.__setattr__(self, "amplitude", amp)
         init = np.zeros_like(amp) if self.initial is None else _vector("initial", self.initial, amp.size)
         object.__setattr__(self, "initial", init)
-        if not (self.omega_m > 0 and self.xi_m > 0):
-            raise ParameterError(f"ModelStep: omega_m = {self.omega_m!r} and xi_m = {self.xi_m!r} must be > 0")
+        for value in (self.omega_m, self.xi_m):
+            ops.positive(value, ParameterError, "ModelStep: omega_m = {} and xi_m = {} must be > 0",
+                         self.omega_m, self.xi_m)
 
     @property
     def n(self) -> int:
@@ -130,23 +146,23 @@ class ModelStep:
 
     @property
     def breakpoints(self) -> tuple[float, ...]:
-        return (float(self.t_step),)
+        return (ops.real(self.t_step),)
 
     def evaluate(self, t: float, order: int) -> np.ndarray:
-        out = np.zeros((order + 1, self.n))
-        if t < self.t_step:
-            out[0] = self.initial
-            return out
-        from scipy.linalg import expm  # only here: the Reference unit may precompute instead
-
+        before = np.zeros((order + 1, self.n), dtype=np.result_type(self.initial, self.omega_m))
+        before[0] = self.initial
+        if not ops.is_symbol(t) and t < self.t_step:
+            return before
         w, xi = self.omega_m, self.xi_m
         A = np.array([[0.0, 1.0], [-w * w, -2.0 * xi * w]])
-        z = expm(A * (t - self.t_step)) @ np.vstack([self.initial - self.amplitude, np.zeros(self.n)])
+        z = linear.matrix_exponential(A * (t - self.t_step)) @ np.vstack([self.initial - self.amplitude,
+                                                                          np.zeros(self.n)])
+        out = np.zeros((order + 1, self.n), dtype=z.dtype)
         for k in range(order + 1):
             out[k] = z[0]
             z = A @ z
         out[0] += self.amplitude
-        return out
+        return _pick(t < self.t_step, before, out)
 
 
 @dataclass(frozen=True)
@@ -183,8 +199,9 @@ class NominalStart:
     t0: float = 0.0
 
     def __post_init__(self):
-        lam = np.atleast_2d(np.asarray(self.lambdas, dtype=float))
-        y0 = np.atleast_2d(np.asarray(self.y0, dtype=float))
+        lam = np.atleast_2d(np.asarray(self.lambdas))
+        y0 = np.atleast_2d(np.asarray(self.y0))
+        lam, y0 = (a if a.dtype == object else a.astype(float) for a in (lam, y0))
         n, mu = lam.shape
         if n != self.base.n or y0.shape != (mu, n):
             raise ParameterError(f"NominalStart: lambdas {lam.shape} and y0 {y0.shape} must be ({self.base.n}, mu) "
@@ -208,24 +225,23 @@ class NominalStart:
         """A of [e, e', ..., e^(mu-1)]' = A [e, ...]: the error dynamics of one channel."""
         lam = self.lambdas[channel]
         mu = lam.size
-        A = np.zeros((mu, mu))
+        A = np.zeros((mu, mu), dtype=lam.dtype)
         A[:-1, 1:] = np.eye(mu - 1)
         A[-1] = -lam
         return A
 
     def error(self, t: float, order: int) -> np.ndarray:
         """The nominal loop's free tracking error e and its derivatives 0..order at t."""
-        from scipy.linalg import expm
-
-        out = np.zeros((order + 1, self.n))
-        if t < self.t0:
-            return out
+        zero = np.zeros((order + 1, self.n))
+        if not ops.is_symbol(t) and t < self.t0:
+            return zero
+        out = np.zeros((order + 1, self.n), dtype=self._e0.dtype)
         for i, A in enumerate(self._A):
-            z = expm(A * (t - self.t0)) @ self._e0[:, i]
+            z = linear.matrix_exponential(A * (t - self.t0)) @ self._e0[:, i]
             for k in range(order + 1):
                 out[k, i] = z[0]
                 z = A @ z
-        return out
+        return _pick(t < self.t0, zero, out)
 
     def evaluate(self, t: float, order: int) -> np.ndarray:
         return self.base.evaluate(t, order) - self.error(t, order)

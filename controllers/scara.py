@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from plants import scara
+from plants import ops, scara
 from plants.scara import ScaraParams
 
 from .gains import check_hurwitz, coefficients_from_poles
@@ -55,12 +55,16 @@ class ScaraFeedback:
     n_states = 0  # static feedback
 
     def __post_init__(self):
-        l1 = np.broadcast_to(np.asarray(self.lambda1, dtype=float), (scara.N_JOINTS,)).copy()
-        l2 = np.broadcast_to(np.asarray(self.lambda2, dtype=float), (scara.N_JOINTS,)).copy()
-        for i in range(scara.N_JOINTS):
-            check_hurwitz(f"ScaraFeedback lambda[{i + 1}]", [l1[i], l2[i]])
+        l1 = np.broadcast_to(ops.vector(self.lambda1), (scara.N_JOINTS,)).copy()
+        l2 = np.broadcast_to(ops.vector(self.lambda2), (scara.N_JOINTS,)).copy()
         object.__setattr__(self, "lambda1", l1)
         object.__setattr__(self, "lambda2", l2)
+        self.validate()
+
+    def validate(self) -> None:
+        """Raise ParameterError unless every joint's s^2 + lambda1 s + lambda2 is Hurwitz."""
+        for i in range(scara.N_JOINTS):
+            check_hurwitz(f"ScaraFeedback lambda[{i + 1}]", [self.lambda1[i], self.lambda2[i]])
 
     @property
     def n_ref_derivatives(self) -> int:
@@ -72,11 +76,8 @@ class ScaraFeedback:
 
     def torque(self, q, qd, ref) -> np.ndarray:
         """tau = H0(q) v + C0 qd + B0 + G0 (joint 3 in N, the others in N m)."""
-        q = np.asarray(q, dtype=float)
-        qd = np.asarray(qd, dtype=float)
-        p0 = self.p0
-        return (scara.inertia(q, p0) @ self.v(q, qd, ref) + scara.coriolis(q, qd, p0)
-                + scara.friction(qd, p0) + scara.gravity(p0))
+        q, qd = np.asarray(q), np.asarray(qd)
+        return np.array(scara.inverse_dynamics(q, qd, self.v(q, qd, np.asarray(ref)), self.p0))
 
     def control(self, x, zeta, ref):
         """Uniform controller interface: (u, zeta_dot) from plant state x = [q, qd]."""

@@ -41,6 +41,8 @@ class Declared:
     unit: str | None
     depends: tuple[str, ...] | None = None  # outputs only: the inputs it reads
     fixed: bool = False  # parameters only: cannot change after initialisation
+    attr: str = ""  # the attribute holding the value (fmus/native traces the unit through it)
+    index: int | None = None  # the element of that array attribute, None for a scalar
 
 
 def _forget_resources_path(resources: str | None) -> None:
@@ -144,7 +146,8 @@ class VarloadSlave(Fmi2Slave):
                    variability=Fmi2Variability.tunable if tunable else Fmi2Variability.fixed,
                    description=description, getter=lambda: getattr(self, name),
                    setter=lambda v: self._set_parameter(name, v, lambda: setattr(self, name, v)))
-        self._register(var, Declared(name, "parameter", unit if kind is Real else None, fixed=not tunable))
+        self._register(var, Declared(name, "parameter", unit if kind is Real else None, fixed=not tunable,
+                                     attr=name))
 
     def parameter_vector(self, attr: str, start, units, description: str, *, tunable: bool = False,
                          names=None) -> None:
@@ -175,7 +178,7 @@ class VarloadSlave(Fmi2Slave):
                        variability=Fmi2Variability.tunable if tunable else Fmi2Variability.fixed,
                        description=f"{description} ({k + 1})", getter=self._item_getter(attr, k),
                        setter=self._item_setter(attr, k, name, parameter=True))
-            self._register(var, Declared(name, "parameter", units[k], fixed=not tunable))
+            self._register(var, Declared(name, "parameter", units[k], fixed=not tunable, attr=attr, index=k))
 
     def input_vector(self, attr: str, names, units, description: str, start=None) -> None:
         """Continuous inputs backed by ``self.<attr>`` (one array, names given per element).
@@ -200,7 +203,7 @@ class VarloadSlave(Fmi2Slave):
         for k, name in enumerate(names):
             var = Real(name, causality=Fmi2Causality.input, description=f"{description}: {name}",
                        getter=self._item_getter(attr, k), setter=self._item_setter(attr, k, name))
-            self._register(var, Declared(name, "input", units[k]))
+            self._register(var, Declared(name, "input", units[k], attr=attr, index=k))
 
     def output_vector(self, attr: str, names, units, description: str, depends=()) -> None:
         """Outputs backed by ``self.<attr>``; reading a stale output recomputes it first.
@@ -228,7 +231,8 @@ class VarloadSlave(Fmi2Slave):
         for k, name in enumerate(names):
             var = Real(name, causality=Fmi2Causality.output, description=f"{description}: {name}",
                        getter=self._output_getter(attr, k))
-            self._register(var, Declared(name, "output", units[k], depends=tuple(per_output[k])))
+            self._register(var, Declared(name, "output", units[k], depends=tuple(per_output[k]), attr=attr,
+                                         index=k))
 
     def _item_getter(self, attr, k):
         return lambda: getattr(self, attr)[k]

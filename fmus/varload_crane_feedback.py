@@ -7,7 +7,7 @@ from controllers.crane import CraneFeedback as FlatFeedback
 from fmus.base import VarloadSlave
 from fmus.integrate import rk4, substeps
 from machines import CRANE_STATES, DERIVATIVE_SUFFIX
-from plants import ParameterError, crane
+from plants import ParameterError, crane, ops
 from plants.crane import CraneParams
 
 STATES = CRANE_STATES
@@ -58,16 +58,15 @@ class CraneFeedback(VarloadSlave):
     def configure(self):
         p0 = CraneParams(m=self.m0, M=self.M0, J=self.J, rho=self.rho, g=self.g)
         self.fb = FlatFeedback(p0, lambda_x=self.lambda_x.copy(), lambda_z=self.lambda_z.copy())
-        if not self.max_substep > 0:
-            raise ParameterError(f"parameter max_substep = {self.max_substep!r} must be > 0")
+        ops.positive(self.max_substep, ParameterError, "parameter max_substep = {} must be > 0", self.max_substep)
 
     def start(self):
         self.zeta = np.array([self.zeta1_0, self.zeta2_0])
 
     def _ref(self):
         ref = self.ref.reshape(5, 2).copy()
-        if not self.feedforward:
-            ref[1:] = 0.0
+        if ops.is_symbol(self.feedforward) or not self.feedforward:
+            ref[1:] = [[ops.select(self.feedforward, v, 0.0) for v in row] for row in ref[1:]]
         return ref
 
     def compute_outputs(self):

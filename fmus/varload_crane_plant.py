@@ -1,11 +1,9 @@
 """CranePlant FMU: the 2-D overhead crane of ``plants.crane`` (eq 23 corrected), RK4."""
 
-import numpy as np
-
 from fmus.base import VarloadSlave
 from fmus.integrate import rk4, substeps
 from machines import CRANE_STATES
-from plants import ParameterError, crane
+from plants import ParameterError, crane, ops
 from plants.crane import CraneParams
 
 STATES = list(CRANE_STATES)
@@ -38,14 +36,13 @@ class CranePlant(VarloadSlave):
 
     def configure(self):
         self.p = CraneParams(m=self.m, M=self.M, J=self.J, rho=self.rho, g=self.g)
-        if not self.max_substep > 0:
-            raise ParameterError(f"parameter max_substep = {self.max_substep!r} must be > 0")
+        ops.positive(self.max_substep, ParameterError, "parameter max_substep = {} must be > 0", self.max_substep)
 
     def start(self):
-        if not np.all(np.isfinite(self.x0)):
-            raise ParameterError(f"initial state {self.x0.tolist()} must be finite")
-        if not self.x0[1] > 0:
-            raise ParameterError(f"parameter L0 = {float(self.x0[1])!r} (rope length) must be > 0")
+        for v in self.x0:
+            ops.check("finite", v, ParameterError, f"initial state [{', '.join(['{}'] * len(self.x0))}] must be finite",
+                      *self.x0)
+        ops.positive(self.x0[1], ParameterError, "parameter L0 = {} (rope length) must be > 0", self.x0[1])
         crane.check_configuration(self.x0[1], self.x0[2])
         self.x = self.x0.copy()
 

@@ -9,12 +9,12 @@ Dimensions come from the design the FMU was built from (``unit_config.json``).
 
 import numpy as np
 from pythonfmu import Boolean
-from scipy.linalg import expm
 
+from controllers import linear
 from controllers.linear import LinearFilter
 from fmus.base import VarloadSlave
 from fmus.config import read_config
-from plants import ParameterError
+from plants import ParameterError, ops
 
 
 def output_dependencies(D: np.ndarray, channel_names) -> list[tuple[str, ...]]:
@@ -67,11 +67,9 @@ class PreFilter(VarloadSlave):
     def configure(self):
         n, p = self.n_states, self.n_channels
         D = self.D.reshape(p, p)
-        extra = (D != 0) & ~self.declared_D_pattern
-        if extra.any():
-            i, j = np.argwhere(extra)[0]
-            raise ParameterError(f"parameter D[{i + 1},{j + 1}] = {float(D[i, j])!r}: this FMU was built with "
-                                 "D[i,j] = 0 there, so its output does not declare that feedthrough")
+        for i, j in np.argwhere(~self.declared_D_pattern):
+            ops.check("== 0", D[i, j], ParameterError, f"parameter D[{i + 1},{j + 1}] = {{}}: this FMU was built "
+                      "with D[i,j] = 0 there, so its output does not declare that feedthrough", D[i, j])
         self.K = LinearFilter(self.A.reshape(n, n), self.B.reshape(n, p), self.C.reshape(p, n), D)
         self._phi = {}
 
@@ -81,19 +79,20 @@ class PreFilter(VarloadSlave):
     def compute_outputs(self):
         e = self.r - self.y
         xK = self.xK if self.initialized else self.x0
-        if not self.enabled:
+        if not (ops.is_symbol(self.enabled) or self.enabled):
             self.u[:] = self.r
             return
         k = self.K.output(xK, e)
-        self.u[:] = self.r + k if self.additive else k
+        u = [ops.select(self.additive, r + k_i, k_i) for r, k_i in zip(self.r, k)]
+        self.u[:] = [ops.select(self.enabled, u_i, r) for u_i, r in zip(u, self.r)]
 
     def transition(self, h: float):
         """(Phi, Gamma) with xK(t + h) = Phi xK(t) + Gamma e for e held over the step."""
         if h not in self._phi:
             n, m = self.n_states, self.n_channels
-            M = np.zeros((n + m, n + m))
+            M = np.zeros((n + m, n + m), dtype=self.K.A.dtype)
             M[:n, :n], M[:n, n:] = self.K.A, self.K.B
-            E = expm(M * h)
+            E = linear.matrix_exponential(M * h)
             self._phi[h] = (E[:n, :n], E[:n, n:])
         return self._phi[h]
 

@@ -15,7 +15,7 @@ from controllers.reference import ModelStep, NominalStart, Sinusoid, Step
 from fmus.base import VarloadSlave
 from machines import DERIVATIVE_SUFFIX
 from fmus.config import read_config
-from plants import ParameterError
+from plants import ParameterError, ops
 
 KINDS = {0: "step", 1: "step through M(s)", 2: "sinusoid",
          3: "sinusoid as the nominal loop follows it from rest (minus the free error of the lambda dynamics)"}
@@ -69,7 +69,7 @@ class Reference(VarloadSlave):
             self.ref = Sinusoid(self.offset.copy(), self.amplitude.copy(), self.omega.copy(), self.phase.copy())
             if kind == 3:  # from rest at the sinusoid's start position
                 n = self.ref.n
-                y0 = np.zeros((self.order, n))
+                y0 = np.zeros((self.order, n), dtype=self.ref.offset.dtype)
                 y0[0] = self.ref.evaluate(0.0, 0)[0]
                 self.ref = NominalStart(self.ref, self.lam.reshape(n, self.order), y0)
         else:
@@ -78,8 +78,7 @@ class Reference(VarloadSlave):
     def compute_outputs(self):
         t = self.time
         for b in self.ref.breakpoints:
-            if abs(t - b) <= SNAP:
-                t = max(t, b)
+            t = ops.select(abs(t - b) <= SNAP, ops.select(t >= b, t, b), t)
         values = self.ref.evaluate(t, self.order)
         for k, attr in enumerate(self._attrs):
             getattr(self, attr)[:] = values[k]

@@ -6,6 +6,7 @@ from pythonfmu import Boolean
 
 from controllers.scara import ScaraFeedback as ComputedTorque
 from fmus.base import VarloadSlave
+from plants import ops
 from fmus.units import joint_unit
 from fmus.scara_parameters import JOINTS, Q_UNITS, QD_UNITS, declare_scara_parameters, scara_params
 
@@ -50,6 +51,6 @@ class ScaraFeedback(VarloadSlave):
 
     def compute_outputs(self):
         ref = np.vstack([self.yr, self.yr_d, self.yr_dd])
-        if not self.feedforward:
-            ref[1:] = 0.0
+        if ops.is_symbol(self.feedforward) or not self.feedforward:
+            ref[1:] = [[ops.select(self.feedforward, v, 0.0) for v in row] for row in ref[1:]]
         self.tau[:] = self.fb.torque(self.q_in, self.qd_in, ref)

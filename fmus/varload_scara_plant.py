@@ -6,7 +6,7 @@ from fmus.base import VarloadSlave
 from fmus.integrate import rk4, substeps
 from fmus.scara_parameters import JOINTS, Q_UNITS, QD_UNITS, declare_scara_parameters, scara_params
 from fmus.units import joint_unit
-from plants import ParameterError, scara
+from plants import ParameterError, ops, scara
 
 class ScaraPlant(VarloadSlave):
     """Four-DOF SCARA (RRTR): torques in, joint positions and velocities out (no feedthrough)."""
@@ -29,13 +29,13 @@ class ScaraPlant(VarloadSlave):
 
     def configure(self):
         self.p = scara_params(self)
-        if not self.max_substep > 0:
-            raise ParameterError(f"parameter max_substep = {self.max_substep!r} must be > 0")
+        ops.positive(self.max_substep, ParameterError, "parameter max_substep = {} must be > 0", self.max_substep)
 
     def start(self):
         self.x = np.concatenate([self.q0, self.qd0])
-        if not np.all(np.isfinite(self.x)):
-            raise ParameterError(f"initial state q0, qd0 = {self.x.tolist()} must be finite")
+        for v in self.x:
+            ops.check("finite", v, ParameterError,
+                      f"initial state q0, qd0 = [{', '.join(['{}'] * len(self.x))}] must be finite", *self.x)
 
     def compute_outputs(self):
         x = self.x if self.initialized else np.concatenate([self.q0, self.qd0])

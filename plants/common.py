@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
+
+from . import ops
 
 
 class ParameterError(ValueError):
@@ -35,15 +36,25 @@ class UncertainParameter:
             )
 
 
-def require_positive(owner: str, **values: float) -> None:
+def require_positive(owner: str, **values) -> None:
     """Raise ParameterError naming the first value that is not a finite number > 0."""
     for name, value in values.items():
-        if not (math.isfinite(value) and value > 0.0):
-            raise ParameterError(f"{owner}: parameter {name} = {value!r} must be finite and > 0")
+        ops.check("finite > 0", value, ParameterError, f"{owner}: parameter {name} = {{}} must be finite and > 0", value)
 
 
-def require_nonnegative(owner: str, **values: float) -> None:
+def require_nonnegative(owner: str, **values) -> None:
     """Raise ParameterError naming the first value that is not a finite number >= 0."""
     for name, value in values.items():
-        if not (math.isfinite(value) and value >= 0.0):
-            raise ParameterError(f"{owner}: parameter {name} = {value!r} must be finite and >= 0")
+        ops.check("finite >= 0", value, ParameterError, f"{owner}: parameter {name} = {{}} must be finite and >= 0",
+                  value)
+
+
+def symbolic(cls, values: dict):
+    """An instance of the frozen parameter dataclass ``cls`` holding symbols, for tracing the
+    model (``ops.trace``): the fields from ``values``, the class's ``validate()`` recorded as
+    guards. The float conversion of ``__post_init__`` is what it skips."""
+    obj = object.__new__(cls)
+    for f in fields(cls):
+        object.__setattr__(obj, f.name, values[f.name])
+    obj.validate()
+    return obj

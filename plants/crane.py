@@ -23,6 +23,7 @@ from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
+from . import ops
 from .common import SingularityError, UncertainParameter, require_nonnegative, require_positive
 
 N_STATES = 6  # x = [R, L, theta, Rd, Ld, thetad]
@@ -46,7 +47,11 @@ class CraneParams:
 
     def __post_init__(self):
         for f in fields(self):
-            object.__setattr__(self, f.name, float(getattr(self, f.name)))
+            object.__setattr__(self, f.name, ops.real(getattr(self, f.name)))  # traced: a symbol
+        self.validate()
+
+    def validate(self) -> None:
+        """Raise ParameterError naming the first meaningless value."""
         require_positive("CraneParams", m=self.m, M=self.M, J=self.J, rho=self.rho)
         require_nonnegative("CraneParams", g=self.g)
 
@@ -60,18 +65,17 @@ class CraneParams:
         return self.J / self.rho**2
 
 
-def check_configuration(L: float, theta: float) -> None:
+def check_configuration(L, theta) -> None:
     """Raise SingularityError outside the model's domain: L > 0 and |theta| < pi/2."""
-    if not (math.isfinite(L) and L > 0.0):
-        raise SingularityError(f"crane rope length L = {float(L)!r} must be > 0")
-    if not (math.isfinite(theta) and abs(theta) < math.pi / 2):
-        raise SingularityError(f"crane rope angle theta = {float(theta)!r} reached |theta| >= pi/2")
+    ops.check("finite > 0", L, SingularityError, "crane rope length L = {} must be > 0", L)
+    ops.check("finite > 0", math.pi / 2 - abs(theta), SingularityError,
+              "crane rope angle theta = {} reached |theta| >= pi/2", theta)
 
 
 def mass_matrix(x, p: CraneParams) -> np.ndarray:
     """The 3x3 mass matrix of eq 23."""
     L, th = x[1], x[2]
-    s, c = math.sin(th), math.cos(th)
+    s, c = ops.sin(th), ops.cos(th)
     m = p.m
     return np.array([
         [p.M + m, m * s, m * L * c],
@@ -80,19 +84,17 @@ def mass_matrix(x, p: CraneParams) -> np.ndarray:
     ])
 
 
-def bias_forces(x, p: CraneParams) -> np.ndarray:
+def bias_forces(x, p: CraneParams) -> tuple:
     """Velocity and gravity terms of eq 23 (third row as the Lagrangian gives it)."""
     L, th, Ld, thd = x[1], x[2], x[4], x[5]
-    s, c = math.sin(th), math.cos(th)
+    s, c = ops.sin(th), ops.cos(th)
     m = p.m
-    return np.array([
-        2.0 * m * Ld * thd * c - m * L * thd**2 * s,
-        -m * L * thd**2 - p.g * m * c,
-        m * L * (2.0 * Ld * thd + p.g * s),
-    ])
+    return (2.0 * m * Ld * thd * c - m * L * thd**2 * s,
+            -m * L * thd**2 - p.g * m * c,
+            m * L * (2.0 * Ld * thd + p.g * s))
 
 
-def accelerations(x, u, p: CraneParams) -> np.ndarray:
+def forward_dynamics(x, u, p: CraneParams) -> tuple:
     """(Rdd, Ldd, thdd) from eq 23, solved by eliminating Ldd and thdd (rows 2 and 3).
 
     The reduced cart coefficient M + m S^2 Jw / (m + Jw) is > 0 for valid parameters, so the
@@ -100,7 +102,7 @@ def accelerations(x, u, p: CraneParams) -> np.ndarray:
     """
     L, th = x[1], x[2]
     check_configuration(L, th)
-    s, c = math.sin(th), math.cos(th)
+    s, c = ops.sin(th), ops.cos(th)
     m, mw = p.m, p.m + p.Jw
     bias = bias_forces(x, p)
     b1 = u[0] - bias[0]
@@ -110,39 +112,52 @@ def accelerations(x, u, p: CraneParams) -> np.ndarray:
     Rdd = (b1 - m * s * b2 / mw - c * b3 / L) / a
     Ldd = (b2 - m * s * Rdd) / mw
     thdd = (b3 - m * L * c * Rdd) / (m * L * L)
-    return np.array([Rdd, Ldd, thdd])
+    return Rdd, Ldd, thdd
+
+
+def accelerations(x, u, p: CraneParams) -> np.ndarray:
+    """``forward_dynamics`` as an array."""
+    return np.array(forward_dynamics(x, u, p))
+
+
+def state_rate(x, u, p: CraneParams) -> tuple:
+    """x' for x = [R, L, theta, Rd, Ld, thetad], as a tuple (traceable)."""
+    return (*x[3:6], *forward_dynamics(x, u, p))
 
 
 def rhs(x, u, p: CraneParams) -> np.ndarray:
     """State derivative of x = [R, L, theta, Rd, Ld, thetad]."""
-    x = np.asarray(x, dtype=float)
-    return np.concatenate([x[3:], accelerations(x, u, p)])
+    return np.array(state_rate(x, u, p))
 
 
-def rope_tension(x, u, p: CraneParams) -> float:
+def rope_tension(x, u, p: CraneParams):
     """Rope tension T_L = T + (J / rho^2) Ldd from the winch's equation of motion."""
-    return float(u[1] + p.Jw * accelerations(x, u, p)[1])
+    return u[1] + p.Jw * forward_dynamics(x, u, p)[1]
 
 
-def check_taut(x, u, p: CraneParams) -> float:
+def check_taut(x, u, p: CraneParams):
     """The rope tension, or SingularityError when it is <= 0: eq 23 models a rigid rope,
     which a slack rope is not (the load would fall freely, the rope could push)."""
     tension = rope_tension(x, u, p)
-    if not tension > 0.0:
-        raise SingularityError(f"slack rope: tension T_L = {tension!r} N must stay > 0 "
-                               f"(the rigid-rope model of eq 23 no longer holds)")
+    ops.positive(tension, SingularityError, "slack rope: tension T_L = {} N must stay > 0 "
+                 "(the rigid-rope model of eq 23 no longer holds)", tension)
     return tension
+
+
+def load_position_terms(x, p: CraneParams) -> tuple:
+    """Flat output (xm, zm) of eq 24."""
+    return x[0] + p.rho + x[1] * ops.sin(x[2]), x[1] * ops.cos(x[2])
 
 
 def load_position(x, p: CraneParams) -> np.ndarray:
     """Flat output y = [xm, zm] of eq 24."""
-    return np.array([x[0] + p.rho + x[1] * math.sin(x[2]), x[1] * math.cos(x[2])])
+    return np.array(load_position_terms(x, p))
 
 
 def load_velocity(x) -> np.ndarray:
     """[xmd, zmd]: first derivative of eq 24 (first row of eq 33)."""
     L, th, Rd, Ld, thd = x[1], x[2], x[3], x[4], x[5]
-    s, c = math.sin(th), math.cos(th)
+    s, c = ops.sin(th), ops.cos(th)
     return np.array([Rd + Ld * s + L * thd * c, Ld * c - L * thd * s])
 
 
@@ -150,7 +165,7 @@ def load_acceleration(x, acc) -> np.ndarray:
     """[xmdd, zmdd] by differentiating eq 24 twice, given the accelerations (Rdd, Ldd, thdd)."""
     L, th, Ld, thd = x[1], x[2], x[4], x[5]
     Rdd, Ldd, thdd = acc
-    s, c = math.sin(th), math.cos(th)
+    s, c = ops.sin(th), ops.cos(th)
     xmdd = Rdd + Ldd * s + 2.0 * Ld * thd * c + L * thdd * c - L * thd**2 * s
     zmdd = Ldd * c - 2.0 * Ld * thd * s - L * thdd * s - L * thd**2 * c
     return np.array([xmdd, zmdd])

@@ -18,11 +18,11 @@ Corrections to the printed paper (design.md section 6), each checked in tests/te
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
+from . import ops
 from .common import SingularityError, UncertainParameter, require_nonnegative, require_positive
 
 N_JOINTS = 4
@@ -64,7 +64,11 @@ class ScaraParams:
 
     def __post_init__(self):
         for f in fields(self):
-            object.__setattr__(self, f.name, float(getattr(self, f.name)))
+            object.__setattr__(self, f.name, ops.real(getattr(self, f.name)))  # traced: a symbol
+        self.validate()
+
+    def validate(self) -> None:
+        """Raise ParameterError naming the first meaningless value."""
         require_positive(
             "ScaraParams", m1=self.m1, m2=self.m2, m3=self.m3, m4=self.m4,
             l1=self.l1, l2=self.l2, r=self.r,
@@ -82,110 +86,110 @@ class ScaraParams:
         return np.array([self.Fv1, self.Fv2, self.Fv3, self.Fv4])
 
 
-def inertia(q, p: ScaraParams) -> np.ndarray:
-    """Inertia matrix H(q) of eq 15 with the missing D24, D44 (complex q allowed, for tests)."""
-    c2 = np.cos(q[1])
+def inertia_terms(q2, p: ScaraParams) -> tuple:
+    """The distinct entries (D11, D12, D22, D33, disc) of H(q) in eq 15 with the missing D24,
+    D44: D14 = D24 = -disc, D44 = disc = m4 r^2 / 2, D3j = 0 off the diagonal."""
+    c2 = ops.cos(q2)
     m34 = p.m3 + p.m4
-    disc = p.m4 * p.r**2 / 2.0
-    d11 = (p.m1 * p.l1**2 / 3.0 + p.m2 * (p.l2**2 / 3.0 + p.l1**2 + p.l1 * p.l2 * c2)
-           + disc + m34 * (p.l1**2 + p.l2**2 + 2.0 * p.l1 * p.l2 * c2))
-    d12 = p.m2 * (p.l2**2 / 3.0 + p.l1 * p.l2 * c2 / 2.0) + m34 * (p.l2**2 + p.l1 * p.l2 * c2) + disc
-    d22 = p.m2 * p.l2**2 / 3.0 + p.m3 * p.l2**2 + p.m4 * (p.l2**2 + p.r**2 / 2.0)
-    H = np.zeros((4, 4), dtype=np.result_type(c2, float))
-    H[0, 0], H[0, 1], H[0, 3] = d11, d12, -disc
-    H[1, 0], H[1, 1], H[1, 3] = d12, d22, -disc
-    H[2, 2] = m34
-    H[3, 0], H[3, 1], H[3, 3] = -disc, -disc, disc
-    return H
-
-
-def coriolis(q, qd, p: ScaraParams) -> np.ndarray:
-    """Coriolis and centrifugal torques C(q, qd) qd from the Christoffel symbols of H."""
-    h = -(p.m2 / 2.0 + p.m3 + p.m4) * p.l1 * p.l2 * math.sin(q[1])
-    return np.array([h * (2.0 * qd[0] * qd[1] + qd[1] ** 2), -h * qd[0] ** 2, 0.0, 0.0])
-
-
-def friction(qd, p: ScaraParams) -> np.ndarray:
-    """Viscous friction B(qd) of eq 17."""
-    return p.Fv * np.asarray(qd, dtype=float)
-
-
-def gravity(p: ScaraParams) -> np.ndarray:
-    """Gravity torques G of eq 18 (independent of q: only the vertical slide feels gravity)."""
-    return np.array([0.0, 0.0, -(p.m3 + p.m4) * p.g, 0.0])
-
-
-def solve_inertia(H: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Solve H x = b for the SCARA's inertia structure, checking positive definiteness.
-
-    Joint 3 is decoupled (D3j = 0); the (1, 2, 4) block is factorised as L D L^T by hand, so a
-    non-positive pivot (bad parameters) raises SingularityError instead of giving a NaN.
-    """
-    a11, a12, a14 = H[0, 0], H[0, 1], H[0, 3]
-    a22, a24, a44 = H[1, 1], H[1, 3], H[3, 3]
-    d1 = a11
-    if not d1 > 0.0:
-        raise SingularityError(f"SCARA inertia matrix not positive definite: pivot D11 = {float(d1)!r}")
-    l21, l41 = a12 / d1, a14 / d1
-    d2 = a22 - l21 * a12
-    if not d2 > 0.0:
-        raise SingularityError(f"SCARA inertia matrix not positive definite: 2nd pivot = {float(d2)!r}")
-    l42 = (a24 - l41 * a12) / d2
-    d4 = a44 - l41 * a14 - l42 * l42 * d2
-    if not d4 > 0.0:
-        raise SingularityError(f"SCARA inertia matrix not positive definite: 3rd pivot = {float(d4)!r}")
-    if not H[2, 2] > 0.0:
-        raise SingularityError(f"SCARA inertia matrix not positive definite: D33 = {float(H[2, 2])!r}")
-    # forward, diagonal, backward substitution on the (1, 2, 4) block
-    z1 = b[0]
-    z2 = b[1] - l21 * z1
-    z4 = b[3] - l41 * z1 - l42 * z2
-    x4 = z4 / d4
-    x2 = z2 / d2 - l42 * x4
-    x1 = z1 / d1 - l21 * x2 - l41 * x4
-    return np.array([x1, x2, b[2] / H[2, 2], x4])
-
-
-def accelerations(q, qd, tau, p: ScaraParams) -> np.ndarray:
-    """Joint accelerations qdd of eq 13 for torques/forces tau.
-
-    Written out in scalars (the FMU's integrator calls it four times per substep): the same
-    H, C, B, G as ``inertia``/``coriolis``/``friction``/``gravity`` and the LDL^T of
-    ``solve_inertia``; tests/test_scara.py checks it against the matrix form.
-    """
-    c2, s2 = math.cos(q[1]), math.sin(q[1])
-    qd1, qd2, qd3, qd4 = float(qd[0]), float(qd[1]), float(qd[2]), float(qd[3])
-    m2, m34, l1, l2 = p.m2, p.m3 + p.m4, p.l1, p.l2
+    l1, l2 = p.l1, p.l2
     disc = p.m4 * p.r * p.r / 2.0
     l1l2c2 = l1 * l2 * c2
-    d11 = p.m1 * l1 * l1 / 3.0 + m2 * (l2 * l2 / 3.0 + l1 * l1 + l1l2c2) + disc + m34 * (l1 * l1 + l2 * l2 + 2.0 * l1l2c2)
-    d12 = m2 * (l2 * l2 / 3.0 + l1l2c2 / 2.0) + m34 * (l2 * l2 + l1l2c2) + disc
-    d22 = m2 * l2 * l2 / 3.0 + p.m3 * l2 * l2 + p.m4 * (l2 * l2 + p.r * p.r / 2.0)
-    h = -(m2 / 2.0 + m34) * l1 * l2 * s2
-    b1 = float(tau[0]) - h * (2.0 * qd1 * qd2 + qd2 * qd2) - p.Fv1 * qd1
-    b2 = float(tau[1]) + h * qd1 * qd1 - p.Fv2 * qd2
-    b3 = float(tau[2]) - p.Fv3 * qd3 + m34 * p.g
-    b4 = float(tau[3]) - p.Fv4 * qd4
-    # L D L^T of the (1, 2, 4) block [[d11, d12, -disc], [d12, d22, -disc], [-disc, -disc, disc]]
-    if not d11 > 0.0:
-        raise SingularityError(f"SCARA inertia matrix not positive definite: pivot D11 = {d11!r}")
+    d11 = (p.m1 * l1 * l1 / 3.0 + p.m2 * (l2 * l2 / 3.0 + l1 * l1 + l1l2c2) + disc
+           + m34 * (l1 * l1 + l2 * l2 + 2.0 * l1l2c2))
+    d12 = p.m2 * (l2 * l2 / 3.0 + l1l2c2 / 2.0) + m34 * (l2 * l2 + l1l2c2) + disc
+    d22 = p.m2 * l2 * l2 / 3.0 + p.m3 * l2 * l2 + p.m4 * (l2 * l2 + p.r * p.r / 2.0)
+    return d11, d12, d22, m34, disc
+
+
+def coriolis_terms(q2, qd, p: ScaraParams) -> tuple:
+    """C(q, qd) qd of eq 16 per joint, from the Christoffel symbols of H:
+    h = -(m2 / 2 + m3 + m4) l1 l2 sin q2, C1 = h (2 qd1 qd2 + qd2^2), C2 = -h qd1^2, C3 = C4 = 0."""
+    qd1, qd2 = qd[0], qd[1]
+    h = -(p.m2 / 2.0 + p.m3 + p.m4) * p.l1 * p.l2 * ops.sin(q2)
+    return h * (2.0 * qd1 * qd2 + qd2 * qd2), -h * qd1 * qd1, 0.0, 0.0
+
+
+def friction_terms(qd, p: ScaraParams) -> tuple:
+    """Viscous friction B(qd) of eq 17 per joint."""
+    return p.Fv1 * qd[0], p.Fv2 * qd[1], p.Fv3 * qd[2], p.Fv4 * qd[3]
+
+
+def gravity_terms(p: ScaraParams) -> tuple:
+    """Gravity G of eq 18 per joint (only the vertical slide feels it)."""
+    return 0.0, 0.0, -(p.m3 + p.m4) * p.g, 0.0
+
+
+def inverse_dynamics(q, qd, qdd, p: ScaraParams) -> tuple:
+    """tau = H(q) qdd + C(q, qd) qd + B(qd) + G (eq 13): what the computed-torque feedback applies."""
+    d11, d12, d22, d33, disc = inertia_terms(q[1], p)
+    a1, a2, a3, a4 = qdd
+    Ha = (d11 * a1 + d12 * a2 - disc * a4, d12 * a1 + d22 * a2 - disc * a4, d33 * a3,
+          -disc * a1 - disc * a2 + disc * a4)
+    c, f, g = coriolis_terms(q[1], qd, p), friction_terms(qd, p), gravity_terms(p)
+    return tuple(Ha[k] + c[k] + f[k] + g[k] for k in range(4))
+
+
+def forward_dynamics(q, qd, tau, p: ScaraParams) -> tuple:
+    """qdd of eq 13 for torques/forces tau: H qdd = tau - C qd - B - G solved by the L D L^T of
+    the (1, 2, 4) block (joint 3 is decoupled). A non-positive pivot (bad parameters) raises
+    SingularityError instead of giving a NaN."""
+    d11, d12, d22, d33, disc = inertia_terms(q[1], p)
+    c, f, g = coriolis_terms(q[1], qd, p), friction_terms(qd, p), gravity_terms(p)
+    b1, b2, b3, b4 = (tau[k] - c[k] - f[k] - g[k] for k in range(4))
+    # L D L^T of [[d11, d12, -disc], [d12, d22, -disc], [-disc, -disc, disc]]
+    ops.positive(d11, SingularityError, "SCARA inertia matrix not positive definite: pivot D11 = {}", d11)
     l21, l41 = d12 / d11, -disc / d11
     e2 = d22 - l21 * d12
-    if not e2 > 0.0:
-        raise SingularityError(f"SCARA inertia matrix not positive definite: 2nd pivot = {e2!r}")
+    ops.positive(e2, SingularityError, "SCARA inertia matrix not positive definite: 2nd pivot = {}", e2)
     l42 = (-disc - l41 * d12) / e2
     e4 = disc + l41 * disc - l42 * l42 * e2
-    if not (e4 > 0.0 and m34 > 0.0):
-        raise SingularityError(f"SCARA inertia matrix not positive definite: 3rd pivot = {e4!r}, D33 = {m34!r}")
+    ops.positive(e4, SingularityError, "SCARA inertia matrix not positive definite: 3rd pivot = {}", e4)
+    ops.positive(d33, SingularityError, "SCARA inertia matrix not positive definite: D33 = {}", d33)
     z2 = b2 - l21 * b1
     z4 = b4 - l41 * b1 - l42 * z2
     x4 = z4 / e4
     x2 = z2 / e2 - l42 * x4
     x1 = b1 / d11 - l21 * x2 - l41 * x4
-    return np.array([x1, x2, b3 / m34, x4])
+    return x1, x2, b3 / d33, x4
+
+
+def state_rate(x, tau, p: ScaraParams) -> tuple:
+    """x' for x = [q, qd] (first-order form of eq 13), as a tuple (traceable)."""
+    return (*x[4:8], *forward_dynamics(x[:4], x[4:8], tau, p))
+
+
+# -- matrix views of the same terms (linearisation, tests) ----------------------------------
+def inertia(q, p: ScaraParams) -> np.ndarray:
+    """H(q) of eq 15 as a matrix (complex q allowed: the tests differentiate by complex step)."""
+    d11, d12, d22, d33, disc = inertia_terms(q[1], p)
+    H = np.zeros((4, 4), dtype=np.result_type(d11, float))
+    H[0, 0], H[0, 1], H[0, 3] = d11, d12, -disc
+    H[1, 0], H[1, 1], H[1, 3] = d12, d22, -disc
+    H[2, 2] = d33
+    H[3, 0], H[3, 1], H[3, 3] = -disc, -disc, disc
+    return H
+
+
+def coriolis(q, qd, p: ScaraParams) -> np.ndarray:
+    """Coriolis and centrifugal torques C(q, qd) qd."""
+    return np.array(coriolis_terms(q[1], qd, p))
+
+
+def friction(qd, p: ScaraParams) -> np.ndarray:
+    """Viscous friction B(qd) of eq 17."""
+    return np.array(friction_terms(qd, p))
+
+
+def gravity(p: ScaraParams) -> np.ndarray:
+    """Gravity torques G of eq 18 (independent of q: only the vertical slide feels gravity)."""
+    return np.array(gravity_terms(p))
+
+
+def accelerations(q, qd, tau, p: ScaraParams) -> np.ndarray:
+    """Joint accelerations qdd of eq 13 (``forward_dynamics`` as an array)."""
+    return np.array(forward_dynamics(q, qd, tau, p))
 
 
 def rhs(x, tau, p: ScaraParams) -> np.ndarray:
     """State derivative of x = [q, qd] (first-order form of eq 13)."""
-    x = np.asarray(x, dtype=float)
-    return np.concatenate([x[4:], accelerations(x[:4], x[4:], tau, p)])
+    return np.array(state_rate(x, tau, p))

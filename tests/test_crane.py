@@ -80,7 +80,7 @@ def test_printed_third_row_violates_eq26():
     x = np.array([0.0, 2.0, 0.4, 1.5, 0.3, 0.8])
     u = np.array([1.0, 9.0])
     Mq = crane.mass_matrix(x, p)
-    bias = crane.bias_forces(x, p)
+    bias = np.array(crane.bias_forces(x, p))
     bias[2] -= p.m * x[1] * x[3] * x[5] * math.sin(x[2])
     acc = np.linalg.solve(Mq, np.array([u[0], -u[1], 0.0]) - bias)
     TL = u[1] + p.Jw * acc[1]

@@ -128,11 +128,12 @@ def test_energy_rate_with_friction_and_gravity():
         assert dE == pytest.approx(qd @ (tau - p.Fv * qd), abs=1e-9)
 
 
-def test_structured_solve_equals_dense_solve():
+def test_inverse_dynamics_inverts_forward_dynamics():
+    # the feedback's tau = H qdd + C qd + B + G and the plant's L D L^T solve are one pair
     for p in random_params(10):
-        q, b = RNG.uniform(-np.pi, np.pi, 4), RNG.normal(size=4)
-        H = scara.inertia(q, p)
-        np.testing.assert_allclose(scara.solve_inertia(H, b), np.linalg.solve(H, b), rtol=1e-12, atol=1e-14)
+        q, qd, tau = RNG.uniform(-np.pi, np.pi, 4), RNG.uniform(-3, 3, 4), RNG.uniform(-50, 50, 4)
+        qdd = scara.forward_dynamics(q, qd, tau, p)
+        np.testing.assert_allclose(scara.inverse_dynamics(q, qd, qdd, p), tau, rtol=1e-12, atol=1e-11)
 
 
 @pytest.mark.parametrize("name, value", [("m4", -1.0), ("l2", 0.0), ("Fv3", -0.01), ("r", float("nan"))])
@@ -142,10 +143,12 @@ def test_bad_parameter_names_itself(name, value):
 
 
 def test_non_positive_definite_inertia_raises_instead_of_nan():
-    H = scara.inertia(np.zeros(4), ScaraParams())
-    H[3, 3] = -1.0  # what a negative disc inertia would give
+    from dataclasses import replace
+
+    p = ScaraParams()
+    object.__setattr__(p := replace(p), "m4", -1.0)  # past validation: a negative disc inertia
     with pytest.raises(SingularityError, match="not positive definite"):
-        scara.solve_inertia(H, np.ones(4))
+        scara.accelerations(np.zeros(4), np.zeros(4), np.ones(4), p)
 
 
 def test_scalar_accelerations_equal_the_matrix_form():
