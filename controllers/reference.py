@@ -149,7 +149,7 @@ class ModelStep:
         return (ops.real(self.t_step),)
 
     def evaluate(self, t: float, order: int) -> np.ndarray:
-        before = np.zeros((order + 1, self.n), dtype=np.result_type(self.initial, self.omega_m))
+        before = np.zeros((order + 1, self.n), dtype=self.initial.dtype)
         before[0] = self.initial
         if not ops.is_symbol(t) and t < self.t_step:
             return before

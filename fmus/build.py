@@ -45,6 +45,8 @@ _ctypes.pythonapi.Py_IncRef(_ctypes.py_object(globals()))  # pythonfmu 0.7 relea
 from fmus.{module} import {cls}
 '''
 
+FMU_KINDS = ("native", "python")  # the units a system can hold: generated C, or pythonfmu
+
 CHANNEL_UNITS = {"scara": ["rad", "rad", "m", "rad"], "crane": ["m", "m"]}
 
 
@@ -193,8 +195,26 @@ def build_unit(spec: UnitSpec, out_dir: Path, shim: Path | None = None) -> Path:
     return fmu
 
 
-def build_all(out_dir: Path, designs: list[Path] = (), *, use_shim: bool = True) -> list[Path]:
-    """Build the fixed units, both references and one PreFilter per design file."""
+def build_all(out_dir: Path, designs: list[Path] = (), *, use_shim: bool = True,
+              native_dir: Path | None = None) -> list[Path]:
+    """Build the fixed units, both references and one PreFilter per design file.
+
+    Parameters
+    ----------
+    out_dir : Path
+        Folder of the pythonfmu units.
+    designs : list of Path
+        Pre-filter design files (one PreFilter unit each).
+    use_shim : bool
+        Put the status shim in front of pythonfmu's binary.
+    native_dir : Path, optional
+        Also build the native twin of every unit there (``fmus.native``).
+
+    Returns
+    -------
+    list of Path
+        The FMUs written (the pythonfmu ones, then the native ones).
+    """
     specs = FIXED_UNITS + reference_configs()
     for path in designs:
         try:
@@ -204,4 +224,24 @@ def build_all(out_dir: Path, designs: list[Path] = (), *, use_shim: bool = True)
             raise ValueError(f"{path}: {err}") from None
     with tempfile.TemporaryDirectory(prefix="varload_shim_") as tmp:
         shim = compile_shim(Path(tmp) / "shim.so") if use_shim else None
-        return [build_unit(s, out_dir, shim) for s in specs]
+        built = [build_unit(s, out_dir, shim) for s in specs]
+    if native_dir is not None:
+        built += native_twins(built, Path(native_dir))
+    return built
+
+
+def unit_module(model_name: str) -> str:
+    """The slave module in fmus/ of a unit (``"ScaraPreFilter"`` -> ``"varload_prefilter"``)."""
+    for spec in FIXED_UNITS + reference_configs():
+        if spec.model_name == model_name:
+            return Path(spec.script).stem
+    if model_name.endswith("PreFilter"):
+        return "varload_prefilter"
+    raise BuildError(f"{model_name!r} is not a varload unit")
+
+
+def native_twins(python_fmus: list[Path], native_dir: Path) -> list[Path]:
+    """The native FMU of each pythonfmu unit in ``python_fmus``, written to ``native_dir``."""
+    from .native.build import build_native
+
+    return [build_native(fmu, unit_module(fmu.stem), native_dir) for fmu in python_fmus]

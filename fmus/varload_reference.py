@@ -26,6 +26,8 @@ SNAP = 1e-9  # s
 class Reference(VarloadSlave):
     """Reference trajectory y_r and its derivatives."""
 
+    enumerations = {"kind": KINDS}  # the native build traces each kind (its C switches on it)
+
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         cfg = read_config(self.resources)

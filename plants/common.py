@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 from . import ops
 
@@ -47,14 +47,3 @@ def require_nonnegative(owner: str, **values) -> None:
     for name, value in values.items():
         ops.check("finite >= 0", value, ParameterError, f"{owner}: parameter {name} = {{}} must be finite and >= 0",
                   value)
-
-
-def symbolic(cls, values: dict):
-    """An instance of the frozen parameter dataclass ``cls`` holding symbols, for tracing the
-    model (``ops.trace``): the fields from ``values``, the class's ``validate()`` recorded as
-    guards. The float conversion of ``__post_init__`` is what it skips."""
-    obj = object.__new__(cls)
-    for f in fields(cls):
-        object.__setattr__(obj, f.name, values[f.name])
-    obj.validate()
-    return obj

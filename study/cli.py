@@ -6,6 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from fmus.build import FMU_KINDS
 from plants import ParameterError, SingularityError
 
 
@@ -18,7 +19,8 @@ def _reproduce(args) -> int:
     horizons = {"scara": 4.0, "crane": 8.0} if quick else None
     summary = run_study(Path(args.out), n_vertices=n, n_unseen=3 if quick else 20, long_runs=not quick,
                         step=step, horizons=horizons, workers=args.workers,
-                        scheduler=args.scheduler, progress=not args.no_progress, resume=args.resume)
+                        scheduler=args.scheduler, progress=not args.no_progress, resume=args.resume,
+                        fmus=args.fmus)
     print((Path(args.out) / "report.md").read_text())
     print(f"written: {args.out}/report.md, metrics.json, figures; {summary['wall_time_s']:.0f} s")
     return 0
@@ -37,11 +39,12 @@ def _build(args) -> int:
     from cosim.ssp import pack
     from .systems import SOURCE_DIR, SYSTEMS
 
-    paths = build_all(out / "fmus", designs, use_shim=not args.no_shim)
+    native = out / "native" if args.fmus == "native" else None
+    paths = build_all(out / "fmus", designs, use_shim=not args.no_shim, native_dir=native)
     built = {p.stem for p in paths}
     for name, spec in SYSTEMS.items():
         if set(spec.components.values()) <= built:
-            ssp = pack(spec, out / "fmus", out / "ssp", sources=SOURCE_DIR)
+            ssp = pack(spec, native or out / "fmus", out / "ssp", sources=SOURCE_DIR)
             paths.append(ssp)
             if not args.no_containers:
                 from .containers import build as build_container
@@ -211,6 +214,8 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--scheduler", metavar="ADDRESS", help="dask.distributed scheduler instead of local workers")
     rep.add_argument("--no-progress", action="store_true")
     rep.add_argument("--resume", action="store_true", help="keep the runs OUT already has, do the missing ones")
+    rep.add_argument("--fmus", choices=FMU_KINDS, default="native",
+                     help="the units the systems hold: native (generated C, default) or python (pythonfmu)")
     rep.set_defaults(func=_reproduce)
     rob = sub.add_parser("robustness", help="K over many unseen vertices of the uncertainty box (a robustness map)")
     rob.add_argument("system", choices=["scara", "crane"])
@@ -227,7 +232,8 @@ def build_parser() -> argparse.ArgumentParser:
     rob.add_argument("--no-progress", action="store_true")
     rob.add_argument("--resume", action="store_true", help="keep the runs OUT already has, do the missing ones")
     rob.set_defaults(func=_robustness)
-    bld = sub.add_parser("build", help="build the FMUs into OUT/fmus, the systems into OUT/ssp and OUT/systems")
+    bld = sub.add_parser("build", help="build the FMUs into OUT/fmus and OUT/native, the systems into OUT/ssp "
+                                       "and OUT/systems")
     bld.add_argument("--out", default="build", help="build folder (default: build)")
     bld.add_argument("--design", action="append", metavar="FILE",
                      help="pre-filter design JSON (repeatable; default: OUT/designs/*.json)")
@@ -236,6 +242,9 @@ def build_parser() -> argparse.ArgumentParser:
                           "fmi2Fatal/fmi2Discard and are silent with logging off)")
     bld.add_argument("--no-containers", action="store_true",
                      help="skip OUT/systems/<system>.fmu (each closed loop as one container FMU)")
+    bld.add_argument("--fmus", choices=FMU_KINDS, default="native",
+                     help="the units OUT/ssp and OUT/systems hold: native (OUT/native/*.fmu, generated C; "
+                          "default) or python (OUT/fmus/*.fmu, pythonfmu; built either way)")
     bld.set_defaults(func=_build)
     des = sub.add_parser("design", help="design the H-infinity pre-filter (writes OUT/<system>.json)")
     des.add_argument("system", choices=["scara", "crane"])

@@ -16,6 +16,7 @@ import numpy as np
 from controllers.prefilter.design import design
 from controllers.prefilter.grid import crane_grid, scara_grid
 from fmpy.util import read_csv
+from fmus.build import FMU_KINDS
 
 from cosim.batch import RunSpec, read_index, run_batch
 from cosim.ssp import pack
@@ -136,13 +137,17 @@ def _grid_vertices(system: str, n: int, which: str = "grid"):
     return grid.names, [base.with_values(**dict(zip(grid.names, row))) for row in pts]
 
 
-def prepare_build(build: Path) -> tuple[dict, dict]:
+def prepare_build(build: Path, fmus: str = "native") -> tuple[dict, dict]:
     """Design K for each system and wiring, build the FMUs and pack the SSPs under ``build``.
 
     Returns ({(system, wiring): design checks}, {wiring or None: folder of its .ssp files}); the
     additive (default) design is ``designs/<system>.json`` and its systems ``ssp/``, the error
-    wiring's ``designs/<system>_error.json`` and ``error/ssp/``.
+    wiring's ``designs/<system>_error.json`` and ``error/ssp/``. ``fmus`` ("native" or "python")
+    is the kind of unit the SSPs hold (the pythonfmu units are built either way: the native ones
+    are generated from them).
     """
+    if fmus not in FMU_KINDS:
+        raise ValueError(f"fmus = {fmus!r}: expected one of {FMU_KINDS}")
     from fmus.build import build_all
 
     designs, ssp_dirs = {}, {None: build / "ssp", "additive": build / "ssp", "error": build / "error" / "ssp"}
@@ -153,26 +158,27 @@ def prepare_build(build: Path) -> tuple[dict, dict]:
             name = system if wiring == "additive" else f"{system}_{wiring}"  # the default wiring keeps scara.json
             files.append(d.save(build / "designs" / f"{name}.json"))
             designs[system, wiring] = d.checks
-        fmus = build / "fmus" if wiring == "additive" else build / wiring / "fmus"
-        build_all(fmus, files)
+        root = build if wiring == "additive" else build / wiring
+        native = root / "native" if fmus == "native" else None
+        build_all(root / "fmus", files, native_dir=native)
         for spec in SYSTEMS.values():
             if wiring == "additive" or spec.name.endswith("_prefilter"):
-                pack(spec, fmus, ssp_dirs[wiring], sources=SOURCE_DIR)
+                pack(spec, native or root / "fmus", ssp_dirs[wiring], sources=SOURCE_DIR)
     return designs, ssp_dirs
 
 
 def run_study(out: Path, *, n_vertices: int = 50, n_unseen: int = 20, step: float = 1e-2, horizons=None,
               long_runs: bool = True, workers: int = 2, scheduler: str | None = None, progress: bool = True,
-              resume: bool = False) -> dict:
+              resume: bool = False, fmus: str = "native") -> dict:
     """The whole study into ``out``; returns the summary written to ``out/metrics.json``."""
     from . import claims
 
     t_start = time.perf_counter()
     horizons = horizons or {"scara": SYSTEMS["scara_nominal"].stop_time, "crane": SYSTEMS["crane_nominal"].stop_time}
     build = out / "build"
-    designs, ssp_dirs = prepare_build(build)
+    designs, ssp_dirs = prepare_build(build, fmus)
     summary = {"settings": {"vertices": n_vertices, "unseen": n_unseen, "step": step, "horizons": horizons,
-                            "workers": workers},
+                            "workers": workers, "fmus": fmus},
                "designs": {f"{s}_{w}": {k: c[k] for k in ("wiring", "gamma", "rs_index", "K_order", "K_stable",
                                                          "K_max_pole_real", "all_vertices_covered",
                                                          "vertex_loops_stable", "weights")}
@@ -274,10 +280,14 @@ def crane_wiring_sentence(studies: dict) -> str:
             "0.5 rad/s bandwidth cannot follow 2 rad/s.")
 
 
+UNIT_KINDS = {"native": "native FMUs (C generated from plants/ and controllers/, build/native)",
+              "python": "pythonfmu FMUs (build/fmus)"}
+
+
 def write_report(out: Path, summary: dict, claim_lines=()) -> Path:
     lines = ["# varload: reproduction of Wang & Kiss (2019)", "",
              f"Vertices: {summary['settings']['vertices']}, communication step {summary['settings']['step']} s, "
-             f"horizons {summary['settings']['horizons']}; wall time {summary['wall_time_s']:.0f} s. "
+             f"units: {UNIT_KINDS[summary['settings'].get('fmus', 'python')]}, horizons {summary['settings']['horizons']}; wall time {summary['wall_time_s']:.0f} s. "
              "Numbers: `metrics.json`; runs: one folder per study with `index.csv` and a CSV per vertex.", "",
              f"Communication step h = {summary['settings']['step']} s; max deviation of the nominal vertex from the "
              "continuous loop (monolithic solve, DOP853 rtol 1e-10) at this step: "

@@ -36,6 +36,39 @@ def fmu_dir(tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
+def native_dir(fmu_dir):
+    """The native twins (fmus/native) of the units in ``fmu_dir``."""
+    from fmus.build import native_twins
+
+    out = fmu_dir.parent / "native"
+    native_twins(sorted(fmu_dir.glob("*.fmu")), out)
+    return out
+
+
+@pytest.fixture(scope="session", params=["python", "native"])
+def any_fmu_dir(request):
+    """The units of either kind: a test taking it runs on the pythonfmu and on the native units."""
+    return request.getfixturevalue("fmu_dir" if request.param == "python" else "native_dir")
+
+
+@pytest.fixture(scope="session")
+def native_ssp_dir(native_dir):
+    from cosim.ssp import pack
+    from study.systems import SOURCE_DIR, SYSTEMS
+
+    out = native_dir.parent / "native_ssp"
+    for spec in SYSTEMS.values():
+        pack(spec, native_dir, out, sources=SOURCE_DIR)
+    return out
+
+
+@pytest.fixture(scope="session", params=["python", "native"])
+def any_ssp_dir(request):
+    """The four systems of either kind of unit (``ssp_dir`` or ``native_ssp_dir``)."""
+    return request.getfixturevalue("ssp_dir" if request.param == "python" else "native_ssp_dir")
+
+
+@pytest.fixture(scope="session")
 def ssp_dir(fmu_dir):
     from cosim.ssp import pack
     from study.systems import SOURCE_DIR, SYSTEMS

@@ -1,5 +1,6 @@
 """Bad input to an FMU returns fmi2Error (never fmi2Fatal, never a crash) with a log message
-naming the variable, its value and the time; the process goes on and can use new instances."""
+naming the variable, its value and the time; the process goes on and can use new instances.
+Every test runs on the pythonfmu and on the native units (``any_fmu_dir``)."""
 
 import math
 
@@ -31,30 +32,30 @@ def expect_error(fn, *patterns):
     ("ScaraReference", {"kind": 7}, ["parameter kind = 7"]),
     ("ScaraPreFilter", {"D[1,2]": 0.5}, ["parameter D[1,2] = 0.5"]),
 ])
-def test_non_physical_parameter_is_an_error(fmu_dir, model, params, patterns):
-    with Unit(fmu_dir / f"{model}.fmu", "u") as u:
+def test_non_physical_parameter_is_an_error(any_fmu_dir, model, params, patterns):
+    with Unit(any_fmu_dir / f"{model}.fmu", "u") as u:
         expect_error(lambda: u.initialize(params), "fmi2ExitInitializationMode", *patterns)
         # a failed unit refuses to step, with the same status
         expect_error(lambda: u.step(0.0, 0.01), "fmi2DoStep", "earlier error")
 
 
 @pytest.mark.parametrize("value", [float("nan"), float("inf"), -float("inf")])
-def test_non_finite_input_is_an_error(fmu_dir, value):
-    with Unit(fmu_dir / "ScaraPlant.fmu", "plant") as u:
+def test_non_finite_input_is_an_error(any_fmu_dir, value):
+    with Unit(any_fmu_dir / "ScaraPlant.fmu", "plant") as u:
         u.initialize()
         u.step(0.0, 0.01)
         expect_error(lambda: u.set({"tau[2]": value}), "fmi2SetReal", f"input tau[2] = {value!r}", "t = 0.01 s")
 
 
-def test_slack_rope_in_the_feedback_is_an_error_naming_zeta1(fmu_dir):
-    with Unit(fmu_dir / "CraneFeedback.fmu", "feedback") as u:
+def test_slack_rope_in_the_feedback_is_an_error_naming_zeta1(any_fmu_dir):
+    with Unit(any_fmu_dir / "CraneFeedback.fmu", "feedback") as u:
         u.initialize({"zeta1_0": -1.0})
         u.set({"L": 2.0})
         expect_error(lambda: u.get(["F"]), "fmi2GetReal", "zeta1 = -1.0 must stay > 0")
 
 
-def test_rope_reaching_horizontal_during_a_step_is_an_error_with_time(fmu_dir):
-    with Unit(fmu_dir / "CranePlant.fmu", "plant") as u:
+def test_rope_reaching_horizontal_during_a_step_is_an_error_with_time(any_fmu_dir):
+    with Unit(any_fmu_dir / "CranePlant.fmu", "plant") as u:
         u.initialize()
         u.set({"F": 400.0, "T": 9.81})  # a violent cart push swings the load up
         err = None
@@ -69,14 +70,14 @@ def test_rope_reaching_horizontal_during_a_step_is_an_error_with_time(fmu_dir):
         assert f"during the step from t = {err.time!r} s" in str(err)
 
 
-def test_fixed_parameter_cannot_change_after_initialisation(fmu_dir):
-    with Unit(fmu_dir / "ScaraFeedback.fmu", "fb") as u:
+def test_fixed_parameter_cannot_change_after_initialisation(any_fmu_dir):
+    with Unit(any_fmu_dir / "ScaraFeedback.fmu", "fb") as u:
         u.initialize()
         expect_error(lambda: u.set({"m4": 2.0}), "fmi2SetReal", "parameter m4 is fixed")
 
 
-def test_tunable_load_may_change_between_steps(fmu_dir):
-    with Unit(fmu_dir / "ScaraPlant.fmu", "plant") as u:
+def test_tunable_load_may_change_between_steps(any_fmu_dir):
+    with Unit(any_fmu_dir / "ScaraPlant.fmu", "plant") as u:
         u.initialize()
         u.step(0.0, 0.01)
         u.set({"m4": 4.0})
@@ -84,10 +85,10 @@ def test_tunable_load_may_change_between_steps(fmu_dir):
         assert math.isfinite(u.get(["q[3]"])[0])
 
 
-def test_errors_reach_the_host_with_logging_off_and_the_process_lives(fmu_dir):
-    with Unit(fmu_dir / "CranePlant.fmu", "quiet", logging_on=False) as u:
+def test_errors_reach_the_host_with_logging_off_and_the_process_lives(any_fmu_dir):
+    with Unit(any_fmu_dir / "CranePlant.fmu", "quiet", logging_on=False) as u:
         expect_error(lambda: u.initialize({"M": -1.0}), "parameter M = -1.0")
-    with Unit(fmu_dir / "CranePlant.fmu", "next") as u:  # a fresh instance works normally
+    with Unit(any_fmu_dir / "CranePlant.fmu", "next") as u:  # a fresh instance works normally
         u.initialize()
         u.set({"T": 9.81})  # holds the nominal 1 kg load at rest
         u.step(0.0, 0.01)

@@ -27,11 +27,11 @@ SCARA_REF = [f"{s}[{i}]" for s in ("yr", "yr_d", "yr_dd") for i in range(1, 5)]
 
 
 @pytest.fixture
-def unit(fmu_dir):
+def unit(any_fmu_dir):
     made = []
 
     def make(model, name=None, **kwargs):
-        u = Unit(fmu_dir / f"{model}.fmu", name or model.lower(), **kwargs)
+        u = Unit(any_fmu_dir / f"{model}.fmu", name or model.lower(), **kwargs)
         made.append(u)
         return u
 
@@ -41,8 +41,8 @@ def unit(fmu_dir):
 
 
 @pytest.mark.parametrize("model", ALL)
-def test_model_description_validates_clean(fmu_dir, model):
-    assert validate_fmu(str(fmu_dir / f"{model}.fmu")) == []
+def test_model_description_validates_clean(any_fmu_dir, model):
+    assert validate_fmu(str(any_fmu_dir / f"{model}.fmu")) == []
 
 
 def zoh_reference(rhs, x0, inputs, h):
@@ -250,13 +250,13 @@ def test_declared_dependencies_equal_numerical_sparsity(unit, model):
     assert found == declared
 
 
-def test_many_instances_leave_sys_path_and_temp_folders_as_they_were(fmu_dir):
+def test_many_instances_leave_sys_path_and_temp_folders_as_they_were(any_fmu_dir):
     import sys
 
     before = list(sys.path)
     folders = []
     for k in range(20):
-        with Unit(fmu_dir / ("ScaraPlant.fmu" if k % 2 else "CraneReference.fmu"), f"u{k}") as u:
+        with Unit(any_fmu_dir / ("ScaraPlant.fmu" if k % 2 else "CraneReference.fmu"), f"u{k}") as u:
             u.initialize()
             u.step(0.0, 0.01)
             folders.append(u._dir)

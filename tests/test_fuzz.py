@@ -58,8 +58,8 @@ class Extracted:
 
 
 @pytest.fixture(scope="module")
-def extracted(fmu_dir):
-    units = {m: Extracted(fmu_dir / f"{m}.fmu") for m in MODELS}
+def extracted(any_fmu_dir):
+    units = {m: Extracted(any_fmu_dir / f"{m}.fmu") for m in MODELS}
     yield units
     for u in units.values():
         shutil.rmtree(u.dir, ignore_errors=True)

@@ -38,10 +38,10 @@ def run_child(fmu: Path, tmp: Path, n: int) -> dict:
 
 
 @pytest.fixture(scope="module")
-def lifetimes(fmu_dir, tmp_path_factory):
+def lifetimes(any_fmu_dir, tmp_path_factory):
     root = tmp_path_factory.mktemp("lifetime")
     with ThreadPoolExecutor(max_workers=2) as pool:  # one child per core
-        futures = {m: pool.submit(run_child, fmu_dir / f"{m}.fmu", root / m, CYCLES) for m in MODELS}
+        futures = {m: pool.submit(run_child, any_fmu_dir / f"{m}.fmu", root / m, CYCLES) for m in MODELS}
         return {m: f.result() for m, f in futures.items()}
 
 
@@ -63,7 +63,7 @@ def valgrind_errors(text: str, needle: str) -> list[str]:
     return [b for b in blocks if any(k in b for k in kinds) and needle in b]
 
 
-def test_process_exit_after_freeing_reads_no_freed_memory(fmu_dir, tmp_path):
+def test_process_exit_after_freeing_reads_no_freed_memory(any_fmu_dir, tmp_path):
     """Exit after an instance was freed: valgrind sees no invalid access in pythonfmu's
     library (before the shim's fix: an invalid read in finalizePythonInterpreter of the
     shared_ptr block the exit handlers had already freed)."""
@@ -81,8 +81,8 @@ def test_process_exit_after_freeing_reads_no_freed_memory(fmu_dir, tmp_path):
         "    u.initialize(); u.step(0.0, 1e-3)\n")
     env = dict(os.environ, PYTHONMALLOC="malloc", TMPDIR=str(tmp_path))
     done = subprocess.run(["valgrind", "-q", "--num-callers=16", sys.executable, str(script),
-                           str(fmu_dir / "ScaraPlant.fmu")], capture_output=True, text=True, env=env, timeout=300)
+                           str(any_fmu_dir / "ScaraPlant.fmu")], capture_output=True, text=True, env=env, timeout=300)
     assert done.returncode == 0, done.stderr[-3000:]
-    bad = valgrind_errors(done.stderr, "pythonfmu-export")
-    assert not bad, "invalid memory access in pythonfmu's library:\n" + "\n\n".join(bad)[:4000]
+    bad = valgrind_errors(done.stderr, "pythonfmu-export") + valgrind_errors(done.stderr, "ScaraPlant.so")
+    assert not bad, "invalid memory access in the unit's library:\n" + "\n\n".join(bad)[:4000]
     assert "finalizePythonInterpreter" not in done.stderr, done.stderr[-3000:]

@@ -1,6 +1,7 @@
-"""A plain C host (tests/conformance/c_host/fmi2_host.c, compiled here) runs our FMUs with
-libpython preloaded, gets the same numbers as fmpy, the same fmi2Error on bad input, and a
-message saying what to preload when libpython is missing."""
+"""A plain C host (tests/conformance/c_host/fmi2_host.c, compiled here) runs our FMUs -- the
+pythonfmu ones with libpython preloaded, the native ones in an environment without libpython or
+PYTHONPATH -- gets the same numbers as fmpy, the same fmi2Error on bad input, and a message
+saying what to preload when a pythonfmu unit finds no libpython."""
 
 import shutil
 import subprocess
@@ -46,9 +47,18 @@ def run_host(host, fmu_dir, tmp_path, model, sets, gets, env):
     return subprocess.run(args, capture_output=True, text=True, env=env, timeout=300)
 
 
-def test_c_host_equals_fmpy(host, fmu_dir, tmp_path):
+@pytest.fixture(params=["python", "native"])
+def kind(request, fmu_dir):
+    """(units, host environment): a native unit runs where no Python is."""
+    if request.param == "python":
+        return fmu_dir, non_python_host_env()
+    return request.getfixturevalue("native_dir"), non_python_host_env(with_python=False)
+
+
+def test_c_host_equals_fmpy(host, kind, tmp_path):
+    fmu_dir, env = kind
     gets = [f"q[{i}]" for i in range(1, 5)]
-    done = run_host(host, fmu_dir, tmp_path, "ScaraPlant", {"m4": 2.0}, gets, non_python_host_env())
+    done = run_host(host, fmu_dir, tmp_path, "ScaraPlant", {"m4": 2.0}, gets, env)
     assert done.returncode == 0, done.stderr[-3000:]
     theirs = np.loadtxt(done.stdout.splitlines(), delimiter=",")
     rows = []
@@ -64,8 +74,9 @@ def test_c_host_equals_fmpy(host, fmu_dir, tmp_path):
     assert abs(theirs[-1, 3]) > 0.01  # the lighter load sinks: a trajectory, not a constant
 
 
-def test_c_host_gets_fmi2error_with_the_message(host, fmu_dir, tmp_path):
-    done = run_host(host, fmu_dir, tmp_path, "ScaraPlant", {"m4": -1.0}, ["q[1]"], non_python_host_env())
+def test_c_host_gets_fmi2error_with_the_message(host, kind, tmp_path):
+    fmu_dir, env = kind
+    done = run_host(host, fmu_dir, tmp_path, "ScaraPlant", {"m4": -1.0}, ["q[1]"], env)
     assert done.returncode == 3 + 3, done.stderr  # 3 + fmi2Error
     assert "parameter m4 = -1.0" in done.stderr and "fmi2ExitInitializationMode returned status 3" in done.stderr
 

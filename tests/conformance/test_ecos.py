@@ -171,3 +171,26 @@ def test_without_libpython_the_non_python_host_is_told_what_is_missing(ssp_dir, 
     text = done.stdout + done.stderr
     assert "undefined symbol: _Py" in text and "LD_PRELOAD=<libpython3.x.so>" in text, text[-3000:]
     assert done.returncode != -11, "the host crashed instead of failing (segmentation fault)"
+
+
+NATIVE_OUT_OF_PROCESS = [(name, proxy) for name in sorted(SYSTEMS) for proxy in (False, True)]
+
+
+@pytest.mark.parametrize("name, proxy", NATIVE_OUT_OF_PROCESS,
+                         ids=[f"{n}-{'proxyfmu' if p else 'cli'}" for n, p in NATIVE_OUT_OF_PROCESS])
+def test_ecos_runs_the_native_units_with_no_python_in_the_environment(native_ssp_dir, tmp_path, name, proxy):
+    """No libpython preloaded, no PYTHONPATH: the native units need neither (issue 15, item 4)."""
+    system = "scara" if name.startswith("scara") else "crane"
+    overrides = vertex_parameters(name, POINTS[system][1])
+    values = {"plant": {**SYSTEMS[name].parameters["plant"], **overrides["plant"]}}
+    ssp = variant(native_ssp_dir / f"{name}.ssp", tmp_path / f"{name}.ssp", proxy=proxy, values=values)
+    steps = n_steps(name)
+    columns = [f"plant.{o}" for o in OUTPUTS[system]]
+    env = python_host_env(with_python=False)
+    assert "LD_PRELOAD" not in env and "PYTHONPATH" not in env
+    done = run_ecos_cli(ssp, tmp_path / "run", steps, env, columns)
+    assert done.returncode == 0, f"ecos failed ({done.returncode}):\n{done.stdout[-2000:]}\n{done.stderr[-2000:]}"
+    theirs = read_ecos_csv(tmp_path / "run" / f"{ssp.stem}.csv", columns)
+    ours = master_jacobi(native_ssp_dir / f"{name}.ssp", overrides, columns, steps)
+    assert theirs.shape == ours.shape
+    assert np.abs(ours - theirs).max() < 1e-6  # ecos writes 6 decimals

@@ -23,8 +23,8 @@ def fmutool(fmu: Path) -> subprocess.CompletedProcess:
 
 
 @pytest.mark.parametrize("model", MODELS)
-def test_fmutool_check_passes(fmu_dir, model):
-    done = fmutool(fmu_dir / f"{model}.fmu")
+def test_fmutool_check_passes(any_fmu_dir, model):
+    done = fmutool(any_fmu_dir / f"{model}.fmu")
     out = done.stdout + done.stderr
     assert done.returncode == 0, out
     assert "compliant with FMI-2.0" in out and "No semantic error" in out

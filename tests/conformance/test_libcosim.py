@@ -63,7 +63,8 @@ def run_libcosim(ssp, overrides, outputs, n_steps):
 
 @pytest.mark.parametrize("name", sorted(SYSTEMS))
 @pytest.mark.parametrize("vertex", [0, 1])
-def test_libcosim_equals_master_in_jacobi_order(ssp_dir, name, vertex):
+def test_libcosim_equals_master_in_jacobi_order(any_ssp_dir, name, vertex):
+    ssp_dir = any_ssp_dir
     system = "scara" if name.startswith("scara") else "crane"
     p = POINTS[system][vertex]
     overrides = vertex_parameters(name, p)

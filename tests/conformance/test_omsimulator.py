@@ -2,7 +2,7 @@
 its command line (the importer OMEdit uses), at the nominal point and a Table corner, equal to
 our master in Gauss-Seidel order (its fixed-step master's order) to 1e-9 -- its CSV prints 12
 digits. The pythonfmu units need libpython in a host that is not Python: the command line runs
-with it preloaded (``non_python_host_env``).
+them with it preloaded (``non_python_host_env``), the native units with no Python at all.
 
 OMSimulator is found through VARLOAD_OMSIMULATOR or ../shared/tools/omsimulator; without it
 these tests skip with a one-line reason, unless VARLOAD_REQUIRE_OMSIMULATOR=1 (``.ci/run``).
@@ -84,7 +84,8 @@ def check(t, theirs, t_ours, ours):
 
 @pytest.mark.parametrize("name", sorted(SYSTEMS))
 @pytest.mark.parametrize("vertex", [0, 1])
-def test_python_api_equals_master(ssp_dir, tmp_path, name, vertex):
+def test_python_api_equals_master(any_ssp_dir, tmp_path, name, vertex):
+    ssp_dir = any_ssp_dir
     lib = omsimulator() / "lib" / "x86_64-linux-gnu"
     system, ssp, columns, t_ours, ours = case(ssp_dir, tmp_path, name, vertex)
     out = tmp_path / "api.csv"
@@ -97,14 +98,18 @@ def test_python_api_equals_master(ssp_dir, tmp_path, name, vertex):
 
 @pytest.mark.parametrize("name", sorted(SYSTEMS))
 @pytest.mark.parametrize("vertex", [0, 1])
-def test_command_line_equals_master(ssp_dir, tmp_path, name, vertex):
+@pytest.mark.parametrize("kind", ["python", "native"])
+def test_command_line_equals_master(request, tmp_path, name, vertex, kind):
     """The importer OMEdit uses: it needs the org.openmodelica annotation our SSDs carry, and
-    reports no warning about DefaultExperiment."""
+    reports no warning about DefaultExperiment. The native units run with no libpython and no
+    PYTHONPATH in its environment."""
     exe = omsimulator() / "bin" / "OMSimulator"
+    ssp_dir = request.getfixturevalue("ssp_dir" if kind == "python" else "native_ssp_dir")
     system, ssp, columns, t_ours, ours = case(ssp_dir, tmp_path, name, vertex)
     out = tmp_path / "cli.csv"
+    env = non_python_host_env(kind == "python")
     done = subprocess.run([str(exe), str(ssp), f"--stopTime={STOP[system]!r}", f"--resultFile={out}"], cwd=tmp_path,
-                          env=non_python_host_env(True), capture_output=True, text=True, timeout=600)
+                          env=env, capture_output=True, text=True, timeout=600)
     log = done.stdout + done.stderr
     assert done.returncode == 0, log[-3000:]
     assert "warning:" not in log and "error:" not in log, log[-3000:]  # it prints a count only when > 0

@@ -1,0 +1,233 @@
+"""Print a traced unit (``trace.Traced``) as the C of its model.c, with sympy's C99 printer.
+
+Each hook becomes one C function. Common subexpressions are shared (``sympy.cse``) and each
+temporary is computed just before the first guard, call or result that needs it, so the C
+checks its guards in the order the Python raised them.
+"""
+
+from __future__ import annotations
+
+import re
+
+import sympy
+from sympy.printing.c import C99CodePrinter
+
+from plants.ops import Guard
+
+from .trace import Call, Section, Traced
+
+TESTS = {"> 0": "{v} > 0.0", ">= 0": "{v} >= 0.0", "finite > 0": "isfinite({v}) && {v} > 0.0",
+         "finite >= 0": "isfinite({v}) && {v} >= 0.0", "finite": "isfinite({v})", "== 0": "{v} == 0.0"}
+
+
+class _Printer(C99CodePrinter):
+    """C99 with the trace's symbols named as the runtime holds them."""
+
+    def __init__(self, names: dict):
+        super().__init__({"precision": 17})
+        self.names = names
+
+    def _print_Symbol(self, expr):
+        name = expr.name
+        if name in self.names:
+            return self.names[name]
+        if name[0] == "v" and name[1:].isdigit():
+            return f"V[{name[1:]}]"
+        return name
+
+
+def _c_string(text: str) -> str:
+    return text.replace("\\", "\\\\").replace('"', '\\"').replace("%", "%%").replace("\n", " ")
+
+
+class _Emitter:
+    def __init__(self, section: Section, names: dict, indent: str = "    "):
+        self.section, self.names, self.indent = section, dict(names), indent
+        exprs = []
+        for ev in section.events:
+            if isinstance(ev, Guard):
+                exprs += [sympy.sympify(ev.value), *map(sympy.sympify, ev.args)]
+            else:
+                exprs += list(ev.inputs)
+        exprs += [e for _, e in section.assignments]
+        self.temps, reduced = sympy.cse(exprs, symbols=sympy.numbered_symbols("c"), order="none")
+        self.reduced = iter(reduced)
+        self.pending = dict(self.temps)
+        self.order = {s: i for i, (s, _) in enumerate(self.temps)}
+        self.lines: list[str] = []
+
+    def expr(self, e) -> str:
+        """C of the next reduced expression, its temporaries emitted first."""
+        e = next(self.reduced)
+        self._need(e)
+        return _Printer(self.names).doprint(e)
+
+    def _need(self, e):
+        for s in sorted(e.free_symbols & set(self.pending), key=self.order.get):
+            if s in self.pending:
+                value = self.pending.pop(s)
+                self._need(value)
+                self.lines.append(f"{self.indent}const double {s} = {_Printer(self.names).doprint(value)};")
+
+    def _runs(self):
+        """The events, with runs of one check over consecutive variables (a matrix's entries,
+        ``LinearFilter``) folded into ("loop", first vr, last vr, guard)."""
+        events, out = self.section.events, []
+        i = 0
+        while i < len(events):
+            ev, j = events[i], i + 1
+            vr = _vr(ev)
+            if vr is not None:
+                while j < len(events) and _vr(events[j]) == vr + (j - i) and \
+                        (events[j].test, events[j].message) == (ev.test, ev.message):
+                    j += 1
+            out.append(("loop", vr, vr + j - i - 1, ev) if j - i > 1 else ev)
+            i = j
+        return out
+
+    def emit(self, call_code) -> list[str]:
+        for ev in self._runs():
+            if isinstance(ev, tuple):
+                _, first, last, guard = ev
+                for _ in range(last - first + 1):
+                    next(self.reduced)
+                cond = TESTS[guard.test].format(v="V[k]")
+                self.lines.append(f"{self.indent}for (int k = {first}; k <= {last}; k++) if (!({cond})) "
+                                  f"return vl_error(m, \"{_c_string(guard.message)}\");")
+            elif isinstance(ev, Guard):
+                value = self.expr(ev.value)
+                args = [self.expr(a) for a in ev.args]
+                cond = TESTS[ev.test].format(v=f"({value})")
+                fmt = _c_string(ev.message).replace("{}", "%s")
+                bufs = "".join(f" char b{i}[32];" for i in range(len(args)))
+                reprs = "".join(f", vl_repr({a}, b{i})" for i, a in enumerate(args))
+                self.lines.append(f"{self.indent}if (!({cond})) {{{bufs} return vl_error(m, \"{fmt}\"{reprs}); }}")
+            else:
+                inputs = [self.expr(e) for e in ev.inputs]
+                self.lines += [self.indent + line for line in call_code(ev, inputs, self.names)]
+        for target, _ in self.section.assignments:
+            self.lines.append(f"{self.indent}{target} = {self.expr(None)};")
+        return self.lines
+
+
+_SCALED = re.compile(r"^(h\*)?V\[(\d+)\]$")
+
+
+def _fill(array: str, values: list[str]) -> list[str]:
+    """``array[i] = values[i]``, with runs of zeros and of h*V[k], k consecutive, as loops (the
+    pre-filter's [[A, B], [0, 0]] h has thousands of entries)."""
+    lines, i = [], 0
+    while i < len(values):
+        j, m = i + 1, _SCALED.match(values[i])
+        if values[i] in ("0", "0.0"):
+            while j < len(values) and values[j] in ("0", "0.0"):
+                j += 1
+            body = "0.0"
+        elif m:
+            while j < len(values) and (mj := _SCALED.match(values[j])) and mj.group(1) == m.group(1) \
+                    and int(mj.group(2)) == int(m.group(2)) + j - i:
+                j += 1
+            body = f"{m.group(1) or ''}V[{m.group(2)} + k]"
+        if j - i > 2:
+            lines.append(f"for (int k = 0; k < {j - i}; k++) {array}[{i} + k] = {body};")
+        else:
+            lines += [f"{array}[{q}] = {values[q]};" for q in range(i, j)]
+        i = j
+    return lines
+
+
+def _vr(ev):
+    """The value reference a guard without arguments checks directly, else None."""
+    if isinstance(ev, Guard) and not ev.args and isinstance(ev.value, sympy.Symbol):
+        name = ev.value.name
+        if name[0] == "v" and name[1:].isdigit():
+            return int(name[1:])
+    return None
+
+
+def _call_code(ev: Call, inputs: list[str], names: dict) -> list[str]:
+    """C for one runtime call; records the names its outputs have in C."""
+    if ev.kind == "substeps":
+        names[ev.outputs[0].name] = "n_sub"
+        return [f"int n_sub; if (vl_substeps(m, {inputs[0]}, {inputs[1]}, &n_sub)) return 1;"]
+    if ev.kind == "rk4":
+        nx = len(ev.outputs)
+        for i, s in enumerate(ev.outputs):
+            names[s.name] = f"xn[{i}]"
+        fill = " ".join(f"xn[{i}] = {v};" for i, v in enumerate(inputs[:nx]))
+        return [f"double xn[{nx}]; {fill}", f"if (vl_rk4(m, model_rhs, {nx}, xn, {inputs[nx]}, n_sub)) return 1;"]
+    if ev.kind == "expm":
+        size = len(ev.outputs)
+        n = int(round(size ** 0.5))
+        k = ev.outputs[0].name.split("_")[0]
+        fill = ["    " + line for line in _fill(f"{k}_in", inputs)]
+        if ev.cached:
+            for i, s in enumerate(ev.outputs):
+                names[s.name] = f"m->cache[{ev.offset + i}]"
+            return [f"if (!(m->cache_h == h)) {{", f"    double {k}_in[{size}];", *fill,
+                    f"    if (vl_expm({n}, {k}_in, m->cache + {ev.offset})) return vl_error(m, \"matrix exponential failed\");",
+                    "    m->cache_h = h;", "}"]
+        for i, s in enumerate(ev.outputs):
+            names[s.name] = f"{k}[{i}]"
+        return [f"double {k}_in[{size}], {k}[{size}];", *fill,
+                f"if (vl_expm({n}, {k}_in, {k})) return vl_error(m, \"matrix exponential failed\");"]
+    raise ValueError(f"unknown runtime call {ev.kind!r}")
+
+
+def _body(section: Section, names: dict, indent="    ") -> list[str]:
+    return _Emitter(section, names, indent).emit(_call_code)
+
+
+def model_c(traced: Traced, header: str) -> str:
+    """The whole model.c of a traced unit (``header``: the variable table and includes)."""
+    ns = traced.n_states
+    state = {f"x{i}": f"m->s.x[{i}]" for i in range(ns)}
+    out = [header]
+
+    def switch(sections: dict, body_of, fallback: str) -> list[str]:
+        if traced.enumeration is None:
+            return body_of(sections[None])
+        vr, name, labels = traced.enumeration
+        lines = [f"    switch ((int) V[{vr}]) {{"]
+        for value in labels:
+            lines += [f"    case {value}: {{", *body_of(sections[value], "        "), "        break;", "    }"]
+        lines += [f"    default: {{ char b[32]; return vl_error(m, \"parameter {name} = %s: expected one of "
+                  f"{_c_string(repr(labels))}\", vl_repr(V[{vr}], b)); }}", "    }"]
+        return lines
+
+    out += ["int vl_model_configure(VlInstance *m) {", "    m->cache_h = NAN;"]
+    if traced.cache_size:
+        out += [f"    if (!m->cache && !(m->cache = malloc({traced.cache_size} * sizeof(double))))",
+                "        return vl_error(m, \"out of memory for the step cache\");"]
+    out += switch(traced.configure, lambda s, ind="    ": _body(s, {}, ind), "")
+    out += ["    return 0;", "}", ""]
+    out += ["int vl_model_start(VlInstance *m) {", *_body(traced.start, {}), "    return 0;", "}", ""]
+
+    def outputs_of(value):
+        def body(_, ind="    "):
+            init = _body(traced.outputs[(value, True)], state, ind + "    ")
+            start = _body(traced.outputs[(value, False)], {}, ind + "    ")
+            return [f"{ind}if (m->s.initialized) {{", *init, f"{ind}}} else {{", *start, f"{ind}}}"]
+        return body
+
+    out += ["int vl_model_outputs(VlInstance *m) {", "    const double t = m->s.time; (void) t;"]
+    if traced.enumeration is None:
+        out += outputs_of(None)(None)
+    else:
+        out += switch({v: v for v in traced.enumeration[2]}, lambda v, ind="    ": outputs_of(v)(None, ind), "")
+    out += ["    return 0;", "}", ""]
+
+    if traced.step is not None:
+        rk4 = [ev for ev in traced.step.events if isinstance(ev, Call) and ev.kind == "rk4"]
+        if rk4:
+            stage = {f"s{i}": f"x[{i}]" for i in range(ns)}
+            out += ["static int model_rhs(VlInstance *m, const double *x, double *dx) {",
+                    *_body(rk4[0].rhs, stage), "    return 0;", "}", ""]
+        out += ["int vl_model_step(VlInstance *m, double t, double h) {", "    (void) t;",
+                f"    double x_new[{ns}];", *_body(traced.step, state),
+                f"    memcpy(m->s.x, x_new, sizeof x_new);", "    return 0;", "}", ""]
+    else:
+        out += ["int vl_model_step(VlInstance *m, double t, double h) {", "    (void) m; (void) t; (void) h;",
+                "    return 0;", "}", ""]
+    out += ["void vl_model_free(VlInstance *m) {", "    free(m->cache);", "    m->cache = NULL;", "}", ""]
+    return "\n".join(out)

@@ -1,0 +1,422 @@
+/* FMI 2.0 co-simulation functions over the varload runtime. */
+#include <stdlib.h>
+#include <string.h>
+
+#include "fmi2Functions.h"
+#include "varload_runtime.h"
+
+/* a copy of the host's logger, so the FMU does not depend on the callback struct staying alive */
+typedef struct {
+    fmi2CallbackLogger logger;
+    fmi2ComponentEnvironment env;
+} Host;
+
+static const char *type_names[] = {"Real", "Integer", "Boolean"};
+
+static void host_log(void *env, const char *instance, int status, const char *category,
+                     const char *message)
+{
+    const Host *host = env;
+    char escaped[2 * VL_MESSAGE_MAX + 64];
+    size_t i, k = 0;
+    if (!host->logger) return;
+    /* the message is the format, its '%' doubled: a C host formats it back to the message, and a
+     * host that shows the format unformatted (fmpy, ctypes callbacks) shows the message as well */
+    for (i = 0; message[i] && k + 2 < sizeof escaped; i++) {
+        if (message[i] == '%') escaped[k++] = '%';
+        escaped[k++] = message[i];
+    }
+    escaped[k] = '\0';
+    host->logger(host->env, instance, (fmi2Status)status, category, escaped);
+}
+
+/* Every call starts with a clean call_failed: its status is that of this call only. */
+static VlInstance *begin(fmi2Component c)
+{
+    VlInstance *m = c;
+    if (m)
+        m->call_failed = 0;
+    return m;
+}
+
+static fmi2Status status(const VlInstance *m)
+{
+    return m->call_failed ? fmi2Error : fmi2OK;
+}
+
+static fmi2Status unsupported(fmi2Component c, const char *function)
+{
+    VlInstance *m = begin(c);
+    if (!m) return fmi2Error;
+    vl_refuse(m, "%s is not supported by this FMU", function);
+    return fmi2Error;
+}
+
+/* 1 (logged) if nvr > 0 but an array is missing */
+static int missing(VlInstance *m, const char *function, size_t nvr, const void *vr,
+                   const void *values)
+{
+    if (nvr == 0 || (vr && values)) return 0;
+    vl_refuse(m, "%s: NULL value reference or value array", function);
+    return 1;
+}
+
+/* 1 (logged) if vr is a variable of another type; unknown references are vl_get's and vl_set's */
+static int wrong_type(VlInstance *m, const char *function, fmi2ValueReference vr, VlType type)
+{
+    if (vr >= VL_N_VARIABLES || vl_variables[vr].type == type) return 0;
+    vl_refuse(m, "%s: variable %s is of type %s, not %s", function, vl_variables[vr].name,
+            type_names[vl_variables[vr].type], type_names[type]);
+    return 1;
+}
+
+const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
+
+const char *fmi2GetVersion(void) { return fmi2Version; }
+
+fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nCategories,
+                               const fmi2String categories[])
+{
+    VlInstance *m = begin(c);
+    (void)nCategories, (void)categories; /* errors are always logged, everything else on demand */
+    if (!m) return fmi2Error;
+    m->logging_on = loggingOn;
+    return fmi2OK;
+}
+
+fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
+                              fmi2String fmuResourceLocation,
+                              const fmi2CallbackFunctions *functions, fmi2Boolean visible,
+                              fmi2Boolean loggingOn)
+{
+    const char *name = instanceName ? instanceName : "";
+    Host *host;
+    VlInstance *m;
+    (void)visible;
+    if (!functions || !functions->logger) return NULL;
+    if (fmuType != fmi2CoSimulation) {
+        functions->logger(functions->componentEnvironment, name, fmi2Error, "logStatusError",
+                          "%s: %s is a co-simulation FMU only", name, VL_MODEL_IDENTIFIER);
+        return NULL;
+    }
+    if (!fmuGUID || strcmp(fmuGUID, VL_GUID) != 0) {
+        functions->logger(functions->componentEnvironment, name, fmi2Error, "logStatusError",
+                          "%s: GUID %s does not match %s's %s", name, fmuGUID ? fmuGUID : "(null)",
+                          VL_MODEL_IDENTIFIER, VL_GUID);
+        return NULL;
+    }
+    host = malloc(sizeof *host);
+    m = host ? vl_instantiate(name, fmuResourceLocation, host_log, host, loggingOn) : NULL;
+    if (!m) {
+        free(host);
+        functions->logger(functions->componentEnvironment, name, fmi2Error, "logStatusError",
+                          "%s: out of memory", name);
+        return NULL;
+    }
+    host->logger = functions->logger;
+    host->env = functions->componentEnvironment;
+    return m;
+}
+
+void fmi2FreeInstance(fmi2Component c)
+{
+    VlInstance *m = c;
+    Host *host;
+    if (!m) return;
+    host = m->log_env;
+    vl_free(m);
+    free(host);
+}
+
+fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fmi2Real tolerance,
+                               fmi2Real startTime, fmi2Boolean stopTimeDefined, fmi2Real stopTime)
+{
+    VlInstance *m = begin(c);
+    (void)toleranceDefined, (void)tolerance, (void)stopTimeDefined, (void)stopTime;
+    if (!m) return fmi2Error;
+    vl_setup(m, startTime);
+    return status(m);
+}
+
+fmi2Status fmi2EnterInitializationMode(fmi2Component c)
+{
+    return begin(c) ? fmi2OK : fmi2Error;
+}
+
+fmi2Status fmi2ExitInitializationMode(fmi2Component c)
+{
+    VlInstance *m = begin(c);
+    if (!m) return fmi2Error;
+    vl_exit_initialization(m);
+    return status(m);
+}
+
+fmi2Status fmi2Terminate(fmi2Component c)
+{
+    return begin(c) ? fmi2OK : fmi2Error;
+}
+
+fmi2Status fmi2Reset(fmi2Component c)
+{
+    VlInstance *m = begin(c);
+    if (!m) return fmi2Error;
+    vl_reset(m);
+    return fmi2OK;
+}
+
+/* -- variables: every value is a double in s.v; a failed element does not stop the others -- */
+fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[])
+{
+    VlInstance *m = begin(c);
+    size_t i;
+    if (!m || missing(m, "fmi2GetReal", nvr, vr, value)) return fmi2Error;
+    for (i = 0; i < nvr; i++)
+        if (!wrong_type(m, "fmi2GetReal", vr[i], VL_REAL))
+            vl_get(m, vr[i], &value[i]);
+    return status(m);
+}
+
+fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                          fmi2Integer value[])
+{
+    VlInstance *m = begin(c);
+    double v;
+    size_t i;
+    if (!m || missing(m, "fmi2GetInteger", nvr, vr, value)) return fmi2Error;
+    for (i = 0; i < nvr; i++)
+        if (!wrong_type(m, "fmi2GetInteger", vr[i], VL_INTEGER) && !vl_get(m, vr[i], &v))
+            value[i] = (fmi2Integer)v;
+    return status(m);
+}
+
+fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                          fmi2Boolean value[])
+{
+    VlInstance *m = begin(c);
+    double v;
+    size_t i;
+    if (!m || missing(m, "fmi2GetBoolean", nvr, vr, value)) return fmi2Error;
+    for (i = 0; i < nvr; i++)
+        if (!wrong_type(m, "fmi2GetBoolean", vr[i], VL_BOOLEAN) && !vl_get(m, vr[i], &v))
+            value[i] = v != 0.0 ? fmi2True : fmi2False;
+    return status(m);
+}
+
+fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                         fmi2String value[])
+{
+    VlInstance *m = begin(c);
+    (void)vr, (void)value;
+    if (!m) return fmi2Error;
+    if (nvr > 0) vl_refuse(m, "fmi2GetString: %s has no String variables", VL_MODEL_IDENTIFIER);
+    return status(m);
+}
+
+fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                       const fmi2Real value[])
+{
+    VlInstance *m = begin(c);
+    size_t i;
+    if (!m || missing(m, "fmi2SetReal", nvr, vr, value)) return fmi2Error;
+    for (i = 0; i < nvr; i++)
+        if (!wrong_type(m, "fmi2SetReal", vr[i], VL_REAL))
+            vl_set(m, vr[i], value[i]);
+    return status(m);
+}
+
+fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                          const fmi2Integer value[])
+{
+    VlInstance *m = begin(c);
+    size_t i;
+    if (!m || missing(m, "fmi2SetInteger", nvr, vr, value)) return fmi2Error;
+    for (i = 0; i < nvr; i++)
+        if (!wrong_type(m, "fmi2SetInteger", vr[i], VL_INTEGER))
+            vl_set(m, vr[i], (double)value[i]);
+    return status(m);
+}
+
+fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                          const fmi2Boolean value[])
+{
+    VlInstance *m = begin(c);
+    size_t i;
+    if (!m || missing(m, "fmi2SetBoolean", nvr, vr, value)) return fmi2Error;
+    for (i = 0; i < nvr; i++)
+        if (!wrong_type(m, "fmi2SetBoolean", vr[i], VL_BOOLEAN))
+            vl_set(m, vr[i], value[i] ? 1.0 : 0.0);
+    return status(m);
+}
+
+fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                         const fmi2String value[])
+{
+    VlInstance *m = begin(c);
+    (void)vr, (void)value;
+    if (!m) return fmi2Error;
+    if (nvr > 0) vl_refuse(m, "fmi2SetString: %s has no String variables", VL_MODEL_IDENTIFIER);
+    return status(m);
+}
+
+/* -- FMU state: a malloc'd copy of VlSaved ------------------------------------------------- */
+fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
+{
+    VlInstance *m = begin(c);
+    VlSaved *saved;
+    if (!m) return fmi2Error;
+    if (!FMUstate) {
+        vl_refuse(m, "fmi2GetFMUstate: NULL FMUstate pointer");
+        return fmi2Error;
+    }
+    saved = *FMUstate ? *FMUstate : malloc(sizeof *saved); /* FMI: a non-NULL state is reused */
+    if (!saved) {
+        vl_refuse(m, "fmi2GetFMUstate: out of memory");
+        return fmi2Error;
+    }
+    *saved = m->s;
+    *FMUstate = saved;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate)
+{
+    VlInstance *m = begin(c);
+    if (!m) return fmi2Error;
+    if (!FMUstate) {
+        vl_refuse(m, "fmi2SetFMUstate: NULL FMUstate");
+        return fmi2Error;
+    }
+    m->s = *(const VlSaved *)FMUstate;
+    vl_after_state_restore(m);
+    return fmi2OK;
+}
+
+fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
+{
+    if (!begin(c)) return fmi2Error;
+    if (FMUstate) {
+        free(*FMUstate);
+        *FMUstate = NULL;
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, size_t *size)
+{
+    (void)FMUstate;
+    if (!begin(c) || !size) return fmi2Error;
+    *size = vl_serialized_size();
+    return fmi2OK;
+}
+
+fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byte serializedState[],
+                                 size_t size)
+{
+    VlInstance *m = begin(c);
+    if (!m) return fmi2Error;
+    if (!FMUstate || !serializedState || vl_serialize_state(FMUstate, serializedState, size)) {
+        vl_refuse(m, "fmi2SerializeFMUstate: needs a state and a buffer of %zu bytes (got %zu)",
+                vl_serialized_size(), size);
+        return fmi2Error;
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[], size_t size,
+                                   fmi2FMUstate *FMUstate)
+{
+    VlInstance *m = begin(c);
+    VlSaved *saved;
+    if (!m) return fmi2Error;
+    if (!serializedState || !FMUstate) {
+        vl_refuse(m, "fmi2DeSerializeFMUstate: NULL buffer or FMUstate pointer");
+        return fmi2Error;
+    }
+    saved = *FMUstate ? *FMUstate : malloc(sizeof *saved);
+    if (!saved) {
+        vl_refuse(m, "fmi2DeSerializeFMUstate: out of memory");
+        return fmi2Error;
+    }
+    if (vl_deserialize_state(m, serializedState, size, saved)) {
+        if (saved != *FMUstate) free(saved);
+        return fmi2Error;
+    }
+    *FMUstate = saved;
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown_ref[],
+                                        size_t nUnknown, const fmi2ValueReference vKnown_ref[],
+                                        size_t nKnown, const fmi2Real dvKnown[],
+                                        fmi2Real dvUnknown[])
+{
+    (void)vUnknown_ref, (void)nUnknown, (void)vKnown_ref, (void)nKnown, (void)dvKnown,
+        (void)dvUnknown;
+    return unsupported(c, "fmi2GetDirectionalDerivative");
+}
+
+/* -- co-simulation ------------------------------------------------------------------------- */
+fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                                       const fmi2Integer order[], const fmi2Real value[])
+{
+    (void)vr, (void)nvr, (void)order, (void)value;
+    return unsupported(c, "fmi2SetRealInputDerivatives");
+}
+
+fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                                        const fmi2Integer order[], fmi2Real value[])
+{
+    (void)vr, (void)nvr, (void)order, (void)value;
+    return unsupported(c, "fmi2GetRealOutputDerivatives");
+}
+
+fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
+                      fmi2Real communicationStepSize, fmi2Boolean noSetFMUStatePriorToCurrentPoint)
+{
+    VlInstance *m = begin(c);
+    (void)noSetFMUStatePriorToCurrentPoint;
+    if (!m) return fmi2Error;
+    vl_do_step(m, currentCommunicationPoint, communicationStepSize);
+    return status(m);
+}
+
+fmi2Status fmi2CancelStep(fmi2Component c)
+{
+    return unsupported(c, "fmi2CancelStep");
+}
+
+/* fmi2DoStep never returns fmi2Pending, so only the step status and the last time are known */
+fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value)
+{
+    if (!begin(c) || !value) return fmi2Error;
+    if (s != fmi2DoStepStatus) return fmi2Discard;
+    *value = fmi2OK;
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value)
+{
+    VlInstance *m = begin(c);
+    if (!m || !value) return fmi2Error;
+    if (s != fmi2LastSuccessfulTime) return fmi2Discard;
+    *value = m->s.time;
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value)
+{
+    (void)s, (void)value;
+    return begin(c) ? fmi2Discard : fmi2Error;
+}
+
+fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value)
+{
+    (void)s, (void)value;
+    return begin(c) ? fmi2Discard : fmi2Error;
+}
+
+fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value)
+{
+    (void)s, (void)value;
+    return begin(c) ? fmi2Discard : fmi2Error;
+}

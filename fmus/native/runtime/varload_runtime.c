@@ -1,0 +1,575 @@
+/* varload native runtime: fmus/base.py (VarloadSlave) and fmus/integrate.py in C. */
+#include <math.h>
+#include <stdarg.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "varload_runtime.h"
+
+#define RK4_MAX_STATES 64 /* vl_rk4 keeps its stages on the stack */
+#define STATE_HEADER 16   /* "VLS1", uint32 sizeof(VlSaved), uint64 GUID hash */
+
+/* -- messages ---------------------------------------------------------------------------- */
+int vl_error(VlInstance *m, const char *format, ...)
+{
+    va_list args;
+    va_start(args, format);
+    vsnprintf(m->error, sizeof m->error, format, args);
+    va_end(args);
+    return 1;
+}
+
+static void log_message(VlInstance *m, int is_error, const char *message)
+{
+    if (m->log && (is_error || m->logging_on))
+        m->log(m->log_env, m->instance_name, is_error ? 3 : 0,
+               is_error ? "logStatusError" : "logAll", message);
+}
+
+void vl_log(VlInstance *m, int is_error, const char *format, ...)
+{
+    char message[VL_MESSAGE_MAX];
+    va_list args;
+    va_start(args, format);
+    vsnprintf(message, sizeof message, format, args);
+    va_end(args);
+    log_message(m, is_error, message);
+}
+
+/* A call used wrongly (unknown value reference, a bad state buffer): fmi2Error, but the unit
+ * stays usable (no latch), unlike a model error. */
+void vl_refuse(VlInstance *m, const char *format, ...)
+{
+    char message[VL_MESSAGE_MAX], line[2 * VL_MESSAGE_MAX];
+    va_list args;
+    va_start(args, format);
+    vsnprintf(message, sizeof message, format, args);
+    va_end(args);
+    m->call_failed = 1;
+    snprintf(line, sizeof line, "%s: %s", m->instance_name, message);
+    log_message(m, 1, line);
+}
+
+void vl_fail(VlInstance *m, const char *format, ...)
+{
+    char message[VL_MESSAGE_MAX], line[2 * VL_MESSAGE_MAX];
+    va_list args;
+    va_start(args, format);
+    vsnprintf(message, sizeof message, format, args);
+    va_end(args);
+    if (!m->s.failed) {
+        m->s.failed = 1;
+        memcpy(m->s.failure, message, sizeof message);
+    }
+    m->call_failed = 1;
+    snprintf(line, sizeof line, "%s: %s", m->instance_name, message);
+    log_message(m, 1, line);
+}
+
+/* The digits and exponent of a precision + 1 digit decimal that reads back as |value|: the
+ * nearest one, or its neighbour where the rounding interval is lopsided (powers of two). */
+static int round_trips(double value, int precision, char *digits, int *exponent)
+{
+    char text[40], *p;
+    unsigned long long nearest = 0, candidates[3];
+    int scale, i;
+    value = fabs(value);
+    snprintf(text, sizeof text, "%.*e", precision, value);
+    for (p = text; *p != 'e'; p++)
+        if (*p != '.') nearest = nearest * 10 + (unsigned long long)(*p - '0');
+    scale = atoi(p + 1) - precision; /* |value| ~ nearest * 10^scale */
+    candidates[0] = nearest, candidates[1] = nearest + 1, candidates[2] = nearest - 1;
+    for (i = 0; i < (nearest > 0 ? 3 : 1); i++) {
+        snprintf(text, sizeof text, "%llue%d", candidates[i], scale);
+        if (strtod(text, NULL) == value) {
+            *exponent = scale + sprintf(digits, "%llu", candidates[i]) - 1;
+            return 1;
+        }
+    }
+    return 0;
+}
+
+const char *vl_repr(double value, char *buf)
+{
+    char digits[20], *out = buf;
+    int precision = 0, exponent = 0, point, count, i;
+    if (isnan(value)) return strcpy(buf, "nan");
+    if (isinf(value)) return strcpy(buf, value < 0 ? "-inf" : "inf");
+    while (!round_trips(value, precision, digits, &exponent)) precision++;
+    count = (int)strlen(digits);
+    while (count > 1 && digits[count - 1] == '0') digits[--count] = '\0';
+    if (signbit(value)) *out++ = '-';
+    point = exponent + 1; /* digits before the decimal point */
+    if (point <= -4 || point > 16) { /* where Python's repr switches to the exponent form */
+        *out++ = digits[0];
+        if (count > 1) out += sprintf(out, ".%s", digits + 1);
+        sprintf(out, "e%c%02d", exponent < 0 ? '-' : '+', abs(exponent));
+    } else if (point <= 0) {
+        out += sprintf(out, "0.");
+        for (i = 0; i < -point; i++) *out++ = '0';
+        strcpy(out, digits);
+    } else if (point >= count) {
+        out += sprintf(out, "%s", digits);
+        for (i = count; i < point; i++) *out++ = '0';
+        strcpy(out, ".0");
+    } else {
+        memcpy(out, digits, (size_t)point);
+        sprintf(out + point, ".%s", digits + point);
+    }
+    return buf;
+}
+
+/* -- integration ------------------------------------------------------------------------- */
+int vl_substeps(VlInstance *m, double h, double max_substep, int *n)
+{
+    char hs[32], ms[32];
+    double ratio = h / max_substep, count;
+    if (!(ratio <= VL_MAX_SUBSTEPS))
+        return vl_error(m, "a communication step of h = %s s needs more than %d RK4 substeps of "
+                        "max_substep = %s s: take smaller communication steps or raise max_substep",
+                        vl_repr(h, hs), VL_MAX_SUBSTEPS, vl_repr(max_substep, ms));
+    count = ceil(ratio - 1e-9);
+    *n = count < 1.0 ? 1 : (int)count;
+    return 0;
+}
+
+int vl_rk4(VlInstance *m, VlRhs f, int nx, double *x, double h, int n)
+{
+    double y[RK4_MAX_STATES], z[RK4_MAX_STATES], k1[RK4_MAX_STATES], k2[RK4_MAX_STATES],
+        k3[RK4_MAX_STATES], k4[RK4_MAX_STATES];
+    double dt = h / n;
+    int step, i;
+    if (nx < 0 || nx > RK4_MAX_STATES)
+        return vl_error(m, "vl_rk4: %d states (at most %d)", nx, RK4_MAX_STATES);
+    memcpy(y, x, sizeof(double) * (size_t)nx); /* x stays untouched when f fails, as in Python */
+    for (step = 0; step < n; step++) {
+        if (f(m, y, k1)) return 1;
+        for (i = 0; i < nx; i++) z[i] = y[i] + (0.5 * dt) * k1[i];
+        if (f(m, z, k2)) return 1;
+        for (i = 0; i < nx; i++) z[i] = y[i] + (0.5 * dt) * k2[i];
+        if (f(m, z, k3)) return 1;
+        for (i = 0; i < nx; i++) z[i] = y[i] + dt * k3[i];
+        if (f(m, z, k4)) return 1;
+        for (i = 0; i < nx; i++)
+            y[i] = y[i] + (dt / 6.0) * (((k1[i] + 2.0 * k2[i]) + 2.0 * k3[i]) + k4[i]);
+    }
+    memcpy(x, y, sizeof(double) * (size_t)nx);
+    return 0;
+}
+
+/* -- matrix exponential (Higham 2005, Algorithm 2.3 with degree 13 only) ----------------- */
+static void matmul(int n, const double *A, const double *B, double *C)
+{
+    int i, j, k;
+    for (i = 0; i < n; i++) {
+        for (j = 0; j < n; j++) C[i * n + j] = 0.0;
+        for (k = 0; k < n; k++)
+            for (j = 0; j < n; j++) C[i * n + j] += A[i * n + k] * B[k * n + j];
+    }
+}
+
+static double norm1(int n, const double *A)
+{
+    double best = 0.0, sum;
+    int i, j;
+    for (j = 0; j < n; j++) {
+        for (sum = 0.0, i = 0; i < n; i++) sum += fabs(A[i * n + j]);
+        if (sum > best) best = sum;
+    }
+    return best;
+}
+
+/* Solve P X = Q by LU with partial pivoting, X into Q (P destroyed); 1 if P is singular. */
+static int solve(int n, double *P, double *Q)
+{
+    double t, l, sum;
+    int i, j, k, pivot;
+    for (k = 0; k < n; k++) {
+        for (pivot = k, i = k + 1; i < n; i++)
+            if (fabs(P[i * n + k]) > fabs(P[pivot * n + k])) pivot = i;
+        if (P[pivot * n + k] == 0.0) return 1;
+        for (j = 0; j < n && pivot != k; j++) {
+            t = P[k * n + j], P[k * n + j] = P[pivot * n + j], P[pivot * n + j] = t;
+            t = Q[k * n + j], Q[k * n + j] = Q[pivot * n + j], Q[pivot * n + j] = t;
+        }
+        for (i = k + 1; i < n; i++) {
+            l = P[i * n + k] /= P[k * n + k];
+            for (j = k + 1; j < n; j++) P[i * n + j] -= l * P[k * n + j];
+            for (j = 0; j < n; j++) Q[i * n + j] -= l * Q[k * n + j];
+        }
+    }
+    for (k = n - 1; k >= 0; k--)
+        for (j = 0; j < n; j++) {
+            for (sum = Q[k * n + j], i = k + 1; i < n; i++) sum -= P[k * n + i] * Q[i * n + j];
+            Q[k * n + j] = sum / P[k * n + k];
+        }
+    return 0;
+}
+
+/* out = c6 A6 + c4 A4 + c2 A2 + c0 I */
+static void combine(int n, double *out, double c6, const double *A6, double c4, const double *A4,
+                    double c2, const double *A2, double c0)
+{
+    int i;
+    for (i = 0; i < n * n; i++) out[i] = c6 * A6[i] + c4 * A4[i] + c2 * A2[i];
+    for (i = 0; i < n; i++) out[i * n + i] += c0;
+}
+
+/* 1-norm of |A|^p without forming the power: |A| >= 0, so it is the largest entry of 1^T |A|^p */
+static double abs_power_norm1(int n, const double *A, int p, double *v, double *w)
+{
+    int i, j, k;
+    double best = 0.0;
+    for (j = 0; j < n; j++) v[j] = 1.0;
+    for (k = 0; k < p; k++) {
+        for (j = 0; j < n; j++) {
+            double sum = 0.0;
+            for (i = 0; i < n; i++) sum += v[i] * fabs(A[i * n + j]);
+            w[j] = sum;
+        }
+        memcpy(v, w, sizeof(double) * (size_t)n);
+    }
+    for (j = 0; j < n; j++) best = v[j] > best ? v[j] : best;
+    return best;
+}
+
+/* scaling by the norms of powers (Al-Mohy & Higham 2009, as scipy.linalg.expm): a non-normal
+ * matrix of large norm (a pre-filter's [[A, B], [0, 0]] h) is not over-scaled, which would
+ * cost digits in the squarings */
+int vl_expm(int n, const double *A, double *E)
+{
+    static const double b[14] = {64764752532480000.0, 32382376266240000.0, 7771770303897600.0,
+                                 1187353796428800.0, 129060195264000.0, 10559470521600.0,
+                                 670442572800.0, 33522128640.0, 1323241920.0, 40840800.0,
+                                 960960.0, 16380.0, 182.0, 1.0};
+    const double theta13 = 4.25, c13 = 113250775606021113483283660800000000.0;
+    double *X, *A2, *A4, *A6, *U, *V, *T, eta, d8, d10, alpha;
+    int i, nn = n * n, s = 0, failed;
+    if (n <= 0) return n < 0;
+    for (i = 0; i < nn; i++)
+        if (!isfinite(A[i])) return 1;
+    if (!(X = malloc(sizeof(double) * ((size_t)nn * 7 + 2 * (size_t)n)))) return 1;
+    A2 = X + nn, A4 = A2 + nn, A6 = A4 + nn, U = A6 + nn, V = U + nn, T = V + nn;
+    matmul(n, A, A, A2);
+    matmul(n, A2, A2, A4);
+    matmul(n, A2, A4, A6);
+    matmul(n, A4, A4, T);
+    d8 = pow(norm1(n, T), 1.0 / 8.0);
+    matmul(n, A4, A6, T);
+    d10 = pow(norm1(n, T), 1.0 / 10.0);
+    eta = fmax(pow(norm1(n, A6), 1.0 / 6.0), d8);
+    eta = fmin(eta, fmax(d8, d10));
+    while (ldexp(eta, -s) > theta13) s++;
+    for (i = 0; i < nn; i++) X[i] = ldexp(A[i], -s); /* exact: a power of two */
+    /* the truncation bound of the scaled matrix may ask for more squarings (scipy's _ell) */
+    alpha = abs_power_norm1(n, X, 27, T + nn, T + nn + n);
+    if (alpha > 0.0 && norm1(n, X) > 0.0) {
+        double extra = ceil(log2(alpha / (norm1(n, X) * c13) / ldexp(1.0, -53)) / 26.0);
+        if (extra > 0.0 && extra < 64.0) {
+            s += (int)extra;
+            for (i = 0; i < nn; i++) X[i] = ldexp(A[i], -s);
+        }
+    }
+    for (i = 0; i < nn; i++) {
+        A2[i] = ldexp(A2[i], -2 * s);
+        A4[i] = ldexp(A4[i], -4 * s);
+        A6[i] = ldexp(A6[i], -6 * s);
+    }
+    combine(n, T, b[13], A6, b[11], A4, b[9], A2, 0.0); /* U = X (A6 (b13 A6 + ..) + b7 A6 + ..) */
+    matmul(n, A6, T, V);
+    combine(n, T, b[7], A6, b[5], A4, b[3], A2, b[1]);
+    for (i = 0; i < nn; i++) T[i] += V[i];
+    matmul(n, X, T, U);
+    combine(n, T, b[12], A6, b[10], A4, b[8], A2, 0.0); /* V = A6 (b12 A6 + ...) + b6 A6 + ... */
+    matmul(n, A6, T, V);
+    combine(n, T, b[6], A6, b[4], A4, b[2], A2, b[0]);
+    for (i = 0; i < nn; i++) {
+        T[i] = V[i] + T[i] - U[i]; /* r13 = (V-U) \ (V+U) = I + 2 (V-U) \ U: solve the small part */
+        E[i] = 2.0 * U[i];
+    }
+    failed = solve(n, T, E);
+    for (i = 0; i < n; i++) E[i * n + i] += 1.0;
+    for (; !failed && s > 0; s--) {
+        matmul(n, E, E, T);
+        memcpy(E, T, sizeof(double) * (size_t)nn);
+    }
+    free(X);
+    return failed;
+}
+
+/* -- the life cycle ---------------------------------------------------------------------- */
+static char *copy_string(const char *text)
+{
+    size_t size = strlen(text ? text : "") + 1;
+    char *copy = malloc(size);
+    if (copy) memcpy(copy, text ? text : "", size);
+    return copy;
+}
+
+static void start_over(VlInstance *m)
+{
+    size_t vr;
+    memset(&m->s, 0, sizeof m->s);
+    memset(m->work, 0, sizeof m->work);
+    for (vr = 0; vr < VL_N_VARIABLES; vr++) m->s.v[vr] = vl_variables[vr].start;
+    m->config_stale = m->outputs_stale = 1;
+    m->cache_h = NAN;
+    m->error[0] = '\0';
+}
+
+VlInstance *vl_instantiate(const char *instance_name, const char *resources, VlLogger log,
+                           void *log_env, int logging_on)
+{
+    VlInstance *m = calloc(1, sizeof *m);
+    if (!m) return NULL;
+    m->instance_name = copy_string(instance_name);
+    m->resource_location = copy_string(resources);
+    if (!m->instance_name || !m->resource_location) {
+        free(m->instance_name);
+        free(m->resource_location);
+        free(m);
+        return NULL;
+    }
+    m->log = log;
+    m->log_env = log_env;
+    m->logging_on = logging_on;
+    m->cache = NULL;
+    start_over(m);
+    return m;
+}
+
+void vl_free(VlInstance *m)
+{
+    if (!m) return;
+    vl_model_free(m);
+    free(m->instance_name);
+    free(m->resource_location);
+    free(m);
+}
+
+void vl_reset(VlInstance *m) { start_over(m); }
+
+int vl_setup(VlInstance *m, double start_time)
+{
+    m->s.time = start_time;
+    return 0;
+}
+
+/* base._reconfigure; 1 if it reported an error */
+static int reconfigure(VlInstance *m)
+{
+    char ts[32];
+    if (!m->config_stale) return 0;
+    m->error[0] = '\0';
+    if (vl_model_configure(m)) {
+        vl_fail(m, "bad parameter at t = %s s: %s", vl_repr(m->s.time, ts), m->error);
+        return 1;
+    }
+    m->config_stale = 0;
+    return 0;
+}
+
+int vl_exit_initialization(VlInstance *m)
+{
+    int failed = reconfigure(m);
+    if (!failed) {
+        m->error[0] = '\0';
+        if ((failed = vl_model_start(m))) vl_fail(m, "bad initial state: %s", m->error);
+    }
+    m->s.initialized = 1;
+    m->outputs_stale = 1;
+    return failed;
+}
+
+/* a failed unit reports NaN rather than a stale, plausible-looking value */
+static void outputs_nan(VlInstance *m)
+{
+    size_t vr;
+    for (vr = 0; vr < VL_N_VARIABLES; vr++)
+        if (vl_variables[vr].role == VL_OUTPUT) m->s.v[vr] = NAN;
+}
+
+/* base.refresh_outputs; 1 if it reported an error (a unit that failed earlier reads NaN quietly) */
+static int refresh_outputs(VlInstance *m)
+{
+    char ts[32], vs[32];
+    size_t vr;
+    if (m->s.failed) {
+        outputs_nan(m);
+        return 0;
+    }
+    if (reconfigure(m)) {
+        outputs_nan(m);
+        return 1;
+    }
+    m->error[0] = '\0';
+    if (vl_model_outputs(m)) {
+        vl_fail(m, "at t = %s s: %s", vl_repr(m->s.time, ts), m->error);
+        outputs_nan(m);
+        return 1;
+    }
+    for (vr = 0; vr < VL_N_VARIABLES; vr++)
+        if (vl_variables[vr].role == VL_OUTPUT && !isfinite(m->s.v[vr])) {
+            vl_fail(m, "output %s = %s at t = %s s is not finite", vl_variables[vr].name,
+                    vl_repr(m->s.v[vr], vs), vl_repr(m->s.time, ts));
+            outputs_nan(m);
+            return 1;
+        }
+    m->outputs_stale = 0;
+    return 0;
+}
+
+int vl_get(VlInstance *m, size_t vr, double *value)
+{
+    int failed = 0;
+    if (vr >= VL_N_VARIABLES) {
+        vl_refuse(m, "unknown value reference %zu", vr);
+        *value = NAN;
+        return 1;
+    }
+    if (vl_variables[vr].role == VL_OUTPUT && m->outputs_stale) failed = refresh_outputs(m);
+    *value = m->s.v[vr];
+    return failed;
+}
+
+int vl_set(VlInstance *m, size_t vr, double value)
+{
+    char vs[32], ts[32];
+    const VlVariable *var = vr < VL_N_VARIABLES ? &vl_variables[vr] : NULL;
+    if (!var) {
+        vl_refuse(m, "unknown value reference %zu", vr);
+        return 1;
+    }
+    if (var->role == VL_OUTPUT) {
+        vl_refuse(m, "cannot set output %s", var->name);
+        return 1;
+    }
+    if (var->role == VL_INPUT) {
+        m->s.v[vr] = value; /* stored anyway, as in Python: the latch already stops the run */
+        m->outputs_stale = 1;
+        if (isfinite(value)) return 0;
+        vl_fail(m, "input %s = %s at t = %s s is not finite", var->name, vl_repr(value, vs),
+                vl_repr(m->s.time, ts));
+        return 1;
+    }
+    if (m->s.initialized && var->role == VL_FIXED) {
+        vl_fail(m, "parameter %s is fixed: cannot set it to %s after initialisation", var->name,
+                vl_repr(value, vs));
+        return 1;
+    }
+    m->s.v[vr] = value;
+    m->config_stale = m->outputs_stale = 1;
+    return 0;
+}
+
+/* "[0.1, nan]": the state as Python prints a list of floats */
+static void format_state(const VlInstance *m, char *text, size_t size)
+{
+    char vs[32];
+    size_t used = 0;
+    int i;
+    for (i = 0; i < VL_N_STATES && used < size; i++)
+        used += (size_t)snprintf(text + used, size - used, "%s%s", i ? ", " : "[",
+                                 vl_repr(m->s.x[i], vs));
+    if (used < size) snprintf(text + used, size - used, "]");
+}
+
+int vl_do_step(VlInstance *m, double t, double h)
+{
+    char ts[32], hs[32], state[VL_MESSAGE_MAX];
+    int i;
+    vl_repr(t, ts);
+    vl_repr(h, hs);
+    if (m->s.failed) { /* vl_fail keeps the first failure as s.failure */
+        vl_fail(m, "refusing fmi2DoStep at t = %s s after an earlier error: %s", ts, m->s.failure);
+        return 1;
+    }
+    if (!(isfinite(h) && h > 0.0)) {
+        vl_fail(m, "communication step size %s at t = %s s must be > 0", hs, ts);
+        return 1;
+    }
+    if (reconfigure(m)) return 1;
+    m->error[0] = '\0';
+    if (vl_model_step(m, t, h)) {
+        vl_fail(m, "during the step from t = %s s (h = %s s): %s", ts, hs, m->error);
+        return 1;
+    }
+    for (i = 0; i < VL_N_STATES; i++)
+        if (!isfinite(m->s.x[i])) { /* fmi2OK with NaN inside would poison every unit downstream */
+            format_state(m, state, sizeof state);
+            vl_fail(m, "the step from t = %s s (h = %s s) left the state x = %s not finite", ts, hs,
+                    state);
+            return 1;
+        }
+    m->s.time = t + h;
+    m->outputs_stale = 1;
+    return 0;
+}
+
+/* -- FMU state --------------------------------------------------------------------------- */
+static uint64_t guid_hash(void)
+{
+    const char *p;
+    uint64_t hash = 14695981039346656037u; /* FNV-1a */
+    for (p = VL_GUID; *p; p++) hash = (hash ^ (unsigned char)*p) * 1099511628211u;
+    return hash;
+}
+
+size_t vl_serialized_size(void) { return STATE_HEADER + sizeof(VlSaved); }
+
+int vl_serialize_state(const VlSaved *s, char *buffer, size_t size)
+{
+    uint32_t saved_size = (uint32_t)sizeof(VlSaved);
+    uint64_t hash = guid_hash();
+    if (size < vl_serialized_size()) return 1;
+    memcpy(buffer, "VLS1", 4);
+    memcpy(buffer + 4, &saved_size, 4);
+    memcpy(buffer + 8, &hash, 8);
+    memcpy(buffer + STATE_HEADER, s, sizeof *s);
+    return 0;
+}
+
+int vl_serialize(const VlInstance *m, char *buffer, size_t size)
+{
+    return vl_serialize_state(&m->s, buffer, size);
+}
+
+int vl_deserialize_state(VlInstance *m, const char *buffer, size_t size, VlSaved *s)
+{
+    uint32_t saved_size = 0;
+    uint64_t hash = 0;
+    if (size < STATE_HEADER || memcmp(buffer, "VLS1", 4) != 0) {
+        vl_refuse(m, "cannot restore the FMU state: %zu bytes that are not a varload FMU state",
+                size);
+        return 1;
+    }
+    memcpy(&saved_size, buffer + 4, 4);
+    memcpy(&hash, buffer + 8, 8);
+    if (hash != guid_hash()) {
+        vl_refuse(m, "cannot restore the FMU state: it was saved by another unit (GUID differs "
+                "from %s)", VL_GUID);
+        return 1;
+    }
+    if (saved_size != sizeof(VlSaved) || size != vl_serialized_size()) {
+        vl_refuse(m, "cannot restore the FMU state: %zu bytes holding a %lu-byte state, expected %zu "
+                "bytes holding %zu", size, (unsigned long)saved_size, vl_serialized_size(),
+                sizeof(VlSaved));
+        return 1;
+    }
+    memcpy(s, buffer + STATE_HEADER, sizeof *s);
+    s->failure[VL_MESSAGE_MAX - 1] = '\0'; /* a hand-made buffer must not overrun later messages */
+    return 0;
+}
+
+int vl_deserialize(VlInstance *m, const char *buffer, size_t size)
+{
+    return vl_deserialize_state(m, buffer, size, &m->s);
+}
+
+void vl_after_state_restore(VlInstance *m)
+{
+    m->config_stale = m->outputs_stale = 1;
+    m->cache_h = NAN;
+}

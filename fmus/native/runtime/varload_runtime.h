@@ -1,0 +1,124 @@
+/*
+ * varload native runtime: the FMI plumbing every native varload unit shares.
+ *
+ * A native unit is this runtime (varload_runtime.c, fmi2_api.c, fmi3_api.c) compiled together
+ * with one generated model.c and its model_config.h. The runtime owns the FMI life cycle
+ * (instantiate, get/set, initialisation, doStep, FMU state, logging, the error latch) and
+ * mirrors fmus/base.py: what a pythonfmu unit does there, a native unit does here, with the
+ * same messages. The model owns the maths (generated from plants/ and controllers/).
+ *
+ * model_config.h (generated) defines:
+ *   VL_MODEL_IDENTIFIER  "ScaraPlant"           the modelIdentifier (string literal)
+ *   VL_GUID              "{...}"                 the modelDescription's guid
+ *   VL_N_VARIABLES       n                       value references are 0 .. n-1
+ *   VL_N_STATES          n                       hidden continuous state (0 allowed)
+ *   VL_N_WORK            n                       derived values built by configure (0 allowed)
+ */
+#ifndef VARLOAD_RUNTIME_H
+#define VARLOAD_RUNTIME_H
+
+#include <stddef.h>
+
+#include "model_config.h"
+
+/* Everything below is internal to one unit's shared library: units loaded into one process must
+ * not bind to each other's vl_* symbols (the FMI functions are exported explicitly). */
+#if defined(__GNUC__)
+#pragma GCC visibility push(hidden)
+#endif
+
+#define VL_MESSAGE_MAX 2048
+#define VL_MAX_SUBSTEPS 100000 /* fmus/integrate.py MAX_SUBSTEPS */
+
+typedef enum { VL_REAL = 0, VL_INTEGER = 1, VL_BOOLEAN = 2 } VlType;
+typedef enum { VL_FIXED = 0, VL_TUNABLE = 1, VL_INPUT = 2, VL_OUTPUT = 3 } VlRole;
+
+typedef struct {
+    const char *name; /* FMI name, e.g. "Fv[1]" */
+    VlType type;
+    VlRole role;
+    double start;     /* Integer and Boolean start values stored as 0.0 / 1.0 / n */
+} VlVariable;
+
+/* index = value reference; generated in model.c */
+extern const VlVariable vl_variables[VL_N_VARIABLES];
+
+/* What the FMU state holds: plain data, copied with memcpy. */
+typedef struct {
+    double time;
+    int initialized;
+    int failed;                       /* latched: every later doStep is refused */
+    char failure[VL_MESSAGE_MAX];     /* the first error's message */
+    double v[VL_N_VARIABLES];         /* every variable by value reference (Integer/Boolean too) */
+    double x[VL_N_STATES > 0 ? VL_N_STATES : 1];
+} VlSaved;
+
+typedef void (*VlLogger)(void *env, const char *instance, int status, const char *category,
+                         const char *message);
+
+typedef struct VlInstance {
+    VlSaved s;
+    int config_stale;                 /* a parameter changed: configure again before use */
+    int outputs_stale;                /* an input, parameter or the state changed */
+    double work[VL_N_WORK > 0 ? VL_N_WORK : 1];  /* built by configure, not saved */
+    double cache_h;                   /* the step h that cache[] was built for (NaN: none) */
+    double *cache;                    /* model-owned per-h cache (the pre-filter's Phi, Gamma) */
+    char error[VL_MESSAGE_MAX];       /* the message of the hook that just failed */
+    /* host side */
+    char *instance_name;
+    char *resource_location;
+    VlLogger log;
+    void *log_env;
+    int logging_on;
+    int call_failed;                  /* set by vl_fail during the current FMI call */
+} VlInstance;
+
+/* -- model hooks (generated model.c); each returns 0, or 1 after vl_error ----------------- */
+int vl_model_configure(VlInstance *m);  /* build work[] from the parameters; check them */
+int vl_model_start(VlInstance *m);      /* set s.x from the initial-value parameters */
+int vl_model_outputs(VlInstance *m);    /* fill the outputs in s.v (start state if !initialized) */
+int vl_model_step(VlInstance *m, double t, double h);  /* advance s.x over [t, t + h] */
+void vl_model_free(VlInstance *m);      /* release m->cache (may be a no-op) */
+
+/* -- helpers the model uses --------------------------------------------------------------- */
+/* Record the hook's error (printf format); the runtime adds the context, like base.py. */
+int vl_error(VlInstance *m, const char *format, ...);
+/* Python's repr of a float (shortest round-trip digits, "1.0", "nan", "inf") into buf[32]. */
+const char *vl_repr(double value, char *buf);
+/* fmus/integrate.substeps: equal substeps of at most max_substep, or vl_error past the bound. */
+int vl_substeps(VlInstance *m, double h, double max_substep, int *n);
+/* fmus/integrate.rk4: n classical RK4 steps over h of x' = f(x), same arithmetic order. */
+typedef int (*VlRhs)(VlInstance *m, const double *x, double *dx);
+int vl_rk4(VlInstance *m, VlRhs f, int nx, double *x, double h, int n);
+/* Matrix exponential of the n x n row-major A into E (scaling and squaring, Pade 13): 0, or 1
+ * (E undefined) when A is not finite, the Pade denominator is singular or memory runs out. */
+int vl_expm(int n, const double *A, double *E);
+
+/* -- what the FMI 2 and FMI 3 wrappers call (varload_runtime.c) --------------------------- */
+VlInstance *vl_instantiate(const char *instance_name, const char *resources, VlLogger log,
+                           void *log_env, int logging_on);
+void vl_free(VlInstance *m);
+void vl_reset(VlInstance *m);
+void vl_fail(VlInstance *m, const char *format, ...);  /* latch + log an error now */
+void vl_refuse(VlInstance *m, const char *format, ...);  /* log an error for this call, no latch */
+void vl_log(VlInstance *m, int is_error, const char *format, ...);
+int vl_setup(VlInstance *m, double start_time);
+int vl_exit_initialization(VlInstance *m);
+int vl_get(VlInstance *m, size_t vr, double *value);   /* 0 ok, 1 error (logged) */
+int vl_set(VlInstance *m, size_t vr, double value);
+int vl_do_step(VlInstance *m, double t, double h);
+size_t vl_serialized_size(void);
+int vl_serialize(const VlInstance *m, char *buffer, size_t size);
+int vl_deserialize(VlInstance *m, const char *buffer, size_t size);
+void vl_after_state_restore(VlInstance *m);
+/* The same for any saved state, as FMI's (De)SerializeFMUstate need: serialize returns 1 if size
+ * is too small (nothing logged); deserialize checks magic, GUID hash and size (vl_fail) before
+ * it writes s. */
+int vl_serialize_state(const VlSaved *s, char *buffer, size_t size);
+int vl_deserialize_state(VlInstance *m, const char *buffer, size_t size, VlSaved *s);
+
+#if defined(__GNUC__)
+#pragma GCC visibility pop
+#endif
+
+#endif

@@ -1,0 +1,185 @@
+"""Run a pythonfmu unit's own hooks on sympy symbols and record what they compute.
+
+Every FMI variable of the unit becomes a symbol ``v<vr>``, its hidden state ``x<i>``, the time
+``t``. Inside ``ops.trace()`` the unit's ``configure``, ``start``, ``compute_outputs`` and
+``step`` run unchanged on those symbols: the guards they pass through are recorded, and the
+three calls that have a C counterpart in the runtime (``substeps``, ``rk4``,
+``controllers.linear.matrix_exponential``) are recorded as ``Call`` events instead of being
+evaluated. The result, one ``Section`` per hook, is what ``codegen`` prints as C.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import itertools
+from dataclasses import dataclass, field
+
+import numpy as np
+import sympy
+
+from controllers import linear
+from plants import ops
+
+
+@dataclass
+class Call:
+    """A call of the C runtime: ``kind`` is "substeps", "rk4" or "expm"."""
+
+    kind: str
+    inputs: list
+    outputs: list
+    rhs: "Section | None" = None  # rk4: the traced x' = f(x) on the stage symbols s<i>
+    cached: bool = False  # expm of parameters and h only: computed once per h
+
+
+@dataclass
+class Section:
+    """What one hook does, in order: guards and calls (``events``), then its results."""
+
+    events: list = field(default_factory=list)
+    assignments: list = field(default_factory=list)  # (target, expression)
+
+
+@dataclass
+class Traced:
+    """A unit traced: its sections, and how many states and cached doubles it needs."""
+
+    configure: dict  # enumeration value (or None) -> Section
+    start: Section
+    outputs: dict  # (enumeration value, initialized) -> Section
+    step: Section | None
+    n_states: int
+    enumeration: tuple | None  # (vr, name, {value: text}) of an enumerated parameter, if any
+    cache_size: int = 0
+
+
+def _symbols(slave, variables) -> dict:
+    """Give every declared variable of ``slave`` its symbol; return vr -> Declared."""
+    by_vr = {}
+    arrays = {}
+    for vr, d in variables:
+        by_vr[vr] = d
+        sym = sympy.Symbol(f"v{vr}", real=True)
+        if d.index is None:
+            setattr(slave, d.attr, sym)
+        else:
+            arr = arrays.setdefault(d.attr, np.empty(np.asarray(getattr(slave, d.attr)).shape, dtype=object))
+            arr[d.index] = sym if d.causality != "output" else None
+    for attr, arr in arrays.items():
+        setattr(slave, attr, arr)
+    return by_vr
+
+
+class _Recorder:
+    """The patched runtime calls; appends ``Call`` events to the active ``ops.trace`` list."""
+
+    def __init__(self, parameters: set):
+        self.parameters = parameters  # symbols that stay fixed between steps (parameters, h)
+        self.count = itertools.count()
+        self.cache_size = 0
+
+    def substeps(self, h, max_substep):
+        n = sympy.Symbol("n_sub", integer=True)
+        ops._recording.append(Call("substeps", [h, max_substep], [n]))
+        return n
+
+    def rk4(self, f, x, h, n):
+        stage = np.array([sympy.Symbol(f"s{i}", real=True) for i in range(len(x))], dtype=object)
+        rhs = Section()
+        with ops.trace() as events:
+            dx = f(stage)
+        rhs.events = events
+        rhs.assignments = [(f"dx[{i}]", sympy.sympify(e)) for i, e in enumerate(dx)]
+        out = [sympy.Symbol(f"xn{i}", real=True) for i in range(len(x))]
+        ops._recording.append(Call("rk4", [*map(sympy.sympify, x), h, n], out, rhs=rhs))
+        return np.array(out, dtype=object)
+
+    def expm(self, M):
+        M = np.asarray(M, dtype=object)
+        k = next(self.count)
+        inputs = [sympy.sympify(v) for v in M.reshape(-1)]
+        free = set().union(*(e.free_symbols for e in inputs))
+        cached = free <= self.parameters
+        out = [sympy.Symbol(f"E{k}_{i}", real=True) for i in range(M.size)]
+        call = Call("expm", inputs, out, cached=cached)
+        if cached:
+            call.offset = self.cache_size
+            self.cache_size += M.size
+        ops._recording.append(call)
+        return np.array(out, dtype=object).reshape(M.shape)
+
+
+@contextlib.contextmanager
+def _patched(module, recorder: _Recorder):
+    saved = {name: getattr(module, name) for name in ("rk4", "substeps") if hasattr(module, name)}
+    saved_expm = linear.matrix_exponential
+    for name in saved:
+        setattr(module, name, getattr(recorder, name))
+    linear.matrix_exponential = recorder.expm
+    try:
+        yield
+    finally:
+        for name, fn in saved.items():
+            setattr(module, name, fn)
+        linear.matrix_exponential = saved_expm
+
+
+def _section(run, outputs=None) -> Section:
+    with ops.trace() as events:
+        run()
+    section = Section(events=events)
+    if outputs is not None:
+        section.assignments = outputs()
+    return section
+
+
+def trace_unit(slave, variables, module) -> Traced:
+    """Trace ``slave`` (a constructed VarloadSlave) whose variables are ``[(vr, Declared)]``.
+
+    ``module`` is the unit's module (its ``rk4``/``substeps`` names are patched while tracing).
+    An enumerated parameter (``slave.enumerations = {"kind": {0: "step", ...}}``) is traced
+    once per value: the C switches on it.
+    """
+    by_vr = _symbols(slave, variables)
+    state_attr = slave.hidden_state[0] if slave.hidden_state else None
+    n_states = len(getattr(slave, state_attr)) if state_attr else 0
+    state = np.array([sympy.Symbol(f"x{i}", real=True) for i in range(n_states)], dtype=object)
+    fixed = {sympy.Symbol(f"v{vr}", real=True) for vr, d in by_vr.items() if d.causality == "parameter"}
+    recorder = _Recorder(fixed | {sympy.Symbol("h", real=True)})
+    outputs = [(vr, d) for vr, d in by_vr.items() if d.causality == "output"]
+
+    def read_outputs():
+        return [(f"V[{vr}]", sympy.sympify(getattr(slave, d.attr)[d.index])) for vr, d in outputs]
+
+    enumerations = getattr(slave, "enumerations", {})
+    enum = None
+    values = [None]
+    if enumerations:
+        (name, labels), = enumerations.items()
+        enum_vr = next(vr for vr, d in by_vr.items() if d.name == name)
+        enum, values = (enum_vr, name, labels), list(labels)
+    configure, outs = {}, {}
+    start = step = None
+    with _patched(module, recorder):
+        for value in values:
+            if enum is not None:
+                setattr(slave, enum[1], value)
+            slave.time = sympy.Symbol("t", real=True)
+            configure[value] = _section(slave.configure)
+            for initialized in (True, False):
+                slave.initialized = initialized
+                if state_attr:
+                    setattr(slave, state_attr, state.copy())
+                for _, d in outputs:
+                    getattr(slave, d.attr)[d.index] = None
+                outs[(value, initialized)] = _section(slave.compute_outputs, read_outputs)
+            if start is None:
+                start = _section(slave.start, lambda: [
+                    (f"m->s.x[{i}]", sympy.sympify(v)) for i, v in enumerate(getattr(slave, state_attr))]
+                    if state_attr else [])
+                if state_attr:
+                    setattr(slave, state_attr, state.copy())
+                    step = _section(lambda: slave.step(sympy.Symbol("t", real=True), sympy.Symbol("h", real=True)),
+                                    lambda: [(f"x_new[{i}]", sympy.sympify(v))
+                                             for i, v in enumerate(getattr(slave, state_attr))])
+    return Traced(configure, start, outs, step, n_states, enum, recorder.cache_size)

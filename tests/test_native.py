@@ -1,0 +1,214 @@
+"""The native units (fmus/native) against their pythonfmu twins: every unit driven alone with
+random parameters inside the boxes and random inputs, every closed loop over its horizon, the
+modelDescription, fmpy's source build, and the runtime's own helpers against Python/mpmath.
+
+Equal means |native - python| <= 1e-12 max(1, |python|) for every output at every step.
+"""
+
+import ctypes
+import shutil
+import subprocess
+import xml.etree.ElementTree as ET
+import zipfile
+
+import numpy as np
+import pytest
+from fmpy import read_model_description
+
+from cosim.unit import Unit
+from plants import crane, scara
+
+TOL = 1e-12
+MODELS = ["ScaraPlant", "ScaraFeedback", "CranePlant", "CraneFeedback", "ScaraReference",
+          "CraneReference", "ScaraPreFilter", "CranePreFilter"]
+CRANE_STATES = ["R", "L", "theta", "Rd", "Ld", "thetad"]
+
+
+def _box(rng, uncertain, rename=lambda n: n):
+    return {rename(u.name): float(rng.uniform(u.low, u.high)) for u in uncertain}
+
+
+def _scara_params(rng):
+    return _box(rng, scara.UNCERTAIN, lambda n: f"Fv[{n[2:]}]" if n.startswith("Fv") else n)
+
+
+def _crane_ref(rng, k):
+    return {f"{a}r{d}": (2.0 if (a, d) == ("z", "") else 0.0) + rng.uniform(-0.2, 0.2)
+            for d in ("", "_d", "_dd", "_d3", "_d4") for a in ("x", "z")}
+
+
+# per unit: (parameters from rng, inputs from (rng, step))
+DRIVE = {
+    "ScaraPlant": (_scara_params, lambda r, k: {f"tau[{i}]": r.uniform(-30, 30) for i in range(1, 5)}),
+    "ScaraFeedback": (lambda r: {"m4": r.uniform(2, 4)}, lambda r, k: {
+        f"{s}[{i}]": r.uniform(-1, 1) for s in ("q", "qd", "yr", "yr_d", "yr_dd") for i in range(1, 5)}),
+    "CranePlant": (lambda r: _box(r, crane.UNCERTAIN),
+                   lambda r, k: {"F": r.uniform(-0.5, 0.5), "T": 9.81 + r.uniform(-1, 1)}),
+    "CraneFeedback": (lambda r: {"m0": r.uniform(1.0, 1.6), "M0": r.uniform(0.2, 0.6)}, lambda r, k: {
+        **dict(zip(CRANE_STATES, [r.uniform(-.1, .1), 2 + r.uniform(-.1, .1), *r.uniform(-.1, .1, 4)])),
+        **_crane_ref(r, k)}),
+    "ScaraReference": (lambda r: {"kind": int(r.integers(0, 4)), "t_step": r.uniform(0, 1)}, None),
+    "CraneReference": (lambda r: {"kind": int(r.integers(0, 4)), "t_step": r.uniform(0, 1)}, None),
+    "ScaraPreFilter": (lambda r: {"additive": bool(r.integers(0, 2))}, lambda r, k: {
+        **{f"r[{i}]": r.uniform(-1, 1) for i in range(1, 5)}, **{f"y[{i}]": r.uniform(-1, 1) for i in range(1, 5)}}),
+    "CranePreFilter": (lambda r: {"additive": bool(r.integers(0, 2))}, lambda r, k: {
+        **{f"r[{i}]": r.uniform(-1, 1) for i in range(1, 3)}, **{f"y[{i}]": r.uniform(-1, 1) for i in range(1, 3)}}),
+}
+
+
+def _worst(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.max(np.abs(a - b) / np.maximum(1.0, np.abs(a))))
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("model", MODELS)
+def test_unit_driven_alone_equals_its_pythonfmu_twin(fmu_dir, native_dir, model, seed):
+    rng = np.random.default_rng(seed)
+    params_of, inputs_of = DRIVE[model]
+    params = params_of(rng)
+    h = float(rng.choice([1e-3, 1e-2, 0.05]))
+    with Unit(fmu_dir / f"{model}.fmu", "py") as py, Unit(native_dir / f"{model}.fmu", "c") as c:
+        outputs = [v.name for v in py.md.modelVariables if v.causality == "output"]
+        for u in (py, c):
+            u.initialize(params)
+        worst, t = 0.0, 0.0
+        for k in range(200):
+            values = inputs_of(rng, k) if inputs_of else {}
+            for u in (py, c):
+                if values:
+                    u.set(values)
+            worst = max(worst, _worst(np.array(py.get(outputs)), np.array(c.get(outputs))))
+            for u in (py, c):
+                u.step(t, h)
+            t = (k + 1) * h
+    assert worst <= TOL, f"{model} (seed {seed}, h = {h}, {params}): {worst:.3g}"
+
+
+@pytest.mark.parametrize("system", ["scara_nominal", "scara_prefilter", "crane_nominal", "crane_prefilter"])
+def test_closed_loop_over_its_horizon_equals_the_pythonfmu_loop(ssp_dir, native_ssp_dir, system):
+    from cosim.master import Master
+    from study.systems import SYSTEMS, substep_overrides
+
+    corner = ({"plant": {"m4": 4.0, "Fv[1]": 0.2, "Fv[2]": 0.8}} if system.startswith("scara")
+              else {"plant": {"m": 1.6, "M": 0.2}})
+    results = []
+    for folder in (ssp_dir, native_ssp_dir):
+        params = {**substep_overrides(system, 1e-2)}
+        for unit, values in corner.items():
+            params.setdefault(unit, {}).update(values)
+        with Master(folder / f"{system}.ssp", params) as master:
+            results.append(master.run(SYSTEMS[system].stop_time, 1e-2, progress=False))
+    py, c = results
+    assert len(py) == len(c) > 900
+    for name in py.dtype.names[1:]:
+        assert _worst(py[name], c[name]) <= TOL, f"{system} {name}: {_worst(py[name], c[name]):.3g}"
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_model_description_is_the_pythonfmu_one(fmu_dir, native_dir, model):
+    py, c = (read_model_description(str(d / f"{model}.fmu")) for d in (fmu_dir, native_dir))
+    fields = ("name", "valueReference", "causality", "variability", "type", "start", "unit", "description")
+    assert [[getattr(v, f) for f in fields] for v in py.modelVariables] == \
+           [[getattr(v, f) for f in fields] for v in c.modelVariables]
+    for kind in ("outputs", "initialUnknowns"):
+        assert [(u.variable.name, [d.name for d in u.dependencies]) for u in getattr(py, kind)] == \
+               [(u.variable.name, [d.name for d in u.dependencies]) for u in getattr(c, kind)]
+    assert c.coSimulation.canGetAndSetFMUstate and c.coSimulation.canSerializeFMUstate
+    assert not c.coSimulation.needsExecutionTool
+    assert c.guid != py.guid  # another binary: another guid
+    assert [u.name for u in py.unitDefinitions] == [u.name for u in c.unitDefinitions]
+
+
+def test_binary_needs_nothing_beyond_libc_and_libm(native_dir):
+    with zipfile.ZipFile(native_dir / "CraneFeedback.fmu") as z:
+        data = z.read("binaries/linux64/CraneFeedback.so")
+    lib = native_dir.parent / "ldd_check.so"
+    lib.write_bytes(data)
+    done = subprocess.run(["ldd", str(lib)], capture_output=True, text=True, check=True)
+    names = {line.split()[0] for line in done.stdout.splitlines() if line.strip()}
+    allowed = ("linux-vdso", "libc.so", "libm.so", "/lib64/ld-linux")
+    assert all(n.startswith(allowed) for n in names), done.stdout
+    assert "python" not in done.stdout
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(shutil.which("cmake") is None, reason="fmpy's source build needs cmake (apt-get install cmake)")
+def test_fmpy_source_build_gives_the_same_numbers(native_dir, tmp_path):
+    from fmpy import extract, simulate_fmu
+    from fmpy.build import build_platform_binary
+
+    fmu = native_dir / "CranePlant.fmu"
+    ref = simulate_fmu(str(fmu), stop_time=2.0, output_interval=0.01, step_size=0.01, fmi_type="CoSimulation")
+    unzipped = tmp_path / "src"
+    extract(str(fmu), str(unzipped))
+    (unzipped / "binaries" / "linux64" / "CranePlant.so").unlink()
+    (tmp_path / "cmake").mkdir()
+    build_platform_binary(unzipped, tmp_path / "cmake")
+    rebuilt = simulate_fmu(str(unzipped), stop_time=2.0, output_interval=0.01, step_size=0.01,
+                           fmi_type="CoSimulation")
+    for name in ref.dtype.names:
+        np.testing.assert_array_equal(rebuilt[name], ref[name])
+
+
+def test_sources_are_listed_in_the_model_description(native_dir):
+    with zipfile.ZipFile(native_dir / "ScaraPreFilter.fmu") as z:
+        root = ET.fromstring(z.read("modelDescription.xml"))
+        listed = {f.get("name") for f in root.find("CoSimulation").find("SourceFiles")}
+        shipped = {n[len("sources/"):] for n in z.namelist() if n.startswith("sources/")}
+    assert listed == {"model.c", "varload_runtime.c", "fmi2_api.c"}
+    assert listed <= shipped and "model_config.h" in shipped and "varload_runtime.h" in shipped
+
+
+# -- the runtime's helpers ---------------------------------------------------------------------
+EXPOSE = """#include "varload_runtime.h"
+#define EXPORT __attribute__((visibility("default")))
+EXPORT const char *t_repr(double value, char *buf) { return vl_repr(value, buf); }
+EXPORT int t_expm(int n, const double *A, double *E) { return vl_expm(n, A, E); }
+"""
+
+
+@pytest.fixture(scope="module")
+def runtime(native_dir, tmp_path_factory):
+    """The runtime of a native unit compiled with its hidden helpers exported (ctypes)."""
+    tmp = tmp_path_factory.mktemp("runtime")
+    with zipfile.ZipFile(native_dir / "CranePlant.fmu") as z:
+        for n in z.namelist():
+            if n.startswith("sources/"):
+                (tmp / n[len("sources/"):]).write_bytes(z.read(n))
+    (tmp / "expose.c").write_text(EXPOSE)
+    subprocess.run(["cc", "-std=c99", "-O2", "-fPIC", "-shared", f"-I{tmp}", "-o", str(tmp / "t.so"),
+                    *(str(tmp / f) for f in ("model.c", "varload_runtime.c", "fmi2_api.c", "expose.c")), "-lm"],
+                   check=True)
+    return ctypes.CDLL(str(tmp / "t.so"))
+
+
+def test_repr_is_pythons(runtime):
+    rng = np.random.default_rng(0)
+    values = [0.0, -0.0, 1.0, 0.1, 1e-5, 1e16, 1e15, 123.456, float("nan"), float("inf"), -float("inf"),
+              *rng.normal(size=2000) * 10.0 ** rng.integers(-30, 30, 2000),
+              *np.frombuffer(rng.bytes(8 * 2000), dtype=np.float64)]
+    runtime.t_repr.restype = ctypes.c_char_p
+    buf = ctypes.create_string_buffer(32)
+    bad = [v for v in values if runtime.t_repr(ctypes.c_double(v), buf).decode() != repr(float(v))]
+    assert bad == []
+
+
+def test_expm_is_accurate_against_50_digits(runtime):
+    import mpmath as mp
+    from scipy.linalg import expm
+
+    mp.mp.dps = 50
+    rng = np.random.default_rng(1)
+    worst = {"C": 0.0, "scipy": 0.0}
+    cases = [rng.normal(size=(n, n)) * s for n in (2, 4, 10) for s in (1e-3, 1.0, 10.0)]
+    A = -np.diag(np.logspace(0, 5, 8)) + np.triu(rng.normal(size=(8, 8)) * 50, 1)  # stiff, non-normal (a K)
+    cases.append(np.block([[A, np.eye(8)], [np.zeros((8, 16))]]) * 1e-2)
+    for M in cases:
+        n = M.shape[0]
+        out = (ctypes.c_double * (n * n))()
+        assert runtime.t_expm(n, (ctypes.c_double * (n * n))(*M.reshape(-1)), out) == 0
+        exact = np.array(mp.expm(mp.matrix(M.tolist())).tolist(), dtype=float)
+        scale = np.linalg.norm(exact)
+        worst["C"] = max(worst["C"], np.linalg.norm(np.array(out[:]).reshape(n, n) - exact) / scale)
+        worst["scipy"] = max(worst["scipy"], np.linalg.norm(expm(M) - exact) / scale)
+    assert worst["C"] < 1e-13, worst
