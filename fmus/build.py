@@ -196,7 +196,7 @@ def build_unit(spec: UnitSpec, out_dir: Path, shim: Path | None = None) -> Path:
 
 
 def build_all(out_dir: Path, designs: list[Path] = (), *, use_shim: bool = True,
-              native_dir: Path | None = None) -> list[Path]:
+              native_dir: Path | None = None, fmi3_dir: Path | None = None) -> list[Path]:
     """Build the fixed units, both references and one PreFilter per design file.
 
     Parameters
@@ -209,6 +209,8 @@ def build_all(out_dir: Path, designs: list[Path] = (), *, use_shim: bool = True,
         Put the status shim in front of pythonfmu's binary.
     native_dir : Path, optional
         Also build the native twin of every unit there (``fmus.native``).
+    fmi3_dir : Path, optional
+        Also write each native unit as FMI 3.0 there (needs ``native_dir``).
 
     Returns
     -------
@@ -225,8 +227,15 @@ def build_all(out_dir: Path, designs: list[Path] = (), *, use_shim: bool = True,
     with tempfile.TemporaryDirectory(prefix="varload_shim_") as tmp:
         shim = compile_shim(Path(tmp) / "shim.so") if use_shim else None
         built = [build_unit(s, out_dir, shim) for s in specs]
+    if fmi3_dir is not None and native_dir is None:
+        raise ValueError("fmi3_dir needs native_dir: the FMI 3.0 units are made from the native ones")
     if native_dir is not None:
-        built += native_twins(built, Path(native_dir))
+        native = native_twins(built, Path(native_dir))
+        built += native
+        if fmi3_dir is not None:
+            from .native.fmi3 import to_fmi3
+
+            built += [to_fmi3(fmu, Path(fmi3_dir)) for fmu in native]
     return built
 
 
@@ -240,8 +249,17 @@ def unit_module(model_name: str) -> str:
     raise BuildError(f"{model_name!r} is not a varload unit")
 
 
-def native_twins(python_fmus: list[Path], native_dir: Path) -> list[Path]:
-    """The native FMU of each pythonfmu unit in ``python_fmus``, written to ``native_dir``."""
+def native_twins(python_fmus: list[Path], native_dir: Path, workers: int | None = None) -> list[Path]:
+    """The native FMU of each pythonfmu unit in ``python_fmus``, written to ``native_dir``
+    (``workers`` processes, default one per core: tracing and cc take seconds per unit)."""
+    import os
+    from concurrent.futures import ProcessPoolExecutor
+
     from .native.build import build_native
 
-    return [build_native(fmu, unit_module(fmu.stem), native_dir) for fmu in python_fmus]
+    jobs = [(fmu, unit_module(fmu.stem), Path(native_dir)) for fmu in python_fmus]
+    workers = workers or min(len(jobs), os.cpu_count() or 1)
+    if workers <= 1:
+        return [build_native(*job) for job in jobs]
+    with ProcessPoolExecutor(workers) as pool:
+        return list(pool.map(build_native, *zip(*jobs)))

@@ -40,7 +40,8 @@ def _build(args) -> int:
     from .systems import SOURCE_DIR, SYSTEMS
 
     native = out / "native" if args.fmus == "native" else None
-    paths = build_all(out / "fmus", designs, use_shim=not args.no_shim, native_dir=native)
+    paths = build_all(out / "fmus", designs, use_shim=not args.no_shim, native_dir=native,
+                      fmi3_dir=out / "fmi3" if native else None)
     built = {p.stem for p in paths}
     for name, spec in SYSTEMS.items():
         if set(spec.components.values()) <= built:
@@ -64,7 +65,10 @@ def _export_crosscheck(args) -> int:
     build = Path(args.build)
     if not (build / "fmus").is_dir():
         raise OSError(f"{build / 'fmus'} does not exist: run `varload build --out {build}` first")
-    folders, missing = export_crosscheck(build / "fmus", build / "ssp", Path(args.dir))
+    # the native units where they were built (their FMI 3.0 twins beside them), else pythonfmu's
+    units = build / "native" if (build / "native").is_dir() else build / "fmus"
+    fmi3 = build / "fmi3" if (build / "fmi3").is_dir() else None
+    folders, missing = export_crosscheck(units, build / "ssp", Path(args.dir), fmi3)
     for f in folders:
         print(f"  {f}")
     for m in missing:
@@ -194,7 +198,7 @@ def _robustness(args) -> int:
         raise ValueError(f"--step {step}: must be > 0")
     s = run_map(args.system, Path(args.out), n=args.vertices, method=args.method, seed=args.seed, wiring=args.wiring,
                 step=step, build=Path(args.build) if args.build else None, workers=args.workers,
-                scheduler=args.scheduler, progress=not args.no_progress, resume=args.resume)
+                scheduler=args.scheduler, progress=not args.no_progress, resume=args.resume, fmus=args.fmus)
     print((Path(args.out) / "summary.md").read_text())
     print(f"written: {args.out}/robustness.csv, summary.json, summary.md, robustness_map.png, robustness_cdf.png; "
           f"{s['settings']['wall_time_s']:.0f} s")
@@ -231,6 +235,8 @@ def build_parser() -> argparse.ArgumentParser:
     rob.add_argument("--scheduler", metavar="ADDRESS", help="dask.distributed scheduler instead of local workers")
     rob.add_argument("--no-progress", action="store_true")
     rob.add_argument("--resume", action="store_true", help="keep the runs OUT already has, do the missing ones")
+    rob.add_argument("--fmus", choices=FMU_KINDS, default="native",
+                     help="units of the build made when --build has none: native (default) or python")
     rob.set_defaults(func=_robustness)
     bld = sub.add_parser("build", help="build the FMUs into OUT/fmus and OUT/native, the systems into OUT/ssp "
                                        "and OUT/systems")
@@ -243,8 +249,9 @@ def build_parser() -> argparse.ArgumentParser:
     bld.add_argument("--no-containers", action="store_true",
                      help="skip OUT/systems/<system>.fmu (each closed loop as one container FMU)")
     bld.add_argument("--fmus", choices=FMU_KINDS, default="native",
-                     help="the units OUT/ssp and OUT/systems hold: native (OUT/native/*.fmu, generated C; "
-                          "default) or python (OUT/fmus/*.fmu, pythonfmu; built either way)")
+                     help="the units OUT/ssp and OUT/systems hold: native (OUT/native/*.fmu, generated C, "
+                          "and their FMI 3.0 twins in OUT/fmi3; default) or python (OUT/fmus/*.fmu, "
+                          "pythonfmu; built either way)")
     bld.set_defaults(func=_build)
     des = sub.add_parser("design", help="design the H-infinity pre-filter (writes OUT/<system>.json)")
     des.add_argument("system", choices=["scara", "crane"])
@@ -257,7 +264,8 @@ def build_parser() -> argparse.ArgumentParser:
     des.add_argument("--no-plots", action="store_true")
     des.set_defaults(func=_design)
     cc = sub.add_parser("export-crosscheck", help="the FMUs in the FMI Cross-Check layout under DIR")
-    cc.add_argument("dir", help="output folder (gets fmus/2.0/cs/linux64/varload/<version>/<Model>/)")
+    cc.add_argument("dir", help="output folder (gets fmus/2.0/cs/linux64/varload/<version>/<Model>/ and, with "
+                                "the FMI 3.0 units of a native build, fmus/3.0/cs/x86_64-linux/...)")
     cc.add_argument("--build", default="build", help="folder of `varload build` (its fmus/ and ssp/; default build)")
     cc.set_defaults(func=_export_crosscheck)
     run = sub.add_parser("run", help="co-simulate an .ssp with the varload master")

@@ -1,6 +1,7 @@
 """The FMUs in the FMI Cross-Check layout (``varload export-crosscheck DIR``).
 
-Per FMU: ``fmus/2.0/cs/linux64/varload/<version>/<Model>/`` with the FMU, ``<Model>_in.csv``
+Per FMU: ``fmus/2.0/cs/linux64/varload/<version>/<Model>/`` (the FMI 3.0 twins of the native
+units: ``fmus/3.0/cs/x86_64-linux/...``) with the FMU, ``<Model>_in.csv``
 (where it has inputs), ``<Model>_ref.csv`` (time and at most 10 outputs), ``<Model>_ref.opt``
 and a README.md. The inputs are what the unit receives inside its closed loop (recorded by
 the master from the SSP system the unit belongs to); the reference is the unit alone, at its
@@ -86,28 +87,47 @@ def _structured(names: list[str], data: np.ndarray) -> np.ndarray:
 
 README = """# {model} (varload {version})
 
-FMI 2.0 co-simulation unit of varload (Wang & Kiss 2019 pre-filter design for exact
-linearisation-based tracking of variable-load systems), exported with pythonfmu 0.7 and the
-varload status shim (linux64).
+FMI {fmi} co-simulation unit of varload (Wang & Kiss 2019 pre-filter design for exact
+linearisation-based tracking of variable-load systems), {made}.
 
 - `{model}_in.csv`: {inputs}
 - `{model}_ref.csv`: the unit alone at its default parameters driven by that input, read at
   every communication point after that point's inputs are set.
 - `{model}_ref.opt`: a fixed communication step of {step} s from 0 to {stop} s.
 
-The importing process must be able to load CPython 3.11 with numpy and scipy
-(`resources/requirements.txt`); a non-Python host preloads libpython (LD_PRELOAD) and sets
-PYTHONPATH. Regenerate with `varload export-crosscheck DIR`.
+{needs} Regenerate with `varload export-crosscheck DIR`.
 """
 
+MADE = {"python": ("exported with pythonfmu 0.7 and the varload status shim (linux64)",
+                   "The importing process must be able to load CPython 3.11 with numpy and scipy "
+                   "(`resources/requirements.txt`); a non-Python host preloads libpython (LD_PRELOAD) and "
+                   "sets PYTHONPATH."),
+        "native": ("C generated from varload's model code (fmus/native), sources in sources/",
+                   "The importing process needs nothing but libc and libm.")}
+TREES = {"2.0": "linux64", "3.0": "x86_64-linux"}  # the cross-check platform folder of each FMI version
 
-def export_model(model: str, fmu: Path, ssp: Path, root: Path) -> Path:
+
+def _kind(fmu: Path) -> str:
+    return "native" if "varload native" in (read_model_description(str(fmu)).generationTool or "") else "python"
+
+
+def export_model(model: str, fmu: Path, ssp: Path, root: Path, fmi3: Path | None = None) -> list[Path]:
+    """The model's cross-check folder (and its FMI 3.0 twin's when ``fmi3`` is given: the same
+    input and reference files, which the FMI 2.0 unit computes; the two units run the same C)."""
+    folder = _export(model, fmu, ssp, root, "2.0", fmu)
+    if fmi3 is None:
+        return [folder]
+    return [folder, _export(model, fmi3, ssp, root, "3.0", fmu)]
+
+
+def _export(model: str, fmu: Path, ssp: Path, root: Path, fmi: str, reference_fmu: Path) -> Path:
     source = SOURCES[model]
-    folder = root / "fmus" / "2.0" / "cs" / "linux64" / "varload" / VERSION / model
+    folder = root / "fmus" / fmi / "cs" / TREES[fmi] / "varload" / VERSION / model
     if folder.exists():
         shutil.rmtree(folder)
     folder.mkdir(parents=True)
     shutil.copy2(fmu, folder / f"{model}.fmu")
+    fmu = reference_fmu
     inputs, table = closed_loop_inputs(ssp, source.instance, source)
     md = read_model_description(str(fmu))
     outputs = [v.name for v in md.modelVariables if v.causality == "output"][:MAX_REF_VARIABLES]
@@ -119,19 +139,42 @@ def export_model(model: str, fmu: Path, ssp: Path, root: Path) -> Path:
         f"StartTime, 0.0\nStopTime, {source.stop_time!r}\nStepSize, {source.step_size!r}\nRelTol, 0.0001\n")
     what = (f"the unit's inputs inside the `{source.system}` closed loop (`{source.instance}` there), "
             "recorded by the varload master" if inputs else "none (the unit has no inputs)")
-    (folder / "README.md").write_text(README.format(model=model, version=VERSION, inputs=what,
-                                                    step=source.step_size, stop=source.stop_time))
+    made, needs = MADE["native" if fmi == "3.0" else _kind(fmu)]
+    (folder / "README.md").write_text(README.format(model=model, version=VERSION, inputs=what, fmi=fmi, made=made,
+                                                    needs=needs, step=source.step_size, stop=source.stop_time))
     return folder
 
 
-def export_crosscheck(fmu_dir: Path, ssp_dir: Path, out_dir: Path) -> tuple[list[Path], list[str]]:
+def export_crosscheck(fmu_dir: Path, ssp_dir: Path, out_dir: Path,
+                      fmi3_dir: Path | None = None) -> tuple[list[Path], list[str]]:
     """Export every model of ``SOURCES`` whose FMU and source system exist; returns the model
-    folders and a note per model left out."""
+    folders and a note per model left out.
+
+    Parameters
+    ----------
+    fmu_dir : Path
+        The FMI 2.0 units (pythonfmu or native).
+    ssp_dir : Path
+        The systems whose closed loops give each unit its input signals.
+    out_dir : Path
+        Root of the cross-check tree (gets ``fmus/2.0/...``).
+    fmi3_dir : Path, optional
+        The FMI 3.0 twins of the native units: also ``fmus/3.0/cs/x86_64-linux/...``.
+
+    Returns
+    -------
+    (list of Path, list of str)
+        The model folders written, and a note per model left out.
+    """
     done, missing = [], []
     for model, source in SOURCES.items():
         fmu, ssp = Path(fmu_dir) / f"{model}.fmu", Path(ssp_dir) / f"{source.system}.ssp"
         if not fmu.is_file() or not ssp.is_file():
             missing.append(f"{model}: needs {fmu if not fmu.is_file() else ssp}")
             continue
-        done.append(export_model(model, fmu, ssp, Path(out_dir)))
+        fmi3 = Path(fmi3_dir) / f"{model}.fmu" if fmi3_dir is not None else None
+        if fmi3 is not None and not fmi3.is_file():
+            missing.append(f"{model} (FMI 3.0): needs {fmi3}")
+            fmi3 = None
+        done += export_model(model, fmu, ssp, Path(out_dir), fmi3)
     return done, missing

@@ -90,8 +90,9 @@ def _specs(system: str, ssp: str, names, values, wiring: dict, step: float) -> l
 
 def run_map(system: str, out: Path, *, n: int = 2000, method: str = "sobol", seed: int = 0, wiring: str = "additive",
             step: float = 1e-2, build: Path | None = None, workers: int = 2, scheduler=None, progress: bool = True,
-            resume: bool = False) -> dict:
-    """Run the map into ``out``; returns the summary (also ``out/summary.json``)."""
+            resume: bool = False, fmus: str = "native") -> dict:
+    """Run the map into ``out``; returns the summary (also ``out/summary.json``). ``fmus``: the
+    kind of unit a build made here holds (a given ``build`` keeps what it has)."""
     from cosim.master import Master
     from .reproduce import RECORD, prepare_build
 
@@ -105,7 +106,7 @@ def run_map(system: str, out: Path, *, n: int = 2000, method: str = "sobol", see
     ssp = {"without": build / "ssp" / f"{system}_nominal.ssp",
            "with": build / ("ssp" if wiring == "additive" else "error/ssp") / f"{system}_prefilter.ssp"}
     if not all(p.is_file() for p in ssp.values()):
-        prepare_build(build)
+        prepare_build(build, fmus)
     names, values = sample(system, n, method, seed)
     horizon = SYSTEMS[f"{system}_nominal"].stop_time
     record = [r for r in RECORD[system] if r.startswith("plant.")]

@@ -96,3 +96,14 @@ def container_dir(ssp_dir):
     for ssp in sorted(ssp_dir.glob("*.ssp")):
         build_container(ssp, out)
     return out
+
+
+@pytest.fixture(scope="session")
+def native_container_dir(native_ssp_dir):
+    """The four closed loops of native units as container FMUs."""
+    from study.containers import build as build_container
+
+    out = native_ssp_dir.parent / "native_systems"
+    for ssp in sorted(native_ssp_dir.glob("*.ssp")):
+        build_container(ssp, out)
+    return out

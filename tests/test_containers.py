@@ -66,6 +66,20 @@ def test_container_equals_master_in_sequential_order(container_dir, ssp_dir, nam
     assert np.ptp(ours[cols[0]]) > 1e-3 or np.ptp(ours[cols[1]]) > 1e-3  # the loop moved
 
 
+@pytest.mark.parametrize("name", sorted(SYSTEMS))
+def test_native_container_equals_master_in_sequential_order(native_container_dir, native_ssp_dir, name):
+    values = CORNER[kind(name)]
+    cols = outputs(name)
+    stop = STOP[kind(name)]
+    fmu = native_container_dir / f"{name}.fmu"
+    assert validate_fmu(str(fmu)) == []
+    res = fmpy.simulate_fmu(str(fmu), stop_time=stop, step_size=STEP_SIZE, output_interval=STEP_SIZE,
+                            start_values=values, output=cols)
+    with Master(native_ssp_dir / f"{name}.ssp", as_overrides(values), record=cols) as m:
+        ours = m.run(stop, STEP_SIZE, order="sequential")
+    assert max(np.abs(res[c] - ours[c]).max() for c in cols) < 1e-9
+
+
 def _fmpy_run(args):
     path, m4, stop = args
     res = fmpy.simulate_fmu(path, stop_time=stop, step_size=STEP_SIZE, output_interval=STEP_SIZE,

@@ -164,9 +164,9 @@ def _call_code(ev: Call, inputs: list[str], names: dict) -> list[str]:
         if ev.cached:
             for i, s in enumerate(ev.outputs):
                 names[s.name] = f"m->cache[{ev.offset + i}]"
-            return [f"if (!(m->cache_h == h)) {{", f"    double {k}_in[{size}];", *fill,
-                    f"    if (vl_expm({n}, {k}_in, m->cache + {ev.offset})) return vl_error(m, \"matrix exponential failed\");",
-                    "    m->cache_h = h;", "}"]
+            fail = 'return vl_error(m, "the matrix exponential for h = %s s overflows", vl_repr(h, hb));'
+            return [f"if (!(m->cache_h == h)) {{", f"    double {k}_in[{size}]; char hb[32];", *fill,
+                    f"    if (vl_expm({n}, {k}_in, m->cache + {ev.offset})) {fail}", "    m->cache_h = h;", "}"]
         for i, s in enumerate(ev.outputs):
             names[s.name] = f"{k}[{i}]"
         return [f"double {k}_in[{size}], {k}[{size}];", *fill,
@@ -201,7 +201,7 @@ def model_c(traced: Traced, header: str) -> str:
                 "        return vl_error(m, \"out of memory for the step cache\");"]
     out += switch(traced.configure, lambda s, ind="    ": _body(s, {}, ind), "")
     out += ["    return 0;", "}", ""]
-    out += ["int vl_model_start(VlInstance *m) {", *_body(traced.start, {}), "    return 0;", "}", ""]
+    out += ["int vl_model_start(VlInstance *m) {", "    (void) m;", *_body(traced.start, {}), "    return 0;", "}", ""]
 
     def outputs_of(value):
         def body(_, ind="    "):

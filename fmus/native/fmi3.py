@@ -24,8 +24,8 @@ FMI2_ONLY = ("fmi2_api.c", "fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesP
 FMI3_SOURCES = ("fmi3_api.c",)
 FMI3_HEADERS = ("fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h")
 TYPES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean"}
-ROOT_ATTRIBUTES = ("modelName", "description", "author", "version", "copyright", "license",
-                   "generationDateAndTime", "variableNamingConvention")
+ROOT_ATTRIBUTES = ("modelName", "instantiationToken", "description", "author", "version", "copyright",
+                   "license", "generationTool", "generationDateAndTime", "variableNamingConvention")
 VARIABLE_ATTRIBUTES = ("name", "valueReference", "description", "causality", "variability",
                        "initial", "canHandleMultipleSetPerTimeInstant")
 # what <Real>, <Integer> and <Boolean> may carry over unchanged (declaredType would need the
@@ -42,12 +42,11 @@ def _translate(root: ET.Element) -> tuple[ET.Element, str, list[str]]:
     cs2 = root.find("CoSimulation")
     identifier = cs2.get("modelIdentifier")
     md = ET.Element("fmiModelDescription", fmiVersion="3.0")
+    fmi3 = {"instantiationToken": root.get("guid"), "generationTool": "varload native FMI 3.0 "
+            f"(fmus/native/fmi3.py) from {root.get('generationTool', 'an FMI 2.0 unit')}"}
     for name in ROOT_ATTRIBUTES:
-        if root.get(name) is not None:
-            md.set(name, root.get(name))
-    md.set("instantiationToken", root.get("guid"))
-    md.set("generationTool", f"varload native FMI 3.0 (fmus/native/fmi3.py) from "
-                             f"{root.get('generationTool', 'an FMI 2.0 unit')}")
+        if fmi3.get(name, root.get(name)) is not None:
+            md.set(name, fmi3.get(name, root.get(name)))
     ET.SubElement(md, "CoSimulation", modelIdentifier=identifier, canGetAndSetFMUState="true",
                   canSerializeFMUState="true", canHandleVariableCommunicationStepSize="true",
                   providesIntermediateUpdate="false",

@@ -14,6 +14,7 @@ import pytest
 from fmpy.cross_check import validate_result
 from fmpy.cross_check.validate_vendor_repo import validate_repo
 from fmpy.util import read_csv, read_ref_opt_file
+from fmpy.validation import validate_fmu
 
 from study.cli import main
 from study.crosscheck import MAX_REF_VARIABLES, SOURCES, export_crosscheck
@@ -79,3 +80,51 @@ def test_cli_without_a_build_is_a_one_line_error(tmp_path, capsys):
     assert main(["export-crosscheck", str(tmp_path / "cc"), "--build", str(tmp_path / "nothing")]) == 2
     err = capsys.readouterr().err
     assert "nothing/fmus does not exist" in err and "varload build" in err and err.count("\n") == 1
+
+
+@pytest.fixture(scope="module")
+def exported_native(native_dir, native_ssp_dir, tmp_path_factory):
+    """The native units and their FMI 3.0 twins (fmus/native/fmi3.py) in one tree."""
+    from fmus.native.fmi3 import to_fmi3
+
+    fmi3 = tmp_path_factory.mktemp("fmi3")
+    for model in SOURCES:
+        to_fmi3(native_dir / f"{model}.fmu", fmi3)
+    root = tmp_path_factory.mktemp("crosscheck_native")
+    folders, missing = export_crosscheck(native_dir, native_ssp_dir, root, fmi3)
+    assert missing == [] and len(folders) == 2 * len(SOURCES)
+    return root
+
+
+def test_native_and_fmi3_trees_pass_the_vendor_check_and_simulate_to_100_percent(exported_native, tmp_path):
+    fmu_count, result_count, problems = validate_repo(str(exported_native))
+    assert (fmu_count, problems) == (2 * len(SOURCES), [])
+    assert (exported_native / "fmus" / "3.0" / "cs" / "x86_64-linux" / "varload" / VERSION).is_dir()
+    report = tmp_path / "report.html"
+    done = subprocess.run([sys.executable, "-m", "fmpy.cross_check", "--fmus_dir", str(exported_native / "fmus"),
+                           "--report", str(report), "--simulate"], capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    rows = report.read_text().split("<tr>")[2:]
+    scored = {}
+    for row in rows:
+        path = re.search(r"<td>([^<]*)</td>", row).group(1).rstrip("/")
+        labels = re.findall(r'label label-(\w+)"[^>]*>([^<]*)<', row)
+        assert not [lab for lab in labels if lab[0] == "danger"], (path, labels)
+        assert labels[-1] == ("success", "100 %"), (path, labels)
+        scored[path] = labels
+    assert len(scored) == len(SOURCES)  # fmpy's cross_check scores FMI 1.0 and 2.0 only (it skips 3.0/)
+
+
+@pytest.mark.parametrize("model", sorted(SOURCES))
+def test_fmi3_folders_score_like_the_cross_check_does(exported_native, model):
+    """What fmpy's cross_check computes per folder ("Res"), for the 3.0 tree it skips:
+    simulate the FMU on the _in.csv with the _ref.opt settings, then validate_result."""
+    folder = exported_native / "fmus" / "3.0" / "cs" / "x86_64-linux" / "varload" / VERSION / model
+    assert validate_fmu(str(folder / f"{model}.fmu")) == []
+    opts = read_ref_opt_file(str(folder / f"{model}_ref.opt"))
+    ref = read_csv(folder / f"{model}_ref.csv")
+    in_file = folder / f"{model}_in.csv"
+    res = fmpy.simulate_fmu(str(folder / f"{model}.fmu"), step_size=opts["StepSize"], stop_time=opts["StopTime"],
+                            output_interval=opts["StepSize"], input=read_csv(in_file) if in_file.is_file() else None,
+                            output=list(ref.dtype.names[1:]))
+    assert validate_result(res, ref, opts["StartTime"], opts["StopTime"]) is None

@@ -261,6 +261,10 @@ int vl_expm(int n, const double *A, double *E)
     d10 = pow(norm1(n, T), 1.0 / 10.0);
     eta = fmax(pow(norm1(n, A6), 1.0 / 6.0), d8);
     eta = fmin(eta, fmax(d8, d10));
+    if (!isfinite(eta)) { /* the powers overflow: A h is far beyond what a step can mean */
+        free(X);
+        return 1;
+    }
     while (ldexp(eta, -s) > theta13) s++;
     for (i = 0; i < nn; i++) X[i] = ldexp(A[i], -s); /* exact: a power of two */
     /* the truncation bound of the scaled matrix may ask for more squarings (scipy's _ell) */
