@@ -1,5 +1,6 @@
 """Scale of the robustness map (issue 16, item 2): ``varload robustness`` over N vertices x 2
-runs per system on this machine's 2 cores, with the units `varload build` makes (pythonfmu).
+runs per system on this machine's 2 cores, with the units BUILD's systems hold (native by
+default; pythonfmu with a build made by `--fmus python`).
 
     python benchmarks/robustness_scale.py BUILD [--vertices 200] [--step 1e-2]
         [--out benchmarks/results/robustness_scale.json]

@@ -207,6 +207,9 @@ def read_index(out_dir: Path) -> list[dict]:
         return list(csv.DictReader(f))
 
 
+INDEX_EVERY = 1.0  # s between rewrites of index.csv during a batch
+
+
 def _write_index(out_dir: Path, rows: list[dict]) -> None:
     columns = list(dict.fromkeys(k for r in rows for k in r))
     tmp = out_dir / (INDEX + ".tmp")
@@ -264,9 +267,15 @@ def run_batch(ssp, specs: list[RunSpec], out_dir, *, stop: float, step: float, r
 
         bar = tqdm(total=len(jobs), unit="run", desc=Path(ssp).stem, leave=False, disable=None)
 
+    written = [-float("inf")]  # the first finished run is on disk at once
+
     def collect(row):
         rows[row["key"]] = row
-        _write_index(out_dir, list(rows.values()))
+        # the index at most once a second (rewriting it per run is quadratic: 20000 runs of a
+        # robustness map spent most of their time there); the finally below writes the rest
+        if time.monotonic() - written[0] >= INDEX_EVERY:
+            _write_index(out_dir, list(rows.values()))
+            written[0] = time.monotonic()
         if bar is not None:
             bar.update()
 
@@ -319,5 +328,5 @@ def run_batch(ssp, specs: list[RunSpec], out_dir, *, stop: float, step: float, r
     finally:
         if bar is not None:
             bar.close()
-    _write_index(out_dir, list(rows.values()))
+        _write_index(out_dir, list(rows.values()))  # also when interrupted: nothing finished is lost
     return sorted(rows.values(), key=lambda r: r["key"])

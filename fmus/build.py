@@ -195,8 +195,20 @@ def build_unit(spec: UnitSpec, out_dir: Path, shim: Path | None = None) -> Path:
     return fmu
 
 
+def design_specs(designs) -> list[UnitSpec]:
+    """One PreFilter unit per design file (the file named in a bad one's error)."""
+    specs = []
+    for path in designs:
+        try:
+            specs.append(prefilter_spec(json.loads(Path(path).read_text())))
+        except (ValueError, KeyError, TypeError) as err:
+            raise ValueError(f"{path}: {err}") from None
+    return specs
+
+
 def build_all(out_dir: Path, designs: list[Path] = (), *, use_shim: bool = True,
-              native_dir: Path | None = None, fmi3_dir: Path | None = None) -> list[Path]:
+              native_dir: Path | None = None, fmi3_dir: Path | None = None,
+              prefilters_only: bool = False) -> list[Path]:
     """Build the fixed units, both references and one PreFilter per design file.
 
     Parameters
@@ -211,19 +223,15 @@ def build_all(out_dir: Path, designs: list[Path] = (), *, use_shim: bool = True,
         Also build the native twin of every unit there (``fmus.native``).
     fmi3_dir : Path, optional
         Also write each native unit as FMI 3.0 there (needs ``native_dir``).
+    prefilters_only : bool
+        Build only the PreFilter units of ``designs`` (the other units exist already).
 
     Returns
     -------
     list of Path
         The FMUs written (the pythonfmu ones, then the native ones).
     """
-    specs = FIXED_UNITS + reference_configs()
-    for path in designs:
-        try:
-            design = json.loads(Path(path).read_text())
-            specs.append(prefilter_spec(design))
-        except (ValueError, KeyError, TypeError) as err:
-            raise ValueError(f"{path}: {err}") from None
+    specs = (FIXED_UNITS + reference_configs() if not prefilters_only else []) + design_specs(designs)
     with tempfile.TemporaryDirectory(prefix="varload_shim_") as tmp:
         shim = compile_shim(Path(tmp) / "shim.so") if use_shim else None
         built = [build_unit(s, out_dir, shim) for s in specs]

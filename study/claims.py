@@ -30,8 +30,8 @@ def target(system: str, t: np.ndarray) -> np.ndarray:
     """The paper's reference at the sample times, shape (len(t), outputs)."""
     if system == "scara":
         return np.where(t[:, None] >= 1.0, np.asarray(SCARA_STEP)[None], 0.0)
-    ref = crane_sinusoid()
-    return np.array([ref.evaluate(float(tk), 0)[0] for tk in t])
+    ref = crane_sinusoid()  # Sinusoid.evaluate's arithmetic, for all samples at once
+    return ref.amplitude * np.sin(np.asarray(t, dtype=float)[:, None] * ref.omega + ref.phase) + ref.offset
 
 
 def per_vertex(runs, system: str) -> dict:

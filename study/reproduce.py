@@ -7,6 +7,7 @@ pre-filter (crane: both wirings; SCARA: both wirings) -> metrics, figures, ``rep
 from __future__ import annotations
 
 import json
+import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -96,7 +97,8 @@ def metrics(system: str, runs: list[tuple[dict, np.ndarray]], settle: float) -> 
     for k, out in enumerate(outs):
         y = np.array([r[out] for r in ok])
         target = np.broadcast_to(paper_ref[:, k], (len(ok), t.size))
-        m_resp = np.array([model_response(t, tr, model) for tr in target])
+        # every vertex follows the same reference: M's response to it once, not once per vertex
+        m_resp = np.broadcast_to(model_response(t, paper_ref[:, k], model), (len(ok), t.size))
         e_ref, e_m = (y - target)[:, keep], y - m_resp
         entry = {
             "worst_to_reference": float(np.abs(e_ref).max()),
@@ -160,7 +162,13 @@ def prepare_build(build: Path, fmus: str = "native") -> tuple[dict, dict]:
             designs[system, wiring] = d.checks
         root = build if wiring == "additive" else build / wiring
         native = root / "native" if fmus == "native" else None
-        build_all(root / "fmus", files, native_dir=native)
+        if wiring != "additive":  # only K differs: the other units are the additive build's
+            for kind in ("fmus", "native") if native else ("fmus",):
+                (root / kind).mkdir(parents=True, exist_ok=True)
+                for fmu in (build / kind).glob("*.fmu"):
+                    if not fmu.stem.endswith("PreFilter"):
+                        shutil.copy2(fmu, root / kind / fmu.name)
+        build_all(root / "fmus", files, native_dir=native, prefilters_only=wiring != "additive")
         for spec in SYSTEMS.values():
             if wiring == "additive" or spec.name.endswith("_prefilter"):
                 pack(spec, native or root / "fmus", ssp_dirs[wiring], sources=SOURCE_DIR)

@@ -484,27 +484,26 @@ int vl_do_step(VlInstance *m, double t, double h)
 {
     char ts[32], hs[32], state[VL_MESSAGE_MAX];
     int i;
-    vl_repr(t, ts);
-    vl_repr(h, hs);
+    /* t and h are formatted only for a message: vl_repr costs microseconds, a step less */
     if (m->s.failed) { /* vl_fail keeps the first failure as s.failure */
-        vl_fail(m, "refusing fmi2DoStep at t = %s s after an earlier error: %s", ts, m->s.failure);
+        vl_fail(m, "refusing fmi2DoStep at t = %s s after an earlier error: %s", vl_repr(t, ts), m->s.failure);
         return 1;
     }
     if (!(isfinite(h) && h > 0.0)) {
-        vl_fail(m, "communication step size %s at t = %s s must be > 0", hs, ts);
+        vl_fail(m, "communication step size %s at t = %s s must be > 0", vl_repr(h, hs), vl_repr(t, ts));
         return 1;
     }
     if (reconfigure(m)) return 1;
     m->error[0] = '\0';
     if (vl_model_step(m, t, h)) {
-        vl_fail(m, "during the step from t = %s s (h = %s s): %s", ts, hs, m->error);
+        vl_fail(m, "during the step from t = %s s (h = %s s): %s", vl_repr(t, ts), vl_repr(h, hs), m->error);
         return 1;
     }
     for (i = 0; i < VL_N_STATES; i++)
         if (!isfinite(m->s.x[i])) { /* fmi2OK with NaN inside would poison every unit downstream */
             format_state(m, state, sizeof state);
-            vl_fail(m, "the step from t = %s s (h = %s s) left the state x = %s not finite", ts, hs,
-                    state);
+            vl_fail(m, "the step from t = %s s (h = %s s) left the state x = %s not finite", vl_repr(t, ts),
+                    vl_repr(h, hs), state);
             return 1;
         }
     m->s.time = t + h;
