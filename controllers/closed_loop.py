@@ -26,6 +26,7 @@ from typing import Callable
 import numpy as np
 from scipy.integrate import solve_ivp
 
+import machines
 from machines import SCARA_STEP  # re-exported here: the step amplitudes are declared in machines
 from plants import SingularityError, crane, scara
 from plants.crane import CraneParams
@@ -36,7 +37,7 @@ from .linear import LinearFilter
 from .reference import Step, crane_sinusoid
 from .scara import ScaraFeedback
 
-WIRINGS = ("error", "additive")
+WIRINGS = tuple(machines.WIRINGS)  # ("error", "additive"): machines/ declares them
 
 
 

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from machines import MACHINES
 from plants import ParameterError, ops
 
 from . import linear
@@ -109,8 +110,11 @@ class Sinusoid:
         return out
 
 
-def crane_sinusoid(omega_x: float = 2.0, omega_z: float = 2.0) -> Sinusoid:
-    """The crane reference of eq 36, starting from the idle load position [0, 2]."""
+def crane_sinusoid(omega_x: float | None = None, omega_z: float | None = None) -> Sinusoid:
+    """The crane reference of eq 36, starting from the idle load position [0, 2]; omega_x =
+    omega_z = 2 rad/s (``machines.MACHINES["crane"].reference_omega``) unless given."""
+    omega = MACHINES["crane"].reference_omega
+    omega_x, omega_z = (omega if w is None else w for w in (omega_x, omega_z))
     return Sinusoid(offset=[0.0, 3.0], amplitude=[1.0, 1.0], omega=[omega_x, omega_z],
                     phase=[0.0, -math.pi / 2.0])
 

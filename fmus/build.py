@@ -47,7 +47,7 @@ from fmus.{module} import {cls}
 
 FMU_KINDS = ("native", "python")  # the units a system can hold: generated C, or pythonfmu
 
-CHANNEL_UNITS = {"scara": ["rad", "rad", "m", "rad"], "crane": ["m", "m"]}
+CHANNEL_UNITS = {name: list(m.output_units) for name, m in MACHINES.items()}  # per tracked output
 
 
 @dataclass(frozen=True)
@@ -65,18 +65,20 @@ def reference_configs() -> list[UnitSpec]:
 
     sine = crane_sinusoid()
     scara_fb, crane_fb = ScaraFeedback(), CraneFeedback()  # kind 3 assumes the feedback's default lambda
-    scara_m, crane_m = MACHINES["scara"].model, MACHINES["crane"].model
+    scara, crane = MACHINES["scara"], MACHINES["crane"]
     return [
         UnitSpec("ScaraReference", "varload_reference.py", {
-            "model_name": "ScaraReference", "system": "SCARA", "order": 2, "kind": 0,
-            "amplitude": list(SCARA_STEP), "t_step": 1.0, "omega_m": scara_m.omega_m, "xi_m": scara_m.xi_m,
+            "model_name": "ScaraReference", "system": "SCARA", "order": scara.reference_order,
+            "kind": scara.reference_kind[None], "amplitude": list(SCARA_STEP), "t_step": 1.0,
+            "omega_m": scara.model.omega_m, "xi_m": scara.model.xi_m,
             "lambda": [[l2, l1] for l1, l2 in zip(scara_fb.lambda1.tolist(), scara_fb.lambda2.tolist())],
             "units": CHANNEL_UNITS["scara"]}),
         UnitSpec("CraneReference", "varload_reference.py", {
-            "model_name": "CraneReference", "system": "crane", "order": 4, "kind": 2,
-            "amplitude": sine.amplitude.tolist(), "offset": sine.offset.tolist(),
+            "model_name": "CraneReference", "system": "crane", "order": crane.reference_order,
+            "kind": crane.reference_kind[None], "amplitude": sine.amplitude.tolist(), "offset": sine.offset.tolist(),
             "omega": sine.omega.tolist(), "phase": sine.phase.tolist(), "t_step": 0.0,
-            "omega_m": crane_m.omega_m, "xi_m": crane_m.xi_m, "lambda": [crane_fb.lambda_x.tolist(), crane_fb.lambda_z.tolist()],
+            "omega_m": crane.model.omega_m, "xi_m": crane.model.xi_m,
+            "lambda": [crane_fb.lambda_x.tolist(), crane_fb.lambda_z.tolist()],
             "units": CHANNEL_UNITS["crane"]}),
     ]
 

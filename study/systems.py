@@ -12,7 +12,9 @@ from pathlib import Path
 
 from cosim.ssp import SystemSpec, source_files
 from machines import CRANE_STATES as CRANE_STATE_DECL
+from machines import DEFAULT_WIRING as MACHINE_DEFAULT_WIRING
 from machines import DERIVATIVE_SUFFIX, MACHINES, fmi_name, parameter_name
+from machines import WIRINGS as MACHINE_WIRINGS
 from plants import crane, scara
 
 JOINTS = range(1, scara.N_JOINTS + 1)
@@ -70,23 +72,20 @@ def substep_overrides(system: str, h: float) -> dict[str, dict[str, float]]:
 SCARA_UNCERTAIN = _nominal_uncertain(scara.UNCERTAIN, _fv)
 CRANE_UNCERTAIN = _nominal_uncertain(crane.UNCERTAIN)
 
+def wiring_parameters(machine: str, wiring: str) -> dict[str, dict]:
+    """What a pre-filter loop of ``machine`` sets for ``wiring`` (machines.WIRINGS): the
+    PreFilter's ``additive``, the feedback's ``feedforward`` and the Reference's kind."""
+    w = MACHINE_WIRINGS[wiring]
+    return {"prefilter": {"additive": w.additive}, "feedback": {"feedforward": w.feedforward},
+            "reference": {"kind": MACHINES[machine].reference_kind[wiring]}}
+
+
 # Per wiring, what the pre-filter loops set (design.md 3): K on the error with the feedback
 # told to ignore the reference derivatives, or ybar_r = r + K (r - y) with the flat feed-forward
 # (for the SCARA with r = M y_r, the Reference's kind 1; for the crane kind 3). Each wiring has
 # its own design (controllers/prefilter/weights.py): the SSP's PreFilter holds the additive one.
-WIRINGS = {
-    "scara_prefilter": {
-        "error": {"prefilter": {"additive": False}, "feedback": {"feedforward": False}, "reference": {"kind": 0}},
-        "additive": {"prefilter": {"additive": True}, "feedback": {"feedforward": True}, "reference": {"kind": 1}},
-    },
-    "crane_prefilter": {
-        "error": {"prefilter": {"additive": False}, "feedback": {"feedforward": False}, "reference": {"kind": 2}},
-        "additive": {"prefilter": {"additive": True}, "feedback": {"feedforward": True}, "reference": {"kind": 3}},
-    },
-}
-# additive for both: the nominal loop tracks its reference exactly, so K sees only the mismatch
-# (crane: eq 36 from rest as the nominal loop follows it, Reference kind 3; SCARA: M's step response)
-DEFAULT_WIRING = {"scara_prefilter": "additive", "crane_prefilter": "additive"}
+WIRINGS = {f"{m}_prefilter": {w: wiring_parameters(m, w) for w in ("error", "additive")} for m in MACHINES}
+DEFAULT_WIRING = {name: MACHINE_DEFAULT_WIRING for name in WIRINGS}
 
 
 def _with_wiring(name: str, params: dict) -> dict:
@@ -99,7 +98,8 @@ def _with_wiring(name: str, params: dict) -> dict:
 def _scara(prefilter: bool) -> SystemSpec:
     name = "scara_prefilter" if prefilter else "scara_nominal"
     components = {"reference": "ScaraReference", "feedback": "ScaraFeedback", "plant": "ScaraPlant"}
-    params = {"reference": {"kind": 0}, "feedback": {**SCARA_UNCERTAIN, "feedforward": True},
+    params = {"reference": {"kind": MACHINES["scara"].reference_kind[None]},
+              "feedback": {**SCARA_UNCERTAIN, "feedforward": True},
               "plant": dict(SCARA_UNCERTAIN)}
     if prefilter:
         components["prefilter"] = "ScaraPreFilter"
@@ -112,8 +112,8 @@ def _scara(prefilter: bool) -> SystemSpec:
 def _crane(prefilter: bool) -> SystemSpec:
     name = "crane_prefilter" if prefilter else "crane_nominal"
     components = {"reference": "CraneReference", "feedback": "CraneFeedback", "plant": "CranePlant"}
-    params = {"reference": {"kind": 2}, "feedback": {"m0": CRANE_UNCERTAIN["m"], "M0": CRANE_UNCERTAIN["M"],
-                                                     "feedforward": True},
+    params = {"reference": {"kind": MACHINES["crane"].reference_kind[None]},
+              "feedback": {"m0": CRANE_UNCERTAIN["m"], "M0": CRANE_UNCERTAIN["M"], "feedforward": True},
               "plant": dict(CRANE_UNCERTAIN)}
     if prefilter:
         components["prefilter"] = "CranePreFilter"

@@ -51,15 +51,19 @@ def any_fmu_dir(request):
     return request.getfixturevalue("fmu_dir" if request.param == "python" else "native_dir")
 
 
-@pytest.fixture(scope="session")
-def native_ssp_dir(native_dir):
+def pack_systems(units, out):
+    """The four systems of study/systems.py packed with the FMUs in ``units`` into ``out``."""
     from cosim.ssp import pack
     from study.systems import SOURCE_DIR, SYSTEMS
 
-    out = native_dir.parent / "native_ssp"
     for spec in SYSTEMS.values():
-        pack(spec, native_dir, out, sources=SOURCE_DIR)
+        pack(spec, units, out, sources=SOURCE_DIR)
     return out
+
+
+@pytest.fixture(scope="session")
+def native_ssp_dir(native_dir):
+    return pack_systems(native_dir, native_dir.parent / "native_ssp")
 
 
 @pytest.fixture(scope="session", params=["python", "native"])
@@ -70,13 +74,7 @@ def any_ssp_dir(request):
 
 @pytest.fixture(scope="session")
 def ssp_dir(fmu_dir):
-    from cosim.ssp import pack
-    from study.systems import SOURCE_DIR, SYSTEMS
-
-    out = fmu_dir / "ssp"
-    for spec in SYSTEMS.values():
-        pack(spec, fmu_dir, out, sources=SOURCE_DIR)
-    return out
+    return pack_systems(fmu_dir, fmu_dir / "ssp")
 
 
 def design_filter(fmu_dir, system):

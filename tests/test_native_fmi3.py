@@ -1,7 +1,6 @@
 """The FMI 3.0 twins of the native units (fmus/native/fmi3.py, runtime/fmi3_api.c): a valid FMI 3
 modelDescription, the FMI 2.0 unit's numbers, FMU state round trips, and the same errors."""
 
-import json
 import math
 import shutil
 import zipfile
@@ -19,34 +18,16 @@ UNITS = ["ScaraPlant", "ScaraFeedback", "CranePlant", "CraneFeedback", "ScaraRef
          "CraneReference", "ScaraPreFilter", "CranePreFilter"]
 FMI3_ERROR = 3
 STEP, HORIZON = 1e-3, 1.0
-pytestmark = pytest.mark.slow  # ~20 s, most of it building the eight units
-
-
-def make_designs(folder):
-    """tests/conftest.py's two small pre-filter designs (copied: tests/ is not a package)."""
-    designs = []
-    for system, n, a, d in (("scara", 4, 0.05, 0.8), ("crane", 2, 1.0, 0.0)):
-        A = -a * np.eye(n) + np.diag([0.1] * (n - 1), -1)
-        B = np.eye(n)
-        C = 0.5 * np.eye(n)
-        C[0, -1] = 0.01
-        D = d * np.eye(n)
-        path = folder / f"{system}.json"
-        path.write_text(json.dumps({"system": system, "K": {"A": A.tolist(), "B": B.tolist(),
-                                                            "C": C.tolist(), "D": D.tolist()}}))
-        designs.append(path)
-    return designs
+pytestmark = pytest.mark.slow  # compiles eight FMI 3.0 units
 
 
 @pytest.fixture(scope="module")
-def units(tmp_path_factory):
-    """{name: (native FMI 2.0 FMU, its FMI 3.0 twin)} for every unit, built once."""
-    from fmus.build import build_all
+def units(native_dir, tmp_path_factory):
+    """{name: (native FMI 2.0 FMU, its FMI 3.0 twin)} for every unit (conftest's native units)."""
     from fmus.native.fmi3 import to_fmi3
 
     root = tmp_path_factory.mktemp("fmi3")
-    built = build_all(root, make_designs(root), native_dir=root / "native")
-    natives = [p for p in built if p.parent == root / "native"]
+    natives = sorted(native_dir.glob("*.fmu"))
     with ThreadPoolExecutor(max_workers=4) as pool:  # cc runs outside the GIL
         twins = list(pool.map(lambda p: to_fmi3(p, root / "fmi3"), natives))
     out = {p.stem: (p, q) for p, q in zip(natives, twins)}

@@ -23,6 +23,7 @@ import slycot
 
 from controllers.crane import CraneFeedback
 from controllers.scara import ScaraFeedback
+from machines import MACHINES
 from plants.crane import CraneParams
 from plants.scara import ScaraParams
 
@@ -32,10 +33,8 @@ from .linearize import crane_model_loop, linearize, scara_model_loop, state_spac
 from .synthesis import ChannelDesign, augmented_plant, gamma_lower_bound, hinf_norm, synthesize
 from .weights import CRANE_REFERENCE_OMEGA, WIRINGS, Weights, coefficients, integral_weight, response, system_weights
 
-# y* of the set-point linearisation per (system, wiring): the crane's additive design at the mean
-# position of eq 36's load path (0, 3) m, where K works; the paper's at the idle load (0, 2) m
-OPERATING_POINTS = {("scara", "error"): (0.0, math.pi / 2, 0.1, 0.0), ("scara", "additive"): (0.0, math.pi / 2, 0.1, 0.0),
-                    ("crane", "error"): (0.0, 2.0), ("crane", "additive"): (0.0, 3.0)}
+# y* of the set-point linearisation per (system, wiring), as machines/ declares it
+OPERATING_POINTS = {(name, w): m.operating_point[w] for name, m in MACHINES.items() for w in WIRINGS}
 SYSTEMS = ("scara", "crane")
 # error wiring: the printed W1, W2 where they cover our grid (SCARA eq 19, cover index 0.988);
 # the crane's eq 34 does not (index 20), so it is fitted there

@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import control as ct
 import numpy as np
 
+import machines
 from machines import MACHINES, ReferenceModel
 
 
@@ -57,9 +58,9 @@ class Weights:
         return len(self.M)
 
 
-WIRINGS = ("error", "additive")
+WIRINGS = tuple(machines.WIRINGS)
 UNITY = ct.tf([1.0], [1.0])
-CRANE_REFERENCE_OMEGA = 2.0  # rad/s, omega_x = omega_z of eq 36
+CRANE_REFERENCE_OMEGA = machines.MACHINES["crane"].reference_omega  # rad/s, omega_x = omega_z of eq 36
 
 
 def lag(corner: float, ratio: float) -> ct.TransferFunction:

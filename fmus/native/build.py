@@ -10,7 +10,6 @@ and compiles binaries/linux64/<id>.so with cc.
 from __future__ import annotations
 
 import importlib
-import json
 import shutil
 import subprocess
 import sys

@@ -165,7 +165,7 @@ def _call_code(ev: Call, inputs: list[str], names: dict) -> list[str]:
             for i, s in enumerate(ev.outputs):
                 names[s.name] = f"m->cache[{ev.offset + i}]"
             fail = 'return vl_error(m, "the matrix exponential for h = %s s overflows", vl_repr(h, hb));'
-            return [f"if (!(m->cache_h == h)) {{", f"    double {k}_in[{size}]; char hb[32];", *fill,
+            return ["if (!(m->cache_h == h)) {", f"    double {k}_in[{size}]; char hb[32];", *fill,
                     f"    if (vl_expm({n}, {k}_in, m->cache + {ev.offset})) {fail}", "    m->cache_h = h;", "}"]
         for i, s in enumerate(ev.outputs):
             names[s.name] = f"{k}[{i}]"
@@ -184,7 +184,7 @@ def model_c(traced: Traced, header: str) -> str:
     state = {f"x{i}": f"m->s.x[{i}]" for i in range(ns)}
     out = [header]
 
-    def switch(sections: dict, body_of, fallback: str) -> list[str]:
+    def switch(sections: dict, body_of) -> list[str]:
         if traced.enumeration is None:
             return body_of(sections[None])
         vr, name, labels = traced.enumeration
@@ -199,7 +199,7 @@ def model_c(traced: Traced, header: str) -> str:
     if traced.cache_size:
         out += [f"    if (!m->cache && !(m->cache = malloc({traced.cache_size} * sizeof(double))))",
                 "        return vl_error(m, \"out of memory for the step cache\");"]
-    out += switch(traced.configure, lambda s, ind="    ": _body(s, {}, ind), "")
+    out += switch(traced.configure, lambda s, ind="    ": _body(s, {}, ind))
     out += ["    return 0;", "}", ""]
     out += ["int vl_model_start(VlInstance *m) {", "    (void) m;", *_body(traced.start, {}), "    return 0;", "}", ""]
 
@@ -214,7 +214,7 @@ def model_c(traced: Traced, header: str) -> str:
     if traced.enumeration is None:
         out += outputs_of(None)(None)
     else:
-        out += switch({v: v for v in traced.enumeration[2]}, lambda v, ind="    ": outputs_of(v)(None, ind), "")
+        out += switch({v: v for v in traced.enumeration[2]}, lambda v, ind="    ": outputs_of(v)(None, ind))
     out += ["    return 0;", "}", ""]
 
     if traced.step is not None:
@@ -225,7 +225,7 @@ def model_c(traced: Traced, header: str) -> str:
                     *_body(rk4[0].rhs, stage), "    return 0;", "}", ""]
         out += ["int vl_model_step(VlInstance *m, double t, double h) {", "    (void) t;",
                 f"    double x_new[{ns}];", *_body(traced.step, state),
-                f"    memcpy(m->s.x, x_new, sizeof x_new);", "    return 0;", "}", ""]
+                "    memcpy(m->s.x, x_new, sizeof x_new);", "    return 0;", "}", ""]
     else:
         out += ["int vl_model_step(VlInstance *m, double t, double h) {", "    (void) m; (void) t; (void) h;",
                 "    return 0;", "}", ""]

@@ -25,6 +25,19 @@ pytestmark = pytest.mark.slow  # fmpy's cross-check of every exported FMU
 NO_FEEDTHROUGH = {"ScaraPlant", "CranePlant", "ScaraReference", "CraneReference", "CranePreFilter"}
 
 
+def scores(report) -> dict:
+    """{model folder: its status labels} of fmpy's cross-check report; every row must be free of
+    errors ("danger") and score 100 %."""
+    out = {}
+    for row in report.read_text().split("<tr>")[2:]:
+        path = re.search(r"<td>([^<]*)</td>", row).group(1).rstrip("/")
+        labels = re.findall(r'label label-(\w+)"[^>]*>([^<]*)<', row)
+        assert not [lab for lab in labels if lab[0] == "danger"], (path, labels)
+        assert labels[-1] == ("success", "100 %"), (path, labels)
+        out[path] = labels
+    return out
+
+
 @pytest.fixture(scope="module")
 def exported(fmu_dir, ssp_dir, tmp_path_factory):
     root = tmp_path_factory.mktemp("crosscheck")
@@ -49,14 +62,7 @@ def test_fmpy_cross_check_simulates_every_model_to_100_percent(exported, tmp_pat
     done = subprocess.run([sys.executable, "-m", "fmpy.cross_check", "--fmus_dir", str(exported / "fmus"),
                            "--report", str(report), "--simulate"], capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-3000:]
-    rows = report.read_text().split("<tr>")[2:]
-    seen = {}
-    for row in rows:
-        model = re.search(r"<td>([^<]*)</td>", row).group(1).rstrip("/").split("/")[-1]
-        labels = re.findall(r'label label-(\w+)"[^>]*>([^<]*)<', row)
-        seen[model] = labels
-        assert not [lab for lab in labels if lab[0] == "danger"], (model, labels)
-        assert labels[-1] == ("success", "100 %"), (model, labels)
+    seen = {path.split("/")[-1]: labels for path, labels in scores(report).items()}
     assert set(seen) == set(SOURCES)
 
 
@@ -104,15 +110,7 @@ def test_native_and_fmi3_trees_pass_the_vendor_check_and_simulate_to_100_percent
     done = subprocess.run([sys.executable, "-m", "fmpy.cross_check", "--fmus_dir", str(exported_native / "fmus"),
                            "--report", str(report), "--simulate"], capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-3000:]
-    rows = report.read_text().split("<tr>")[2:]
-    scored = {}
-    for row in rows:
-        path = re.search(r"<td>([^<]*)</td>", row).group(1).rstrip("/")
-        labels = re.findall(r'label label-(\w+)"[^>]*>([^<]*)<', row)
-        assert not [lab for lab in labels if lab[0] == "danger"], (path, labels)
-        assert labels[-1] == ("success", "100 %"), (path, labels)
-        scored[path] = labels
-    assert len(scored) == len(SOURCES)  # fmpy's cross_check scores FMI 1.0 and 2.0 only (it skips 3.0/)
+    assert len(scores(report)) == len(SOURCES)  # fmpy's cross_check scores FMI 1.0 and 2.0 only (it skips 3.0/)
 
 
 @pytest.mark.parametrize("model", sorted(SOURCES))

@@ -38,34 +38,36 @@ void vl_log(VlInstance *m, int is_error, const char *format, ...)
     log_message(m, is_error, message);
 }
 
-/* A call used wrongly (unknown value reference, a bad state buffer): fmi2Error, but the unit
- * stays usable (no latch), unlike a model error. */
-void vl_refuse(VlInstance *m, const char *format, ...)
+/* Log "<instance>: <message>" as an error of this call; latch the unit when ``latch``. */
+static void report(VlInstance *m, int latch, const char *format, va_list args)
 {
     char message[VL_MESSAGE_MAX], line[2 * VL_MESSAGE_MAX];
-    va_list args;
-    va_start(args, format);
     vsnprintf(message, sizeof message, format, args);
-    va_end(args);
-    m->call_failed = 1;
-    snprintf(line, sizeof line, "%s: %s", m->instance_name, message);
-    log_message(m, 1, line);
-}
-
-void vl_fail(VlInstance *m, const char *format, ...)
-{
-    char message[VL_MESSAGE_MAX], line[2 * VL_MESSAGE_MAX];
-    va_list args;
-    va_start(args, format);
-    vsnprintf(message, sizeof message, format, args);
-    va_end(args);
-    if (!m->s.failed) {
+    if (latch && !m->s.failed) {
         m->s.failed = 1;
         memcpy(m->s.failure, message, sizeof message);
     }
     m->call_failed = 1;
     snprintf(line, sizeof line, "%s: %s", m->instance_name, message);
     log_message(m, 1, line);
+}
+
+/* A call used wrongly (unknown value reference, a bad state buffer): fmi2Error, but the unit
+ * stays usable (no latch), unlike a model error. */
+void vl_refuse(VlInstance *m, const char *format, ...)
+{
+    va_list args;
+    va_start(args, format);
+    report(m, 0, format, args);
+    va_end(args);
+}
+
+void vl_fail(VlInstance *m, const char *format, ...)
+{
+    va_list args;
+    va_start(args, format);
+    report(m, 1, format, args);
+    va_end(args);
 }
 
 /* The digits and exponent of a precision + 1 digit decimal that reads back as |value|: the
