@@ -17,16 +17,17 @@ import numpy as np
 
 from controllers.closed_loop import crane_loop, scara_loop
 from cosim.master import Master
+from study.reproduce import CRANE_OUT, SCARA_OUT
 from study.systems import SYSTEMS, substep_overrides, vertex_parameters
 from plants.crane import CraneParams
 from plants.scara import ScaraParams
 
 CASES = [
-    ("scara_nominal", ScaraParams(), scara_loop, [f"plant.q[{i}]" for i in range(1, 5)]),
-    ("scara_nominal", ScaraParams(m4=2.0, Fv1=0.8, Fv3=0.02), scara_loop, [f"plant.q[{i}]" for i in range(1, 5)]),
-    ("crane_nominal", CraneParams(), crane_loop, ["plant.xm", "plant.zm"]),
-    ("crane_nominal", CraneParams(m=1.6, M=0.2), crane_loop, ["plant.xm", "plant.zm"]),
-    ("crane_nominal", CraneParams(m=1.6, M=0.6), crane_loop, ["plant.xm", "plant.zm"]),
+    ("scara_nominal", ScaraParams(), scara_loop, SCARA_OUT),
+    ("scara_nominal", ScaraParams(m4=2.0, Fv1=0.8, Fv3=0.02), scara_loop, SCARA_OUT),
+    ("crane_nominal", CraneParams(), crane_loop, CRANE_OUT),
+    ("crane_nominal", CraneParams(m=1.6, M=0.2), crane_loop, CRANE_OUT),
+    ("crane_nominal", CraneParams(m=1.6, M=0.6), crane_loop, CRANE_OUT),
 ]
 
 

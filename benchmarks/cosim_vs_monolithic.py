@@ -21,12 +21,13 @@ import numpy as np
 
 from controllers.closed_loop import crane_loop, scara_loop
 from cosim.master import Master
+from study.reproduce import CRANE_OUT, SCARA_OUT
 from study.systems import SYSTEMS, substep_overrides
 
 H = 1e-2
 TOL = 1e-4
-CASES = [("scara_nominal", scara_loop, [f"plant.q[{i}]" for i in range(1, 5)]),
-         ("crane_nominal", crane_loop, ["plant.xm", "plant.zm"])]
+CASES = [("scara_nominal", scara_loop, SCARA_OUT),
+         ("crane_nominal", crane_loop, CRANE_OUT)]
 RTOLS = [1e-3, 1e-4, 1e-5, 1e-6, 1e-7]
 SUBSTEPS = [1e-2, 5e-3, 2e-3, 1e-3]
 

@@ -56,14 +56,14 @@ class Plant:
 
 def scara_plant(p: ScaraParams) -> Plant:
     return Plant("scara", scara.N_STATES, lambda x, u: scara.rhs(x, u, p), lambda x: x[:4],
-                 np.zeros(scara.N_STATES), tuple(f"q[{i}]" for i in range(1, 5)),
+                 np.zeros(scara.N_STATES), machines.MACHINES["scara"].outputs,
                  tuple(f"tau[{i}]" for i in range(1, 5)))
 
 
 def crane_plant(p: CraneParams, xm0: float = 0.0, zm0: float = 2.0) -> Plant:
     return Plant("crane", crane.N_STATES, lambda x, u: crane.rhs(x, u, p),
                  lambda x: crane.load_position(x, p), crane.idle_state(xm0, zm0, p),
-                 ("xm", "zm"), ("F", "T"))
+                 machines.MACHINES["crane"].outputs, ("F", "T"))
 
 
 @dataclass(frozen=True)

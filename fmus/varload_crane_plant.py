@@ -2,7 +2,7 @@
 
 from fmus.base import VarloadSlave
 from fmus.integrate import rk4, substeps
-from machines import CRANE_STATES
+from machines import CRANE_STATES, MACHINES
 from plants import ParameterError, crane, ops
 from plants.crane import CraneParams
 
@@ -31,7 +31,8 @@ class CranePlant(VarloadSlave):
         self.input_vector("u", ["F", "T"], "N", "input force (F on the cart, T = tau/rho pulling the rope)",
                           start=[0.0, p.m * p.g])  # T holding the nominal load at rest
         self.output_vector("y_state", [n for n, _, _ in STATES], [u for _, u, _ in STATES], "crane state")
-        self.output_vector("y_load", ["xm", "zm"], "m", "load position (flat output, eq 24)")
+        self.output_vector("y_load", list(MACHINES["crane"].outputs), list(MACHINES["crane"].output_units),
+                           "load position (flat output, eq 24)")
         self.x = idle.copy()
 
     def configure(self):

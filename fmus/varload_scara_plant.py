@@ -6,6 +6,7 @@ from fmus.base import VarloadSlave
 from fmus.integrate import rk4, substeps
 from fmus.scara_parameters import JOINTS, Q_UNITS, QD_UNITS, declare_scara_parameters, scara_params
 from fmus.units import joint_unit
+from machines import MACHINES
 from plants import ParameterError, ops, scara
 
 class ScaraPlant(VarloadSlave):
@@ -23,7 +24,7 @@ class ScaraPlant(VarloadSlave):
         self.parameter("max_substep", 1e-3, "s", "largest RK4 substep inside a communication step")
         self.input_vector("tau", [f"tau[{i}]" for i in JOINTS], [joint_unit(i, "N.m", "N") for i in JOINTS],
                           "actuator torque (force for the slide)")
-        self.output_vector("q", [f"q[{i}]" for i in JOINTS], Q_UNITS, "joint position")
+        self.output_vector("q", list(MACHINES["scara"].outputs), Q_UNITS, "joint position")
         self.output_vector("qd", [f"qd[{i}]" for i in JOINTS], QD_UNITS, "joint velocity")
         self.x = np.zeros(scara.N_STATES)
 

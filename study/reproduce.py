@@ -26,8 +26,8 @@ from machines import MACHINES, ReferenceModel
 from .claims import target as claims_target
 from .systems import SOURCE_DIR, SYSTEMS, WIRINGS, substep_overrides, vertex_parameters
 
-SCARA_OUT = [f"plant.q[{i}]" for i in range(1, 5)]
-CRANE_OUT = ["plant.xm", "plant.zm"]
+SCARA_OUT = [f"plant.{o}" for o in MACHINES["scara"].outputs]
+CRANE_OUT = [f"plant.{o}" for o in MACHINES["crane"].outputs]
 RECORD = {"scara": SCARA_OUT + [f"reference.y[{i}]" for i in range(1, 5)],
           "crane": CRANE_OUT + ["plant.theta", "feedback.F", "feedback.T", "reference.y[1]", "reference.y[2]"]}
 PAPER_RS = {"scara": 0.5025, "crane": 0.2021}
