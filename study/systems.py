@@ -95,35 +95,33 @@ def _with_wiring(name: str, params: dict) -> dict:
     return out
 
 
-def _scara(prefilter: bool) -> SystemSpec:
-    name = "scara_prefilter" if prefilter else "scara_nominal"
-    components = {"reference": "ScaraReference", "feedback": "ScaraFeedback", "plant": "ScaraPlant"}
-    params = {"reference": {"kind": MACHINES["scara"].reference_kind[None]},
-              "feedback": {**SCARA_UNCERTAIN, "feedforward": True},
-              "plant": dict(SCARA_UNCERTAIN)}
+# per machine: the units' model-name stem, the feedback's nominal parameters, the connections
+# and the description (without K, and what K adds)
+_LOOPS = {
+    "scara": ("Scara", lambda: dict(SCARA_UNCERTAIN), _scara_connections,
+              "SCARA: steps at t = 1 s through the computed-torque feedback (nominal p0) to the arm",
+              ", with the H-infinity pre-filter K(s) between reference and feedback"),
+    "crane": ("Crane", lambda: {"m0": CRANE_UNCERTAIN["m"], "M0": CRANE_UNCERTAIN["M"]}, _crane_connections,
+              "2-D crane: the sinusoid of eq 36 through the dynamic flatness-based feedback (nominal p0)",
+              ", with the H-infinity pre-filter K(s)"),
+}
+
+
+def _system(machine: str, prefilter: bool) -> SystemSpec:
+    stem, nominal, connections, text, with_k = _LOOPS[machine]
+    name = f"{machine}_prefilter" if prefilter else f"{machine}_nominal"
+    components = {"reference": f"{stem}Reference", "feedback": f"{stem}Feedback", "plant": f"{stem}Plant"}
+    uncertain = SCARA_UNCERTAIN if machine == "scara" else CRANE_UNCERTAIN
+    params = {"reference": {"kind": MACHINES[machine].reference_kind[None]},
+              "feedback": {**nominal(), "feedforward": True}, "plant": dict(uncertain)}
     if prefilter:
-        components["prefilter"] = "ScaraPreFilter"
+        components["prefilter"] = f"{stem}PreFilter"
         params = _with_wiring(name, params)
-    text = ("SCARA: steps at t = 1 s through the computed-torque feedback (nominal p0) to the arm"
-            + (", with the H-infinity pre-filter K(s) between reference and feedback" if prefilter else ""))
-    return SystemSpec(name, text, components, _scara_connections(prefilter), params, stop_time=10.0)
+    return SystemSpec(name, text + (with_k if prefilter else ""), components, connections(prefilter), params,
+                      stop_time=MACHINES[machine].stop_time)
 
 
-def _crane(prefilter: bool) -> SystemSpec:
-    name = "crane_prefilter" if prefilter else "crane_nominal"
-    components = {"reference": "CraneReference", "feedback": "CraneFeedback", "plant": "CranePlant"}
-    params = {"reference": {"kind": MACHINES["crane"].reference_kind[None]},
-              "feedback": {"m0": CRANE_UNCERTAIN["m"], "M0": CRANE_UNCERTAIN["M"], "feedforward": True},
-              "plant": dict(CRANE_UNCERTAIN)}
-    if prefilter:
-        components["prefilter"] = "CranePreFilter"
-        params = _with_wiring(name, params)
-    text = ("2-D crane: the sinusoid of eq 36 through the dynamic flatness-based feedback (nominal p0)"
-            + (", with the H-infinity pre-filter K(s)" if prefilter else ""))
-    return SystemSpec(name, text, components, _crane_connections(prefilter), params, stop_time=20.0)
-
-
-SYSTEMS = {s.name: s for s in (_scara(False), _scara(True), _crane(False), _crane(True))}
+SYSTEMS = {s.name: s for s in (_system(m, k) for m in MACHINES for k in (False, True))}
 
 
 def vertex_parameters(system: str, params) -> dict[str, dict[str, float]]:
