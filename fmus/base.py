@@ -24,6 +24,8 @@ import numpy as np
 from pythonfmu import DefaultExperiment, Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
 from pythonfmu.enums import Fmi2Status
 
+from plants import ops
+
 from .units import UNITS
 
 VERSION = "0.1.0"
@@ -55,6 +57,14 @@ def _forget_resources_path(resources: str | None) -> None:
     """
     if resources:
         sys.path[:] = [p for p in sys.path if p != resources]
+
+
+def feedforward_rows(ref, feedforward):
+    """The reference rows a feedback uses: the derivatives (rows 1..) zeroed unless
+    ``feedforward`` (the error wiring), element by element when it is a traced symbol."""
+    if ops.is_symbol(feedforward) or not feedforward:
+        ref[1:] = [[ops.select(feedforward, v, 0.0) for v in row] for row in ref[1:]]
+    return ref
 
 
 def _plain(value):

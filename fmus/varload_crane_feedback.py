@@ -4,7 +4,7 @@ import numpy as np
 from pythonfmu import Boolean
 
 from controllers.crane import CraneFeedback as FlatFeedback
-from fmus.base import VarloadSlave
+from fmus.base import VarloadSlave, feedforward_rows
 from fmus.integrate import rk4, substeps
 from machines import CRANE_STATES, DERIVATIVE_SUFFIX
 from plants import ParameterError, crane, ops
@@ -64,10 +64,7 @@ class CraneFeedback(VarloadSlave):
         self.zeta = np.array([self.zeta1_0, self.zeta2_0])
 
     def _ref(self):
-        ref = self.ref.reshape(5, 2).copy()
-        if ops.is_symbol(self.feedforward) or not self.feedforward:
-            ref[1:] = [[ops.select(self.feedforward, v, 0.0) for v in row] for row in ref[1:]]
-        return ref
+        return feedforward_rows(self.ref.reshape(5, 2).copy(), self.feedforward)
 
     def compute_outputs(self):
         zeta = self.zeta if self.initialized else np.array([self.zeta1_0, self.zeta2_0])

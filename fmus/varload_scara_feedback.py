@@ -5,8 +5,7 @@ import numpy as np
 from pythonfmu import Boolean
 
 from controllers.scara import ScaraFeedback as ComputedTorque
-from fmus.base import VarloadSlave
-from plants import ops
+from fmus.base import VarloadSlave, feedforward_rows
 from fmus.units import joint_unit
 from fmus.scara_parameters import JOINTS, Q_UNITS, QD_UNITS, declare_scara_parameters, scara_params
 
@@ -50,7 +49,5 @@ class ScaraFeedback(VarloadSlave):
         self.fb = ComputedTorque(scara_params(self), lambda1=self.lambda1.copy(), lambda2=self.lambda2.copy())
 
     def compute_outputs(self):
-        ref = np.vstack([self.yr, self.yr_d, self.yr_dd])
-        if ops.is_symbol(self.feedforward) or not self.feedforward:
-            ref[1:] = [[ops.select(self.feedforward, v, 0.0) for v in row] for row in ref[1:]]
+        ref = feedforward_rows(np.vstack([self.yr, self.yr_d, self.yr_dd]), self.feedforward)
         self.tau[:] = self.fb.torque(self.q_in, self.qd_in, ref)

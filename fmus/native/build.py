@@ -154,7 +154,6 @@ def build_native(python_fmu: Path, unit_module: str, out_dir: Path) -> Path:
     out_dir.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="varload_native_") as tmp:
         sources = Path(tmp) / "sources"
-        md_guid = None
         with zipfile.ZipFile(python_fmu) as z:
             md_guid = ET.fromstring(z.read("modelDescription.xml")).get("guid")
         guid = "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, f"varload-native:{md_guid}")) + "}"

@@ -56,8 +56,9 @@ class _Emitter:
         self.order = {s: i for i, (s, _) in enumerate(self.temps)}
         self.lines: list[str] = []
 
-    def expr(self, e) -> str:
-        """C of the next reduced expression, its temporaries emitted first."""
+    def expr(self) -> str:
+        """C of the next reduced expression (cse keeps the order they were collected in), its
+        temporaries emitted first."""
         e = next(self.reduced)
         self._need(e)
         return _Printer(self.names).doprint(e)
@@ -95,18 +96,18 @@ class _Emitter:
                 self.lines.append(f"{self.indent}for (int k = {first}; k <= {last}; k++) if (!({cond})) "
                                   f"return vl_error(m, \"{_c_string(guard.message)}\");")
             elif isinstance(ev, Guard):
-                value = self.expr(ev.value)
-                args = [self.expr(a) for a in ev.args]
+                value = self.expr()
+                args = [self.expr() for _ in ev.args]
                 cond = TESTS[ev.test].format(v=f"({value})")
                 fmt = _c_string(ev.message).replace("{}", "%s")
                 bufs = "".join(f" char b{i}[32];" for i in range(len(args)))
                 reprs = "".join(f", vl_repr({a}, b{i})" for i, a in enumerate(args))
                 self.lines.append(f"{self.indent}if (!({cond})) {{{bufs} return vl_error(m, \"{fmt}\"{reprs}); }}")
             else:
-                inputs = [self.expr(e) for e in ev.inputs]
+                inputs = [self.expr() for _ in ev.inputs]
                 self.lines += [self.indent + line for line in call_code(ev, inputs, self.names)]
         for target, _ in self.section.assignments:
-            self.lines.append(f"{self.indent}{target} = {self.expr(None)};")
+            self.lines.append(f"{self.indent}{target} = {self.expr()};")
         return self.lines
 
 

@@ -30,6 +30,7 @@ class Call:
     outputs: list
     rhs: "Section | None" = None  # rk4: the traced x' = f(x) on the stage symbols s<i>
     cached: bool = False  # expm of parameters and h only: computed once per h
+    offset: int = 0  # cached: where its result starts in m->cache
 
 
 @dataclass
@@ -141,6 +142,9 @@ def trace_unit(slave, variables, module) -> Traced:
     once per value: the C switches on it.
     """
     by_vr = _symbols(slave, variables)
+    if len(slave.hidden_state) > 1:
+        raise ValueError(f"{type(slave).__name__}: the native runtime holds one hidden state array, "
+                         f"not {slave.hidden_state}")
     state_attr = slave.hidden_state[0] if slave.hidden_state else None
     n_states = len(getattr(slave, state_attr)) if state_attr else 0
     state = np.array([sympy.Symbol(f"x{i}", real=True) for i in range(n_states)], dtype=object)
