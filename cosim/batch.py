@@ -2,8 +2,8 @@
 
 Results go to one folder: ``<key>.csv`` per finished run (written atomically), the points of a
 failed run up to its failure as ``<key>.failed.csv``, and ``index.csv`` with one row per run
-(key, status, seconds, file, message and the run's parameters), rewritten after every result so
-that a killed batch still lists what finished. Workers are ``multiprocessing.Pool`` processes
+(key, status, seconds, file, message and the run's parameters), rewritten at most once a second
+and when the batch ends or is interrupted, so that a killed batch still lists what finished. Workers are ``multiprocessing.Pool`` processes
 recycled every ``maxtasksperchild`` runs (default 200: a spawned worker costs ~0.5 s of imports,
 and pythonfmu's leak is down to ~2 kB per instance, tests/test_lifetime.py;
 ``ProcessPoolExecutor(max_tasks_per_child=...)`` hangs on CPython 3.11).
@@ -14,8 +14,11 @@ under their SHA-256 (``cached_ssp``), runs, and sends the result array back; onl
 writes files. A worker needs varload installed and nothing else. A run whose worker dies is
 rescheduled by dask on another worker; if dask gives up on it, it is recorded as failed.
 
-``reduce``: a picklable function ``result -> dict`` evaluated where the run ran; the batch then
-keeps that dict in the index row instead of a CSV per run (the robustness map's thousands of runs).
+``reduce``: a picklable function ``result -> dict`` evaluated where the run ran, on every step of
+the run; its values go into the run's index row. ``save=False`` keeps no file per run (a sweep
+of thousands of runs); ``output_interval`` saves every k-th sample only (a fine step whose
+metrics come from ``reduce``: the files are for figures and people). ``worker_pool`` makes one
+pool of local workers that several batches share (a spawned worker costs ~0.5 s of imports).
 """
 
 from __future__ import annotations
@@ -29,6 +32,8 @@ import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from .results import decimate, samples_every, write_csv
 
 INDEX = "index.csv"
 RUNNING = ".running"
@@ -68,16 +73,10 @@ def cached_ssp(payload: SspBytes, folder: Path | None = None) -> Path:
     return path
 
 
-def _write_csv_atomic(path: Path, result) -> None:
-    from fmpy.util import write_csv
-
-    tmp = path.with_name(path.name + ".tmp")
-    write_csv(tmp, result)
-    os.replace(tmp, path)
-
-
-def _simulate(ssp: str, spec: RunSpec, stop: float, step: float, record, order: str, reduce=None):
-    """(row, result or None): the run's index row and the recorded array (partial if it failed)."""
+def _simulate(ssp: str, spec: RunSpec, stop: float, step: float, record, order: str, reduce=None,
+              save: bool = True, every: int = 1):
+    """(row, result or None): the run's index row and the array to save (partial if it failed;
+    every ``every``-th sample; None when ``save`` is false or nothing was recorded)."""
     from .master import SimulationError
 
     start = time.perf_counter()
@@ -93,36 +92,38 @@ def _simulate(ssp: str, spec: RunSpec, stop: float, step: float, record, order: 
             result = err.result
     except Exception as err:  # a bad parameter set must not end the batch
         row.update(status="failed", message=f"{type(err).__name__}: {err}", file="")
-    if reduce is not None:
-        if row["status"] == "ok":
-            try:
-                row.update(reduce(result))
-            except Exception as err:  # noqa: BLE001 -- the metrics of one run must not end the batch
-                row.update(status="failed", message=f"reduce: {type(err).__name__}: {err}")
-        row["file"], result = "", None  # metrics only: no CSV per run
+    if reduce is not None and row["status"] == "ok":
+        try:
+            row.update(reduce(result))
+        except Exception as err:  # noqa: BLE001 -- the metrics of one run must not end the batch
+            row.update(status="failed", message=f"reduce: {type(err).__name__}: {err}")
+    if not save:
+        row["file"], result = "", None
+    elif result is not None:
+        result = decimate(result, every)
     row["seconds"] = round(time.perf_counter() - start, 3)
     return row, result
 
 
 def run_one(ssp: str, spec: RunSpec, stop: float, step: float, record, out_dir: str,
-            order: str = "gauss-seidel", reduce=None) -> dict:
+            order: str = "gauss-seidel", reduce=None, save: bool = True, every: int = 1) -> dict:
     """Run one parameter set into ``out_dir``; never raises: failures come back as a row."""
     marker = Path(out_dir) / RUNNING / f"{spec.key}.pid"  # lets the parent find a run whose worker died
     marker.parent.mkdir(exist_ok=True)
     marker.write_text(str(os.getpid()))
     try:
-        row, result = _simulate(ssp, spec, stop, step, record, order, reduce)
+        row, result = _simulate(ssp, spec, stop, step, record, order, reduce, save, every)
         if result is not None:
-            _write_csv_atomic(Path(out_dir) / row["file"], result)
+            write_csv(Path(out_dir) / row["file"], result)
     finally:
         marker.unlink(missing_ok=True)
     return row
 
 
 def run_remote(payload: SspBytes, spec: RunSpec, stop: float, step: float, record, order: str = "gauss-seidel",
-               reduce=None):
+               reduce=None, save: bool = True, every: int = 1):
     """A dask task: the .ssp from its bytes (cached on this worker by hash), the result back."""
-    return _simulate(str(cached_ssp(payload)), spec, stop, step, record, order, reduce)
+    return _simulate(str(cached_ssp(payload)), spec, stop, step, record, order, reduce, save, every)
 
 
 _MASTERS: dict = {}  # (ssp, record) -> Master kept open in this process between runs
@@ -199,6 +200,13 @@ def _worker_setup() -> None:
         os.environ.setdefault(var, "1")
 
 
+def worker_pool(workers: int = 2, maxtasksperchild: int = 200):
+    """A pool of ``workers`` spawned local processes for ``run_batch(pool=...)`` (a context
+    manager: ``with worker_pool(2) as pool: ...``); ``pool.apply_async`` runs other work in it."""
+    ctx = multiprocessing.get_context("spawn")  # no inherited FMU libraries or threads
+    return ctx.Pool(processes=workers, maxtasksperchild=maxtasksperchild, initializer=_worker_setup)
+
+
 def read_index(out_dir: Path) -> list[dict]:
     path = Path(out_dir) / INDEX
     if not path.is_file():
@@ -222,7 +230,8 @@ def _write_index(out_dir: Path, rows: list[dict]) -> None:
 
 def run_batch(ssp, specs: list[RunSpec], out_dir, *, stop: float, step: float, record=None, workers: int = 2,
               maxtasksperchild: int = 200, scheduler: str | None = None, progress: bool = True,
-              resume: bool = False, order: str = "gauss-seidel", reduce=None) -> list[dict]:
+              resume: bool = False, order: str = "gauss-seidel", reduce=None, save: bool = True,
+              output_interval: float | None = None, pool=None) -> list[dict]:
     """Run every spec; returns the index rows (also in ``out_dir/index.csv``).
 
     Parameters
@@ -239,8 +248,12 @@ def run_batch(ssp, specs: list[RunSpec], out_dir, *, stop: float, step: float, r
     progress : show a tqdm bar
     resume : skip keys the index lists as ok
     order : the master's step order (``Master.run``), e.g. "sequential" for the container FMUs
-    reduce : ``result -> dict`` run where the run ran (picklable); rows then hold its values and
-        no CSV is written per run
+    reduce : ``result -> dict`` run where the run ran (picklable), on every step; rows hold its values
+    save : write the result of every run (``<key>.csv``); False: the index only (with ``reduce``)
+    output_interval : seconds between the saved samples, a multiple of ``step`` (default: every
+        step); the last sample is always saved
+    pool : a ``worker_pool`` to run in (shared by several batches; not closed here) instead of
+        ``workers`` new processes
 
     Returns
     -------
@@ -248,9 +261,11 @@ def run_batch(ssp, specs: list[RunSpec], out_dir, *, stop: float, step: float, r
 
     Raises
     ------
-    ValueError : duplicate keys, or an SspBytes payload without a scheduler
+    ValueError : duplicate keys, an SspBytes payload without a scheduler, or an output interval
+        that is not a multiple of the step
     """
     out_dir = Path(out_dir)
+    every = samples_every(step, output_interval)
     if isinstance(ssp, SspBytes) and scheduler is None:
         raise ValueError("an SspBytes payload needs a dask scheduler; give local runs the .ssp path")
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -260,7 +275,7 @@ def run_batch(ssp, specs: list[RunSpec], out_dir, *, stop: float, step: float, r
     done = {r["key"]: r for r in read_index(out_dir)} if resume else {}
     todo = [s for s in specs if done.get(s.key, {}).get("status") != "ok"]
     rows = {k: r for k, r in done.items() if r.get("status") == "ok"}
-    jobs = [(str(ssp), s, stop, step, record, str(out_dir), order, reduce) for s in todo]
+    jobs = [(str(ssp), s, stop, step, record, str(out_dir), order, reduce, save, every) for s in todo]
     bar = None
     if progress:
         from tqdm import tqdm
@@ -287,8 +302,8 @@ def run_batch(ssp, specs: list[RunSpec], out_dir, *, stop: float, step: float, r
             client = scheduler if isinstance(scheduler, Client) else Client(scheduler)
             try:
                 shipped = client.scatter(payload, broadcast=True, hash=False)  # once per worker
-                futures = {client.submit(run_remote, shipped, s, stop, step, record, order, reduce, pure=False): s
-                           for s in todo}
+                futures = {client.submit(run_remote, shipped, s, stop, step, record, order, reduce, save, every,
+                                         pure=False): s for s in todo}
                 for fut in as_completed(futures):
                     spec = futures[fut]
                     try:
@@ -297,36 +312,41 @@ def run_batch(ssp, specs: list[RunSpec], out_dir, *, stop: float, step: float, r
                         row, result = ({"key": spec.key, "status": "failed", "seconds": 0.0, "file": "",
                                         "message": f"dask: {type(err).__name__}: {err}", **spec.meta}, None)
                     if result is not None:
-                        _write_csv_atomic(out_dir / row["file"], result)
+                        write_csv(out_dir / row["file"], result)
                     collect(row)
             finally:
                 if client is not scheduler:
                     client.close()
-        elif workers <= 1:
+        elif workers <= 1 and pool is None:
             try:
                 for job in jobs:
                     collect(run_one(*job))
             finally:
                 close_masters()  # this process is the caller's: do not keep its FMUs loaded
+        elif pool is not None:
+            _run_in_pool(pool, jobs, out_dir, collect)
         else:
-            ctx = multiprocessing.get_context("spawn")  # no inherited FMU libraries or threads
-            with ctx.Pool(processes=workers, maxtasksperchild=maxtasksperchild,
-                          initializer=_worker_setup) as pool:
-                specs_by_key = {job[1].key: job[1] for job in jobs}
-                pending = {job[1].key: pool.apply_async(_run_packed, (job,)) for job in jobs}
-                while pending:
-                    ready = [k for k, res in pending.items() if res.ready()]
-                    for k in ready:
-                        collect(pending.pop(k).get())
-                    for k, pid in ([] if ready else _lost_runs(out_dir, pending)):
-                        pending.pop(k)  # the pool replaces the worker; this run's result never comes
-                        collect({"key": k, "status": "failed", "seconds": 0.0, "file": "",
-                                 "message": f"worker process {pid} died during the run (killed or crashed)",
-                                 **specs_by_key[k].meta})
-                    if not ready:
-                        time.sleep(0.05)
+            with worker_pool(workers, maxtasksperchild) as own:
+                _run_in_pool(own, jobs, out_dir, collect)
     finally:
         if bar is not None:
             bar.close()
         _write_index(out_dir, list(rows.values()))  # also when interrupted: nothing finished is lost
     return sorted(rows.values(), key=lambda r: r["key"])
+
+
+def _run_in_pool(pool, jobs: list, out_dir: Path, collect) -> None:
+    """Every job in ``pool``, each finished row to ``collect``; a run whose worker died is a failed row."""
+    specs_by_key = {job[1].key: job[1] for job in jobs}
+    pending = {job[1].key: pool.apply_async(_run_packed, (job,)) for job in jobs}
+    while pending:
+        ready = [k for k, res in pending.items() if res.ready()]
+        for k in ready:
+            collect(pending.pop(k).get())
+        for k, pid in ([] if ready else _lost_runs(out_dir, pending)):
+            pending.pop(k)  # the pool replaces the worker; this run's result never comes
+            collect({"key": k, "status": "failed", "seconds": 0.0, "file": "",
+                     "message": f"worker process {pid} died during the run (killed or crashed)",
+                     **specs_by_key[k].meta})
+        if not ready:
+            time.sleep(0.01)

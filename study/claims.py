@@ -34,36 +34,6 @@ def target(system: str, t: np.ndarray) -> np.ndarray:
     return ref.amplitude * np.sin(np.asarray(t, dtype=float)[:, None] * ref.omega + ref.phase) + ref.offset
 
 
-def per_vertex(runs, system: str) -> dict:
-    """Per output: worst |error| after the window, the spread samples and the end error, per run.
-
-    ``runs``: (index row, structured result or None) as ``reproduce.load_runs`` gives them.
-    A failed run counts as an infinite error (it cannot pass a claim).
-    """
-    outs = OUTPUTS[system]
-    ok = [r for _, r in runs if r is not None]
-    res = {"keys": [row["key"] for row, _ in runs], "failed": sum(r is None for _, r in runs)}
-    if not ok:
-        return res
-    t = ok[0]["time"]
-    keep = t >= SETTLE[system] - 1e-9
-    tr = target(system, t)
-    for k, out in enumerate(outs):
-        worst, end, ys = [], [], []
-        for _, r in runs:
-            if r is None:
-                worst.append(np.inf)
-                end.append(np.inf)
-                continue
-            e = r[out] - tr[:, k]
-            worst.append(float(np.abs(e[keep]).max()))
-            end.append(float(abs(e[-1])))
-            ys.append(r[out][keep])
-        res[out] = {"worst": np.array(worst), "end": np.array(end),
-                    "spread": float(np.ptp(np.array(ys), axis=0).max()) if len(ys) > 1 else 0.0}
-    return res
-
-
 def _row(system, output, claim, value, limit, passed, where=""):
     return {"system": system, "output": output, "claim": claim, "value": f"{value:.6g}", "limit": limit,
             "pass": bool(passed), "where": where}
@@ -126,9 +96,12 @@ def markdown(rows: list[dict], verdicts=("pass", "**FAIL**")) -> list[str]:
     return lines
 
 
-def continuous_deviation(system: str, label: str, result, design_file: Path | None) -> float:
-    """max |y(co-simulation) - y(continuous loop)| at the nominal vertex, from the monolithic
-    closed loop (controllers.closed_loop, DOP853 at rtol 1e-10): what the step h costs."""
+def continuous_response(system: str, design_file: Path | None, stop: float, dt: float) -> np.ndarray:
+    """The continuous closed loop's outputs at the nominal vertex, sampled at k dt up to ``stop``
+    (shape (samples, outputs)): the monolithic loop (controllers.closed_loop), DOP853 at rtol 1e-8,
+    atol 1e-9 (within 1e-12 of rtol 1e-10 on all four loops, a third of the cost), with K of
+    ``design_file`` in the additive wiring (None: without K). Its distance to the co-simulation
+    is what the step h costs."""
     import json
 
     from controllers.closed_loop import crane_loop, scara_loop
@@ -136,8 +109,7 @@ def continuous_deviation(system: str, label: str, result, design_file: Path | No
     from controllers.linear import LinearFilter
     from controllers.reference import ModelStep, NominalStart
 
-    t = result["time"]
-    K, wiring, ref = None, "additive", None
+    K, ref = None, None
     if design_file is not None:
         d = json.loads(Path(design_file).read_text())
         K = LinearFilter(*(np.array(d["K"][k], dtype=float) for k in "ABCD"))
@@ -147,8 +119,13 @@ def continuous_deviation(system: str, label: str, result, design_file: Path | No
             fb = CraneFeedback()
             ref = NominalStart(crane_sinusoid(), [fb.lambda_x, fb.lambda_z], [[0.0, 2.0], [0, 0], [0, 0], [0, 0]])
     make = scara_loop if system == "scara" else crane_loop
-    loop = make(prefilter=K, wiring=wiring, reference=ref)
-    dt = float(t[1] - t[0])
-    cont = loop.simulate(float(t[-1]), dt, rtol=1e-10, atol=1e-11)
+    loop = make(prefilter=K, wiring="additive", reference=ref)
+    return loop.simulate(stop, dt, rtol=1e-8, atol=1e-9).y
+
+
+def deviation(system: str, result, continuous: np.ndarray) -> float:
+    """max |y(co-simulation) - y(continuous loop)| over the samples both have (``result``'s
+    saved samples, ``continuous`` from ``continuous_response`` at the same interval)."""
     y = np.array([result[o] for o in OUTPUTS[system]]).T
-    return float(np.abs(y - cont.y[: len(t)]).max())
+    n = min(len(y), len(continuous))
+    return float(np.abs(y[:n] - continuous[:n]).max())

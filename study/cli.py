@@ -20,7 +20,7 @@ def _reproduce(args) -> int:
     summary = run_study(Path(args.out), n_vertices=n, n_unseen=3 if quick else 20, long_runs=not quick,
                         step=step, horizons=horizons, workers=args.workers,
                         scheduler=args.scheduler, progress=not args.no_progress, resume=args.resume,
-                        fmus=args.fmus)
+                        fmus=args.fmus, interval=args.output_interval)
     print((Path(args.out) / "report.md").read_text())
     print(f"written: {args.out}/report.md, metrics.json, figures; {summary['wall_time_s']:.0f} s")
     return 0
@@ -213,6 +213,9 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--out", default="out", help="output folder (default: out)")
     rep.add_argument("--vertices", type=int, help="vertices per system (default 50; --quick: 5)")
     rep.add_argument("--step", type=float, help="communication step in s (default 1e-2)")
+    rep.add_argument("--output-interval", type=float, metavar="S",
+                     help="seconds between the samples saved per vertex, a multiple of --step (default: the "
+                          "largest multiple not above 10 ms; the metrics use every step)")
     rep.add_argument("--quick", action="store_true", help="nominal + 4 corners, short horizons (4 s, 8 s)")
     rep.add_argument("--workers", type=int, default=2, help="local worker processes (default 2)")
     rep.add_argument("--scheduler", metavar="ADDRESS", help="dask.distributed scheduler instead of local workers")

@@ -28,7 +28,15 @@ def _mpl():
     return matplotlib, plt
 
 
-def study_figures(out: Path, labels: list[str]) -> list[Path]:
+def _runs(out: Path, label: str, loaded: dict | None):
+    """The study's (row, samples) pairs: from ``loaded`` (the study's memory) or its folder."""
+    if loaded is not None and label in loaded:
+        return loaded[label]
+    return load_runs(out / label) if (out / label).is_dir() else []
+
+
+def study_figures(out: Path, labels: list[str], loaded: dict | None = None) -> list[Path]:
+    """Every vertex of the grid studies ``labels``; ``loaded``: {label: runs} already read."""
     matplotlib, plt = _mpl()
     written = []
     scara = [lb for lb in labels if lb.startswith("scara")]
@@ -39,7 +47,7 @@ def study_figures(out: Path, labels: list[str]) -> list[Path]:
         cmap = plt.get_cmap("viridis")
         units = ["rad", "rad", "m", "rad"]
         for r, label in enumerate(scara):
-            for row, res in load_runs(out / label):
+            for row, res in _runs(out, label, loaded):
                 if res is None:
                     continue
                 for j in range(4):
@@ -61,7 +69,7 @@ def study_figures(out: Path, labels: list[str]) -> list[Path]:
         fig, axes = plt.subplots(len(crane), 1, figsize=(9, 2.8 * len(crane)), sharex=True, squeeze=False)
         for r, label in enumerate(crane):
             ax = axes[r, 0]
-            runs = [(row, res) for row, res in load_runs(out / label) if res is not None]
+            runs = [(row, res) for row, res in _runs(out, label, loaded) if res is not None]
             for row, res in runs:
                 ax.plot(res["time"], res[col], color=cmap(norm(float(row["m"]))), lw=0.7)
             if ref and runs:
@@ -102,16 +110,15 @@ def representative(system: str, rows: list[dict]) -> list[int]:
     return picks
 
 
-def representative_figures(out: Path) -> list[Path]:
+def representative_figures(out: Path, loaded: dict | None = None) -> list[Path]:
     """The paper's figures for five representative vertices: top without K, bottom with K
-    (default wiring), the same axes (SCARA Figs. 4-5, crane Figs. 8-12)."""
+    (default wiring), the same axes (SCARA Figs. 4-5, crane Figs. 8-12); ``loaded`` as above."""
     matplotlib, plt = _mpl()
     written = []
     for system, quantities in (("scara", [(f"plant.q[{j}]", f"q{j} ({u})") for j, u in
                                           zip(range(1, 5), ("rad", "rad", "m", "rad"))]),
                                ("crane", None)):
-        pair = [load_runs(out / f"{system}_{kind}") if (out / f"{system}_{kind}").is_dir() else []
-                for kind in ("nominal", "additive")]
+        pair = [_runs(out, f"{system}_{kind}", loaded) for kind in ("nominal", "additive")]
         if not pair[0] or not pair[1]:
             continue
         picks = representative(system, [row for row, _ in pair[0]])

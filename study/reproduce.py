@@ -6,6 +6,8 @@ pre-filter (crane: both wirings; SCARA: both wirings) -> metrics, figures, ``rep
 
 from __future__ import annotations
 
+import contextlib
+import functools
 import json
 import shutil
 import time
@@ -16,14 +18,15 @@ import numpy as np
 
 from controllers.prefilter.design import design
 from controllers.prefilter.grid import crane_grid, scara_grid
-from fmpy.util import read_csv
 from fmus.build import FMU_KINDS
 
-from cosim.batch import RunSpec, read_index, run_batch
+from cosim.batch import RunSpec, read_index, run_batch, worker_pool
+from cosim.results import read_csv, samples_every
 from cosim.ssp import pack
-from machines import MACHINES, ReferenceModel
+from machines import MACHINES
 
-from .claims import target as claims_target
+from . import claims
+from .metrics import per_vertex, summary as metrics_summary, vertex_metrics
 from .systems import SOURCE_DIR, SYSTEMS, WIRINGS, substep_overrides, vertex_parameters
 
 SCARA_OUT = [f"plant.{o}" for o in MACHINES["scara"].outputs]
@@ -31,7 +34,6 @@ CRANE_OUT = [f"plant.{o}" for o in MACHINES["crane"].outputs]
 RECORD = {"scara": SCARA_OUT + [f"reference.y[{i}]" for i in range(1, 5)],
           "crane": CRANE_OUT + ["plant.theta", "feedback.F", "feedback.T", "reference.y[1]", "reference.y[2]"]}
 PAPER_RS = {"scara": 0.5025, "crane": 0.2021}
-SETTLE = {name: m.settle for name, m in MACHINES.items()}  # s: after the SCARA step / the crane's start-up
 
 
 @dataclass(frozen=True)
@@ -59,63 +61,6 @@ STUDIES = [Study("scara_nominal", "scara", "scara_nominal", None),
            Study("scara_error_60s", "scara", "scara_prefilter", "error", "nominal")]
 LONG_HORIZON = 60.0  # s: the nominal SCARA runs that show K leaves no offset of its own
 UNSEEN_SEED = 14  # the unseen vertices: a Sobol set with its own seed, none on the design grid
-
-
-def model_response(t: np.ndarray, r: np.ndarray, model: ReferenceModel) -> np.ndarray:
-    """M(s) (eq 20) driven by the sampled reference r (held between samples), from rest at r(0)."""
-    A, B = model.companion()
-    from scipy.linalg import expm
-
-    out = np.empty_like(r)
-    x = np.array([r[0], 0.0])
-    out[0] = x[0]
-    cache = {}
-    for k in range(1, len(t)):
-        h = round(t[k] - t[k - 1], 12)
-        if h not in cache:
-            E = expm(np.block([[A, B[:, None]], [np.zeros((1, 3))]]) * h)
-            cache[h] = (E[:2, :2], E[:2, 2])
-        Phi, Gam = cache[h]
-        x = Phi @ x + Gam * r[k - 1]
-        out[k] = x[0]
-    return out
-
-
-def metrics(system: str, runs: list[tuple[dict, np.ndarray]], settle: float) -> dict:
-    """Per output: worst and RMS error to the reference (from ``settle``) and to M's response
-    (whole run), spread across vertices (from ``settle``), offset (SCARA) or bias (crane)."""
-    outs = SCARA_OUT if system == "scara" else CRANE_OUT
-    model = MACHINES[system].model
-    res = {}
-    ok = [r for _, r in runs if r is not None]
-    if not ok:
-        return {"vertices_ok": 0}
-    t = ok[0]["time"]
-    keep = t >= settle
-    # the paper's reference itself (steps, eq 36), whatever signal the wiring's Reference unit emits
-    paper_ref = claims_target(system, t)
-    for k, out in enumerate(outs):
-        y = np.array([r[out] for r in ok])
-        target = np.broadcast_to(paper_ref[:, k], (len(ok), t.size))
-        # every vertex follows the same reference: M's response to it once, not once per vertex
-        m_resp = np.broadcast_to(model_response(t, paper_ref[:, k], model), (len(ok), t.size))
-        e_ref, e_m = (y - target)[:, keep], y - m_resp
-        entry = {
-            "worst_to_reference": float(np.abs(e_ref).max()),
-            "rms_to_reference": float(np.sqrt(np.mean(e_ref**2))),
-            "worst_to_M": float(np.abs(e_m).max()),
-            "rms_to_M": float(np.sqrt(np.mean(e_m**2))),
-            "spread": float(np.ptp(y[:, keep], axis=0).max()),
-        }
-        if system == "scara":
-            k3 = int(np.argmin(np.abs(t - 3.0)))
-            entry["spread_at_3s"] = float(np.ptp(y[:, k3]))
-            entry["offset_at_end"] = float(np.abs(y[:, -1] - target[:, -1]).max())
-        else:
-            entry["bias"] = float(np.abs((y - target)[:, keep].mean(axis=1)).max())
-        res[out] = entry
-    res["vertices_ok"] = len(ok)
-    return res
 
 
 def _grid_vertices(system: str, n: int, which: str = "grid"):
@@ -175,79 +120,68 @@ def prepare_build(build: Path, fmus: str = "native") -> tuple[dict, dict]:
     return designs, ssp_dirs
 
 
+OUTPUT_INTERVAL = 1e-2  # s between the samples saved per vertex, at most (the figures' resolution)
+
+
+def output_interval(step: float, interval: float | None = None) -> float:
+    """The saved samples' interval: ``interval``, or the largest multiple of ``step`` not above
+    OUTPUT_INTERVAL (the step itself when it is longer)."""
+    if interval is not None:
+        return interval
+    return step * max(1, int(np.floor(OUTPUT_INTERVAL / step + 1e-9)))
+
+
 def run_study(out: Path, *, n_vertices: int = 50, n_unseen: int = 20, step: float = 1e-2, horizons=None,
               long_runs: bool = True, workers: int = 2, scheduler: str | None = None, progress: bool = True,
-              resume: bool = False, fmus: str = "native") -> dict:
-    """The whole study into ``out``; returns the summary written to ``out/metrics.json``."""
-    from . import claims
+              resume: bool = False, fmus: str = "native", interval: float | None = None) -> dict:
+    """The whole study into ``out``; returns the summary written to ``out/metrics.json``.
 
+    ``interval``: seconds between the samples saved per vertex (default ``output_interval(step)``);
+    the metrics see every step wherever it is.
+    """
     t_start = time.perf_counter()
     horizons = horizons or {"scara": SYSTEMS["scara_nominal"].stop_time, "crane": SYSTEMS["crane_nominal"].stop_time}
-    build = out / "build"
-    designs, ssp_dirs = prepare_build(build, fmus)
-    summary = {"settings": {"vertices": n_vertices, "unseen": n_unseen, "step": step, "horizons": horizons,
-                            "workers": workers, "fmus": fmus},
-               "designs": {f"{s}_{w}": {k: c[k] for k in ("wiring", "gamma", "rs_index", "K_order", "K_stable",
-                                                         "K_max_pole_real", "all_vertices_covered",
-                                                         "vertex_loops_stable", "weights")}
-                                | ({"So_at_reference_frequency": c["So_at_reference_frequency"]}
-                                   if "So_at_reference_frequency" in c else {})
-                           for (s, w), c in designs.items()}, "studies": {}}
-    data = {}
-    for st in STUDIES:
-        count = {"grid": n_vertices, "unseen": n_unseen, "nominal": 1}[st.vertices]
-        if count == 0 or (st.vertices == "nominal" and not long_runs):
-            continue
-        names, params = _grid_vertices(st.system, count, st.vertices)
-        wiring = WIRINGS[st.ssp][st.wiring] if st.wiring else {}
-        specs = []
-        for i, p in enumerate(params):
-            over = {u: dict(v) for u, v in wiring.items()}
-            for unit, var, value in st.extra:
-                over.setdefault(unit, {})[var] = value
-            # one RK4 substep per communication step: the sampled controller, not RK4, limits accuracy
-            for unit, values in substep_overrides(st.ssp, step).items():
-                over.setdefault(unit, {}).update(values)
-            for u, v in vertex_parameters(st.ssp, p).items():
-                over.setdefault(u, {}).update(v)
-            meta = {n: getattr(p, n) for n in names}
-            specs.append(RunSpec(f"v{i:03d}", over, meta))
-        stop = LONG_HORIZON if st.vertices == "nominal" else horizons[st.system]
-        rows = run_batch(ssp_dirs[st.wiring] / f"{st.ssp}.ssp", specs, out / st.label, stop=stop,
-                         step=step, record=RECORD[st.system], workers=workers, scheduler=scheduler,
-                         progress=progress, resume=resume)
-        runs = load_runs(out / st.label)
-        data[st.label] = claims.per_vertex(runs, st.system)
-        summary["studies"][st.label] = metrics(st.system, runs, settle=SETTLE[st.system])
-        summary["studies"][st.label]["failed"] = [{"key": r["key"], "message": r["message"],
-                                                   "vertex": {n: r.get(n) for n in names}}
-                                                  for r in rows if r["status"] != "ok"]
-    rows = []
-    for system in ("scara", "crane"):
-        for wiring in ("additive", "error"):
-            rows += claims.design_rows(system, wiring, designs[system, wiring])
-        if system == "scara":
-            for label in ("scara_additive", "scara_error", "scara_additive_60s", "scara_error_60s"):
-                h = LONG_HORIZON if label.endswith("60s") else horizons["scara"]
-                if label in data and h >= 10.0:  # the claim is about 10 s (9 s after the step) and 60 s
-                    h = LONG_HORIZON if label.endswith("60s") else horizons["scara"]
-                    rows += claims.offset_rows(system, label, data[label], h)
-        rows += claims.check(system, data[f"{system}_nominal"], data[f"{system}_additive"], where="design grid")
-        if f"{system}_unseen_additive" in data:
-            rows += claims.check(system, data[f"{system}_unseen_nominal"], data[f"{system}_unseen_additive"],
-                                 where="unseen vertices")
-    info = []  # K's own share in the SCARA: the same M-filtered reference and wiring, K disabled
-    if "scara_additive_noK" in data:
-        info = claims.check("scara", data["scara_additive_noK"], data["scara_additive"],
-                            where="K alone: vs r = M y_r with K disabled (information)")
+    interval = output_interval(step, interval)
+    every = samples_every(step, interval)  # a bad interval fails here, before any work
+    for system, h in {**horizons, "60 s runs": LONG_HORIZON}.items():
+        if abs(h / interval - round(h / interval)) > 1e-9 * h / interval:
+            raise ValueError(f"the {system} horizon {h} s is not a multiple of the output interval {interval} s")
+    local = scheduler is None and workers > 1
+    with (worker_pool(workers) if local else contextlib.nullcontext()) as pool:
+        # the continuous loops without K need no design: they run while the designs are made
+        continuous = {f"{s}_nominal": _later(pool, claims.continuous_response, s, None, horizons[s], interval)
+                      for s in ("scara", "crane")}
+        build = out / "build"
+        designs, ssp_dirs = prepare_build(build, fmus)
+        for s in ("scara", "crane"):
+            continuous[f"{s}_additive"] = _later(pool, claims.continuous_response, s,
+                                                 build / "designs" / f"{s}.json", horizons[s], interval)
+        summary = {"settings": {"vertices": n_vertices, "unseen": n_unseen, "step": step, "output_interval": interval,
+                                "horizons": horizons, "workers": workers, "fmus": fmus},
+                   "designs": {f"{s}_{w}": _design_summary(c) for (s, w), c in designs.items()}, "studies": {}}
+        data, loaded = {}, {}
+        for st in STUDIES:
+            count = {"grid": n_vertices, "unseen": n_unseen, "nominal": 1}[st.vertices]
+            if count == 0 or (st.vertices == "nominal" and not long_runs):
+                continue
+            names, specs = _study_specs(st, count, step)
+            stop = LONG_HORIZON if st.vertices == "nominal" else horizons[st.system]
+            rows = run_batch(ssp_dirs[st.wiring] / f"{st.ssp}.ssp", specs, out / st.label, stop=stop, step=step,
+                             record=RECORD[st.system], workers=workers, scheduler=scheduler, progress=progress,
+                             resume=resume, reduce=functools.partial(vertex_metrics, st.system),
+                             output_interval=interval, pool=pool)
+            loaded[st.label] = runs = load_runs(out / st.label)
+            data[st.label] = per_vertex(runs, st.system)
+            summary["studies"][st.label] = metrics_summary(st.system, runs)
+            summary["studies"][st.label]["failed"] = [{"key": r["key"], "message": r["message"],
+                                                       "vertex": {n: r.get(n) for n in names}}
+                                                      for r in rows if r["status"] != "ok"]
+        # what the communication step costs, at the nominal vertex
+        summary["continuous_deviation"] = {
+            label: claims.deviation(label.split("_")[0], loaded[label][0][1], job())
+            for label, job in continuous.items() if label in loaded and loaded[label][0][1] is not None}
+    rows, info = _claim_rows(designs, data, horizons)
     claims.write(rows + info, out / "claims.csv")
-    deviation = {}
-    for system in ("scara", "crane"):  # what the communication step costs, at the nominal vertex
-        for label, dfile in ((f"{system}_nominal", None), (f"{system}_additive", build / "designs" / f"{system}.json")):
-            first = load_runs(out / label)[0][1] if (out / label).is_dir() else None
-            if first is not None:
-                deviation[label] = claims.continuous_deviation(system, label, first, dfile)
-    summary["continuous_deviation"] = deviation
     summary["claims"] = {"total": len(rows), "failed": [r for r in rows if not r["pass"]]}
     summary["wall_time_s"] = time.perf_counter() - t_start
     (out / "metrics.json").write_text(json.dumps(summary, indent=1) + "\n")
@@ -257,18 +191,67 @@ def run_study(out: Path, *, n_vertices: int = 50, n_unseen: int = 20, step: floa
         + claims.markdown(info, verdicts=("met", "not met")) if info else []))
     from .figures import representative_figures, study_figures
 
-    study_figures(out, [s.label for s in STUDIES if s.vertices == "grid" and (out / s.label).is_dir()])
-    representative_figures(out)
+    study_figures(out, [s.label for s in STUDIES if s.vertices == "grid" and s.label in loaded], loaded)
+    representative_figures(out, loaded)
     return summary
 
 
+def _later(pool, fn, *args):
+    """fn(*args) in ``pool`` now, or here when asked (no pool): a callable that returns the value."""
+    if pool is None:
+        return functools.partial(fn, *args)
+    return pool.apply_async(fn, args).get
+
+
+def _design_summary(c: dict) -> dict:
+    keys = ("wiring", "gamma", "rs_index", "K_order", "K_stable", "K_max_pole_real", "all_vertices_covered",
+            "vertex_loops_stable", "weights", "So_at_reference_frequency")
+    return {k: c[k] for k in keys if k in c}
+
+
+def _study_specs(st: Study, count: int, step: float) -> tuple[list[str], list[RunSpec]]:
+    """The vertex names and one RunSpec per vertex of a study."""
+    names, params = _grid_vertices(st.system, count, st.vertices)
+    wiring = WIRINGS[st.ssp][st.wiring] if st.wiring else {}
+    specs = []
+    for i, p in enumerate(params):
+        over = {u: dict(v) for u, v in wiring.items()}
+        for unit, var, value in st.extra:
+            over.setdefault(unit, {})[var] = value
+        # one RK4 substep per communication step: the sampled controller, not RK4, limits accuracy
+        for unit, values in substep_overrides(st.ssp, step).items():
+            over.setdefault(unit, {}).update(values)
+        for u, v in vertex_parameters(st.ssp, p).items():
+            over.setdefault(u, {}).update(v)
+        specs.append(RunSpec(f"v{i:03d}", over, {n: getattr(p, n) for n in names}))
+    return names, specs
+
+
+def _claim_rows(designs: dict, data: dict, horizons: dict) -> tuple[list[dict], list[dict]]:
+    """(the paper's claims, the information rows on K's own share) from the studies' data."""
+    rows = []
+    for system in ("scara", "crane"):
+        for wiring in ("additive", "error"):
+            rows += claims.design_rows(system, wiring, designs[system, wiring])
+        if system == "scara":
+            for label in ("scara_additive", "scara_error", "scara_additive_60s", "scara_error_60s"):
+                h = LONG_HORIZON if label.endswith("60s") else horizons["scara"]
+                if label in data and h >= 10.0:  # the claim is about 10 s (9 s after the step) and 60 s
+                    rows += claims.offset_rows(system, label, data[label], h)
+        rows += claims.check(system, data[f"{system}_nominal"], data[f"{system}_additive"], where="design grid")
+        if f"{system}_unseen_additive" in data:
+            rows += claims.check(system, data[f"{system}_unseen_nominal"], data[f"{system}_unseen_additive"],
+                                 where="unseen vertices")
+    info = []  # K's own share in the SCARA: the same M-filtered reference and wiring, K disabled
+    if "scara_additive_noK" in data:
+        info = claims.check("scara", data["scara_additive_noK"], data["scara_additive"],
+                            where="K alone: vs r = M y_r with K disabled (information)")
+    return rows, info
+
+
 def load_runs(folder: Path) -> list[tuple[dict, np.ndarray | None]]:
-    """(index row, result or None for a failed run) for every run of a batch folder."""
+    """(index row, saved samples or None for a failed run) for every run of a batch folder."""
     return [(row, read_csv(folder / row["file"]) if row["status"] == "ok" else None) for row in read_index(folder)]
-
-
-def study_metrics(folder: Path, system: str) -> dict:
-    return metrics(system, load_runs(folder), settle=SETTLE[system])
 
 
 def crane_wiring_sentence(studies: dict) -> str:
@@ -296,9 +279,11 @@ def write_report(out: Path, summary: dict, claim_lines=()) -> Path:
     lines = ["# varload: reproduction of Wang & Kiss (2019)", "",
              f"Vertices: {summary['settings']['vertices']}, communication step {summary['settings']['step']} s, "
              f"units: {UNIT_KINDS[summary['settings'].get('fmus', 'python')]}, horizons {summary['settings']['horizons']}; wall time {summary['wall_time_s']:.0f} s. "
-             "Numbers: `metrics.json`; runs: one folder per study with `index.csv` and a CSV per vertex.", "",
+             "Numbers: `metrics.json`; runs: one folder per study with `index.csv` (each run's metrics, "
+             "from every step) and a CSV per vertex (a sample every "
+             f"{summary['settings'].get('output_interval', summary['settings']['step']):g} s).", "",
              f"Communication step h = {summary['settings']['step']} s; max deviation of the nominal vertex from the "
-             "continuous loop (monolithic solve, DOP853 rtol 1e-10) at this step: "
+             "continuous loop (monolithic solve, DOP853 rtol 1e-8, at the saved samples) at this step: "
              + ", ".join(f"{k} {v:.3g}" for k, v in summary.get("continuous_deviation", {}).items()) + ".", "",
              "## The paper's claims, measured", "",
              "Default wiring of both systems: additive (ybar_r = r + K (r - y) with the flat feed-forward; "

@@ -120,7 +120,8 @@ def run_map(system: str, out: Path, *, n: int = 2000, method: str = "sobol", see
         nominal = {r: np.asarray(nom[r]) for r in record}
         reduce = functools.partial(vertex_metrics, system, nominal)
         rows[kind] = run_batch(ssp[kind], specs, out / kind, stop=horizon, step=step, record=record, workers=workers,
-                               scheduler=scheduler, progress=progress, resume=resume, reduce=reduce)
+                               scheduler=scheduler, progress=progress, resume=resume, reduce=reduce,
+                               save=False)
     table = merge(system, names, rows["without"], rows["with"])
     write_table(table, out / "robustness.csv")
     summary = summarise(system, names, table)

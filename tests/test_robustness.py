@@ -85,8 +85,8 @@ def test_a_failed_run_is_kept_with_its_message(ssp_dir, tmp_path):
     reduce = functools.partial(vertex_metrics, "scara", {})
     specs = [RunSpec("good", {"plant": {"m4": 2.5}}, {"m4": 2.5}), RunSpec("bad", {"plant": {"m4": -1.0}}, {"m4": -1.0})]
     rows = {r["key"]: r for r in run_batch(ssp_dir / "scara_nominal.ssp", specs, tmp_path, stop=4.0, step=0.01,
-                                           workers=1, progress=False, reduce=reduce,
+                                           workers=1, progress=False, reduce=reduce, save=False,
                                            record=[f"plant.q[{i}]" for i in range(1, 5)])}
     assert rows["good"]["status"] == "ok" and rows["good"]["file"] == "" and "worst_q[3]" in rows["good"]
     assert rows["bad"]["status"] == "failed" and "m4 = -1.0" in rows["bad"]["message"]
-    assert not list(tmp_path.glob("*.csv"))[1:]  # only index.csv: no CSV per run with a reduce
+    assert not list(tmp_path.glob("*.csv"))[1:]  # only index.csv: no CSV per run with save=False

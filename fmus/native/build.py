@@ -5,11 +5,22 @@ dependencies, start values: unchanged) and the unit_config.json; it traces the u
 Python hooks (``trace``), prints them as model.c (``codegen``), ships that with the hand-written
 runtime in sources/ (listed in the modelDescription, so fmpy's source build can rebuild it)
 and compiles binaries/linux64/<id>.so with cc.
+
+A build is a pure function of its inputs, so finished units are kept in a cache keyed by the
+SHA-256 of those inputs (``build_key``: the unit's modelDescription without pythonfmu's random
+guid and date, its unit_config.json, every source file of plants/, controllers/, machines/ and
+fmus/ including the C runtime, the C flags, the compiler's version, sympy's and Python's). The
+guid is derived from that key: the same inputs give the same guid, cached or not. The cache is ``$VARLOAD_CACHE`` (``off`` disables it), default
+``$XDG_CACHE_HOME/varload`` or ``~/.cache/varload``; deleting it is always safe.
 """
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import importlib
+import os
+import re
 import shutil
 import subprocess
 import sys
@@ -129,7 +140,47 @@ def _edit_description(root: ET.Element, guid: str) -> bytes:
     return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8")
 
 
-def build_native(python_fmu: Path, unit_module: str, out_dir: Path) -> Path:
+KEY_VERSION = "1"  # bump when the cache's layout or the key's meaning changes
+PACKAGES = ("plants", "controllers", "machines", "fmus")  # what the trace runs and the runtime is
+VOLATILE = re.compile(rb'\s(guid|generationDateAndTime)="[^"]*"')  # pythonfmu's per-build values
+
+
+@functools.lru_cache(maxsize=1)
+def _sources_digest() -> str:
+    """SHA-256 over the traced packages' sources (paths and bytes) and the build's tools."""
+    root = Path(__file__).resolve().parents[2]
+    h = hashlib.sha256()
+    for package in PACKAGES:
+        for f in sorted((root / package).rglob("*")):
+            if f.is_file() and f.suffix in (".py", ".c", ".h", ".json"):
+                h.update(f.relative_to(root).as_posix().encode() + b"\0" + f.read_bytes() + b"\0")
+    cc = shutil.which("cc") or shutil.which("gcc") or ""
+    version = subprocess.run([cc, "--version"], capture_output=True, text=True).stdout if cc else ""
+    for part in (" ".join(CFLAGS), version, sympy.__version__, sys.version):
+        h.update(part.encode() + b"\0")
+    return h.hexdigest()
+
+
+def build_key(python_fmu: Path, unit_module: str) -> str:
+    """The SHA-256 that names a native build: everything its output depends on."""
+    h = hashlib.sha256(f"varload-native {KEY_VERSION} {unit_module} {_sources_digest()}".encode())
+    with zipfile.ZipFile(python_fmu) as z:
+        h.update(VOLATILE.sub(b"", z.read("modelDescription.xml")))
+        if "resources/unit_config.json" in z.namelist():
+            h.update(b"\0config\0" + z.read("resources/unit_config.json"))
+    return h.hexdigest()
+
+
+def cache_dir() -> Path | None:
+    """The cache of finished native units (None: ``VARLOAD_CACHE=off``)."""
+    chosen = os.environ.get("VARLOAD_CACHE")
+    if chosen is not None:
+        return None if chosen.strip().lower() in ("off", "0", "no", "") else Path(chosen)
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "varload"
+
+
+def build_native(python_fmu: Path, unit_module: str, out_dir: Path, cache: Path | None | str = "default") -> Path:
     """Write ``out_dir/<identifier>.fmu``, the native twin of ``python_fmu``.
 
     Parameters
@@ -140,6 +191,8 @@ def build_native(python_fmu: Path, unit_module: str, out_dir: Path) -> Path:
         Its slave module in fmus/ (e.g. ``"varload_crane_plant"``).
     out_dir : Path
         Where the native FMU goes.
+    cache : Path or None
+        Folder of finished units (default ``cache_dir()``; None: always build).
 
     Returns
     -------
@@ -152,11 +205,29 @@ def build_native(python_fmu: Path, unit_module: str, out_dir: Path) -> Path:
         When the trace or the C compiler fails.
     """
     out_dir.mkdir(parents=True, exist_ok=True)
+    cache = cache_dir() if cache == "default" else cache
+    key = build_key(python_fmu, unit_module)
+    with zipfile.ZipFile(python_fmu) as z:
+        identifier = ET.fromstring(z.read("modelDescription.xml")).find("CoSimulation").get("modelIdentifier")
+    kept = Path(cache) / "native" / key[:40] / f"{identifier}.fmu" if cache is not None else None
+    if kept is not None and kept.is_file():
+        shutil.copyfile(kept, out_dir / kept.name)
+        return out_dir / kept.name
+    fmu = _build(python_fmu, unit_module, out_dir, "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, f"varload-native:{key}")) + "}")
+    if kept is not None:
+        try:  # written under a temporary name, then renamed: a parallel build never sees half a unit
+            kept.parent.mkdir(parents=True, exist_ok=True)
+            tmp = kept.with_name(f".{os.getpid()}.{kept.name}")
+            shutil.copyfile(fmu, tmp)
+            os.replace(tmp, kept)
+        except OSError:  # a read-only or full cache costs time, not the build
+            pass
+    return fmu
+
+
+def _build(python_fmu: Path, unit_module: str, out_dir: Path, guid: str) -> Path:
     with tempfile.TemporaryDirectory(prefix="varload_native_") as tmp:
         sources = Path(tmp) / "sources"
-        with zipfile.ZipFile(python_fmu) as z:
-            md_guid = ET.fromstring(z.read("modelDescription.xml")).get("guid")
-        guid = "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, f"varload-native:{md_guid}")) + "}"
         root = generate_sources(python_fmu, unit_module, sources, guid)
         identifier = root.find("CoSimulation").get("modelIdentifier")
         lib = compile_library(sources, Path(tmp) / f"{identifier}.so")

@@ -162,7 +162,8 @@ int vl_rk4(VlInstance *m, VlRhs f, int nx, double *x, double h, int n)
 }
 
 /* -- matrix exponential (Higham 2005, Algorithm 2.3 with degree 13 only) ----------------- */
-static void matmul(int n, const double *A, const double *B, double *C)
+/* restrict: C never overlaps A or B, so the sums stay in registers (the same sums, in the same order) */
+static void matmul(int n, const double *restrict A, const double *restrict B, double *restrict C)
 {
     int i, j, k;
     for (i = 0; i < n; i++) {

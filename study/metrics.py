@@ -1,0 +1,155 @@
+"""The main job's tracking metrics: per run where the run ran, then over the vertices.
+
+``vertex_metrics`` is the batch's ``reduce``: it sees every step of a run (whatever the output
+interval of the saved files) and puts its numbers in the run's ``index.csv`` row. ``summary``
+combines the rows of one study; only the spread across vertices needs the trajectories
+themselves, and takes them from the saved samples.
+
+Errors are taken against the paper's reference itself (``claims.target``: the SCARA's steps,
+eq 36 for the crane) from the settling window on (``machines.Machine.settle``), and against
+M(s)'s response to it (eq 20) over the whole run.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from machines import MACHINES, ReferenceModel
+
+from .claims import OUTPUTS, SETTLE, target
+
+METRICS = ("worst", "ms", "bias", "end", "worst_M", "ms_M")  # per output, in each run's index row
+
+
+def column(metric: str, output: str) -> str:
+    """The index.csv column of one run's metric, e.g. ``worst(plant.q[1])``."""
+    return f"{metric}({output})"
+
+
+def model_response(t: np.ndarray, r: np.ndarray, model: ReferenceModel) -> np.ndarray:
+    """M(s) (eq 20) driven by the sampled reference r (held between samples), from rest at r(0)."""
+    A, B = model.companion()
+    from scipy.linalg import expm
+
+    out = np.empty(len(r))
+    x0, x1 = float(r[0]), 0.0
+    out[0] = x0
+    cache = {}
+    steps, rs = np.round(np.diff(t), 12).tolist(), np.asarray(r, dtype=float).tolist()
+    for k, h in enumerate(steps, start=1):
+        if h not in cache:
+            E = expm(np.block([[A, B[:, None]], [np.zeros((1, 3))]]) * h)
+            cache[h] = tuple(float(v) for v in (E[0, 0], E[0, 1], E[1, 0], E[1, 1], E[0, 2], E[1, 2]))
+        p00, p01, p10, p11, g0, g1 = cache[h]
+        # x = Phi x + Gam r in floats (a 2x2 in numpy costs 10x more per step; the same sums)
+        x0, x1 = p00 * x0 + p01 * x1 + g0 * rs[k - 1], p10 * x0 + p11 * x1 + g1 * rs[k - 1]
+        out[k] = x0
+    return out
+
+
+_TARGETS: dict = {}  # (system, time grid) -> (reference, M's response): the same for every vertex
+
+
+def _targets(system: str, t: np.ndarray):
+    key = (system, t.size, float(t[0]), float(t[-1]))
+    if key not in _TARGETS:
+        ref = target(system, t)
+        model = MACHINES[system].model
+        if len(_TARGETS) >= 8:  # a study has a handful of grids (systems x horizons x steps)
+            _TARGETS.clear()
+        _TARGETS[key] = ref, np.column_stack([model_response(t, ref[:, k], model) for k in range(ref.shape[1])])
+    return _TARGETS[key]
+
+
+def vertex_metrics(system: str, result) -> dict:
+    """One run's metrics per output (module-level: it runs on the workers as ``reduce``).
+
+    worst, ms, bias: max |e|, mean e^2 and mean e from the settling window on, e = y - the paper's
+    reference; end: |e| at the last step; worst_M, ms_M: max |y - M y_r| and its mean square over
+    the whole run.
+    """
+    t = np.asarray(result["time"])
+    keep = t >= SETTLE[system] - 1e-9
+    ref, m_resp = _targets(system, t)
+    out = {}
+    for k, name in enumerate(OUTPUTS[system]):
+        y = np.asarray(result[name])
+        e, e_m = (y - ref[:, k]), y - m_resp[:, k]
+        values = (np.abs(e[keep]).max(), np.mean(e[keep] ** 2), e[keep].mean(), abs(e[-1]),
+                  np.abs(e_m).max(), np.mean(e_m**2))
+        out.update({column(m, name): float(v) for m, v in zip(METRICS, values)})
+    return out
+
+
+def value(row: dict, metric: str, output: str) -> float:
+    """One run's metric from its index row (inf for a failed run).
+
+    Raises
+    ------
+    ValueError : an ok row without the column (an index written before the metrics were kept)
+    """
+    if row.get("status") != "ok":
+        return np.inf
+    try:
+        return float(row[column(metric, output)])
+    except KeyError:
+        raise ValueError(f"run {row.get('key')}: its index row has no {column(metric, output)} (written by an "
+                         "older varload?): run the study again without --resume") from None
+
+
+def per_run(rows: list[dict], system: str, metric: str) -> dict[str, np.ndarray]:
+    """{output: that metric of every run}, in the rows' order; a failed run counts as inf."""
+    return {name: np.array([value(r, metric, name) for r in rows]) for name in OUTPUTS[system]}
+
+
+def spread(runs, system: str, at: float | None = None) -> dict[str, float]:
+    """Per output: the largest spread across the finished runs' saved samples from the settling
+    window on (or at the sample nearest ``at``)."""
+    ok = [r for _, r in runs if r is not None]
+    if len(ok) < 2:
+        return {name: 0.0 for name in OUTPUTS[system]}
+    t = ok[0]["time"]
+    pick = [int(np.argmin(np.abs(t - at)))] if at is not None else t >= SETTLE[system] - 1e-9
+    return {name: float(np.ptp(np.array([r[name][pick] for r in ok]), axis=0).max()) for name in OUTPUTS[system]}
+
+
+def summary(system: str, runs) -> dict:
+    """Per output over the finished runs of one study: worst and RMS error to the reference and
+    to M, spread, and the SCARA's offset at the end / the crane's bias; ``vertices_ok``."""
+    rows = [row for row, res in runs if row.get("status") == "ok"]
+    if not rows:
+        return {"vertices_ok": 0}
+    res = {}
+    spreads, at_3s = spread(runs, system), spread(runs, system, at=3.0) if system == "scara" else {}
+    for name in OUTPUTS[system]:
+        get = {m: np.array([value(r, m, name) for r in rows]) for m in METRICS}
+        entry = {"worst_to_reference": float(get["worst"].max()),
+                 "rms_to_reference": float(np.sqrt(get["ms"].mean())),  # equal lengths: the RMS of all samples
+                 "worst_to_M": float(get["worst_M"].max()),
+                 "rms_to_M": float(np.sqrt(get["ms_M"].mean())),
+                 "spread": spreads[name]}
+        if system == "scara":
+            entry["spread_at_3s"] = at_3s[name]
+            entry["offset_at_end"] = float(get["end"].max())
+        else:
+            entry["bias"] = float(np.abs(get["bias"]).max())
+        res[name] = entry
+    res["vertices_ok"] = len(rows)
+    return res
+
+
+def per_vertex(runs, system: str) -> dict:
+    """What the claims need of one study (``claims.check``, ``claims.offset_rows``): per output
+    the worst error after the window and the end error of every run (inf for a failed run), and
+    the spread across the vertices; ``keys`` and the number ``failed``.
+
+    ``runs``: (index row, saved samples or None) as ``reproduce.load_runs`` gives them.
+    """
+    rows = [row for row, _ in runs]
+    res = {"keys": [row["key"] for row in rows], "failed": sum(row.get("status") != "ok" for row in rows)}
+    if res["failed"] == len(rows):
+        return res
+    worst, end, spreads = per_run(rows, system, "worst"), per_run(rows, system, "end"), spread(runs, system)
+    for name in OUTPUTS[system]:
+        res[name] = {"worst": worst[name], "end": end[name], "spread": spreads[name]}
+    return res
