@@ -12,6 +12,7 @@ k-th sample for the file while the metrics see every step.
 from __future__ import annotations
 
 import os
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -58,7 +59,9 @@ def read_csv(path) -> np.ndarray:
             raise ValueError(f"{path}: empty file, no header")
         names = [n.strip().strip('"') for n in header.split(",")]
         try:
-            data = np.loadtxt(f, delimiter=",", ndmin=2, dtype=float)
+            with warnings.catch_warnings():  # a header without rows is an empty result, not a warning
+                warnings.filterwarnings("ignore", "loadtxt: input contained no data")
+                data = np.loadtxt(f, delimiter=",", ndmin=2, dtype=float)
         except ValueError as err:
             raise ValueError(f"{path}: {err}") from None
     if data.size == 0:

@@ -1,9 +1,24 @@
 """Shared fixtures: the FMUs are built once per test session into a temporary folder."""
 
 import json
+import os
+from pathlib import Path
 
 import numpy as np
 import pytest
+
+
+@pytest.fixture(scope="session", autouse=True)
+def native_cache(tmp_path_factory):
+    """The session's own cache of native builds (fmus.native.build): the tests neither read what
+    an earlier build left in ~/.cache nor leave anything there; builds within the session share it."""
+    before = os.environ.get("VARLOAD_CACHE")
+    os.environ["VARLOAD_CACHE"] = str(tmp_path_factory.mktemp("native_cache"))
+    yield Path(os.environ["VARLOAD_CACHE"])
+    if before is None:
+        os.environ.pop("VARLOAD_CACHE", None)
+    else:
+        os.environ["VARLOAD_CACHE"] = before
 
 
 def make_designs(folder):

@@ -145,10 +145,10 @@ PACKAGES = ("plants", "controllers", "machines", "fmus")  # what the trace runs 
 VOLATILE = re.compile(rb'\s(guid|generationDateAndTime)="[^"]*"')  # pythonfmu's per-build values
 
 
-@functools.lru_cache(maxsize=1)
-def _sources_digest() -> str:
-    """SHA-256 over the traced packages' sources (paths and bytes) and the build's tools."""
-    root = Path(__file__).resolve().parents[2]
+@functools.lru_cache(maxsize=4)
+def sources_digest(root: Path = Path(__file__).resolve().parents[2]) -> str:
+    """SHA-256 over the traced packages' sources under ``root`` (paths and bytes: the maths, the
+    units, the generator and the C runtime) and the build's tools (C flags, compiler, sympy, Python)."""
     h = hashlib.sha256()
     for package in PACKAGES:
         for f in sorted((root / package).rglob("*")):
@@ -163,7 +163,7 @@ def _sources_digest() -> str:
 
 def build_key(python_fmu: Path, unit_module: str) -> str:
     """The SHA-256 that names a native build: everything its output depends on."""
-    h = hashlib.sha256(f"varload-native {KEY_VERSION} {unit_module} {_sources_digest()}".encode())
+    h = hashlib.sha256(f"varload-native {KEY_VERSION} {unit_module} {sources_digest()}".encode())
     with zipfile.ZipFile(python_fmu) as z:
         h.update(VOLATILE.sub(b"", z.read("modelDescription.xml")))
         if "resources/unit_config.json" in z.namelist():

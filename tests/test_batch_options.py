@@ -1,0 +1,71 @@
+"""run_batch's output options: files every k-th sample while ``reduce`` sees every step, no file
+at all, and one worker pool shared by several batches -- each against a plain run."""
+
+import numpy as np
+import pytest
+
+from cosim.batch import RunSpec, read_index, run_batch, worker_pool
+from cosim.master import Master
+from cosim.results import read_csv
+
+RECORD = [f"plant.q[{i}]" for i in range(1, 5)]
+SPECS = [RunSpec("light", {"plant": {"m4": 2.0}}, {"m4": 2.0}), RunSpec("heavy", {"plant": {"m4": 4.0}}, {"m4": 4.0})]
+
+
+def full_run(ssp, over, stop=1.0, step=0.01):
+    with Master(ssp, over, RECORD) as m:
+        return m.run(stop, step)
+
+
+def test_output_interval_saves_every_kth_sample_and_reduce_sees_every_step(any_ssp_dir, tmp_path):
+    ssp = any_ssp_dir / "scara_nominal.ssp"
+    seen = {}
+
+    def reduce(result):  # in this process (workers=1): a closure may record what it was given
+        seen[len(result)] = float(result["time"][-1])
+        return {"samples": len(result), "worst_q1": float(np.abs(result["plant.q[1]"]).max())}
+
+    rows = {r["key"]: r for r in run_batch(ssp, SPECS, tmp_path, stop=1.0, step=0.01, record=RECORD, workers=1,
+                                           progress=False, reduce=reduce, output_interval=0.05)}
+    assert seen == {101: 1.0}  # every step of the 1 s run reached reduce
+    for spec in SPECS:
+        full = full_run(ssp, spec.parameters)
+        saved = read_csv(tmp_path / rows[spec.key]["file"])
+        assert len(saved) == 21 and saved["time"][-1] == pytest.approx(1.0, abs=1e-12)
+        for name in ("time", *RECORD):
+            assert np.array_equal(saved[name], full[name][::5]), name
+        assert rows[spec.key]["samples"] == 101
+        assert rows[spec.key]["worst_q1"] == float(np.abs(full["plant.q[1]"]).max())
+    index = {r["key"]: r for r in read_index(tmp_path)}  # the metrics are in index.csv, exactly
+    assert float(index["heavy"]["worst_q1"]) == rows["heavy"]["worst_q1"]
+
+
+def test_save_false_keeps_the_index_only(any_ssp_dir, tmp_path):
+    rows = run_batch(any_ssp_dir / "scara_nominal.ssp", SPECS, tmp_path, stop=0.5, step=0.01, record=RECORD,
+                     workers=1, progress=False, save=False)
+    assert [r["status"] for r in rows] == ["ok", "ok"] and all(r["file"] == "" for r in rows)
+    assert sorted(p.name for p in tmp_path.glob("*.csv")) == ["index.csv"]
+
+
+def test_an_output_interval_off_the_step_grid_fails_before_any_run(any_ssp_dir, tmp_path):
+    with pytest.raises(ValueError, match="output interval 0.015 s is not a positive multiple of the step 0.01 s"):
+        run_batch(any_ssp_dir / "scara_nominal.ssp", SPECS, tmp_path / "b", stop=0.5, step=0.01, workers=1,
+                  progress=False, output_interval=0.015)
+    assert not (tmp_path / "b").exists()
+
+
+def test_one_pool_serves_several_batches_and_other_work(native_ssp_dir, tmp_path):
+    with worker_pool(2) as pool:
+        side = pool.apply_async(sum, ([1.5, 2.5],))  # other work in the same pool (the study's continuous check)
+        out = {}
+        for name in ("scara_nominal", "scara_prefilter"):
+            ssp = native_ssp_dir / f"{name}.ssp"
+            out[name] = run_batch(ssp, SPECS, tmp_path / name, stop=1.0, step=0.01, record=RECORD, progress=False,
+                                  pool=pool)
+            assert [r["status"] for r in out[name]] == ["ok", "ok"]
+            for spec in SPECS:
+                saved, full = read_csv(tmp_path / name / f"{spec.key}.csv"), full_run(ssp, spec.parameters)
+                for col in RECORD:
+                    assert np.array_equal(saved[col], full[col]), (name, spec.key, col)
+        assert side.get(timeout=30) == 4.0
+        assert pool.apply_async(max, ([3, 7],)).get(timeout=30) == 7  # still open: run_batch did not close it
