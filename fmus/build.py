@@ -262,14 +262,22 @@ def unit_module(model_name: str) -> str:
 def native_twins(python_fmus: list[Path], native_dir: Path, workers: int | None = None) -> list[Path]:
     """The native FMU of each pythonfmu unit in ``python_fmus``, written to ``native_dir``
     (``workers`` processes, default one per core: tracing and cc take seconds per unit)."""
+    import multiprocessing
     import os
     from concurrent.futures import ProcessPoolExecutor
 
-    from .native.build import build_native
+    from .native.build import build_native, from_cache
 
     jobs = [(fmu, unit_module(fmu.stem), Path(native_dir)) for fmu in python_fmus]
-    workers = workers or min(len(jobs), os.cpu_count() or 1)
+    done = {job[0]: from_cache(*job) for job in jobs}  # a cached unit is a copy: no process, no sympy
+    todo = [job for job in jobs if done[job[0]] is None]
+    workers = workers or min(len(todo), os.cpu_count() or 1)
     if workers <= 1:
-        return [build_native(*job) for job in jobs]
-    with ProcessPoolExecutor(workers) as pool:
-        return list(pool.map(build_native, *zip(*jobs)))
+        done.update({job[0]: build_native(*job) for job in todo})
+    else:
+        # forkserver: a fresh single-threaded parent for the workers (the caller may run threads)
+        ctx = multiprocessing.get_context("forkserver")
+        ctx.set_forkserver_preload(["fmus.native.build", "fmus.native.trace", "fmus.native.codegen"])
+        with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
+            done.update(zip((job[0] for job in todo), pool.map(build_native, *zip(*todo))))
+    return [done[job[0]] for job in jobs]

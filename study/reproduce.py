@@ -6,6 +6,7 @@ pre-filter (crane: both wirings; SCARA: both wirings) -> metrics, figures, ``rep
 
 from __future__ import annotations
 
+import concurrent.futures
 import contextlib
 import functools
 import json
@@ -84,20 +85,29 @@ def _grid_vertices(system: str, n: int, which: str = "grid"):
     return grid.names, [base.with_values(**dict(zip(grid.names, row))) for row in pts]
 
 
-def prepare_build(build: Path, fmus: str = "native") -> tuple[dict, dict]:
+def prepare_build(build: Path, fmus: str = "native", ready=None) -> tuple[dict, dict]:
     """Design K for each system and wiring, build the FMUs and pack the SSPs under ``build``.
 
     Returns ({(system, wiring): design checks}, {wiring or None: folder of its .ssp files}); the
     additive (default) design is ``designs/<system>.json`` and its systems ``ssp/``, the error
     wiring's ``designs/<system>_error.json`` and ``error/ssp/``. ``fmus`` ("native" or "python")
     is the kind of unit the SSPs hold (the pythonfmu units are built either way: the native ones
-    are generated from them).
+    are generated from them). ``ready(wiring, ssp_dirs)``, if given, is called as soon as the
+    systems of a wiring are packed: None (without K) before any design, then "additive" and
+    "error" (the main job starts their runs while the next design is made).
     """
     if fmus not in FMU_KINDS:
         raise ValueError(f"fmus = {fmus!r}: expected one of {FMU_KINDS}")
     from fmus.build import build_all
 
     designs, ssp_dirs = {}, {None: build / "ssp", "additive": build / "ssp", "error": build / "error" / "ssp"}
+    native = build / "native" if fmus == "native" else None
+    build_all(build / "fmus", [], native_dir=native)  # every unit but K
+    for spec in SYSTEMS.values():
+        if not spec.name.endswith("_prefilter"):
+            pack(spec, native or build / "fmus", ssp_dirs[None], sources=SOURCE_DIR)
+    if ready is not None:
+        ready(None, ssp_dirs)
     for wiring in ("additive", "error"):
         files = []
         for system in ("scara", "crane"):
@@ -113,10 +123,12 @@ def prepare_build(build: Path, fmus: str = "native") -> tuple[dict, dict]:
                 for fmu in (build / kind).glob("*.fmu"):
                     if not fmu.stem.endswith("PreFilter"):
                         shutil.copy2(fmu, root / kind / fmu.name)
-        build_all(root / "fmus", files, native_dir=native, prefilters_only=wiring != "additive")
+        build_all(root / "fmus", files, native_dir=native, prefilters_only=True)
         for spec in SYSTEMS.values():
-            if wiring == "additive" or spec.name.endswith("_prefilter"):
+            if spec.name.endswith("_prefilter"):
                 pack(spec, native or root / "fmus", ssp_dirs[wiring], sources=SOURCE_DIR)
+        if ready is not None:
+            ready(wiring, ssp_dirs)
     return designs, ssp_dirs
 
 
@@ -142,25 +154,16 @@ def run_study(out: Path, *, n_vertices: int = 50, n_unseen: int = 20, step: floa
     t_start = time.perf_counter()
     horizons = horizons or {"scara": SYSTEMS["scara_nominal"].stop_time, "crane": SYSTEMS["crane_nominal"].stop_time}
     interval = output_interval(step, interval)
-    every = samples_every(step, interval)  # a bad interval fails here, before any work
+    samples_every(step, interval)  # a bad interval fails here, before any work
     for system, h in {**horizons, "60 s runs": LONG_HORIZON}.items():
         if abs(h / interval - round(h / interval)) > 1e-9 * h / interval:
             raise ValueError(f"the {system} horizon {h} s is not a multiple of the output interval {interval} s")
     local = scheduler is None and workers > 1
-    with (worker_pool(workers) if local else contextlib.nullcontext()) as pool:
-        # the continuous loops without K need no design: they run while the designs are made
-        continuous = {f"{s}_nominal": _later(pool, claims.continuous_response, s, None, horizons[s], interval)
-                      for s in ("scara", "crane")}
-        build = out / "build"
-        designs, ssp_dirs = prepare_build(build, fmus)
-        for s in ("scara", "crane"):
-            continuous[f"{s}_additive"] = _later(pool, claims.continuous_response, s,
-                                                 build / "designs" / f"{s}.json", horizons[s], interval)
-        summary = {"settings": {"vertices": n_vertices, "unseen": n_unseen, "step": step, "output_interval": interval,
-                                "horizons": horizons, "workers": workers, "fmus": fmus},
-                   "designs": {f"{s}_{w}": _design_summary(c) for (s, w), c in designs.items()}, "studies": {}}
-        data, loaded = {}, {}
-        for st in STUDIES:
+    build = out / "build"
+    results = {}  # label -> (vertex names, index rows, runs)
+
+    def run_all(studies, ssp_dirs, pool):
+        for st in studies:
             count = {"grid": n_vertices, "unseen": n_unseen, "nominal": 1}[st.vertices]
             if count == 0 or (st.vertices == "nominal" and not long_runs):
                 continue
@@ -170,16 +173,51 @@ def run_study(out: Path, *, n_vertices: int = 50, n_unseen: int = 20, step: floa
                              record=RECORD[st.system], workers=workers, scheduler=scheduler, progress=progress,
                              resume=resume, reduce=functools.partial(vertex_metrics, st.system),
                              output_interval=interval, pool=pool)
-            loaded[st.label] = runs = load_runs(out / st.label)
-            data[st.label] = per_vertex(runs, st.system)
-            summary["studies"][st.label] = metrics_summary(st.system, runs)
-            summary["studies"][st.label]["failed"] = [{"key": r["key"], "message": r["message"],
-                                                       "vertex": {n: r.get(n) for n in names}}
-                                                      for r in rows if r["status"] != "ok"]
+            results[st.label] = names, rows, load_runs(out / st.label)
+
+    with (worker_pool(workers) if local else contextlib.nullcontext()) as pool, \
+            concurrent.futures.ThreadPoolExecutor(1) as runner:
+        # the continuous loops without K need no design: they run while the designs are made
+        continuous = {f"{s}_nominal": _later(pool, claims.continuous_response, s, None, horizons[s], interval)
+                      for s in ("scara", "crane")}
+        started = []  # the studies of each wiring, from a thread that mostly waits, once its systems exist
+
+        def ready(wiring, ssp_dirs):
+            if wiring == "additive":
+                for s in ("scara", "crane"):
+                    continuous[f"{s}_additive"] = _later(pool, claims.continuous_response, s,
+                                                         build / "designs" / f"{s}.json", horizons[s], interval)
+            studies = [st for st in STUDIES if st.wiring == wiring]
+            if pool is not None:  # local workers: the runs go on while the main thread designs and builds
+                started.append(runner.submit(run_all, studies, dict(ssp_dirs), pool))
+            else:
+                later.append((studies, dict(ssp_dirs)))
+
+        later = []  # dask or one worker: the runs after the build, in this thread
+        designs, _ = prepare_build(build, fmus, ready)
+        for studies, ssp_dirs in later:
+            run_all(studies, ssp_dirs, pool)
+        for job in started:
+            job.result()  # an error of a study's runs surfaces here
         # what the communication step costs, at the nominal vertex
-        summary["continuous_deviation"] = {
-            label: claims.deviation(label.split("_")[0], loaded[label][0][1], job())
-            for label, job in continuous.items() if label in loaded and loaded[label][0][1] is not None}
+        deviation = {label: claims.deviation(label.split("_")[0], results[label][2][0][1], job())
+                     for label, job in continuous.items()
+                     if label in results and results[label][2][0][1] is not None}
+    summary = {"settings": {"vertices": n_vertices, "unseen": n_unseen, "step": step, "output_interval": interval,
+                            "horizons": horizons, "workers": workers, "fmus": fmus},
+               "designs": {f"{s}_{w}": _design_summary(c) for (s, w), c in designs.items()}, "studies": {},
+               "continuous_deviation": deviation}
+    data, loaded = {}, {}
+    for st in STUDIES:  # in the table's order, whichever finished first
+        if st.label not in results:
+            continue
+        names, rows, runs = results[st.label]
+        loaded[st.label] = runs
+        data[st.label] = per_vertex(runs, st.system)
+        summary["studies"][st.label] = metrics_summary(st.system, runs)
+        summary["studies"][st.label]["failed"] = [{"key": r["key"], "message": r["message"],
+                                                   "vertex": {n: r.get(n) for n in names}}
+                                                  for r in rows if r["status"] != "ok"]
     rows, info = _claim_rows(designs, data, horizons)
     claims.write(rows + info, out / "claims.csv")
     summary["claims"] = {"total": len(rows), "failed": [r for r in rows if not r["pass"]]}

@@ -36,7 +36,6 @@ def scara_result(t, offsets):
 
 def test_vertex_metrics_of_known_errors():
     t = 1e-3 * np.arange(10001)
-    settle = MACHINES["scara"].settle  # 3 s
     offsets = [lambda t: 0.02 * np.ones_like(t), lambda t: 0.05 * np.sin(2 * np.pi * t),
                lambda t: np.where(t > 9.5, -0.3, 0.0), lambda t: 1e-3 * t]
     got = metrics.vertex_metrics("scara", scara_result(t, offsets))
