@@ -1,4 +1,5 @@
-"""The paper's claims about K(s), checked on the study's CSVs (issue 14).
+"""The paper's claims about K(s), checked on the study's runs (issue 14): each run's metrics
+from every step (``study.metrics``, in its index.csv row), the spread from the saved samples.
 
 Per system and output, in each system's default wiring against the loop without K:
 K stable and RS index < 1 (every design), no offset of K's own (SCARA, every wiring),
@@ -96,12 +97,14 @@ def markdown(rows: list[dict], verdicts=("pass", "**FAIL**")) -> list[str]:
     return lines
 
 
-def continuous_response(system: str, design_file: Path | None, stop: float, dt: float) -> np.ndarray:
+def continuous_response(system: str, design_file: Path | None, stop: float, dt: float, *,
+                        method: str = "LSODA", rtol: float = 1e-11, atol: float = 1e-12) -> np.ndarray:
     """The continuous closed loop's outputs at the nominal vertex, sampled at k dt up to ``stop``
-    (shape (samples, outputs)): the monolithic loop (controllers.closed_loop), DOP853 at rtol 1e-8,
-    atol 1e-9 (within 1e-12 of rtol 1e-10 on all four loops, a third of the cost), with K of
+    (shape (samples, outputs)): the monolithic loop (controllers.closed_loop) with K of
     ``design_file`` in the additive wiring (None: without K). Its distance to the co-simulation
-    is what the step h costs."""
+    is what the step h costs. LSODA (K's fast poles make the SCARA loop stiff) at rtol 1e-11 is
+    within 4e-10 of DOP853 at rtol 1e-10 on the four loops at a third of its cost
+    (``python benchmarks/continuous_tolerance.py out/build``), against deviations of 1e-4 and more."""
     import json
 
     from controllers.closed_loop import crane_loop, scara_loop
@@ -120,7 +123,7 @@ def continuous_response(system: str, design_file: Path | None, stop: float, dt: 
             ref = NominalStart(crane_sinusoid(), [fb.lambda_x, fb.lambda_z], [[0.0, 2.0], [0, 0], [0, 0], [0, 0]])
     make = scara_loop if system == "scara" else crane_loop
     loop = make(prefilter=K, wiring="additive", reference=ref)
-    return loop.simulate(stop, dt, rtol=1e-8, atol=1e-9).y
+    return loop.simulate(stop, dt, rtol=rtol, atol=atol, method=method).y
 
 
 def deviation(system: str, result, continuous: np.ndarray) -> float:

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .reproduce import load_runs
+from .metrics import load_runs
 
 TITLES = {"scara_nominal": "without pre-filter", "scara_error": "with K, error wiring (eqs 8-11)",
           "scara_additive": "with K, additive wiring, r = M y_r", "crane_nominal": "without pre-filter",

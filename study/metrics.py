@@ -12,8 +12,12 @@ M(s)'s response to it (eq 20) over the whole run.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
+from cosim.batch import read_index
+from cosim.results import read_csv
 from machines import MACHINES, ReferenceModel
 
 from .claims import OUTPUTS, SETTLE, target
@@ -79,6 +83,11 @@ def vertex_metrics(system: str, result) -> dict:
                   np.abs(e_m).max(), np.mean(e_m**2))
         out.update({column(m, name): float(v) for m, v in zip(METRICS, values)})
     return out
+
+
+def load_runs(folder: Path) -> list[tuple[dict, np.ndarray | None]]:
+    """(index row, saved samples or None for a failed run) for every run of a batch folder."""
+    return [(row, read_csv(folder / row["file"]) if row["status"] == "ok" else None) for row in read_index(folder)]
 
 
 def value(row: dict, metric: str, output: str) -> float:

@@ -21,13 +21,14 @@ from controllers.prefilter.design import design
 from controllers.prefilter.grid import crane_grid, scara_grid
 from fmus.build import FMU_KINDS
 
-from cosim.batch import RunSpec, read_index, run_batch, worker_pool
-from cosim.results import read_csv, samples_every
+from cosim.batch import RunSpec, run_batch, worker_pool
+from cosim.results import samples_every
 from cosim.ssp import pack
 from machines import MACHINES
 
 from . import claims
-from .metrics import per_vertex, summary as metrics_summary, vertex_metrics
+from .metrics import load_runs, per_vertex, summary as metrics_summary, vertex_metrics
+from .figures import representative_figures, study_figures
 from .systems import SOURCE_DIR, SYSTEMS, WIRINGS, substep_overrides, vertex_parameters
 
 SCARA_OUT = [f"plant.{o}" for o in MACHINES["scara"].outputs]
@@ -203,34 +204,35 @@ def run_study(out: Path, *, n_vertices: int = 50, n_unseen: int = 20, step: floa
         deviation = {label: claims.deviation(label.split("_")[0], results[label][2][0][1], job())
                      for label, job in continuous.items()
                      if label in results and results[label][2][0][1] is not None}
-    summary = {"settings": {"vertices": n_vertices, "unseen": n_unseen, "step": step, "output_interval": interval,
-                            "horizons": horizons, "workers": workers, "fmus": fmus},
-               "designs": {f"{s}_{w}": _design_summary(c) for (s, w), c in designs.items()}, "studies": {},
-               "continuous_deviation": deviation}
-    data, loaded = {}, {}
-    for st in STUDIES:  # in the table's order, whichever finished first
-        if st.label not in results:
-            continue
-        names, rows, runs = results[st.label]
-        loaded[st.label] = runs
-        data[st.label] = per_vertex(runs, st.system)
-        summary["studies"][st.label] = metrics_summary(st.system, runs)
-        summary["studies"][st.label]["failed"] = [{"key": r["key"], "message": r["message"],
-                                                   "vertex": {n: r.get(n) for n in names}}
-                                                  for r in rows if r["status"] != "ok"]
-    rows, info = _claim_rows(designs, data, horizons)
-    claims.write(rows + info, out / "claims.csv")
-    summary["claims"] = {"total": len(rows), "failed": [r for r in rows if not r["pass"]]}
-    summary["wall_time_s"] = time.perf_counter() - t_start
-    (out / "metrics.json").write_text(json.dumps(summary, indent=1) + "\n")
-    write_report(out, summary, claims.markdown(rows) + (
-        ["", "How much of the SCARA's gain is K's own, not M's reference shaping (the same additive "
-         "loop with K disabled as the baseline; information, not a claim of the paper):", ""]
-        + claims.markdown(info, verdicts=("met", "not met")) if info else []))
-    from .figures import representative_figures, study_figures
-
-    study_figures(out, [s.label for s in STUDIES if s.vertices == "grid" and s.label in loaded], loaded)
-    representative_figures(out, loaded)
+        summary = {"settings": {"vertices": n_vertices, "unseen": n_unseen, "step": step, "output_interval": interval,
+                                "horizons": horizons, "workers": workers, "fmus": fmus},
+                   "designs": {f"{s}_{w}": _design_summary(c) for (s, w), c in designs.items()}, "studies": {},
+                   "continuous_deviation": deviation}
+        data, loaded = {}, {}
+        for st in STUDIES:  # in the table's order, whichever finished first
+            if st.label not in results:
+                continue
+            names, rows, runs = results[st.label]
+            loaded[st.label] = runs
+            data[st.label] = per_vertex(runs, st.system)
+            summary["studies"][st.label] = metrics_summary(st.system, runs)
+            summary["studies"][st.label]["failed"] = [{"key": r["key"], "message": r["message"],
+                                                       "vertex": {n: r.get(n) for n in names}}
+                                                      for r in rows if r["status"] != "ok"]
+        rows, info = _claim_rows(designs, data, horizons)
+        claims.write(rows + info, out / "claims.csv")
+        summary["claims"] = {"total": len(rows), "failed": [r for r in rows if not r["pass"]]}
+        summary["wall_time_s"] = time.perf_counter() - t_start
+        (out / "metrics.json").write_text(json.dumps(summary, indent=1) + "\n")
+        write_report(out, summary, claims.markdown(rows) + (
+            ["", "How much of the SCARA's gain is K's own, not M's reference shaping (the same additive "
+             "loop with K disabled as the baseline; information, not a claim of the paper):", ""]
+            + claims.markdown(info, verdicts=("met", "not met")) if info else []))
+        # the figures: the paper's five vertices in a worker (from the saved files), every vertex here
+        pictures = (_later(pool, representative_figures, out) if pool is not None
+                    else functools.partial(representative_figures, out, loaded))
+        study_figures(out, [s.label for s in STUDIES if s.vertices == "grid" and s.label in loaded], loaded)
+        pictures()
     return summary
 
 
@@ -285,11 +287,6 @@ def _claim_rows(designs: dict, data: dict, horizons: dict) -> tuple[list[dict], 
         info = claims.check("scara", data["scara_additive_noK"], data["scara_additive"],
                             where="K alone: vs r = M y_r with K disabled (information)")
     return rows, info
-
-
-def load_runs(folder: Path) -> list[tuple[dict, np.ndarray | None]]:
-    """(index row, saved samples or None for a failed run) for every run of a batch folder."""
-    return [(row, read_csv(folder / row["file"]) if row["status"] == "ok" else None) for row in read_index(folder)]
 
 
 def crane_wiring_sentence(studies: dict) -> str:
