@@ -96,7 +96,7 @@ def _simulate(ssp: str, spec: RunSpec, stop: float, step: float, record, order: 
         try:
             row.update(reduce(result))
         except Exception as err:  # noqa: BLE001 -- the metrics of one run must not end the batch
-            row.update(status="failed", message=f"reduce: {type(err).__name__}: {err}")
+            row.update(status="failed", message=f"reduce: {type(err).__name__}: {err}", file=f"{spec.key}.failed.csv")
     if not save:
         row["file"], result = "", None
     elif result is not None:
@@ -246,7 +246,8 @@ def run_batch(ssp, specs: list[RunSpec], out_dir, *, stop: float, step: float, r
     scheduler : address of a dask.distributed scheduler (or a ``distributed.Client``) instead of
         local processes; the .ssp travels by content and the results come back here
     progress : show a tqdm bar
-    resume : skip keys the index lists as ok
+    resume : skip keys the index lists as ok with the same metadata (a changed vertex, step or
+        output interval in ``meta`` is run again)
     order : the master's step order (``Master.run``), e.g. "sequential" for the container FMUs
     reduce : ``result -> dict`` run where the run ran (picklable), on every step; rows hold its values
     save : write the result of every run (``<key>.csv``); False: the index only (with ``reduce``)
@@ -273,8 +274,10 @@ def run_batch(ssp, specs: list[RunSpec], out_dir, *, stop: float, step: float, r
     if len(set(keys)) != len(keys):
         raise ValueError("run keys must be unique")
     done = {r["key"]: r for r in read_index(out_dir)} if resume else {}
-    todo = [s for s in specs if done.get(s.key, {}).get("status") != "ok"]
-    rows = {k: r for k, r in done.items() if r.get("status") == "ok"}
+    todo = [s for s in specs if not _done(done.get(s.key), s)]
+    rows = {k: r for k, r in done.items() if r.get("status") == "ok" and k not in {s.key for s in todo}}
+    for stale in (out_dir / RUNNING).glob("*.pid"):  # left by a killed earlier batch: not a run of this one
+        stale.unlink(missing_ok=True)
     jobs = [(str(ssp), s, stop, step, record, str(out_dir), order, reduce, save, every) for s in todo]
     bar = None
     if progress:
@@ -333,6 +336,13 @@ def run_batch(ssp, specs: list[RunSpec], out_dir, *, stop: float, step: float, r
             bar.close()
         _write_index(out_dir, list(rows.values()))  # also when interrupted: nothing finished is lost
     return sorted(rows.values(), key=lambda r: r["key"])
+
+
+def _done(row: dict | None, spec: RunSpec) -> bool:
+    """Whether an index row is this spec's finished run: ok, and the metadata it was run with."""
+    if row is None or row.get("status") != "ok":
+        return False
+    return all(row.get(k) == ("" if v is None else str(v)) for k, v in spec.meta.items())
 
 
 def _run_in_pool(pool, jobs: list, out_dir: Path, collect) -> None:

@@ -101,7 +101,7 @@ def value(row: dict, metric: str, output: str) -> float:
         return np.inf
     try:
         return float(row[column(metric, output)])
-    except KeyError:
+    except (KeyError, ValueError):  # no such column, or '' in a row written before it existed
         raise ValueError(f"run {row.get('key')}: its index row has no {column(metric, output)} (written by an "
                          "older varload?): run the study again without --resume") from None
 
@@ -152,7 +152,7 @@ def per_vertex(runs, system: str) -> dict:
     the worst error after the window and the end error of every run (inf for a failed run), and
     the spread across the vertices; ``keys`` and the number ``failed``.
 
-    ``runs``: (index row, saved samples or None) as ``reproduce.load_runs`` gives them.
+    ``runs``: (index row, saved samples or None) as ``load_runs`` gives them.
     """
     rows = [row for row, _ in runs]
     res = {"keys": [row["key"] for row in rows], "failed": sum(row.get("status") != "ok" for row in rows)}

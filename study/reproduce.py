@@ -10,7 +10,9 @@ import concurrent.futures
 import contextlib
 import functools
 import json
+import multiprocessing
 import shutil
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -136,12 +138,29 @@ def prepare_build(build: Path, fmus: str = "native", ready=None) -> tuple[dict, 
 OUTPUT_INTERVAL = 1e-2  # s between the samples saved per vertex, at most (the figures' resolution)
 
 
-def output_interval(step: float, interval: float | None = None) -> float:
-    """The saved samples' interval: ``interval``, or the largest multiple of ``step`` not above
-    OUTPUT_INTERVAL (the step itself when it is longer)."""
+def output_interval(step: float, horizons, interval: float | None = None) -> float:
+    """The saved samples' interval: ``interval`` (checked), or the longest k ``step`` not above
+    OUTPUT_INTERVAL that divides every horizon (the step itself when none does).
+
+    Raises
+    ------
+    ValueError : an ``interval`` that is not a multiple of the step or does not divide a horizon
+
+    Examples
+    --------
+    >>> output_interval(1e-3, [10.0, 20.0, 60.0]), output_interval(8e-4, [10.0, 20.0, 60.0])
+    (0.01, 0.008)
+    """
+    def divides(k: int) -> bool:
+        return all(abs(h / (k * step) - round(h / (k * step))) <= 1e-9 * h / (k * step) for h in horizons)
+
     if interval is not None:
+        k = samples_every(step, interval)
+        if not divides(k):
+            raise ValueError(f"output interval {interval} s does not divide the horizons {sorted(horizons)} s")
         return interval
-    return step * max(1, int(np.floor(OUTPUT_INTERVAL / step + 1e-9)))
+    k = next((k for k in range(int(np.floor(OUTPUT_INTERVAL / step + 1e-9)), 1, -1) if divides(k)), 1)
+    return k * step
 
 
 def run_study(out: Path, *, n_vertices: int = 50, n_unseen: int = 20, step: float = 1e-2, horizons=None,
@@ -149,26 +168,27 @@ def run_study(out: Path, *, n_vertices: int = 50, n_unseen: int = 20, step: floa
               resume: bool = False, fmus: str = "native", interval: float | None = None) -> dict:
     """The whole study into ``out``; returns the summary written to ``out/metrics.json``.
 
-    ``interval``: seconds between the samples saved per vertex (default ``output_interval(step)``);
+    ``interval``: seconds between the samples saved per vertex (default ``output_interval``);
     the metrics see every step wherever it is.
     """
     t_start = time.perf_counter()
     horizons = horizons or {"scara": SYSTEMS["scara_nominal"].stop_time, "crane": SYSTEMS["crane_nominal"].stop_time}
-    interval = output_interval(step, interval)
-    samples_every(step, interval)  # a bad interval fails here, before any work
-    for system, h in {**horizons, "60 s runs": LONG_HORIZON}.items():
-        if abs(h / interval - round(h / interval)) > 1e-9 * h / interval:
-            raise ValueError(f"the {system} horizon {h} s is not a multiple of the output interval {interval} s")
+    # a bad interval fails here, before any work
+    interval = output_interval(step, [*horizons.values(), *([LONG_HORIZON] if long_runs else [])], interval)
     local = scheduler is None and workers > 1
     build = out / "build"
     results = {}  # label -> (vertex names, index rows, runs)
 
+    stopping = threading.Event()  # set when the main thread fails: the runner starts no more batches
+
     def run_all(studies, ssp_dirs, pool):
         for st in studies:
+            if stopping.is_set():
+                return
             count = {"grid": n_vertices, "unseen": n_unseen, "nominal": 1}[st.vertices]
             if count == 0 or (st.vertices == "nominal" and not long_runs):
                 continue
-            names, specs = _study_specs(st, count, step)
+            names, specs = _study_specs(st, count, step, interval)
             stop = LONG_HORIZON if st.vertices == "nominal" else horizons[st.system]
             rows = run_batch(ssp_dirs[st.wiring] / f"{st.ssp}.ssp", specs, out / st.label, stop=stop, step=step,
                              record=RECORD[st.system], workers=workers, scheduler=scheduler, progress=progress,
@@ -176,14 +196,15 @@ def run_study(out: Path, *, n_vertices: int = 50, n_unseen: int = 20, step: floa
                              output_interval=interval, pool=pool)
             results[st.label] = names, rows, load_runs(out / st.label)
 
-    with (worker_pool(workers) if local else contextlib.nullcontext()) as pool, \
-            concurrent.futures.ThreadPoolExecutor(1) as runner:
-        # the continuous loops without K need no design: they run while the designs are made
-        continuous = {f"{s}_nominal": _later(pool, claims.continuous_response, s, None, horizons[s], interval)
-                      for s in ("scara", "crane")}
+    with (worker_pool(workers) if local else contextlib.nullcontext()) as pool:
+        runner = concurrent.futures.ThreadPoolExecutor(1)
         started = []  # the studies of each wiring, from a thread that mostly waits, once its systems exist
+        later = []  # dask or one worker: the runs after the build, in this thread
 
         def ready(wiring, ssp_dirs):
+            for job in started:  # a study that failed stops the build as well
+                if job.done():
+                    job.result()
             if wiring == "additive":
                 for s in ("scara", "crane"):
                     continuous[f"{s}_additive"] = _later(pool, claims.continuous_response, s,
@@ -194,12 +215,21 @@ def run_study(out: Path, *, n_vertices: int = 50, n_unseen: int = 20, step: floa
             else:
                 later.append((studies, dict(ssp_dirs)))
 
-        later = []  # dask or one worker: the runs after the build, in this thread
-        designs, _ = prepare_build(build, fmus, ready)
-        for studies, ssp_dirs in later:
-            run_all(studies, ssp_dirs, pool)
-        for job in started:
-            job.result()  # an error of a study's runs surfaces here
+        try:
+            # the continuous loops without K need no design: they run while the designs are made
+            continuous = {f"{s}_nominal": _later(pool, claims.continuous_response, s, None, horizons[s], interval)
+                          for s in ("scara", "crane")}
+            designs, _ = prepare_build(build, fmus, ready)
+            for studies, ssp_dirs in later:
+                run_all(studies, ssp_dirs, pool)
+            for job in started:
+                job.result()  # an error of a study's runs surfaces here
+        except BaseException:  # a failed design or build, Ctrl-C: the batch in progress ends, no other starts
+            stopping.set()
+            runner.shutdown(wait=True, cancel_futures=True)
+            raise
+        finally:
+            runner.shutdown(wait=True)
         # what the communication step costs, at the nominal vertex
         deviation = {label: claims.deviation(label.split("_")[0], results[label][2][0][1], job())
                      for label, job in continuous.items()
@@ -236,11 +266,23 @@ def run_study(out: Path, *, n_vertices: int = 50, n_unseen: int = 20, step: floa
     return summary
 
 
+LATER_TIMEOUT = 900.0  # s: a job in the pool (the continuous check, figures) that gives no result by then failed
+
+
 def _later(pool, fn, *args):
     """fn(*args) in ``pool`` now, or here when asked (no pool): a callable that returns the value."""
     if pool is None:
         return functools.partial(fn, *args)
-    return pool.apply_async(fn, args).get
+    pending = pool.apply_async(fn, args)
+
+    def get():
+        try:
+            return pending.get(LATER_TIMEOUT)
+        except multiprocessing.TimeoutError:
+            raise RuntimeError(f"{fn.__name__} gave no result in {LATER_TIMEOUT:g} s (did its worker process "
+                               "die?)") from None
+
+    return get
 
 
 def _design_summary(c: dict) -> dict:
@@ -249,7 +291,7 @@ def _design_summary(c: dict) -> dict:
     return {k: c[k] for k in keys if k in c}
 
 
-def _study_specs(st: Study, count: int, step: float) -> tuple[list[str], list[RunSpec]]:
+def _study_specs(st: Study, count: int, step: float, interval: float) -> tuple[list[str], list[RunSpec]]:
     """The vertex names and one RunSpec per vertex of a study."""
     names, params = _grid_vertices(st.system, count, st.vertices)
     wiring = WIRINGS[st.ssp][st.wiring] if st.wiring else {}
@@ -263,7 +305,9 @@ def _study_specs(st: Study, count: int, step: float) -> tuple[list[str], list[Ru
             over.setdefault(unit, {}).update(values)
         for u, v in vertex_parameters(st.ssp, p).items():
             over.setdefault(u, {}).update(v)
-        specs.append(RunSpec(f"v{i:03d}", over, {n: getattr(p, n) for n in names}))
+        # the step and the files' interval too: --resume redoes a run made with others
+        meta = {**{n: getattr(p, n) for n in names}, "step": step, "output_interval": interval}
+        specs.append(RunSpec(f"v{i:03d}", over, meta))
     return names, specs
 
 
@@ -318,7 +362,7 @@ def write_report(out: Path, summary: dict, claim_lines=()) -> Path:
              "from every step) and a CSV per vertex (a sample every "
              f"{summary['settings'].get('output_interval', summary['settings']['step']):g} s).", "",
              f"Communication step h = {summary['settings']['step']} s; max deviation of the nominal vertex from the "
-             "continuous loop (monolithic solve, DOP853 rtol 1e-8, at the saved samples) at this step: "
+             "continuous loop (monolithic solve, LSODA rtol 1e-11, at the saved samples) at this step: "
              + ", ".join(f"{k} {v:.3g}" for k, v in summary.get("continuous_deviation", {}).items()) + ".", "",
              "## The paper's claims, measured", "",
              "Default wiring of both systems: additive (ybar_r = r + K (r - y) with the flat feed-forward; "

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from cosim.batch import RunSpec, read_index, run_batch, worker_pool
-from cosim.master import Master
+from cosim.master import Master, SimulationError
 from cosim.results import read_csv
 
 RECORD = [f"plant.q[{i}]" for i in range(1, 5)]
@@ -69,3 +69,67 @@ def test_one_pool_serves_several_batches_and_other_work(native_ssp_dir, tmp_path
                     assert np.array_equal(saved[col], full[col]), (name, spec.key, col)
         assert side.get(timeout=30) == 4.0
         assert pool.apply_async(max, ([3, 7],)).get(timeout=30) == 7  # still open: run_batch did not close it
+
+
+def test_the_study_way_pool_reduce_and_interval_equal_a_plain_run(native_ssp_dir, tmp_path):
+    """What the main job does -- a shared pool, the metrics reduce, files every 5th step -- gives
+    the metrics of the full run computed here, and the file its every 5th sample."""
+    import functools
+
+    from study.metrics import vertex_metrics
+
+    ssp = native_ssp_dir / "scara_nominal.ssp"
+    with worker_pool(2) as pool:
+        rows = {r["key"]: r for r in run_batch(ssp, SPECS, tmp_path, stop=4.0, step=0.01, record=RECORD,
+                                               progress=False, pool=pool, output_interval=0.05,
+                                               reduce=functools.partial(vertex_metrics, "scara"))}
+    for spec in SPECS:
+        full = full_run(ssp, spec.parameters, stop=4.0)
+        expected = vertex_metrics("scara", full)
+        assert {k: rows[spec.key][k] for k in expected} == expected
+        saved = read_csv(tmp_path / f"{spec.key}.csv")
+        assert np.array_equal(saved["plant.q[2]"], full["plant.q[2]"][::5]) and len(saved) == 81
+
+
+def test_a_failed_runs_points_are_decimated_up_to_the_failure(any_ssp_dir, tmp_path):
+    ssp = any_ssp_dir / "crane_prefilter.ssp"
+    slack = RunSpec("slack", {"reference": {"amplitude[2]": 0.3, "omega[2]": 7.0, "phase[2]": 0.0}})  # fails at 0.49 s
+    (row,) = run_batch(ssp, [slack], tmp_path, stop=2.0, step=0.01, record=["plant.zm"], workers=1,
+                       progress=False, output_interval=0.1)
+    assert row["status"] == "failed" and row["file"] == "slack.failed.csv"
+    saved = read_csv(tmp_path / row["file"])
+    with pytest.raises(SimulationError) as failure, Master(ssp, slack.parameters, ["plant.zm"]) as m:
+        m.run(2.0, 0.01)
+    points = failure.value.result
+    assert saved["time"][:-1].tolist() == pytest.approx(points["time"][::10].tolist()[:len(saved) - 1], abs=1e-12)
+    assert saved["time"][-1] == points["time"][-1]  # the moment it stopped is kept
+
+
+def test_a_failing_reduce_keeps_the_points_under_the_failed_name(any_ssp_dir, tmp_path):
+    def reduce(result):
+        raise ZeroDivisionError("no metric")
+
+    (row,) = run_batch(any_ssp_dir / "scara_nominal.ssp", SPECS[:1], tmp_path, stop=0.5, step=0.01, record=RECORD,
+                       workers=1, progress=False, reduce=reduce)
+    assert row["status"] == "failed" and row["message"] == "reduce: ZeroDivisionError: no metric"
+    assert row["file"] == "light.failed.csv" and len(read_csv(tmp_path / row["file"])) == 51
+
+
+def test_resume_redoes_the_runs_whose_metadata_changed(any_ssp_dir, tmp_path):
+    ssp = any_ssp_dir / "scara_nominal.ssp"
+    ran = []
+
+    def reduce(result):
+        ran.append(float(result["plant.q[1]"][-1]))
+        return {}
+
+    kwargs = dict(stop=0.5, step=0.01, record=RECORD, workers=1, progress=False, reduce=reduce, resume=True)
+    first = [RunSpec(s.key, s.parameters, {**s.meta, "step": 0.01}) for s in SPECS]
+    run_batch(ssp, first, tmp_path, **kwargs)
+    assert len(ran) == 2
+    (tmp_path / ".running").mkdir(exist_ok=True)
+    (tmp_path / ".running" / "heavy.pid").write_text("999999")  # a marker a killed batch left behind
+    again = [first[0], RunSpec("heavy", {"plant": {"m4": 3.0}}, {"m4": 3.0, "step": 0.01})]
+    rows = {r["key"]: r for r in run_batch(ssp, again, tmp_path, **kwargs)}
+    assert len(ran) == 3  # only the changed vertex ran again, and the stale marker did not fail it
+    assert rows["heavy"]["status"] == "ok" and rows["heavy"]["m4"] == 3.0 and rows["light"]["m4"] == "2.0"

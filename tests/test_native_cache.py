@@ -2,6 +2,7 @@
 unit depends on -- its modelDescription, its configuration, the sources that are traced or
 compiled -- makes it a new build; pythonfmu's random guid and date do not."""
 
+import re
 import shutil
 import xml.etree.ElementTree as ET
 import zipfile
@@ -37,11 +38,38 @@ def test_a_repeated_build_is_a_copy_with_the_same_guid(fmu_dir, tmp_path, monkey
     assert guid(third) == guid(first)
 
 
+def rewritten(fmu, dest, config=None, description=None):
+    """A copy of ``fmu`` with its unit_config.json and/or modelDescription.xml replaced."""
+    with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(dest, "w") as out:
+        for item in src.infolist():
+            data = src.read(item.filename)
+            if item.filename == "resources/unit_config.json" and config is not None:
+                data = config(data)
+            if item.filename == "modelDescription.xml" and description is not None:
+                data = description(data)
+            out.writestr(item, data)
+    return dest
+
+
+def test_the_key_follows_the_configuration_and_the_description_not_the_guid(fmu_dir, tmp_path):
+    fmu, module = fmu_dir / "ScaraPreFilter.fmu", unit_module("ScaraPreFilter")
+    key = native.build_key(fmu, module)
+    # another design: one matrix entry of K in unit_config.json, nothing else
+    other = rewritten(fmu, tmp_path / "other.fmu", config=lambda b: b.replace(b"0.5", b"0.55", 1))
+    # the same unit with a new guid and date (what a fresh pythonfmu build changes)
+    regenerated = rewritten(fmu, tmp_path / "regenerated.fmu", description=lambda b: re.sub(
+        rb'generationDateAndTime="[^"]*"', b'generationDateAndTime="2000-01-01T00:00:00Z"',
+        re.sub(rb' guid="[^"]*"', b' guid="{00000000-0000-0000-0000-000000000000}"', b)))
+    # another start value in the modelDescription
+    started = rewritten(fmu, tmp_path / "started.fmu", description=lambda b: b.replace(b'start="0"', b'start="1"', 1))
+    assert guid(regenerated) != guid(fmu) and b'start="1"' in zipfile.ZipFile(started).read("modelDescription.xml")
+    assert native.build_key(other, module) != key and native.build_key(started, module) != key
+    assert native.build_key(regenerated, module) == key
+    assert native.build_key(fmu, "varload_crane_plant") != key  # another slave module: another trace
+
+
 def test_another_configuration_or_no_cache_builds(fmu_dir, tmp_path, monkeypatch):
     cache = tmp_path / "cache"
-    keys = {native.build_key(fmu_dir / f"{u}.fmu", unit_module(u))
-            for u in ("ScaraPreFilter", "CranePreFilter", "ScaraReference", "CraneReference")}
-    assert len(keys) == 4  # the two designs, the two Reference configurations: four builds
     native.build_native(fmu_dir / "CraneReference.fmu", unit_module("CraneReference"), tmp_path / "a", cache=cache)
     calls = []
     real = native._build

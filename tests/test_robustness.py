@@ -89,4 +89,4 @@ def test_a_failed_run_is_kept_with_its_message(ssp_dir, tmp_path):
                                            record=[f"plant.q[{i}]" for i in range(1, 5)])}
     assert rows["good"]["status"] == "ok" and rows["good"]["file"] == "" and "worst_q[3]" in rows["good"]
     assert rows["bad"]["status"] == "failed" and "m4 = -1.0" in rows["bad"]["message"]
-    assert not list(tmp_path.glob("*.csv"))[1:]  # only index.csv: no CSV per run with save=False
+    assert sorted(p.name for p in tmp_path.glob("*.csv")) == ["index.csv"]  # no CSV per run with save=False

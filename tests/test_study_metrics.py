@@ -84,3 +84,27 @@ def test_summary_combines_the_rows_and_a_failed_run_counts_as_infinite():
 def test_an_index_without_the_metrics_says_what_to_do():
     with pytest.raises(ValueError, match=r"run v7: its index row has no worst\(plant.q\[1\]\).*without --resume"):
         metrics.per_run([{"key": "v7", "status": "ok"}], "scara", "worst")
+
+
+@pytest.mark.parametrize("step, horizons, expected", [
+    (1e-3, [10.0, 20.0, 60.0], 1e-2), (1e-2, [10.0, 20.0, 60.0], 1e-2), (5e-2, [10.0, 20.0], 5e-2),
+    (8e-4, [10.0, 20.0, 60.0], 8e-3),  # 12 steps (9.6 ms) would not divide 10 s: 10 do
+    (1.6e-3, [10.0, 20.0, 60.0], 8e-3), (1e-2, [4.0, 8.0], 1e-2), (3e-3, [0.999], 9e-3), (3e-3, [0.996], 6e-3),
+    (7e-3, [0.7], 7e-3)])
+def test_the_default_output_interval_divides_every_horizon(step, horizons, expected):
+    from study.reproduce import output_interval
+
+    got = output_interval(step, horizons)
+    assert got == pytest.approx(expected, rel=1e-12)
+    for h in horizons:
+        assert abs(h / got - round(h / got)) < 1e-9 * h / got or got == step
+
+
+def test_a_given_output_interval_is_checked():
+    from study.reproduce import output_interval
+
+    assert output_interval(1e-3, [10.0], 5e-3) == 5e-3
+    with pytest.raises(ValueError, match="not a positive multiple of the step"):
+        output_interval(1e-3, [10.0], 2.5e-3)
+    with pytest.raises(ValueError, match="does not divide the horizons"):
+        output_interval(1e-3, [10.0], 3e-3)

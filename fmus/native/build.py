@@ -9,9 +9,10 @@ and compiles binaries/linux64/<id>.so with cc.
 A build is a pure function of its inputs, so finished units are kept in a cache keyed by the
 SHA-256 of those inputs (``build_key``: the unit's modelDescription without pythonfmu's random
 guid and date, its unit_config.json, every source file of plants/, controllers/, machines/ and
-fmus/ including the C runtime, the C flags, the compiler's version, sympy's and Python's). The
-guid is derived from that key: the same inputs give the same guid, cached or not. The cache is ``$VARLOAD_CACHE`` (``off`` disables it), default
-``$XDG_CACHE_HOME/varload`` or ``~/.cache/varload``; deleting it is always safe.
+fmus/ including the C runtime, the C flags, the compiler's version, sympy's, numpy's and Python's,
+the machine). The guid is derived from that key: the same inputs give the same guid, cached or
+not. The cache is ``$VARLOAD_CACHE`` (``off`` disables it), default ``$XDG_CACHE_HOME/varload``
+or ``~/.cache/varload``; deleting it is always safe.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ import hashlib
 import importlib
 import importlib.metadata
 import os
+import platform
 import re
 import shutil
 import subprocess
@@ -159,7 +161,9 @@ def sources_digest(root: Path = Path(__file__).resolve().parents[2]) -> str:
                 h.update(f.relative_to(root).as_posix().encode() + b"\0" + f.read_bytes() + b"\0")
     cc = shutil.which("cc") or shutil.which("gcc") or ""
     version = subprocess.run([cc, "--version"], capture_output=True, text=True).stdout if cc else ""
-    for part in (" ".join(CFLAGS), version, SYMPY, sys.version):
+    # numpy: the trace runs the model's numpy code on object arrays; the machine: a shared home
+    for part in (" ".join(CFLAGS), version, SYMPY, importlib.metadata.version("numpy"), sys.version,
+                 platform.machine()):
         h.update(part.encode() + b"\0")
     return h.hexdigest()
 
@@ -233,13 +237,13 @@ def build_native(python_fmu: Path, unit_module: str, out_dir: Path, cache: Path 
     kept, key = _cached(python_fmu, unit_module, cache)
     fmu = _build(python_fmu, unit_module, out_dir, "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, f"varload-native:{key}")) + "}")
     if kept is not None:
+        tmp = kept.with_name(f".{os.getpid()}.{kept.name}")
         try:  # written under a temporary name, then renamed: a parallel build never sees half a unit
             kept.parent.mkdir(parents=True, exist_ok=True)
-            tmp = kept.with_name(f".{os.getpid()}.{kept.name}")
             shutil.copyfile(fmu, tmp)
             os.replace(tmp, kept)
         except OSError:  # a read-only or full cache costs time, not the build
-            pass
+            tmp.unlink(missing_ok=True)
     return fmu
 
 
