@@ -23,6 +23,12 @@ def matrix_exponential(M) -> np.ndarray:
     return expm(M)
 
 
+def affine(A, x, B, u) -> np.ndarray:
+    """A x + B u. The pre-filter's matrix-vector products go through here: the native build
+    traces it as one call of its C runtime's vl_affine (a loop), not as thousands of products."""
+    return A @ x + B @ u
+
+
 @dataclass(frozen=True)
 class LinearFilter:
     """State-space matrices of K(s) and its initial state.
@@ -79,7 +85,7 @@ class LinearFilter:
         return self.A.shape[0]
 
     def derivative(self, x, u) -> np.ndarray:
-        return self.A @ x + self.B @ u
+        return affine(self.A, x, self.B, u)
 
     def output(self, x, u) -> np.ndarray:
-        return self.C @ x + self.D @ u
+        return affine(self.C, x, self.D, u)

@@ -98,4 +98,4 @@ class PreFilter(VarloadSlave):
 
     def step(self, t, h):
         Phi, Gamma = self.transition(h)
-        self.xK = Phi @ self.xK + Gamma @ (self.r - self.y)
+        self.xK = linear.affine(Phi, self.xK, Gamma, self.r - self.y)

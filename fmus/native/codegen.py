@@ -172,6 +172,23 @@ def _call_code(ev: Call, inputs: list[str], names: dict) -> list[str]:
             names[s.name] = f"{k}[{i}]"
         return [f"double {k}_in[{size}], {k}[{size}];", *fill,
                 f"if (vl_expm({n}, {k}_in, {k})) return vl_error(m, \"matrix exponential failed\");"]
+    if ev.kind == "affine":  # y = A x + B u, each operand in place (a View) or in a temporary
+        p, n, q = ev.shape
+        k = ev.outputs[0].name.split("_")[0]
+        values, lines, args = iter(inputs), [f"double {k}[{max(p, 1)}];"], []
+        for label, view, rows, cols in zip("AxBu", ev.views, (p, 1, p, 1), (n, n, q, q)):
+            if view is not None:
+                base = {"V": "V", "cache": "m->cache", "state": "m->s.x"}[view.where]
+                args.append((f"{base} + {view.start}", view.stride))
+                continue
+            name = f"{k}_{label}"
+            lines.append(f"double {name}[{max(rows * cols, 1)}];")
+            lines += _fill(name, [next(values) for _ in range(rows * cols)])
+            args.append((name, cols))
+        (A, lda), (x, _), (B, ldb), (u, _) = args
+        for i, s in enumerate(ev.outputs):
+            names[s.name] = f"{k}[{i}]"
+        return [*lines, f"vl_affine({p}, {n}, {q}, {A}, {lda}, {x}, {B}, {ldb}, {u}, {k});"]
     raise ValueError(f"unknown runtime call {ev.kind!r}")
 
 

@@ -3,15 +3,16 @@
 Every FMI variable of the unit becomes a symbol ``v<vr>``, its hidden state ``x<i>``, the time
 ``t``. Inside ``ops.trace()`` the unit's ``configure``, ``start``, ``compute_outputs`` and
 ``step`` run unchanged on those symbols: the guards they pass through are recorded, and the
-three calls that have a C counterpart in the runtime (``substeps``, ``rk4``,
-``controllers.linear.matrix_exponential``) are recorded as ``Call`` events instead of being
-evaluated. The result, one ``Section`` per hook, is what ``codegen`` prints as C.
+four calls that have a C counterpart in the runtime (``substeps``, ``rk4``,
+``controllers.linear.matrix_exponential`` and ``controllers.linear.affine``) are recorded as
+``Call`` events instead of being evaluated. The result, one ``Section`` per hook, is what ``codegen`` prints as C.
 """
 
 from __future__ import annotations
 
 import contextlib
 import itertools
+import re
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -21,9 +22,19 @@ from controllers import linear
 from plants import ops
 
 
+@dataclass(frozen=True)
+class View:
+    """An operand of ``affine`` the C reads in place: ``where`` ("V", "cache" or "state") from
+    ``start``, rows ``stride`` apart (a matrix; 1 for a vector)."""
+
+    where: str
+    start: int
+    stride: int
+
+
 @dataclass
 class Call:
-    """A call of the C runtime: ``kind`` is "substeps", "rk4" or "expm"."""
+    """A call of the C runtime: ``kind`` is "substeps", "rk4", "expm" or "affine"."""
 
     kind: str
     inputs: list
@@ -31,6 +42,8 @@ class Call:
     rhs: "Section | None" = None  # rk4: the traced x' = f(x) on the stage symbols s<i>
     cached: bool = False  # expm of parameters and h only: computed once per h
     offset: int = 0  # cached: where its result starts in m->cache
+    shape: tuple = ()  # affine: (p, n, m) of y = A x + B u
+    views: tuple = ()  # affine: per operand A, x, B, u a View, or None (its entries are in inputs)
 
 
 @dataclass
@@ -78,6 +91,7 @@ class _Recorder:
         self.parameters = parameters  # symbols that stay fixed between steps (parameters, h)
         self.count = itertools.count()
         self.cache_size = 0
+        self.cached_at = {}  # name of a cached expm's output symbol -> its index in m->cache
 
     def substeps(self, h, max_substep):
         n = sympy.Symbol("n_sub", integer=True)
@@ -106,23 +120,63 @@ class _Recorder:
         if cached:
             call.offset = self.cache_size
             self.cache_size += M.size
+            self.cached_at.update({s.name: call.offset + i for i, s in enumerate(out)})
         ops._recording.append(call)
         return np.array(out, dtype=object).reshape(M.shape)
+
+    def _place(self, e):
+        """(where, index) of a symbol the C holds in place (a variable, the state, a cached
+        matrix exponential's entry), else None."""
+        name = getattr(e, "name", None)
+        if name is None:
+            return None
+        if name in self.cached_at:
+            return "cache", self.cached_at[name]
+        for where, pattern in PLACES:
+            if match := pattern.fullmatch(name):
+                return where, int(match.group(1))
+        return None
+
+    def _view(self, operand) -> View | None:
+        """How the C reads ``operand`` in place (one place, each row consecutive, rows a fixed
+        stride apart), or None when its entries must be computed into a temporary."""
+        M = np.atleast_2d(operand)
+        places = [self._place(e) for e in M.flat]
+        if M.size == 0 or None in places or len({w for w, _ in places}) != 1:
+            return None
+        at = np.array([i for _, i in places]).reshape(M.shape)
+        start = int(at[0, 0])
+        stride = int(at[1, 0]) - start if M.shape[0] > 1 else M.shape[1]
+        expected = start + stride * np.arange(M.shape[0])[:, None] + np.arange(M.shape[1])[None, :]
+        return View(places[0][0], start, stride) if np.array_equal(at, expected) else None
+
+    def affine(self, A, x, B, u):
+        A, B = (np.asarray(M, dtype=object) for M in (A, B))
+        x, u = (np.asarray(v, dtype=object).reshape(-1) for v in (x, u))
+        k = next(self.count)
+        views = tuple(self._view(op) for op in (A, x, B, u))
+        inputs = [sympy.sympify(e) for op, view in zip((A, x, B, u), views) if view is None for e in op.reshape(-1)]
+        out = [sympy.Symbol(f"F{k}_{i}", real=True) for i in range(A.shape[0])]
+        ops._recording.append(Call("affine", inputs, out, shape=(A.shape[0], A.shape[1], B.shape[1]), views=views))
+        return np.array(out, dtype=object)
+
+
+PLACES = (("V", re.compile(r"v(\d+)")), ("state", re.compile(r"x(\d+)")))  # symbol -> where the C holds it
 
 
 @contextlib.contextmanager
 def _patched(module, recorder: _Recorder):
     saved = {name: getattr(module, name) for name in ("rk4", "substeps") if hasattr(module, name)}
-    saved_expm = linear.matrix_exponential
+    saved_linear = linear.matrix_exponential, linear.affine
     for name in saved:
         setattr(module, name, getattr(recorder, name))
-    linear.matrix_exponential = recorder.expm
+    linear.matrix_exponential, linear.affine = recorder.expm, recorder.affine
     try:
         yield
     finally:
         for name, fn in saved.items():
             setattr(module, name, fn)
-        linear.matrix_exponential = saved_expm
+        linear.matrix_exponential, linear.affine = saved_linear
 
 
 def _section(run, outputs=None) -> Section:

@@ -306,6 +306,19 @@ int vl_expm(int n, const double *A, double *E)
     return failed;
 }
 
+/* -- y = A x + B u (the pre-filter's products: a loop, not n^2 generated terms) ---------- */
+void vl_affine(int p, int n, int q, const double *A, int lda, const double *x, const double *B, int ldb,
+               const double *u, double *y)
+{
+    int i, j;
+    for (i = 0; i < p; i++) {
+        double ax = 0.0, bu = 0.0;
+        for (j = 0; j < n; j++) ax += A[i * lda + j] * x[j];
+        for (j = 0; j < q; j++) bu += B[i * ldb + j] * u[j];
+        y[i] = ax + bu;
+    }
+}
+
 /* -- the life cycle ---------------------------------------------------------------------- */
 static char *copy_string(const char *text)
 {
