@@ -35,6 +35,16 @@ def _runs(out: Path, label: str, loaded: dict | None):
     return load_runs(out / label) if (out / label).is_dir() else []
 
 
+def _lines(ax, curves, colors, lw=0.7):
+    """Every vertex's curve as one LineCollection (one artist, not 50 Line2D: a third of the
+    figures' time went to ``plot``'s per-line work)."""
+    from matplotlib.collections import LineCollection
+
+    if curves:
+        ax.add_collection(LineCollection([np.column_stack(c) for c in curves], colors=colors, linewidths=lw))
+        ax.autoscale_view()
+
+
 def study_figures(out: Path, labels: list[str], loaded: dict | None = None) -> list[Path]:
     """Every vertex of the grid studies ``labels``; ``loaded``: {label: runs} already read."""
     matplotlib, plt = _mpl()
@@ -47,11 +57,10 @@ def study_figures(out: Path, labels: list[str], loaded: dict | None = None) -> l
         cmap = plt.get_cmap("viridis")
         units = ["rad", "rad", "m", "rad"]
         for r, label in enumerate(scara):
-            for row, res in _runs(out, label, loaded):
-                if res is None:
-                    continue
-                for j in range(4):
-                    axes[r, j].plot(res["time"], res[f"plant.q[{j + 1}]"], color=cmap(norm(float(row["m4"]))), lw=0.7)
+            runs = [(row, res) for row, res in _runs(out, label, loaded) if res is not None]
+            for j in range(4):
+                _lines(axes[r, j], [(res["time"], res[f"plant.q[{j + 1}]"]) for _, res in runs],
+                       [cmap(norm(float(row["m4"]))) for row, _ in runs])
             for j in range(4):
                 axes[r, j].set_title(f"q{j + 1}, {TITLES[label]}", fontsize=8)
                 axes[r, j].set_ylabel(f"q{j + 1} ({units[j]})")
@@ -70,8 +79,7 @@ def study_figures(out: Path, labels: list[str], loaded: dict | None = None) -> l
         for r, label in enumerate(crane):
             ax = axes[r, 0]
             runs = [(row, res) for row, res in _runs(out, label, loaded) if res is not None]
-            for row, res in runs:
-                ax.plot(res["time"], res[col], color=cmap(norm(float(row["m"]))), lw=0.7)
+            _lines(ax, [(res["time"], res[col]) for _, res in runs], [cmap(norm(float(row["m"]))) for row, _ in runs])
             if ref and runs:
                 ax.plot(runs[0][1]["time"], runs[0][1][ref], "k--", lw=1, label="reference")
                 ax.legend(loc="upper right", fontsize=7)
