@@ -55,6 +55,7 @@ class _Emitter:
         self.pending = dict(self.temps)
         self.order = {s: i for i, (s, _) in enumerate(self.temps)}
         self.lines: list[str] = []
+        self.earlier: list = []  # the uncached matrix exponentials of this section so far
 
     def expr(self) -> str:
         """C of the next reduced expression (cse keeps the order they were collected in), its
@@ -105,7 +106,7 @@ class _Emitter:
                 self.lines.append(f"{self.indent}if (!({cond})) {{{bufs} return vl_error(m, \"{fmt}\"{reprs}); }}")
             else:
                 inputs = [self.expr() for _ in ev.inputs]
-                self.lines += [self.indent + line for line in call_code(ev, inputs, self.names)]
+                self.lines += [self.indent + line for line in call_code(ev, inputs, self.names, self.earlier)]
         for target, _ in self.section.assignments:
             self.lines.append(f"{self.indent}{target} = {self.expr()};")
         return self.lines
@@ -146,8 +147,9 @@ def _vr(ev):
     return None
 
 
-def _call_code(ev: Call, inputs: list[str], names: dict) -> list[str]:
-    """C for one runtime call; records the names its outputs have in C."""
+def _call_code(ev: Call, inputs: list[str], names: dict, earlier: list) -> list[str]:
+    """C for one runtime call; records the names its outputs have in C (and in ``earlier``, the
+    section's uncached exponentials so far, as (name, size))."""
     if ev.kind == "substeps":
         names[ev.outputs[0].name] = "n_sub"
         return [f"int n_sub; if (vl_substeps(m, {inputs[0]}, {inputs[1]}, &n_sub)) return 1;"]
@@ -170,8 +172,12 @@ def _call_code(ev: Call, inputs: list[str], names: dict) -> list[str]:
                     f"    if (vl_expm({n}, {k}_in, m->cache + {ev.offset})) {fail}", "    m->cache_h = h;", "}"]
         for i, s in enumerate(ev.outputs):
             names[s.name] = f"{k}[{i}]"
-        return [f"double {k}_in[{size}], {k}[{size}];", *fill,
-                f"if (vl_expm({n}, {k}_in, {k})) return vl_error(m, \"matrix exponential failed\");"]
+        compute = f"if (vl_expm({n}, {k}_in, {k})) return vl_error(m, \"matrix exponential failed\");"
+        same = [j for j, other in earlier if other == size]
+        earlier.append((k, size))
+        if same:  # the same matrix as the exponential before (the crane's two channels' poles): a copy
+            compute = f"if (!memcmp({k}_in, {same[-1]}_in, sizeof {k}_in)) memcpy({k}, {same[-1]}, sizeof {k}); else {compute}"
+        return [f"double {k}_in[{size}], {k}[{size}];", *fill, compute]
     if ev.kind == "affine":  # y = A x + B u, each operand in place (a View) or in a temporary
         p, n, q = ev.shape
         k = ev.outputs[0].name.split("_")[0]
