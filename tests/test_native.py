@@ -212,3 +212,22 @@ def test_expm_is_accurate_against_50_digits(runtime):
         worst["C"] = max(worst["C"], np.linalg.norm(np.array(out[:]).reshape(n, n) - exact) / scale)
         worst["scipy"] = max(worst["scipy"], np.linalg.norm(expm(M) - exact) / scale)
     assert worst["C"] < 1e-13, worst
+
+
+@pytest.mark.parametrize("poles", [(2.0, 2.0), (2.0, 1.3), (2.5, 2.5)])
+def test_crane_reference_kind_3_with_equal_and_unequal_channels(fmu_dir, native_dir, poles):
+    """Kind 3 takes one matrix exponential per channel; the native unit copies the second when
+    both channels' matrices are equal (the default: one pole for both) -- equal to pythonfmu either way."""
+    params = {"kind": 3}
+    for channel, p in enumerate(poles, start=1):  # (s + p)^4: lambda_k multiplies e^(k)
+        params.update({f"lambda[{channel},{k}]": c for k, c in enumerate((p**4, 4 * p**3, 6 * p**2, 4 * p))})
+    with Unit(fmu_dir / "CraneReference.fmu", "py") as py, Unit(native_dir / "CraneReference.fmu", "c") as c:
+        outputs = [v.name for v in py.md.modelVariables if v.causality == "output"]
+        for u in (py, c):
+            u.initialize(params)
+        worst = 0.0
+        for k in range(400):
+            worst = max(worst, _worst(np.array(py.get(outputs)), np.array(c.get(outputs))))
+            for u in (py, c):
+                u.step(k * 0.01, 0.01)
+    assert worst <= TOL, f"poles {poles}: {worst:.3g}"
