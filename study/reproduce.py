@@ -88,7 +88,15 @@ def _grid_vertices(system: str, n: int, which: str = "grid"):
     return grid.names, [base.with_values(**dict(zip(grid.names, row))) for row in pts]
 
 
-def prepare_build(build: Path, fmus: str = "native", ready=None) -> tuple[dict, dict]:
+def design_into(system: str, wiring: str, path: Path) -> dict:
+    """Design K for ``system`` and ``wiring`` into the file ``path``; return the design's checks
+    (module-level: it runs in the main job's worker processes)."""
+    d = design(system, wiring=wiring)
+    d.save(path)
+    return d.checks
+
+
+def prepare_build(build: Path, fmus: str = "native", ready=None, pool=None) -> tuple[dict, dict]:
     """Design K for each system and wiring, build the FMUs and pack the SSPs under ``build``.
 
     Returns ({(system, wiring): design checks}, {wiring or None: folder of its .ssp files}); the
@@ -97,13 +105,19 @@ def prepare_build(build: Path, fmus: str = "native", ready=None) -> tuple[dict, 
     is the kind of unit the SSPs hold (the pythonfmu units are built either way: the native ones
     are generated from them). ``ready(wiring, ssp_dirs)``, if given, is called as soon as the
     systems of a wiring are packed: None (without K) before any design, then "additive" and
-    "error" (the main job starts their runs while the next design is made).
+    "error" (the main job starts their runs while the next design is made). ``pool``: a
+    ``cosim.batch.worker_pool`` that makes the four designs while the units without K are built.
     """
     if fmus not in FMU_KINDS:
         raise ValueError(f"fmus = {fmus!r}: expected one of {FMU_KINDS}")
     from fmus.build import build_all
 
     designs, ssp_dirs = {}, {None: build / "ssp", "additive": build / "ssp", "error": build / "error" / "ssp"}
+    files = {(system, wiring): build / "designs" / (f"{system}.json" if wiring == "additive" else  # the default
+                                                    f"{system}_{wiring}.json")            # wiring keeps scara.json
+             for wiring in ("additive", "error") for system in ("scara", "crane")}
+    # the four designs in the pool while the units without K are built here, or one by one below
+    designed = {key: _later(pool, design_into, *key, path) for key, path in files.items()} if pool else {}
     native = build / "native" if fmus == "native" else None
     build_all(build / "fmus", [], native_dir=native)  # every unit but K
     for spec in SYSTEMS.values():
@@ -112,12 +126,9 @@ def prepare_build(build: Path, fmus: str = "native", ready=None) -> tuple[dict, 
     if ready is not None:
         ready(None, ssp_dirs)
     for wiring in ("additive", "error"):
-        files = []
         for system in ("scara", "crane"):
-            d = design(system, wiring=wiring)
-            name = system if wiring == "additive" else f"{system}_{wiring}"  # the default wiring keeps scara.json
-            files.append(d.save(build / "designs" / f"{name}.json"))
-            designs[system, wiring] = d.checks
+            key = (system, wiring)
+            designs[key] = designed[key]() if key in designed else design_into(system, wiring, files[key])
         root = build if wiring == "additive" else build / wiring
         native = root / "native" if fmus == "native" else None
         if wiring != "additive":  # only K differs: the other units are the additive build's
@@ -126,7 +137,8 @@ def prepare_build(build: Path, fmus: str = "native", ready=None) -> tuple[dict, 
                 for fmu in (build / kind).glob("*.fmu"):
                     if not fmu.stem.endswith("PreFilter"):
                         shutil.copy2(fmu, root / kind / fmu.name)
-        build_all(root / "fmus", files, native_dir=native, prefilters_only=True)
+        build_all(root / "fmus", [files[s, wiring] for s in ("scara", "crane")], native_dir=native,
+                  prefilters_only=True)
         for spec in SYSTEMS.values():
             if spec.name.endswith("_prefilter"):
                 pack(spec, native or root / "fmus", ssp_dirs[wiring], sources=SOURCE_DIR)
@@ -197,8 +209,9 @@ def run_study(out: Path, *, n_vertices: int = 50, n_unseen: int = 20, step: floa
             results[st.label] = names, rows, load_runs(out / st.label)
 
     with (worker_pool(workers) if local else contextlib.nullcontext()) as pool:
-        runner = concurrent.futures.ThreadPoolExecutor(1)
-        started = []  # the studies of each wiring, from a thread that mostly waits, once its systems exist
+        # one thread per study, each mostly waiting: the pool's queue never runs dry between batches
+        runner = concurrent.futures.ThreadPoolExecutor(len(STUDIES))
+        started = []  # each study's batch, started once its wiring's systems exist
         later = []  # dask or one worker: the runs after the build, in this thread
 
         def ready(wiring, ssp_dirs):
@@ -211,7 +224,7 @@ def run_study(out: Path, *, n_vertices: int = 50, n_unseen: int = 20, step: floa
                                                          build / "designs" / f"{s}.json", horizons[s], interval)
             studies = [st for st in STUDIES if st.wiring == wiring]
             if pool is not None:  # local workers: the runs go on while the main thread designs and builds
-                started.append(runner.submit(run_all, studies, dict(ssp_dirs), pool))
+                started.extend(runner.submit(run_all, [st], dict(ssp_dirs), pool) for st in studies)
             else:
                 later.append((studies, dict(ssp_dirs)))
 
@@ -219,7 +232,7 @@ def run_study(out: Path, *, n_vertices: int = 50, n_unseen: int = 20, step: floa
             # the continuous loops without K need no design: they run while the designs are made
             continuous = {f"{s}_nominal": _later(pool, claims.continuous_response, s, None, horizons[s], interval)
                           for s in ("scara", "crane")}
-            designs, _ = prepare_build(build, fmus, ready)
+            designs, _ = prepare_build(build, fmus, ready, pool)
             for studies, ssp_dirs in later:
                 run_all(studies, ssp_dirs, pool)
             for job in started:
