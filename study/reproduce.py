@@ -19,7 +19,6 @@ from pathlib import Path
 
 import numpy as np
 
-from controllers.prefilter.design import design
 from controllers.prefilter.grid import crane_grid, scara_grid
 from fmus.build import FMU_KINDS
 
@@ -91,6 +90,8 @@ def _grid_vertices(system: str, n: int, which: str = "grid"):
 def design_into(system: str, wiring: str, path: Path) -> dict:
     """Design K for ``system`` and ``wiring`` into the file ``path``; return the design's checks
     (module-level: it runs in the main job's worker processes)."""
+    from controllers.prefilter.design import design  # python-control: 1 s of imports, not in every process
+
     d = design(system, wiring=wiring)
     d.save(path)
     return d.checks
