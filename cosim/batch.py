@@ -231,7 +231,7 @@ def _write_index(out_dir: Path, rows: list[dict]) -> None:
 def run_batch(ssp, specs: list[RunSpec], out_dir, *, stop: float, step: float, record=None, workers: int = 2,
               maxtasksperchild: int = 200, scheduler: str | None = None, progress: bool = True,
               resume: bool = False, order: str = "gauss-seidel", reduce=None, save: bool = True,
-              output_interval: float | None = None, pool=None) -> list[dict]:
+              output_interval: float | None = None, pool=None, cancel=None) -> list[dict]:
     """Run every spec; returns the index rows (also in ``out_dir/index.csv``).
 
     Parameters
@@ -255,6 +255,9 @@ def run_batch(ssp, specs: list[RunSpec], out_dir, *, stop: float, step: float, r
         step); the last sample is always saved
     pool : a ``worker_pool`` to run in (shared by several batches; not closed here) instead of
         ``workers`` new processes
+    cancel : a ``threading.Event``: once set, the batch stops waiting for its runs in worker
+        processes and records those not finished as failed ("cancelled"); runs already handed
+        to a shared ``pool`` may still finish there (terminate the pool to end them)
 
     Returns
     -------
@@ -327,10 +330,10 @@ def run_batch(ssp, specs: list[RunSpec], out_dir, *, stop: float, step: float, r
             finally:
                 close_masters()  # this process is the caller's: do not keep its FMUs loaded
         elif pool is not None:
-            _run_in_pool(pool, jobs, out_dir, collect)
+            _run_in_pool(pool, jobs, out_dir, collect, cancel)
         else:
             with worker_pool(workers, maxtasksperchild) as own:
-                _run_in_pool(own, jobs, out_dir, collect)
+                _run_in_pool(own, jobs, out_dir, collect, cancel)
     finally:
         if bar is not None:
             bar.close()
@@ -345,11 +348,18 @@ def _done(row: dict | None, spec: RunSpec) -> bool:
     return all(row.get(k) == ("" if v is None else str(v)) for k, v in spec.meta.items())
 
 
-def _run_in_pool(pool, jobs: list, out_dir: Path, collect) -> None:
-    """Every job in ``pool``, each finished row to ``collect``; a run whose worker died is a failed row."""
+def _run_in_pool(pool, jobs: list, out_dir: Path, collect, cancel=None) -> None:
+    """Every job in ``pool``, each finished row to ``collect``; a run whose worker died is a failed
+    row, and so is every unfinished one once ``cancel`` is set."""
     specs_by_key = {job[1].key: job[1] for job in jobs}
     pending = {job[1].key: pool.apply_async(_run_packed, (job,)) for job in jobs}
     while pending:
+        if cancel is not None and cancel.is_set():
+            for k in list(pending):
+                pending.pop(k)
+                collect({"key": k, "status": "failed", "seconds": 0.0, "file": "", "message": "cancelled",
+                         **specs_by_key[k].meta})
+            return
         ready = [k for k, res in pending.items() if res.ready()]
         for k in ready:
             collect(pending.pop(k).get())

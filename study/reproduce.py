@@ -192,7 +192,7 @@ def run_study(out: Path, *, n_vertices: int = 50, n_unseen: int = 20, step: floa
     build = out / "build"
     results = {}  # label -> (vertex names, index rows, runs)
 
-    stopping = threading.Event()  # set when the main thread fails: the runner starts no more batches
+    stopping = threading.Event()  # set when the main thread fails: the studies' batches stop waiting
 
     def run_all(studies, ssp_dirs, pool):
         for st in studies:
@@ -206,7 +206,9 @@ def run_study(out: Path, *, n_vertices: int = 50, n_unseen: int = 20, step: floa
             rows = run_batch(ssp_dirs[st.wiring] / f"{st.ssp}.ssp", specs, out / st.label, stop=stop, step=step,
                              record=RECORD[st.system], workers=workers, scheduler=scheduler, progress=progress,
                              resume=resume, reduce=functools.partial(vertex_metrics, st.system),
-                             output_interval=interval, pool=pool)
+                             output_interval=interval, pool=pool, cancel=stopping)
+            if stopping.is_set():
+                return
             results[st.label] = names, rows, load_runs(out / st.label)
 
     with (worker_pool(workers) if local else contextlib.nullcontext()) as pool:
@@ -238,8 +240,8 @@ def run_study(out: Path, *, n_vertices: int = 50, n_unseen: int = 20, step: floa
                 run_all(studies, ssp_dirs, pool)
             for job in started:
                 job.result()  # an error of a study's runs surfaces here
-        except BaseException:  # a failed design or build, Ctrl-C: the batch in progress ends, no other starts
-            stopping.set()
+        except BaseException:  # a failed design, build or study, Ctrl-C: every batch stops (its finished runs
+            stopping.set()      # are in its index.csv), then the pool's workers are ended
             runner.shutdown(wait=True, cancel_futures=True)
             raise
         finally:

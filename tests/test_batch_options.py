@@ -133,3 +133,17 @@ def test_resume_redoes_the_runs_whose_metadata_changed(any_ssp_dir, tmp_path):
     rows = {r["key"]: r for r in run_batch(ssp, again, tmp_path, **kwargs)}
     assert len(ran) == 3  # only the changed vertex ran again, and the stale marker did not fail it
     assert rows["heavy"]["status"] == "ok" and rows["heavy"]["m4"] == 3.0 and rows["light"]["m4"] == "2.0"
+
+
+def test_a_cancelled_batch_stops_waiting_and_says_so(native_ssp_dir, tmp_path):
+    import threading
+
+    cancel = threading.Event()
+    cancel.set()
+    specs = [RunSpec(f"v{i}", {"plant": {"m4": 2.0 + i / 10}}, {"m4": 2.0 + i / 10}) for i in range(6)]
+    with worker_pool(1) as pool:
+        rows = run_batch(native_ssp_dir / "scara_nominal.ssp", specs, tmp_path, stop=1.0, step=0.01, progress=False,
+                         pool=pool, cancel=cancel)
+        pool.terminate()  # what the main job does next: the handed-over runs end with it
+    assert [r["status"] for r in rows] == ["failed"] * 6 and {r["message"] for r in rows} == {"cancelled"}
+    assert [r["key"] for r in read_index(tmp_path)] == [s.key for s in specs]  # the index says what happened
