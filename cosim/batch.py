@@ -3,10 +3,11 @@
 Results go to one folder: ``<key>.csv`` per finished run (written atomically), the points of a
 failed run up to its failure as ``<key>.failed.csv``, and ``index.csv`` with one row per run
 (key, status, seconds, file, message and the run's parameters), rewritten at most once a second
-and when the batch ends or is interrupted, so that a killed batch still lists what finished. Workers are ``multiprocessing.Pool`` processes
-recycled every ``maxtasksperchild`` runs (default 200: a spawned worker costs ~0.5 s of imports,
-and pythonfmu's leak is down to ~2 kB per instance, tests/test_lifetime.py;
-``ProcessPoolExecutor(max_tasks_per_child=...)`` hangs on CPython 3.11).
+and when the batch ends or is interrupted, so that a killed batch still lists what finished.
+Workers are ``multiprocessing.Pool`` processes recycled every ``maxtasksperchild`` runs
+(default 200: a spawned worker costs ~0.5 s of imports, and pythonfmu's leak is down to ~2 kB
+per instance, tests/test_lifetime.py; ``ProcessPoolExecutor(max_tasks_per_child=...)`` hangs on
+CPython 3.11).
 
 On dask.distributed nothing assumes a shared file system: the client reads the .ssp once and
 broadcasts its bytes (one transfer per worker), a worker keeps them in its own temporary folder
@@ -96,7 +97,8 @@ def _simulate(ssp: str, spec: RunSpec, stop: float, step: float, record, order: 
         try:
             row.update(reduce(result))
         except Exception as err:  # noqa: BLE001 -- the metrics of one run must not end the batch
-            row.update(status="failed", message=f"reduce: {type(err).__name__}: {err}", file=f"{spec.key}.failed.csv")
+            row.update(status="failed", message=f"reduce: {type(err).__name__}: {err}",
+                       file=f"{spec.key}.failed.csv")
     if not save:
         row["file"], result = "", None
     elif result is not None:
