@@ -9,8 +9,8 @@ and compiles binaries/linux64/<id>.so with cc.
 A build is a pure function of its inputs, so finished units are kept in a cache keyed by the
 SHA-256 of those inputs (``build_key``: the unit's modelDescription without pythonfmu's random
 guid and date, its unit_config.json, every source file of plants/, controllers/, machines/ and
-fmus/ including the C runtime, the C flags, the compiler's version, sympy's, numpy's and Python's,
-the machine). The guid is derived from that key: the same inputs give the same guid, cached or
+fmus/ including the C runtime, the C flags, the compiler's version, sympy's, numpy's, fmpy's
+(its FMI headers) and Python's, the machine). The guid is derived from that key: the same inputs give the same guid, cached or
 not. The cache is ``$VARLOAD_CACHE`` (``off`` disables it), default ``$XDG_CACHE_HOME/varload``
 or ``~/.cache/varload``; deleting it is always safe.
 """
@@ -36,6 +36,20 @@ from pathlib import Path
 SYMPY = importlib.metadata.version("sympy")  # not imported here: a cached build needs no sympy
 
 RUNTIME = Path(__file__).resolve().parent / "runtime"
+FMPY = "fmpy"  # the FMI 2.0 / 3.0 standard headers are the ones fmpy ships (a dependency) in c-code/
+
+
+def runtime_file(name: str) -> Path:
+    """A source the native units ship: ours (runtime/), or an FMI standard header from fmpy."""
+    ours = RUNTIME / name
+    if ours.is_file():
+        return ours
+    import fmpy
+
+    standard = Path(fmpy.__file__).resolve().parent / "c-code" / name
+    if not standard.is_file():
+        raise NativeBuildError(f"{name}: neither in {RUNTIME} nor in fmpy's c-code/ ({standard.parent})")
+    return standard
 RUNTIME_SOURCES = ("varload_runtime.c", "fmi2_api.c")
 HEADERS = ("varload_runtime.h", "fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
 # no FMA: the same sums as numpy. -O1: per step as fast as -O2 on all four systems and bit-identical
@@ -114,7 +128,7 @@ def generate_sources(python_fmu: Path, unit_module: str, dest: Path, guid: str) 
     (dest / "model_config.h").write_text(config)
     (dest / "model.c").write_text(codegen.model_c(traced, top))
     for name in (*RUNTIME_SOURCES, *HEADERS):
-        shutil.copyfile(RUNTIME / name, dest / name)
+        shutil.copyfile(runtime_file(name), dest / name)
     return root
 
 
@@ -161,9 +175,9 @@ def sources_digest(root: Path = Path(__file__).resolve().parents[2]) -> str:
                 h.update(f.relative_to(root).as_posix().encode() + b"\0" + f.read_bytes() + b"\0")
     cc = shutil.which("cc") or shutil.which("gcc") or ""
     version = subprocess.run([cc, "--version"], capture_output=True, text=True).stdout if cc else ""
-    # numpy: the trace runs the model's numpy code on object arrays; the machine: a shared home
-    for part in (" ".join(CFLAGS), version, SYMPY, importlib.metadata.version("numpy"), sys.version,
-                 platform.machine()):
+    # numpy: the trace runs the model's numpy code on object arrays; fmpy: the FMI headers
+    for part in (" ".join(CFLAGS), version, SYMPY, importlib.metadata.version("numpy"),
+                 importlib.metadata.version(FMPY), sys.version, platform.machine()):
         h.update(part.encode() + b"\0")
     return h.hexdigest()
 

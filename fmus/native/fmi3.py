@@ -17,7 +17,7 @@ import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
 
-from .build import CFLAGS, RUNTIME, NativeBuildError
+from .build import CFLAGS, NativeBuildError, runtime_file
 
 PLATFORM = "x86_64-linux"
 FMI2_ONLY = ("fmi2_api.c", "fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
@@ -170,7 +170,7 @@ def to_fmi3(native_fmu2: Path, out_dir: Path) -> Path:
                 if name.startswith("sources/") and not name.endswith("/") and Path(name).name not in FMI2_ONLY:
                     (sources / Path(name).name).write_bytes(z.read(name))
             for name in (*FMI3_SOURCES, *FMI3_HEADERS):
-                shutil.copyfile(RUNTIME / name, sources / name)
+                shutil.copyfile(runtime_file(name), sources / name)
             missing = [f for f in files if not (sources / f).is_file()]
             if missing:
                 raise NativeBuildError(f"{native_fmu2}: sources/ lacks {', '.join(missing)}")
