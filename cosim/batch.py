@@ -29,6 +29,7 @@ import csv
 import hashlib
 import multiprocessing
 import os
+import queue
 import tempfile
 import time
 from dataclasses import dataclass, field
@@ -280,7 +281,8 @@ def run_batch(ssp, specs: list[RunSpec], out_dir, *, stop: float, step: float, r
         raise ValueError("run keys must be unique")
     done = {r["key"]: r for r in read_index(out_dir)} if resume else {}
     todo = [s for s in specs if not _done(done.get(s.key), s)]
-    rows = {k: r for k, r in done.items() if r.get("status") == "ok" and k not in {s.key for s in todo}}
+    redo = {s.key for s in todo}
+    rows = {k: r for k, r in done.items() if r.get("status") == "ok" and k not in redo}
     for stale in (out_dir / RUNNING).glob("*.pid"):  # left by a killed earlier batch: not a run of this one
         stale.unlink(missing_ok=True)
     jobs = [(str(ssp), s, stop, step, record, str(out_dir), order, reduce, save, every) for s in todo]
@@ -352,23 +354,33 @@ def _done(row: dict | None, spec: RunSpec) -> bool:
 
 def _run_in_pool(pool, jobs: list, out_dir: Path, collect, cancel=None) -> None:
     """Every job in ``pool``, each finished row to ``collect``; a run whose worker died is a failed
-    row, and so is every unfinished one once ``cancel`` is set."""
+    row, and so is every unfinished one once ``cancel`` is set.
+
+    Finished rows arrive through the pool's callback on a queue: the loop wakes for each one and
+    does not scan every pending run (a robustness map has thousands) on a timer."""
     specs_by_key = {job[1].key: job[1] for job in jobs}
-    pending = {job[1].key: pool.apply_async(_run_packed, (job,)) for job in jobs}
+    finished: queue.Queue = queue.Queue()
+    pending = {job[1].key: pool.apply_async(_run_packed, (job,), callback=finished.put,
+                                            error_callback=finished.put) for job in jobs}
+
+    def failed(k, message):
+        pending.pop(k)
+        collect({"key": k, "status": "failed", "seconds": 0.0, "file": "", "message": message,
+                 **specs_by_key[k].meta})
+
     while pending:
         if cancel is not None and cancel.is_set():
             for k in list(pending):
-                pending.pop(k)
-                collect({"key": k, "status": "failed", "seconds": 0.0, "file": "", "message": "cancelled",
-                         **specs_by_key[k].meta})
+                failed(k, "cancelled")
             return
-        ready = [k for k, res in pending.items() if res.ready()]
-        for k in ready:
-            collect(pending.pop(k).get())
-        for k, pid in ([] if ready else _lost_runs(out_dir, pending)):
-            pending.pop(k)  # the pool replaces the worker; this run's result never comes
-            collect({"key": k, "status": "failed", "seconds": 0.0, "file": "",
-                     "message": f"worker process {pid} died during the run (killed or crashed)",
-                     **specs_by_key[k].meta})
-        if not ready:
-            time.sleep(0.01)
+        try:
+            row = finished.get(timeout=0.05)
+        except queue.Empty:  # nothing finished: is a run's worker gone?
+            for k, pid in _lost_runs(out_dir, pending):  # the pool replaces the worker; its result never comes
+                failed(k, f"worker process {pid} died during the run (killed or crashed)")
+            continue
+        if isinstance(row, BaseException):  # run_one never raises: a broken pool or pickling
+            raise row
+        if row["key"] in pending:  # not if it was given up as lost meanwhile
+            pending.pop(row["key"])
+            collect(row)

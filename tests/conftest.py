@@ -100,23 +100,22 @@ def design_filter(fmu_dir, system):
     return LinearFilter(*(np.array(K[k], dtype=float) for k in "ABCD"))
 
 
-@pytest.fixture(scope="session")
-def container_dir(ssp_dir):
-    """The four closed loops as container FMUs (cosim/container.py), built once."""
+def build_containers(ssp_dir, out):
+    """Every .ssp of ``ssp_dir`` as a container FMU (cosim/container.py) in ``out``."""
     from study.containers import build as build_container
 
-    out = ssp_dir.parent / "systems"
     for ssp in sorted(ssp_dir.glob("*.ssp")):
         build_container(ssp, out)
     return out
 
 
 @pytest.fixture(scope="session")
+def container_dir(ssp_dir):
+    """The four closed loops as container FMUs, built once."""
+    return build_containers(ssp_dir, ssp_dir.parent / "systems")
+
+
+@pytest.fixture(scope="session")
 def native_container_dir(native_ssp_dir):
     """The four closed loops of native units as container FMUs."""
-    from study.containers import build as build_container
-
-    out = native_ssp_dir.parent / "native_systems"
-    for ssp in sorted(native_ssp_dir.glob("*.ssp")):
-        build_container(ssp, out)
-    return out
+    return build_containers(native_ssp_dir, native_ssp_dir.parent / "native_systems")

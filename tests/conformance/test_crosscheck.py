@@ -66,15 +66,21 @@ def test_fmpy_cross_check_simulates_every_model_to_100_percent(exported, tmp_pat
     assert set(seen) == set(SOURCES)
 
 
-@pytest.mark.parametrize("model", sorted(SOURCES))
-def test_fmpy_simulation_of_the_in_file_gives_the_ref_file(exported, model):
-    folder = exported / "fmus" / "2.0" / "cs" / "linux64" / "varload" / VERSION / model
+def simulate_folder(folder, model):
+    """(result, reference, options): fmpy on a cross-check folder's FMU and _in.csv with its _ref.opt."""
     opts = read_ref_opt_file(str(folder / f"{model}_ref.opt"))
     ref = read_csv(folder / f"{model}_ref.csv")
     in_file = folder / f"{model}_in.csv"
     res = fmpy.simulate_fmu(str(folder / f"{model}.fmu"), step_size=opts["StepSize"], stop_time=opts["StopTime"],
                             output_interval=opts["StepSize"], input=read_csv(in_file) if in_file.is_file() else None,
                             output=list(ref.dtype.names[1:]))
+    return res, ref, opts
+
+
+@pytest.mark.parametrize("model", sorted(SOURCES))
+def test_fmpy_simulation_of_the_in_file_gives_the_ref_file(exported, model):
+    folder = exported / "fmus" / "2.0" / "cs" / "linux64" / "varload" / VERSION / model
+    res, ref, opts = simulate_folder(folder, model)
     assert validate_result(res, ref, opts["StartTime"], opts["StopTime"]) is None
     if model in NO_FEEDTHROUGH:
         # fmpy records after each step, with that step's inputs still set: the same values as
@@ -119,10 +125,5 @@ def test_fmi3_folders_score_like_the_cross_check_does(exported_native, model):
     simulate the FMU on the _in.csv with the _ref.opt settings, then validate_result."""
     folder = exported_native / "fmus" / "3.0" / "cs" / "x86_64-linux" / "varload" / VERSION / model
     assert validate_fmu(str(folder / f"{model}.fmu")) == []
-    opts = read_ref_opt_file(str(folder / f"{model}_ref.opt"))
-    ref = read_csv(folder / f"{model}_ref.csv")
-    in_file = folder / f"{model}_in.csv"
-    res = fmpy.simulate_fmu(str(folder / f"{model}.fmu"), step_size=opts["StepSize"], stop_time=opts["StopTime"],
-                            output_interval=opts["StepSize"], input=read_csv(in_file) if in_file.is_file() else None,
-                            output=list(ref.dtype.names[1:]))
+    res, ref, opts = simulate_folder(folder, model)
     assert validate_result(res, ref, opts["StartTime"], opts["StopTime"]) is None
