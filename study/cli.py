@@ -30,6 +30,10 @@ def _build(args) -> int:
     from fmus.build import build_all
 
     out = Path(args.out)
+    if args.platforms:  # a misspelt platform stops here, not after the build
+        from fmus.native.platforms import parse
+
+        parse(args.platforms)
     # default: the fitted designs varload design writes (scara.json, crane.json), not *_paper.json
     designs = ([Path(d) for d in args.design] if args.design else
                [p for p in (out / "designs" / "scara.json", out / "designs" / "crane.json") if p.is_file()])
@@ -42,6 +46,7 @@ def _build(args) -> int:
     native = out / "native" if args.fmus == "native" else None
     paths = build_all(out / "fmus", designs, use_shim=not args.no_shim, native_dir=native,
                       fmi3_dir=out / "fmi3" if native else None)
+    status = _cross_build(args, [p for p in paths if p.parent in (native, out / "fmi3")]) if native else 0
     built = {p.stem for p in paths}
     for name, spec in SYSTEMS.items():
         if set(spec.components.values()) <= built:
@@ -56,7 +61,24 @@ def _build(args) -> int:
     if not designs:
         print(f"note: no pre-filter design in {out / 'designs'}: the PreFilter FMUs and the *_prefilter "
               "systems were not built (give --design FILE, e.g. from `varload design scara`)")
-    return 0
+    return status
+
+
+def _cross_build(args, native: list[Path]) -> int:
+    """Add the other platforms' binaries to the ``native`` FMUs; 1 if a platform named
+    in ``--platforms`` could not be built, else 0 (the default set skips what has no toolchain)."""
+    from fmus.native import platforms as pl
+
+    named = pl.parse(args.platforms) if args.platforms else []
+    wanted = named or list(pl.PLATFORMS)
+    failed = pl.cross_build(native, wanted)
+    for t in wanted:
+        if t in failed:
+            word = "failed" if t in named else "skipped"
+            print(f"{word} {t}: {failed[t]}", file=sys.stderr if t in named else sys.stdout)
+    built = [t for t in wanted if t not in failed]
+    print(f"platforms: {', '.join(built)} ({len(native)} native FMUs)")
+    return 1 if any(t in failed for t in named) else 0
 
 
 def _export_crosscheck(args) -> int:
@@ -249,6 +271,10 @@ def build_parser() -> argparse.ArgumentParser:
     bld.add_argument("--no-shim", action="store_true",
                      help="ship pythonfmu's binary unchanged (no C compiler needed; errors become "
                           "fmi2Fatal/fmi2Discard and are silent with logging off)")
+    bld.add_argument("--platforms", metavar="LIST",
+                     help="native binaries to build, comma-separated: x86_64-linux, aarch64-linux, x86_64-windows, "
+                          "x86_64-darwin, aarch64-darwin (or win64, linux64, darwin64, all); default: every platform "
+                          "whose toolchain is present, the others skipped with a line saying what to install")
     bld.add_argument("--no-containers", action="store_true",
                      help="skip OUT/systems/<system>.fmu (each closed loop as one container FMU)")
     bld.add_argument("--fmus", choices=FMU_KINDS, default="native",
