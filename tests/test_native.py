@@ -6,11 +6,16 @@ Equal means |native - python| <= 1e-12 max(1, |python|) for every output at ever
 """
 
 import ctypes
+import math
+import struct
+import sys
 import shutil
 import subprocess
 import xml.etree.ElementTree as ET
 import zipfile
 
+import hypothesis
+import hypothesis.strategies as st
 import numpy as np
 import pytest
 from fmpy import read_model_description
@@ -191,6 +196,35 @@ def test_repr_is_pythons(runtime):
     buf = ctypes.create_string_buffer(32)
     bad = [v for v in values if runtime.t_repr(ctypes.c_double(v), buf).decode() != repr(float(v))]
     assert bad == []
+
+
+def _bits(n: int) -> float:
+    return struct.unpack("<d", struct.pack("<Q", n))[0]
+
+
+# every power of two (the lopsided intervals), both ends of the subnormals and the normals, and
+# the ties the last digit breaks to even (2^49 + 1/4 and + 3/4: repr .2 and .8)
+EDGES = [math.ldexp(1.0, k) for k in range(-1074, 1024)] + [
+    _bits(1), _bits(2**52 - 1), _bits(2**52), sys.float_info.max, sys.float_info.min, 562949953421312.25,
+    562949953421312.75, 9007199254740993.0, 1e22, 1e23, 5e-324, 2.4703282292062328e-324]
+
+
+@hypothesis.settings(max_examples=20000, deadline=None, derandomize=True)
+@hypothesis.given(st.one_of(st.floats(allow_nan=False), st.integers(0, 2**64 - 1).map(_bits),
+                            st.sampled_from(EDGES), st.floats(min_value=0.0, max_value=1e-300)))
+def test_repr_is_pythons_for_any_double(runtime, value):
+    """vl_repr (exact integer arithmetic, no printf / strtod) gives Python's repr of every double:
+    random bit patterns (every exponent, NaN payloads), subnormals, powers of two, huge and tiny."""
+    runtime.t_repr.restype = ctypes.c_char_p
+    buf = ctypes.create_string_buffer(32)
+    assert runtime.t_repr(ctypes.c_double(value), buf).decode() == repr(value)
+
+
+def test_repr_of_every_power_of_two_and_tie(runtime):
+    runtime.t_repr.restype = ctypes.c_char_p
+    buf = ctypes.create_string_buffer(32)
+    assert [runtime.t_repr(ctypes.c_double(v), buf).decode() for v in EDGES] == [repr(v) for v in EDGES]
+    assert runtime.t_repr(ctypes.c_double(562949953421312.25), buf) == b"562949953421312.2"
 
 
 def test_expm_is_accurate_against_50_digits(runtime):

@@ -70,56 +70,195 @@ void vl_fail(VlInstance *m, const char *format, ...)
     va_end(args);
 }
 
-/* The digits and exponent of a precision + 1 digit decimal that reads back as |value|: the
- * nearest one, or its neighbour where the rounding interval is lopsided (powers of two). */
-static int round_trips(double value, int precision, char *digits, int *exponent)
+/* -- Python's repr of a double, by exact integer arithmetic ---------------------------------
+ * Burger & Dybvig's free-format algorithm (PLDI 1996) on big integers: the shortest digits that
+ * read back as the value (the nearest of them; a tie to the even digit, as Gay's dtoa that
+ * Python uses). No printf and no strtod: the C library's locale (its decimal point) never enters. */
+#define BIG_LIMBS 40 /* 1280 bits: r, s, m+ stay below 2^1090 for every double */
+
+typedef struct {
+    uint32_t d[BIG_LIMBS]; /* little-endian base-2^32 digits */
+    int n;                 /* d[n..] are zero */
+} Big;
+
+static void big_set(Big *a, uint64_t value)
 {
-    char text[40], *p;
-    unsigned long long nearest = 0, candidates[3];
-    int scale, i;
-    value = fabs(value);
-    snprintf(text, sizeof text, "%.*e", precision, value);
-    for (p = text; *p != 'e'; p++)
-        if (*p != '.') nearest = nearest * 10 + (unsigned long long)(*p - '0');
-    scale = atoi(p + 1) - precision; /* |value| ~ nearest * 10^scale */
-    candidates[0] = nearest, candidates[1] = nearest + 1, candidates[2] = nearest - 1;
-    for (i = 0; i < (nearest > 0 ? 3 : 1); i++) {
-        snprintf(text, sizeof text, "%llue%d", candidates[i], scale);
-        if (strtod(text, NULL) == value) {
-            *exponent = scale + sprintf(digits, "%llu", candidates[i]) - 1;
-            return 1;
-        }
+    memset(a, 0, sizeof *a);
+    a->d[0] = (uint32_t)value;
+    a->d[1] = (uint32_t)(value >> 32);
+    a->n = a->d[1] ? 2 : a->d[0] ? 1 : 0;
+}
+
+/* a *= k; a carry past the top limb is dropped (cannot happen for a double's r, s, m) */
+static void big_mul(Big *a, uint32_t k)
+{
+    uint64_t carry = 0;
+    int i;
+    for (i = 0; i < a->n; i++) {
+        carry += (uint64_t)a->d[i] * k;
+        a->d[i] = (uint32_t)carry;
+        carry >>= 32;
     }
+    if (carry && a->n < BIG_LIMBS) a->d[a->n++] = (uint32_t)carry;
+}
+
+static void big_shl(Big *a, int bits)
+{
+    for (; bits >= 16; bits -= 16) big_mul(a, 1u << 16);
+    if (bits > 0) big_mul(a, 1u << bits);
+}
+
+static void big_pow10(Big *a, int k)
+{
+    for (; k >= 9; k -= 9) big_mul(a, 1000000000u);
+    for (; k > 0; k--) big_mul(a, 10u);
+}
+
+static int big_cmp(const Big *a, const Big *b)
+{
+    int i;
+    if (a->n != b->n) return a->n < b->n ? -1 : 1;
+    for (i = a->n - 1; i >= 0; i--)
+        if (a->d[i] != b->d[i]) return a->d[i] < b->d[i] ? -1 : 1;
     return 0;
+}
+
+/* out = a + b (out may be a or b) */
+static void big_add(Big *out, const Big *a, const Big *b)
+{
+    uint64_t carry = 0;
+    int i, n = a->n > b->n ? a->n : b->n;
+    for (i = 0; i < n; i++) {
+        carry += (uint64_t)a->d[i] + b->d[i];
+        out->d[i] = (uint32_t)carry;
+        carry >>= 32;
+    }
+    for (; i < BIG_LIMBS; i++) out->d[i] = 0;
+    if (carry && n < BIG_LIMBS) out->d[n++] = (uint32_t)carry;
+    out->n = n;
+}
+
+/* a -= b, a >= b */
+static void big_sub(Big *a, const Big *b)
+{
+    int64_t borrow = 0;
+    int i;
+    for (i = 0; i < a->n; i++) {
+        int64_t diff = (int64_t)a->d[i] - (i < b->n ? b->d[i] : 0) - borrow;
+        borrow = diff < 0;
+        a->d[i] = (uint32_t)(diff + (borrow ? (int64_t)1 << 32 : 0));
+    }
+    while (a->n > 0 && a->d[a->n - 1] == 0) a->n--;
+}
+
+/* a + b compared with c */
+static int big_sum_cmp(const Big *a, const Big *b, const Big *c)
+{
+    Big sum;
+    big_add(&sum, a, b);
+    return big_cmp(&sum, c);
+}
+
+/* The shortest digits (values 0..9) of finite value > 0 and its decimal point: value reads back
+ * from 0.d1 d2 ... dn * 10^point. Returns n (at most 17; the loop stops at VL_REPR_DIGITS). */
+#define VL_REPR_DIGITS 20
+static int shortest_digits(double value, unsigned char *digits, int *point)
+{
+    Big r, s, mp, mm;
+    uint64_t bits, f;
+    int be, e, k, n = 0, even, lopsided, low, high, i;
+    memcpy(&bits, &value, sizeof bits);
+    be = (int)((bits >> 52) & 0x7ff);
+    f = bits & ((1ull << 52) - 1);
+    if (be) f |= 1ull << 52;
+    e = (be ? be : 1) - 1075; /* value = f 2^e exactly */
+    even = (f & 1) == 0;      /* round-half-even: the interval's ends read back as value too */
+    lopsided = be > 1 && f == 1ull << 52; /* the gap below a power of two is half the gap above */
+    big_set(&r, f << (lopsided ? 2 : 1));
+    big_set(&s, lopsided ? 4 : 2);
+    big_set(&mp, lopsided ? 2 : 1);
+    big_set(&mm, 1);
+    if (e >= 0) {
+        big_shl(&r, e), big_shl(&mp, e), big_shl(&mm, e);
+    } else {
+        big_shl(&s, -e);
+    }
+    /* value = r / s, the interval that reads back as value is (r - mm, r + mp) / s */
+    k = (int)ceil(log10(value) - 1e-10);
+    if (k >= 0) {
+        big_pow10(&s, k);
+    } else {
+        big_pow10(&r, -k), big_pow10(&mp, -k), big_pow10(&mm, -k);
+    }
+    /* fix the estimate: the smallest k with (r + mp) / s below 1 (at most one step either way) */
+    for (i = 0; i < 4 && big_sum_cmp(&r, &mp, &s) >= !even; i++) big_mul(&s, 10), k++;
+    for (i = 0; i < 4; i++) {
+        Big high10;
+        big_add(&high10, &r, &mp);
+        big_mul(&high10, 10);
+        if (big_cmp(&high10, &s) >= !even) break;
+        big_mul(&r, 10), big_mul(&mp, 10), big_mul(&mm, 10), k--;
+    }
+    *point = k;
+    while (n < VL_REPR_DIGITS) {
+        unsigned char d = 0;
+        big_mul(&r, 10), big_mul(&mp, 10), big_mul(&mm, 10);
+        while (d < 10 && big_cmp(&r, &s) >= 0) big_sub(&r, &s), d++;
+        low = even ? big_cmp(&r, &mm) <= 0 : big_cmp(&r, &mm) < 0;    /* d ... reads back */
+        high = big_sum_cmp(&r, &mp, &s) >= (even ? 0 : 1);            /* d + 1 ... reads back */
+        if (!low && !high) {
+            digits[n++] = d;
+            continue;
+        }
+        if (low && high) { /* both read back: the nearer, a tie to the even digit */
+            Big twice = r;
+            int c;
+            big_mul(&twice, 2);
+            c = big_cmp(&twice, &s);
+            high = c > 0 || (c == 0 && (d & 1));
+        }
+        digits[n++] = (unsigned char)(d + (high ? 1 : 0));
+        break;
+    }
+    for (i = n - 1; i > 0 && digits[i] == 10; i--) digits[i] = 0, digits[i - 1]++; /* never: bounded */
+    if (digits[0] == 10) digits[0] = 1, (*point)++;
+    while (n > 1 && digits[n - 1] == 0) n--;
+    return n;
 }
 
 const char *vl_repr(double value, char *buf)
 {
-    char digits[20], *out = buf;
-    int precision = 0, exponent = 0, point, count, i;
+    unsigned char digits[VL_REPR_DIGITS];
+    char *out = buf;
+    int point, count, exponent, i;
     if (isnan(value)) return strcpy(buf, "nan");
     if (isinf(value)) return strcpy(buf, value < 0 ? "-inf" : "inf");
-    while (!round_trips(value, precision, digits, &exponent)) precision++;
-    count = (int)strlen(digits);
-    while (count > 1 && digits[count - 1] == '0') digits[--count] = '\0';
     if (signbit(value)) *out++ = '-';
-    point = exponent + 1; /* digits before the decimal point */
+    if (value == 0.0) return strcpy(out, "0.0"), buf;
+    count = shortest_digits(fabs(value), digits, &point);
     if (point <= -4 || point > 16) { /* where Python's repr switches to the exponent form */
-        *out++ = digits[0];
-        if (count > 1) out += sprintf(out, ".%s", digits + 1);
-        sprintf(out, "e%c%02d", exponent < 0 ? '-' : '+', abs(exponent));
+        *out++ = (char)('0' + digits[0]);
+        if (count > 1) *out++ = '.';
+        for (i = 1; i < count; i++) *out++ = (char)('0' + digits[i]);
+        exponent = point - 1;
+        *out++ = 'e';
+        *out++ = exponent < 0 ? '-' : '+';
+        exponent = abs(exponent);
+        if (exponent >= 100) *out++ = (char)('0' + exponent / 100);
+        *out++ = (char)('0' + exponent / 10 % 10);
+        *out++ = (char)('0' + exponent % 10);
     } else if (point <= 0) {
-        out += sprintf(out, "0.");
+        *out++ = '0', *out++ = '.';
         for (i = 0; i < -point; i++) *out++ = '0';
-        strcpy(out, digits);
-    } else if (point >= count) {
-        out += sprintf(out, "%s", digits);
-        for (i = count; i < point; i++) *out++ = '0';
-        strcpy(out, ".0");
+        for (i = 0; i < count; i++) *out++ = (char)('0' + digits[i]);
     } else {
-        memcpy(out, digits, (size_t)point);
-        sprintf(out + point, ".%s", digits + point);
+        for (i = 0; i < point || i < count; i++) {
+            if (i == point) *out++ = '.';
+            *out++ = (char)('0' + (i < count ? digits[i] : 0));
+        }
+        if (point >= count) *out++ = '.', *out++ = '0';
     }
+    *out = '\0'; /* at most 24 characters: "-d.dddddddddddddddde-308" */
     return buf;
 }
 
