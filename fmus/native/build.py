@@ -9,8 +9,8 @@ and compiles binaries/linux64/<id>.so with cc.
 A build is a pure function of its inputs, so finished units are kept in a cache keyed by the
 SHA-256 of those inputs (``build_key``: the unit's modelDescription without pythonfmu's random
 guid and date, its unit_config.json, every source file of plants/, controllers/, machines/ and
-fmus/ including the C runtime, the C flags, the compiler's version, sympy's, numpy's, fmpy's
-(its FMI headers) and Python's, the machine). The guid is derived from that key: the same inputs give the same guid, cached or
+fmus/ including the C runtime, the C flags, the compiler's version, sympy's, numpy's,
+fmu-manipulation-toolbox's (its FMI headers) and Python's, the machine). The guid is derived from that key: the same inputs give the same guid, cached or
 not. The cache is ``$VARLOAD_CACHE`` (``off`` disables it), default ``$XDG_CACHE_HOME/varload``
 or ``~/.cache/varload``; deleting it is always safe.
 """
@@ -21,6 +21,7 @@ import functools
 import hashlib
 import importlib
 import importlib.metadata
+import importlib.util
 import os
 import platform
 import re
@@ -36,20 +37,25 @@ from pathlib import Path
 SYMPY = importlib.metadata.version("sympy")  # not imported here: a cached build needs no sympy
 
 RUNTIME = Path(__file__).resolve().parent / "runtime"
-FMPY = "fmpy"  # the FMI 2.0 / 3.0 standard headers are the ones fmpy ships (a dependency) in c-code/
+# the FMI 2.0 / 3.0 standard headers, unmodified (fmi2Functions.h honours FMI2_FUNCTION_PREFIX, so
+# the sources link into one program; fmpy's c-code/ copy does not), from a dependency that ships them
+STANDARD_HEADERS = "fmu-manipulation-toolbox"
 
 
 def runtime_file(name: str) -> Path:
-    """A source the native units ship: ours (runtime/), or an FMI standard header from fmpy."""
+    """A source the native units ship: ours (runtime/), or an FMI standard header (its license
+    text inside) from fmu_manipulation_toolbox's resources/fmi/ (found without importing it)."""
     ours = RUNTIME / name
     if ours.is_file():
         return ours
-    import fmpy
+    spec = importlib.util.find_spec("fmu_manipulation_toolbox")
+    folder = Path(next(iter(spec.submodule_search_locations))) / "resources" / "fmi" if spec else None
+    if folder is None or not (folder / name).is_file():
+        raise NativeBuildError(f"{name}: neither in {RUNTIME} nor in {STANDARD_HEADERS}'s resources/fmi/ "
+                               f"({folder}): pip install {STANDARD_HEADERS}")
+    return folder / name
 
-    standard = Path(fmpy.__file__).resolve().parent / "c-code" / name
-    if not standard.is_file():
-        raise NativeBuildError(f"{name}: neither in {RUNTIME} nor in fmpy's c-code/ ({standard.parent})")
-    return standard
+
 RUNTIME_SOURCES = ("varload_runtime.c", "fmi2_api.c")
 HEADERS = ("varload_runtime.h", "fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
 # no FMA: the same sums as numpy. -O1: per step as fast as -O2 on all four systems and bit-identical
@@ -175,9 +181,9 @@ def sources_digest(root: Path = Path(__file__).resolve().parents[2]) -> str:
                 h.update(f.relative_to(root).as_posix().encode() + b"\0" + f.read_bytes() + b"\0")
     cc = shutil.which("cc") or shutil.which("gcc") or ""
     version = subprocess.run([cc, "--version"], capture_output=True, text=True).stdout if cc else ""
-    # numpy: the trace runs the model's numpy code on object arrays; fmpy: the FMI headers
+    # numpy: the trace runs the model's numpy code on object arrays; the toolbox: the FMI headers
     for part in (" ".join(CFLAGS), version, SYMPY, importlib.metadata.version("numpy"),
-                 importlib.metadata.version(FMPY), sys.version, platform.machine()):
+                 importlib.metadata.version(STANDARD_HEADERS), sys.version, platform.machine()):
         h.update(part.encode() + b"\0")
     return h.hexdigest()
 

@@ -11,6 +11,23 @@
 #define RK4_MAX_STATES 64 /* vl_rk4 keeps its stages on the stack */
 #define STATE_HEADER 16   /* "VLS1", uint32 sizeof(VlSaved), uint64 GUID hash */
 
+/* the saved state's bytes are its members' bytes: no padding that could carry stack garbage */
+typedef char vl_saved_has_no_padding[sizeof(VlSaved) == sizeof(double) + 2 * sizeof(int) + VL_MESSAGE_MAX +
+                                     sizeof(((VlSaved *)0)->v) + sizeof(((VlSaved *)0)->x) ? 1 : -1];
+
+/* text into dst[size]: at most size - 1 characters, the rest of dst zeros (size > 0) */
+static void copy_text(char *dst, size_t size, const char *text)
+{
+    size_t n = 0;
+    while (n + 1 < size && text[n]) n++;
+    memmove(dst, text, n); /* dst may be text (a restored state's own failure) */
+    memset(dst + n, 0, size - n);
+}
+
+#ifdef VL_COUNT_EXPM /* a test build only: how many matrix exponentials this process computed */
+long vl_expm_count = 0;
+#endif
+
 /* -- messages ---------------------------------------------------------------------------- */
 int vl_error(VlInstance *m, const char *format, ...)
 {
@@ -45,7 +62,7 @@ static void report(VlInstance *m, int latch, const char *format, va_list args)
     vsnprintf(message, sizeof message, format, args);
     if (latch && !m->s.failed) {
         m->s.failed = 1;
-        memcpy(m->s.failure, message, sizeof message);
+        copy_text(m->s.failure, sizeof m->s.failure, message);
     }
     m->call_failed = 1;
     snprintf(line, sizeof line, "%s: %s", m->instance_name, message);
@@ -389,6 +406,9 @@ int vl_expm(int n, const double *A, double *E)
     const double theta13 = 4.25, c13 = 113250775606021113483283660800000000.0;
     double *X, *A2, *A4, *A6, *U, *V, *T, eta, d8, d10, alpha;
     int i, nn = n * n, s = 0, failed;
+#ifdef VL_COUNT_EXPM
+    vl_expm_count++;
+#endif
     if (n <= 0) return n < 0;
     for (i = 0; i < nn; i++)
         if (!isfinite(A[i])) return 1;
@@ -475,6 +495,7 @@ static void start_over(VlInstance *m)
     for (vr = 0; vr < VL_N_VARIABLES; vr++) m->s.v[vr] = vl_variables[vr].start;
     m->config_stale = m->outputs_stale = 1;
     m->cache_h = NAN;
+    m->configured = 0;
     m->error[0] = '\0';
 }
 
@@ -522,11 +543,14 @@ static int reconfigure(VlInstance *m)
     char ts[32];
     if (!m->config_stale) return 0;
     m->error[0] = '\0';
+    m->configured = 0;
     if (vl_model_configure(m)) {
         vl_fail(m, "bad parameter at t = %s s: %s", vl_repr(m->s.time, ts), m->error);
         return 1;
     }
     m->config_stale = 0;
+    m->configured = 1;
+    memcpy(m->configured_v, m->s.v, sizeof m->configured_v);
     return 0;
 }
 
@@ -717,7 +741,8 @@ int vl_deserialize_state(VlInstance *m, const char *buffer, size_t size, VlSaved
         return 1;
     }
     memcpy(s, buffer + STATE_HEADER, sizeof *s);
-    s->failure[VL_MESSAGE_MAX - 1] = '\0'; /* a hand-made buffer must not overrun later messages */
+    /* a hand-made buffer must not overrun later messages; zeros after the text, as saved */
+    copy_text(s->failure, sizeof s->failure, s->failure);
     return 0;
 }
 
@@ -726,8 +751,24 @@ int vl_deserialize(VlInstance *m, const char *buffer, size_t size)
     return vl_deserialize_state(m, buffer, size, &m->s);
 }
 
+/* 1 if the parameters in s.v are, bit for bit, those the last successful configure had */
+static int same_parameters(const VlInstance *m)
+{
+    size_t vr;
+    if (!m->configured) return 0;
+    for (vr = 0; vr < VL_N_VARIABLES; vr++)
+        if ((vl_variables[vr].role == VL_FIXED || vl_variables[vr].role == VL_TUNABLE) &&
+            memcmp(&m->s.v[vr], &m->configured_v[vr], sizeof(double)) != 0)
+            return 0;
+    return 1;
+}
+
+/* work[] and cache[] depend on the parameters (and h) only, not on the state (fmus/native/trace.py
+ * caches an exponential only when its entries are parameters and h): a restored state with the
+ * parameters they were built from keeps them, so a rollback master computes no expm per step */
 void vl_after_state_restore(VlInstance *m)
 {
-    m->config_stale = m->outputs_stale = 1;
-    m->cache_h = NAN;
+    m->outputs_stale = 1;
+    m->config_stale = !same_parameters(m);
+    if (m->config_stale) m->cache_h = NAN;
 }

@@ -21,6 +21,50 @@
 
 #include "model_config.h"
 
+/* A source FMU compiled with FMI2_FUNCTION_PREFIX (or FMI3_FUNCTION_PREFIX) = "ScaraPlant_" links
+ * with other units into one program: the standard headers prefix the fmi2* / fmi3* functions, and
+ * this prefixes every external name of the runtime and of model.c (each one is listed here). */
+#if defined(FMI2_FUNCTION_PREFIX) || defined(FMI3_FUNCTION_PREFIX)
+#if defined(FMI2_FUNCTION_PREFIX)
+#define VL_PREFIX FMI2_FUNCTION_PREFIX
+#else
+#define VL_PREFIX FMI3_FUNCTION_PREFIX
+#endif
+#define VL_PASTE(a, b) a##b
+#define VL_PASTE_EXPANDED(a, b) VL_PASTE(a, b)
+#define VL_NAME(name) VL_PASTE_EXPANDED(VL_PREFIX, name)
+#define vl_variables VL_NAME(vl_variables)
+#define vl_model_configure VL_NAME(vl_model_configure)
+#define vl_model_start VL_NAME(vl_model_start)
+#define vl_model_outputs VL_NAME(vl_model_outputs)
+#define vl_model_step VL_NAME(vl_model_step)
+#define vl_model_free VL_NAME(vl_model_free)
+#define vl_error VL_NAME(vl_error)
+#define vl_repr VL_NAME(vl_repr)
+#define vl_substeps VL_NAME(vl_substeps)
+#define vl_rk4 VL_NAME(vl_rk4)
+#define vl_expm VL_NAME(vl_expm)
+#define vl_affine VL_NAME(vl_affine)
+#define vl_expm_count VL_NAME(vl_expm_count)
+#define vl_instantiate VL_NAME(vl_instantiate)
+#define vl_free VL_NAME(vl_free)
+#define vl_reset VL_NAME(vl_reset)
+#define vl_fail VL_NAME(vl_fail)
+#define vl_refuse VL_NAME(vl_refuse)
+#define vl_log VL_NAME(vl_log)
+#define vl_setup VL_NAME(vl_setup)
+#define vl_exit_initialization VL_NAME(vl_exit_initialization)
+#define vl_get VL_NAME(vl_get)
+#define vl_set VL_NAME(vl_set)
+#define vl_do_step VL_NAME(vl_do_step)
+#define vl_serialized_size VL_NAME(vl_serialized_size)
+#define vl_serialize VL_NAME(vl_serialize)
+#define vl_deserialize VL_NAME(vl_deserialize)
+#define vl_after_state_restore VL_NAME(vl_after_state_restore)
+#define vl_serialize_state VL_NAME(vl_serialize_state)
+#define vl_deserialize_state VL_NAME(vl_deserialize_state)
+#endif
+
 /* Everything below is internal to one unit's shared library: units loaded into one process must
  * not bind to each other's vl_* symbols (the FMI functions are exported explicitly). */
 #if defined(__GNUC__)
@@ -43,7 +87,8 @@ typedef struct {
 /* index = value reference; generated in model.c */
 extern const VlVariable vl_variables[VL_N_VARIABLES];
 
-/* What the FMU state holds: plain data, copied with memcpy. */
+/* What the FMU state holds: plain data without padding (asserted in varload_runtime.c), copied
+ * with memcpy; strings zero-padded, so identical histories give identical bytes. */
 typedef struct {
     double time;
     int initialized;
@@ -63,6 +108,9 @@ typedef struct VlInstance {
     double work[VL_N_WORK > 0 ? VL_N_WORK : 1];  /* built by configure, not saved */
     double cache_h;                   /* the step h that cache[] was built for (NaN: none) */
     double *cache;                    /* model-owned per-h cache (the pre-filter's Phi, Gamma) */
+    int configured;                   /* work[] and cache[] hold what configured_v[] gives */
+    double configured_v[VL_N_VARIABLES]; /* s.v at the last successful configure (its parameters
+                                       * count): a restored state with the same ones keeps the cache */
     char error[VL_MESSAGE_MAX];       /* the message of the hook that just failed */
     /* host side */
     char *instance_name;
