@@ -119,3 +119,29 @@ def container_dir(ssp_dir):
 def native_container_dir(native_ssp_dir):
     """The four closed loops of native units as container FMUs."""
     return build_containers(native_ssp_dir, native_ssp_dir.parent / "native_systems")
+
+
+COMMA_LOCALE = "de_DE.UTF-8"
+
+
+@pytest.fixture(scope="session")
+def comma_locale():
+    """A locale whose decimal point is a comma (what a German desktop host gets from
+    setlocale(LC_ALL, "")), generated with localedef when the machine lacks it."""
+    import shutil
+    import subprocess
+
+    def present():
+        listed = subprocess.run(["locale", "-a"], capture_output=True, text=True).stdout.lower().split()
+        return "de_de.utf8" in listed or "de_de.utf-8" in listed
+
+    if shutil.which("locale") and present():
+        return COMMA_LOCALE
+    if shutil.which("localedef") is None:
+        pytest.skip(f"SKIPPED LOUDLY: no {COMMA_LOCALE} and no localedef to generate it "
+                    "(apt-get install -y locales): the comma-decimal locale checks did not run")
+    done = subprocess.run(["localedef", "-i", "de_DE", "-f", "UTF-8", COMMA_LOCALE], capture_output=True, text=True)
+    if done.returncode != 0 or not present():
+        pytest.skip(f"SKIPPED LOUDLY: localedef could not generate {COMMA_LOCALE} ({done.stderr.strip()[-300:]}): "
+                    "the comma-decimal locale checks did not run")
+    return COMMA_LOCALE
