@@ -24,7 +24,7 @@ static void copy_text(char *dst, size_t size, const char *text)
     memset(dst + n, 0, size - n);
 }
 
-#ifdef VL_COUNT_EXPM /* a test build only: how many matrix exponentials this process computed */
+#ifdef VL_COUNT_EXPM
 long vl_expm_count = 0;
 #endif
 

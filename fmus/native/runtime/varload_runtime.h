@@ -141,6 +141,9 @@ int vl_rk4(VlInstance *m, VlRhs f, int nx, double *x, double h, int n);
 /* Matrix exponential of the n x n row-major A into E (scaling and squaring, Pade 13): 0, or 1
  * (E undefined) when A is not finite, the Pade denominator is singular or memory runs out. */
 int vl_expm(int n, const double *A, double *E);
+#ifdef VL_COUNT_EXPM
+extern long vl_expm_count; /* a test build only: how many times vl_expm ran in this library */
+#endif
 /* y = A x + B u, A p x n with rows lda apart, B p x q with rows ldb apart (controllers.linear.affine) */
 void vl_affine(int p, int n, int q, const double *A, int lda, const double *x, const double *B, int ldb,
                const double *u, double *y);
