@@ -209,7 +209,7 @@ EDGES = [math.ldexp(1.0, k) for k in range(-1074, 1024)] + [
     562949953421312.75, 9007199254740993.0, 1e22, 1e23, 5e-324, 2.4703282292062328e-324]
 
 
-@hypothesis.settings(max_examples=20000, deadline=None, derandomize=True)
+@hypothesis.settings(max_examples=4000, deadline=None, derandomize=True)  # ~3 s: fast suite
 @hypothesis.given(st.one_of(st.floats(allow_nan=False), st.integers(0, 2**64 - 1).map(_bits),
                             st.sampled_from(EDGES), st.floats(min_value=0.0, max_value=1e-300)))
 def test_repr_is_pythons_for_any_double(runtime, value):
