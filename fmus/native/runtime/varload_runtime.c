@@ -11,6 +11,23 @@
 #define RK4_MAX_STATES 64 /* vl_rk4 keeps its stages on the stack */
 #define STATE_HEADER 16   /* "VLS1", uint32 sizeof(VlSaved), uint64 GUID hash */
 
+/* the saved state's bytes are its members' bytes: no padding that could carry stack garbage */
+typedef char vl_saved_has_no_padding[sizeof(VlSaved) == sizeof(double) + 2 * sizeof(int) + VL_MESSAGE_MAX +
+                                     sizeof(((VlSaved *)0)->v) + sizeof(((VlSaved *)0)->x) ? 1 : -1];
+
+/* text into dst[size]: at most size - 1 characters, the rest of dst zeros (size > 0) */
+static void copy_text(char *dst, size_t size, const char *text)
+{
+    size_t n = 0;
+    while (n + 1 < size && text[n]) n++;
+    memmove(dst, text, n); /* dst may be text (a restored state's own failure) */
+    memset(dst + n, 0, size - n);
+}
+
+#ifdef VL_COUNT_EXPM
+long vl_expm_count = 0;
+#endif
+
 /* -- messages ---------------------------------------------------------------------------- */
 int vl_error(VlInstance *m, const char *format, ...)
 {
@@ -45,7 +62,7 @@ static void report(VlInstance *m, int latch, const char *format, va_list args)
     vsnprintf(message, sizeof message, format, args);
     if (latch && !m->s.failed) {
         m->s.failed = 1;
-        memcpy(m->s.failure, message, sizeof message);
+        copy_text(m->s.failure, sizeof m->s.failure, message);
     }
     m->call_failed = 1;
     snprintf(line, sizeof line, "%s: %s", m->instance_name, message);
@@ -70,56 +87,195 @@ void vl_fail(VlInstance *m, const char *format, ...)
     va_end(args);
 }
 
-/* The digits and exponent of a precision + 1 digit decimal that reads back as |value|: the
- * nearest one, or its neighbour where the rounding interval is lopsided (powers of two). */
-static int round_trips(double value, int precision, char *digits, int *exponent)
+/* -- Python's repr of a double, by exact integer arithmetic ---------------------------------
+ * Burger & Dybvig's free-format algorithm (PLDI 1996) on big integers: the shortest digits that
+ * read back as the value (the nearest of them; a tie to the even digit, as Gay's dtoa that
+ * Python uses). No printf and no strtod: the C library's locale (its decimal point) never enters. */
+#define BIG_LIMBS 40 /* 1280 bits: r, s, m+ stay below 2^1090 for every double */
+
+typedef struct {
+    uint32_t d[BIG_LIMBS]; /* little-endian base-2^32 digits */
+    int n;                 /* d[n..] are zero */
+} Big;
+
+static void big_set(Big *a, uint64_t value)
 {
-    char text[40], *p;
-    unsigned long long nearest = 0, candidates[3];
-    int scale, i;
-    value = fabs(value);
-    snprintf(text, sizeof text, "%.*e", precision, value);
-    for (p = text; *p != 'e'; p++)
-        if (*p != '.') nearest = nearest * 10 + (unsigned long long)(*p - '0');
-    scale = atoi(p + 1) - precision; /* |value| ~ nearest * 10^scale */
-    candidates[0] = nearest, candidates[1] = nearest + 1, candidates[2] = nearest - 1;
-    for (i = 0; i < (nearest > 0 ? 3 : 1); i++) {
-        snprintf(text, sizeof text, "%llue%d", candidates[i], scale);
-        if (strtod(text, NULL) == value) {
-            *exponent = scale + sprintf(digits, "%llu", candidates[i]) - 1;
-            return 1;
-        }
+    memset(a, 0, sizeof *a);
+    a->d[0] = (uint32_t)value;
+    a->d[1] = (uint32_t)(value >> 32);
+    a->n = a->d[1] ? 2 : a->d[0] ? 1 : 0;
+}
+
+/* a *= k; a carry past the top limb is dropped (cannot happen for a double's r, s, m) */
+static void big_mul(Big *a, uint32_t k)
+{
+    uint64_t carry = 0;
+    int i;
+    for (i = 0; i < a->n; i++) {
+        carry += (uint64_t)a->d[i] * k;
+        a->d[i] = (uint32_t)carry;
+        carry >>= 32;
     }
+    if (carry && a->n < BIG_LIMBS) a->d[a->n++] = (uint32_t)carry;
+}
+
+static void big_shl(Big *a, int bits)
+{
+    for (; bits >= 16; bits -= 16) big_mul(a, 1u << 16);
+    if (bits > 0) big_mul(a, 1u << bits);
+}
+
+static void big_pow10(Big *a, int k)
+{
+    for (; k >= 9; k -= 9) big_mul(a, 1000000000u);
+    for (; k > 0; k--) big_mul(a, 10u);
+}
+
+static int big_cmp(const Big *a, const Big *b)
+{
+    int i;
+    if (a->n != b->n) return a->n < b->n ? -1 : 1;
+    for (i = a->n - 1; i >= 0; i--)
+        if (a->d[i] != b->d[i]) return a->d[i] < b->d[i] ? -1 : 1;
     return 0;
+}
+
+/* out = a + b (out may be a or b) */
+static void big_add(Big *out, const Big *a, const Big *b)
+{
+    uint64_t carry = 0;
+    int i, n = a->n > b->n ? a->n : b->n;
+    for (i = 0; i < n; i++) {
+        carry += (uint64_t)a->d[i] + b->d[i];
+        out->d[i] = (uint32_t)carry;
+        carry >>= 32;
+    }
+    for (; i < BIG_LIMBS; i++) out->d[i] = 0;
+    if (carry && n < BIG_LIMBS) out->d[n++] = (uint32_t)carry;
+    out->n = n;
+}
+
+/* a -= b, a >= b */
+static void big_sub(Big *a, const Big *b)
+{
+    int64_t borrow = 0;
+    int i;
+    for (i = 0; i < a->n; i++) {
+        int64_t diff = (int64_t)a->d[i] - (i < b->n ? b->d[i] : 0) - borrow;
+        borrow = diff < 0;
+        a->d[i] = (uint32_t)(diff + (borrow ? (int64_t)1 << 32 : 0));
+    }
+    while (a->n > 0 && a->d[a->n - 1] == 0) a->n--;
+}
+
+/* a + b compared with c */
+static int big_sum_cmp(const Big *a, const Big *b, const Big *c)
+{
+    Big sum;
+    big_add(&sum, a, b);
+    return big_cmp(&sum, c);
+}
+
+/* The shortest digits (values 0..9) of finite value > 0 and its decimal point: value reads back
+ * from 0.d1 d2 ... dn * 10^point. Returns n (at most 17; the loop stops at VL_REPR_DIGITS). */
+#define VL_REPR_DIGITS 20
+static int shortest_digits(double value, unsigned char *digits, int *point)
+{
+    Big r, s, mp, mm;
+    uint64_t bits, f;
+    int be, e, k, n = 0, even, lopsided, low, high, i;
+    memcpy(&bits, &value, sizeof bits);
+    be = (int)((bits >> 52) & 0x7ff);
+    f = bits & ((1ull << 52) - 1);
+    if (be) f |= 1ull << 52;
+    e = (be ? be : 1) - 1075; /* value = f 2^e exactly */
+    even = (f & 1) == 0;      /* round-half-even: the interval's ends read back as value too */
+    lopsided = be > 1 && f == 1ull << 52; /* the gap below a power of two is half the gap above */
+    big_set(&r, f << (lopsided ? 2 : 1));
+    big_set(&s, lopsided ? 4 : 2);
+    big_set(&mp, lopsided ? 2 : 1);
+    big_set(&mm, 1);
+    if (e >= 0) {
+        big_shl(&r, e), big_shl(&mp, e), big_shl(&mm, e);
+    } else {
+        big_shl(&s, -e);
+    }
+    /* value = r / s, the interval that reads back as value is (r - mm, r + mp) / s */
+    k = (int)ceil(log10(value) - 1e-10);
+    if (k >= 0) {
+        big_pow10(&s, k);
+    } else {
+        big_pow10(&r, -k), big_pow10(&mp, -k), big_pow10(&mm, -k);
+    }
+    /* fix the estimate: the smallest k with (r + mp) / s below 1 (at most one step either way) */
+    for (i = 0; i < 4 && big_sum_cmp(&r, &mp, &s) >= !even; i++) big_mul(&s, 10), k++;
+    for (i = 0; i < 4; i++) {
+        Big high10;
+        big_add(&high10, &r, &mp);
+        big_mul(&high10, 10);
+        if (big_cmp(&high10, &s) >= !even) break;
+        big_mul(&r, 10), big_mul(&mp, 10), big_mul(&mm, 10), k--;
+    }
+    *point = k;
+    while (n < VL_REPR_DIGITS) {
+        unsigned char d = 0;
+        big_mul(&r, 10), big_mul(&mp, 10), big_mul(&mm, 10);
+        while (d < 10 && big_cmp(&r, &s) >= 0) big_sub(&r, &s), d++;
+        low = even ? big_cmp(&r, &mm) <= 0 : big_cmp(&r, &mm) < 0;    /* d ... reads back */
+        high = big_sum_cmp(&r, &mp, &s) >= (even ? 0 : 1);            /* d + 1 ... reads back */
+        if (!low && !high) {
+            digits[n++] = d;
+            continue;
+        }
+        if (low && high) { /* both read back: the nearer, a tie to the even digit */
+            Big twice = r;
+            int c;
+            big_mul(&twice, 2);
+            c = big_cmp(&twice, &s);
+            high = c > 0 || (c == 0 && (d & 1));
+        }
+        digits[n++] = (unsigned char)(d + (high ? 1 : 0));
+        break;
+    }
+    for (i = n - 1; i > 0 && digits[i] == 10; i--) digits[i] = 0, digits[i - 1]++; /* never: bounded */
+    if (digits[0] == 10) digits[0] = 1, (*point)++;
+    while (n > 1 && digits[n - 1] == 0) n--;
+    return n;
 }
 
 const char *vl_repr(double value, char *buf)
 {
-    char digits[20], *out = buf;
-    int precision = 0, exponent = 0, point, count, i;
+    unsigned char digits[VL_REPR_DIGITS];
+    char *out = buf;
+    int point, count, exponent, i;
     if (isnan(value)) return strcpy(buf, "nan");
     if (isinf(value)) return strcpy(buf, value < 0 ? "-inf" : "inf");
-    while (!round_trips(value, precision, digits, &exponent)) precision++;
-    count = (int)strlen(digits);
-    while (count > 1 && digits[count - 1] == '0') digits[--count] = '\0';
     if (signbit(value)) *out++ = '-';
-    point = exponent + 1; /* digits before the decimal point */
+    if (value == 0.0) return strcpy(out, "0.0"), buf;
+    count = shortest_digits(fabs(value), digits, &point);
     if (point <= -4 || point > 16) { /* where Python's repr switches to the exponent form */
-        *out++ = digits[0];
-        if (count > 1) out += sprintf(out, ".%s", digits + 1);
-        sprintf(out, "e%c%02d", exponent < 0 ? '-' : '+', abs(exponent));
+        *out++ = (char)('0' + digits[0]);
+        if (count > 1) *out++ = '.';
+        for (i = 1; i < count; i++) *out++ = (char)('0' + digits[i]);
+        exponent = point - 1;
+        *out++ = 'e';
+        *out++ = exponent < 0 ? '-' : '+';
+        exponent = abs(exponent);
+        if (exponent >= 100) *out++ = (char)('0' + exponent / 100);
+        *out++ = (char)('0' + exponent / 10 % 10);
+        *out++ = (char)('0' + exponent % 10);
     } else if (point <= 0) {
-        out += sprintf(out, "0.");
+        *out++ = '0', *out++ = '.';
         for (i = 0; i < -point; i++) *out++ = '0';
-        strcpy(out, digits);
-    } else if (point >= count) {
-        out += sprintf(out, "%s", digits);
-        for (i = count; i < point; i++) *out++ = '0';
-        strcpy(out, ".0");
+        for (i = 0; i < count; i++) *out++ = (char)('0' + digits[i]);
     } else {
-        memcpy(out, digits, (size_t)point);
-        sprintf(out + point, ".%s", digits + point);
+        for (i = 0; i < point || i < count; i++) {
+            if (i == point) *out++ = '.';
+            *out++ = (char)('0' + (i < count ? digits[i] : 0));
+        }
+        if (point >= count) *out++ = '.', *out++ = '0';
     }
+    *out = '\0'; /* at most 24 characters: "-d.dddddddddddddddde-308" */
     return buf;
 }
 
@@ -250,6 +406,9 @@ int vl_expm(int n, const double *A, double *E)
     const double theta13 = 4.25, c13 = 113250775606021113483283660800000000.0;
     double *X, *A2, *A4, *A6, *U, *V, *T, eta, d8, d10, alpha;
     int i, nn = n * n, s = 0, failed;
+#ifdef VL_COUNT_EXPM
+    vl_expm_count++;
+#endif
     if (n <= 0) return n < 0;
     for (i = 0; i < nn; i++)
         if (!isfinite(A[i])) return 1;
@@ -336,6 +495,7 @@ static void start_over(VlInstance *m)
     for (vr = 0; vr < VL_N_VARIABLES; vr++) m->s.v[vr] = vl_variables[vr].start;
     m->config_stale = m->outputs_stale = 1;
     m->cache_h = NAN;
+    m->configured = 0;
     m->error[0] = '\0';
 }
 
@@ -383,11 +543,14 @@ static int reconfigure(VlInstance *m)
     char ts[32];
     if (!m->config_stale) return 0;
     m->error[0] = '\0';
+    m->configured = 0;
     if (vl_model_configure(m)) {
         vl_fail(m, "bad parameter at t = %s s: %s", vl_repr(m->s.time, ts), m->error);
         return 1;
     }
     m->config_stale = 0;
+    m->configured = 1;
+    memcpy(m->configured_v, m->s.v, sizeof m->configured_v);
     return 0;
 }
 
@@ -578,7 +741,8 @@ int vl_deserialize_state(VlInstance *m, const char *buffer, size_t size, VlSaved
         return 1;
     }
     memcpy(s, buffer + STATE_HEADER, sizeof *s);
-    s->failure[VL_MESSAGE_MAX - 1] = '\0'; /* a hand-made buffer must not overrun later messages */
+    /* a hand-made buffer must not overrun later messages; zeros after the text, as saved */
+    copy_text(s->failure, sizeof s->failure, s->failure);
     return 0;
 }
 
@@ -587,8 +751,24 @@ int vl_deserialize(VlInstance *m, const char *buffer, size_t size)
     return vl_deserialize_state(m, buffer, size, &m->s);
 }
 
+/* 1 if the parameters in s.v are, bit for bit, those the last successful configure had */
+static int same_parameters(const VlInstance *m)
+{
+    size_t vr;
+    if (!m->configured) return 0;
+    for (vr = 0; vr < VL_N_VARIABLES; vr++)
+        if ((vl_variables[vr].role == VL_FIXED || vl_variables[vr].role == VL_TUNABLE) &&
+            memcmp(&m->s.v[vr], &m->configured_v[vr], sizeof(double)) != 0)
+            return 0;
+    return 1;
+}
+
+/* work[] and cache[] depend on the parameters (and h) only, not on the state (fmus/native/trace.py
+ * caches an exponential only when its entries are parameters and h): a restored state with the
+ * parameters they were built from keeps them, so a rollback master computes no expm per step */
 void vl_after_state_restore(VlInstance *m)
 {
-    m->config_stale = m->outputs_stale = 1;
-    m->cache_h = NAN;
+    m->outputs_stale = 1;
+    m->config_stale = !same_parameters(m);
+    if (m->config_stale) m->cache_h = NAN;
 }
