@@ -17,10 +17,18 @@ def _array(x) -> np.ndarray:
 
 def matrix_exponential(M) -> np.ndarray:
     """expm(M) (scipy's). The one place the model code calls it: the native build traces it as a
-    call of its C runtime's vl_expm."""
+    call of its C runtime's vl_expm.
+
+    Raises ArithmeticError("matrix exponential failed"), vl_expm's message, when M or the
+    result is not finite (an overflow): the unit reports that instead of NaN outputs.
+    """
     from scipy.linalg import expm  # not at import: the Reference unit needs it only for kinds 1, 3
 
-    return expm(M)
+    M = np.asarray(M)
+    E = expm(M) if np.isfinite(M).all() else None
+    if E is None or not np.isfinite(E).all():
+        raise ArithmeticError("matrix exponential failed")
+    return E
 
 
 def affine(A, x, B, u) -> np.ndarray:

@@ -2,9 +2,11 @@
 
 What it adds to pythonfmu 0.7, once for all units:
 
-* variables declared with unit, description and -- for outputs -- the exact list of inputs
-  they read, so ``to_xml`` writes a complete modelDescription: UnitDefinitions, a unit on
-  every physical variable, ModelStructure/Outputs with ``dependencies`` and InitialUnknowns;
+* variables declared with unit, description, the values they may take (``Bound``: min / max in
+  the modelDescription, checked for every parameter by ``check_parameters``) and -- for outputs
+  -- the exact list of inputs they read, so ``to_xml`` writes a complete modelDescription:
+  UnitDefinitions, a unit on every physical variable, ModelStructure/Outputs with
+  ``dependencies`` and InitialUnknowns;
 * feedthrough outputs computed from the current inputs when they are read (no delay);
 * the FMU state covers every variable *and* the hidden state named in ``hidden_state``
   (pythonfmu's default saves registered variables only and silently drops the rest);
@@ -21,10 +23,10 @@ from dataclasses import dataclass
 from xml.etree.ElementTree import Element, SubElement
 
 import numpy as np
-from pythonfmu import DefaultExperiment, Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
+from pythonfmu import Boolean, DefaultExperiment, Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
 from pythonfmu.enums import Fmi2Status
 
-from plants import ops
+from plants import ParameterError, ops
 
 from .units import UNITS
 
@@ -32,6 +34,46 @@ VERSION = "0.1.0"
 
 # errors of the model code that a unit reports as fmi2Error instead of crashing
 MODEL_ERRORS = (ArithmeticError, ValueError, np.linalg.LinAlgError)
+
+
+@dataclass(frozen=True)
+class Bound:
+    """The values a variable may take: finite, and within [low, high] (``open_low`` /
+    ``open_high``: the bound itself excluded). The modelDescription declares low as min and high
+    as max (FMI's min / max are inclusive: an excluded bound is declared as it is, because the
+    unit rejects that value with the same message as any other outside the range)."""
+
+    low: float = -math.inf
+    high: float = math.inf
+    open_low: bool = False
+    open_high: bool = False
+
+    def text(self) -> str:
+        """What the message says the value must be ("finite and > 0")."""
+        if self.low == 0.0 and self.high == math.inf:
+            return f"finite and {'>' if self.open_low else '>='} 0"
+        if self.low == -math.inf and self.high == math.inf:
+            return "finite"
+        return (f"finite and in {'(' if self.open_low else '['}{self.low!r}, {self.high!r}"
+                f"{')' if self.open_high else ']'}")
+
+    def check(self, name: str, value) -> None:
+        """Raise ParameterError "parameter <name> = <value> must be <text>" unless ``value`` is
+        in range (``ops.check``: inside the native build's trace, recorded as C guards)."""
+        message = f"parameter {name} = {{}} must be {self.text()}"
+        if self.low == 0.0 and self.high == math.inf:
+            ops.check("finite > 0" if self.open_low else "finite >= 0", value, ParameterError, message, value)
+            return
+        ops.check("finite", value, ParameterError, message, value)
+        if self.low > -math.inf:
+            ops.check("> 0" if self.open_low else ">= 0", value - self.low, ParameterError, message, value)
+        if self.high < math.inf:
+            ops.check("> 0" if self.open_high else ">= 0", self.high - value, ParameterError, message, value)
+
+
+FINITE = Bound()
+POSITIVE = Bound(0.0, open_low=True)  # masses, lengths, gains, time constants
+NONNEGATIVE = Bound(0.0)  # frictions, gravity
 
 
 @dataclass
@@ -45,6 +87,8 @@ class Declared:
     fixed: bool = False  # parameters only: cannot change after initialisation
     attr: str = ""  # the attribute holding the value (fmus/native traces the unit through it)
     index: int | None = None  # the element of that array attribute, None for a scalar
+    kind: str = "Real"  # Real, Integer or Boolean
+    bound: Bound | None = None  # the values it may take (min / max); None: no bound declared
 
 
 def _forget_resources_path(resources: str | None) -> None:
@@ -132,7 +176,7 @@ class VarloadSlave(Fmi2Slave):
         self.declared[decl.name] = decl
 
     def parameter(self, name: str, start: float, unit: str | None, description: str, *,
-                  tunable: bool = False, kind: type = Real) -> None:
+                  tunable: bool = False, kind: type = Real, bound: Bound | None = FINITE) -> None:
         """A scalar parameter stored as attribute ``name``.
 
         Parameters
@@ -149,6 +193,9 @@ class VarloadSlave(Fmi2Slave):
             Tunable (may change between steps) rather than fixed.
         kind : type
             pythonfmu's Real, Integer or Boolean.
+        bound : Bound or None
+            The values it may take (a Real is checked by ``check_parameters``; an Integer's
+            bound is only declared: the unit checks it itself); ignored for a Boolean.
         """
         setattr(self, name, start)
         self._storage.append(name)
@@ -157,10 +204,10 @@ class VarloadSlave(Fmi2Slave):
                    description=description, getter=lambda: getattr(self, name),
                    setter=lambda v: self._set_parameter(name, v, lambda: setattr(self, name, v)))
         self._register(var, Declared(name, "parameter", unit if kind is Real else None, fixed=not tunable,
-                                     attr=name))
+                                     attr=name, kind=kind.__name__, bound=None if kind is Boolean else bound))
 
     def parameter_vector(self, attr: str, start, units, description: str, *, tunable: bool = False,
-                         names=None) -> None:
+                         names=None, bound: Bound | list = FINITE) -> None:
         """Parameters ``attr[1]``..``attr[n]`` backed by the numpy array ``self.<attr>``.
 
         Parameters
@@ -177,20 +224,24 @@ class VarloadSlave(Fmi2Slave):
             Tunable rather than fixed.
         names : list of str, optional
             FMI names per element (default ``attr[k]``).
+        bound : Bound or list of Bound
+            The values they may take: one for all, or one per element.
         """
         arr = np.array(start, dtype=float)
         setattr(self, attr, arr)
         self._storage.append(attr)
         units = [units] * arr.size if isinstance(units, str) or units is None else list(units)
+        bounds = [bound] * arr.size if isinstance(bound, Bound) else list(bound)
         for k in range(arr.size):
             name = names[k] if names is not None else f"{attr}[{k + 1}]"
             var = Real(name, causality=Fmi2Causality.parameter,
                        variability=Fmi2Variability.tunable if tunable else Fmi2Variability.fixed,
                        description=f"{description} ({k + 1})", getter=self._item_getter(attr, k),
                        setter=self._item_setter(attr, k, name, parameter=True))
-            self._register(var, Declared(name, "parameter", units[k], fixed=not tunable, attr=attr, index=k))
+            self._register(var, Declared(name, "parameter", units[k], fixed=not tunable, attr=attr, index=k,
+                                         bound=bounds[k]))
 
-    def input_vector(self, attr: str, names, units, description: str, start=None) -> None:
+    def input_vector(self, attr: str, names, units, description: str, start=None, bound=FINITE) -> None:
         """Continuous inputs backed by ``self.<attr>`` (one array, names given per element).
 
         Parameters
@@ -205,15 +256,19 @@ class VarloadSlave(Fmi2Slave):
             Description; each input gets its name appended.
         start : array_like, optional
             Start values (default zeros; give regular ones where zero is singular).
+        bound : Bound or list of Bound
+            The values they may take (declared as min / max; a value is checked for being
+            finite when it is set, the range where the model uses it).
         """
         n = len(names)
         setattr(self, attr, np.zeros(n) if start is None else np.array(start, dtype=float))
         self._storage.append(attr)
         units = [units] * n if isinstance(units, str) or units is None else list(units)
+        bounds = [bound] * n if isinstance(bound, Bound) else list(bound)
         for k, name in enumerate(names):
             var = Real(name, causality=Fmi2Causality.input, description=f"{description}: {name}",
                        getter=self._item_getter(attr, k), setter=self._item_setter(attr, k, name))
-            self._register(var, Declared(name, "input", units[k], attr=attr, index=k))
+            self._register(var, Declared(name, "input", units[k], attr=attr, index=k, bound=bounds[k]))
 
     def output_vector(self, attr: str, names, units, description: str, depends=()) -> None:
         """Outputs backed by ``self.<attr>``; reading a stale output recomputes it first.
@@ -285,6 +340,15 @@ class VarloadSlave(Fmi2Slave):
             self.failed = message
         self.log(f"{self.instance_name}: {message}", Fmi2Status.error)
 
+    def check_parameters(self) -> None:
+        """Raise ParameterError naming the first Real parameter (in value-reference order) that
+        is not finite or outside its ``Bound``. Every unit's ``configure`` calls it first, so the
+        native build traces it into C with the same messages."""
+        for d in self.declared.values():
+            if d.causality == "parameter" and d.kind == "Real":
+                value = getattr(self, d.attr)
+                d.bound.check(d.name, value if d.index is None else value[d.index])
+
     # -- hooks -------------------------------------------------------------------------------
     def configure(self) -> None:
         """Build the model from the parameter values (raise ParameterError on bad ones)."""
@@ -320,10 +384,10 @@ class VarloadSlave(Fmi2Slave):
             self.fail(f"at t = {self.time!r} s: {err}")
             self._fill_outputs_nan()
             return
-        for attr in self._output_attrs:
-            values = getattr(self, attr)
-            if not np.isfinite(values).all():
-                self.fail(f"output {attr} = {values.tolist()!r} at t = {self.time!r} s is not finite")
+        for d in self.declared.values():  # value-reference order, as the native runtime looks
+            value = float(getattr(self, d.attr)[d.index]) if d.causality == "output" else 0.0
+            if not math.isfinite(value):
+                self.fail(f"output {d.name} = {value!r} at t = {self.time!r} s is not finite")
                 self._fill_outputs_nan()
                 return
         self._outputs_stale = False
@@ -413,8 +477,13 @@ class VarloadSlave(Fmi2Slave):
             name = node.get("name")
             index[name] = len(index) + 1
             decl = self.declared[name]
+            typed = next(iter(node))  # <Real>, <Integer> or <Boolean>
             if decl.unit:
-                node.find("Real").set("unit", decl.unit)
+                typed.set("unit", decl.unit)
+            if decl.bound is not None:
+                for attribute, limit in (("min", decl.bound.low), ("max", decl.bound.high)):
+                    if math.isfinite(limit):
+                        typed.set(attribute, repr(int(limit) if decl.kind == "Integer" else float(limit)))
         root.remove(root.find("ModelStructure"))
         structure = SubElement(root, "ModelStructure")
         outputs = [d for d in self.declared.values() if d.causality == "output"]

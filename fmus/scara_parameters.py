@@ -1,6 +1,7 @@
 """The SCARA's physical parameters as FMU variables, shared by the ScaraPlant and ScaraFeedback
 units (the feedback declares the same names for its nominal p0)."""
 
+from fmus.base import NONNEGATIVE, POSITIVE
 from fmus.units import joint_unit
 from plants import scara
 from plants.scara import ScaraParams
@@ -17,12 +18,15 @@ QD_UNITS = [joint_unit(i, "rad/s", "m/s") for i in JOINTS]
 
 
 def declare_scara_parameters(slave, tunable_uncertain: bool) -> None:
-    """The physical parameters of eqs 13-18 (shared by the plant and its feedback)."""
+    """The physical parameters of eqs 13-18 (shared by the plant and its feedback): masses and
+    lengths > 0, frictions and g >= 0 (as ``ScaraParams.validate``)."""
     p = ScaraParams()
     for name, unit, text in SCALARS:
-        slave.parameter(name, getattr(p, name), unit, text, tunable=tunable_uncertain and name in UNCERTAIN)
-    slave.parameter_vector("Fv", p.Fv, FV_UNITS, "viscous friction coefficient of joint", tunable=tunable_uncertain)
-    slave.parameter("g", p.g, "m/s2", "gravitational acceleration")
+        slave.parameter(name, getattr(p, name), unit, text, tunable=tunable_uncertain and name in UNCERTAIN,
+                        bound=POSITIVE)
+    slave.parameter_vector("Fv", p.Fv, FV_UNITS, "viscous friction coefficient of joint", tunable=tunable_uncertain,
+                           bound=NONNEGATIVE)
+    slave.parameter("g", p.g, "m/s2", "gravitational acceleration", bound=NONNEGATIVE)
 
 
 def scara_params(slave) -> ScaraParams:

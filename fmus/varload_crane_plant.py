@@ -1,14 +1,20 @@
 """CranePlant FMU: the 2-D overhead crane of ``plants.crane`` (eq 23 corrected), RK4."""
 
-from fmus.base import VarloadSlave
+import math
+
+from fmus.base import FINITE, NONNEGATIVE, POSITIVE, Bound, VarloadSlave
 from fmus.integrate import rk4, substeps
 from machines import CRANE_STATES, MACHINES
-from plants import ParameterError, crane, ops
+from plants import crane
 from plants.crane import CraneParams
 
 STATES = list(CRANE_STATES)
 PHYSICAL = [("m", "kg", "load mass"), ("M", "kg", "cart mass"), ("J", "kg.m2", "winch inertia"),
             ("rho", "m", "winch radius"), ("g", "m/s2", "gravitational acceleration")]
+BOUNDS = {"m": POSITIVE, "M": POSITIVE, "J": POSITIVE, "rho": POSITIVE, "g": NONNEGATIVE}  # CraneParams.validate
+ANGLE = Bound(-math.pi / 2, math.pi / 2, open_low=True, open_high=True)  # |theta| < pi/2: the rope hangs down
+# the state's bounds: L > 0, |theta| < pi/2 (crane.check_configuration), the rest any finite value
+STATE_BOUNDS = [FINITE, POSITIVE, ANGLE, FINITE, FINITE, FINITE]
 
 
 class CranePlant(VarloadSlave):
@@ -23,11 +29,11 @@ class CranePlant(VarloadSlave):
         p = CraneParams()
         uncertain = {u.name for u in crane.UNCERTAIN}
         for name, unit, text in PHYSICAL:
-            self.parameter(name, getattr(p, name), unit, text, tunable=name in uncertain)
+            self.parameter(name, getattr(p, name), unit, text, tunable=name in uncertain, bound=BOUNDS[name])
         idle = crane.idle_state(0.0, 2.0, p)
         self.parameter_vector("x0", idle, [u for _, u, _ in STATES], "initial state",
-                              names=[f"{n}0" for n, _, _ in STATES])
-        self.parameter("max_substep", 1e-3, "s", "largest RK4 substep inside a communication step")
+                              names=[f"{n}0" for n, _, _ in STATES], bound=STATE_BOUNDS)
+        self.parameter("max_substep", 1e-3, "s", "largest RK4 substep inside a communication step", bound=POSITIVE)
         self.input_vector("u", ["F", "T"], "N", "input force (F on the cart, T = tau/rho pulling the rope)",
                           start=[0.0, p.m * p.g])  # T holding the nominal load at rest
         self.output_vector("y_state", [n for n, _, _ in STATES], [u for _, u, _ in STATES], "crane state")
@@ -36,16 +42,11 @@ class CranePlant(VarloadSlave):
         self.x = idle.copy()
 
     def configure(self):
+        self.check_parameters()
         self.p = CraneParams(m=self.m, M=self.M, J=self.J, rho=self.rho, g=self.g)
-        ops.positive(self.max_substep, ParameterError, "parameter max_substep = {} must be > 0", self.max_substep)
 
     def start(self):
-        for v in self.x0:
-            ops.check("finite", v, ParameterError, f"initial state [{', '.join(['{}'] * len(self.x0))}] must be finite",
-                      *self.x0)
-        ops.positive(self.x0[1], ParameterError, "parameter L0 = {} (rope length) must be > 0", self.x0[1])
-        crane.check_configuration(self.x0[1], self.x0[2])
-        self.x = self.x0.copy()
+        self.x = self.x0.copy()  # L0 > 0, |theta0| < pi/2: check_parameters
 
     def compute_outputs(self):
         x = self.x if self.initialized else self.x0

@@ -65,6 +65,7 @@ class PreFilter(VarloadSlave):
         self._phi = {}
 
     def configure(self):
+        self.check_parameters()
         n, p = self.n_states, self.n_channels
         D = self.D.reshape(p, p)
         for i, j in np.argwhere(~self.declared_D_pattern):
@@ -92,7 +93,10 @@ class PreFilter(VarloadSlave):
             n, m = self.n_states, self.n_channels
             M = np.zeros((n + m, n + m), dtype=self.K.A.dtype)
             M[:n, :n], M[:n, n:] = self.K.A, self.K.B
-            E = linear.matrix_exponential(M * h)
+            try:
+                E = linear.matrix_exponential(M * h)
+            except ArithmeticError:  # worded as the native unit's cached exponential
+                raise ArithmeticError(f"the matrix exponential for h = {h!r} s overflows") from None
             self._phi[h] = (E[:n, :n], E[:n, n:])
         return self._phi[h]
 

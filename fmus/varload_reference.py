@@ -12,7 +12,7 @@ from pythonfmu import Integer
 import numpy as np
 
 from controllers.reference import ModelStep, NominalStart, Sinusoid, Step
-from fmus.base import VarloadSlave
+from fmus.base import POSITIVE, Bound, VarloadSlave
 from machines import DERIVATIVE_SUFFIX
 from fmus.config import read_config
 from plants import ParameterError, ops
@@ -38,12 +38,14 @@ class Reference(VarloadSlave):
                             "3 = sinusoid from rest as the nominal loop follows it")
         units = cfg["units"]  # per channel, position unit; derivatives get /s^k
         self.parameter("kind", int(cfg["kind"]), None, "; ".join(f"{k} = {v}" for k, v in KINDS.items()),
-                       kind=Integer)
+                       kind=Integer, bound=Bound(min(KINDS), max(KINDS)))
         self.parameter_vector("amplitude", cfg["amplitude"], units, "step target or sine amplitude of channel")
         self.parameter_vector("initial", cfg.get("initial", [0.0] * n), units, "value before the step, channel")
         self.parameter("t_step", cfg.get("t_step", 1.0), "s", "time of the step")
-        self.parameter("omega_m", cfg.get("omega_m", 2.0), "rad/s", "natural frequency of M(s), eq 20")
-        self.parameter("xi_m", cfg.get("xi_m", 0.8), "1", "damping of M(s), eq 20")
+        # M(s) of eq 20 is a stable second-order model for omega_m > 0 and xi_m > 0
+        self.parameter("omega_m", cfg.get("omega_m", 2.0), "rad/s", "natural frequency of M(s), eq 20",
+                       bound=POSITIVE)
+        self.parameter("xi_m", cfg.get("xi_m", 0.8), "1", "damping of M(s), eq 20", bound=POSITIVE)
         self.parameter_vector("offset", cfg.get("offset", [0.0] * n), units, "sine offset of channel")
         self.parameter_vector("omega", cfg.get("omega", [1.0] * n), "rad/s", "sine frequency of channel")
         self.parameter_vector("phase", cfg.get("phase", [0.0] * n), "rad", "sine phase of channel")
@@ -51,7 +53,8 @@ class Reference(VarloadSlave):
         lam = np.asarray(cfg["lambda"], dtype=float)  # (n, order)
         self.parameter_vector("lam", lam.reshape(-1), None, "tracking-law coefficient lambda[channel, k] of "
                               "e^(k) that kind 3 assumes (the feedback's)",
-                              names=[f"lambda[{i + 1},{k}]" for i in range(n) for k in range(self.order)])
+                              names=[f"lambda[{i + 1},{k}]" for i in range(n) for k in range(self.order)],
+                              bound=POSITIVE)  # the feedback's gains: > 0 (Hurwitz)
         self._attrs = []
         for k in range(self.order + 1):
             attr = f"out{k}"
@@ -62,6 +65,9 @@ class Reference(VarloadSlave):
 
     def configure(self):
         kind = int(self.kind)
+        if kind not in KINDS:  # first, as the native unit's switch on kind; shown as its C shows a value
+            raise ParameterError(f"parameter kind = {float(kind)!r}: expected one of {KINDS}")
+        self.check_parameters()
         if kind == 0:
             self.ref = Step(self.amplitude.copy(), t_step=self.t_step, initial=self.initial.copy())
         elif kind == 1:
@@ -74,8 +80,6 @@ class Reference(VarloadSlave):
                 y0 = np.zeros((self.order, n), dtype=self.ref.offset.dtype)
                 y0[0] = self.ref.evaluate(0.0, 0)[0]
                 self.ref = NominalStart(self.ref, self.lam.reshape(n, self.order), y0)
-        else:
-            raise ParameterError(f"parameter kind = {kind!r}: expected one of {KINDS}")
 
     def compute_outputs(self):
         t = self.time

@@ -5,7 +5,7 @@ import numpy as np
 from pythonfmu import Boolean
 
 from controllers.scara import ScaraFeedback as ComputedTorque
-from fmus.base import VarloadSlave, feedforward_rows
+from fmus.base import POSITIVE, VarloadSlave, feedforward_rows
 from fmus.units import joint_unit
 from fmus.scara_parameters import JOINTS, Q_UNITS, QD_UNITS, declare_scara_parameters, scara_params
 
@@ -33,8 +33,9 @@ class ScaraFeedback(VarloadSlave):
         super().__init__(**kwargs)
         declare_scara_parameters(self, tunable_uncertain=False)
         default = ComputedTorque()
-        self.parameter_vector("lambda1", default.lambda1, "1/s", "tracking gain lambda1 of joint")
-        self.parameter_vector("lambda2", default.lambda2, "1/s2", "tracking gain lambda2 of joint")
+        # > 0: s^2 + lambda1 s + lambda2 is Hurwitz exactly then
+        self.parameter_vector("lambda1", default.lambda1, "1/s", "tracking gain lambda1 of joint", bound=POSITIVE)
+        self.parameter_vector("lambda2", default.lambda2, "1/s2", "tracking gain lambda2 of joint", bound=POSITIVE)
         self.parameter("feedforward", True, None, FEEDFORWARD, kind=Boolean)
         self.input_vector("q_in", [f"q[{i}]" for i in JOINTS], Q_UNITS, "measured joint position")
         self.input_vector("qd_in", [f"qd[{i}]" for i in JOINTS], QD_UNITS, "measured joint velocity")
@@ -46,6 +47,7 @@ class ScaraFeedback(VarloadSlave):
                            "actuator torque (force for the slide)", depends=torque_dependencies())
 
     def configure(self):
+        self.check_parameters()
         self.fb = ComputedTorque(scara_params(self), lambda1=self.lambda1.copy(), lambda2=self.lambda2.copy())
 
     def compute_outputs(self):

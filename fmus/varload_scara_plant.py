@@ -2,12 +2,12 @@
 
 import numpy as np
 
-from fmus.base import VarloadSlave
+from fmus.base import POSITIVE, VarloadSlave
 from fmus.integrate import rk4, substeps
 from fmus.scara_parameters import JOINTS, Q_UNITS, QD_UNITS, declare_scara_parameters, scara_params
 from fmus.units import joint_unit
 from machines import MACHINES
-from plants import ParameterError, ops, scara
+from plants import scara
 
 class ScaraPlant(VarloadSlave):
     """Four-DOF SCARA (RRTR): torques in, joint positions and velocities out (no feedthrough)."""
@@ -21,7 +21,7 @@ class ScaraPlant(VarloadSlave):
         declare_scara_parameters(self, tunable_uncertain=True)
         self.parameter_vector("q0", np.zeros(4), Q_UNITS, "initial position of joint")
         self.parameter_vector("qd0", np.zeros(4), QD_UNITS, "initial velocity of joint")
-        self.parameter("max_substep", 1e-3, "s", "largest RK4 substep inside a communication step")
+        self.parameter("max_substep", 1e-3, "s", "largest RK4 substep inside a communication step", bound=POSITIVE)
         self.input_vector("tau", [f"tau[{i}]" for i in JOINTS], [joint_unit(i, "N.m", "N") for i in JOINTS],
                           "actuator torque (force for the slide)")
         self.output_vector("q", list(MACHINES["scara"].outputs), Q_UNITS, "joint position")
@@ -29,14 +29,11 @@ class ScaraPlant(VarloadSlave):
         self.x = np.zeros(scara.N_STATES)
 
     def configure(self):
+        self.check_parameters()
         self.p = scara_params(self)
-        ops.positive(self.max_substep, ParameterError, "parameter max_substep = {} must be > 0", self.max_substep)
 
     def start(self):
-        self.x = np.concatenate([self.q0, self.qd0])
-        for v in self.x:
-            ops.check("finite", v, ParameterError,
-                      f"initial state q0, qd0 = [{', '.join(['{}'] * len(self.x))}] must be finite", *self.x)
+        self.x = np.concatenate([self.q0, self.qd0])  # finite: check_parameters
 
     def compute_outputs(self):
         x = self.x if self.initialized else np.concatenate([self.q0, self.qd0])
