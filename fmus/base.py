@@ -490,11 +490,13 @@ class VarloadSlave(Fmi2Slave):
         if outputs:
             out_node = SubElement(structure, "Outputs")
             init_node = SubElement(structure, "InitialUnknowns")
-            params = [d.name for d in self.declared.values() if d.causality == "parameter"]
+            from .dependencies import initial_dependencies  # build time only: it traces the unit
+
+            initial = initial_dependencies(type(self), self.resources)
             for d in outputs:
                 deps = " ".join(str(index[n]) for n in d.depends)
                 SubElement(out_node, "Unknown", index=str(index[d.name]), dependencies=deps)
-                # at initialisation an output may also depend on any parameter (start state)
-                init = " ".join(str(i) for i in sorted({index[n] for n in (*d.depends, *params)}))
+                # at initialisation: the parameters and inputs the traced initial value reads
+                init = " ".join(str(i) for i in sorted({index[n] for n in (*d.depends, *initial[d.name])}))
                 SubElement(init_node, "Unknown", index=str(index[d.name]), dependencies=init)
         return root

@@ -2,7 +2,8 @@
 
 Each FMU's resources hold a small entry module (``ENTRY``, below), the ``plants``,
 ``controllers`` and ``fmus`` packages it wraps (the same code the monolithic loop runs), a
-``requirements.txt`` for the importing machine and, for the sized units, ``unit_config.json``.
+``requirements.txt`` for the importing machine and, for the sized units, ``unit_config.json``;
+``documentation/index.html`` describes the unit (``fmus.documentation``).
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import shutil
 import sys
 import subprocess
 import tempfile
+import xml.etree.ElementTree as ET
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -194,7 +196,17 @@ def build_unit(spec: UnitSpec, out_dir: Path, shim: Path | None = None) -> Path:
             sys.modules.pop(entry.stem, None)
     if shim is not None:
         install_shim(fmu, spec.model_name, shim)
+    add_documentation(fmu)
     return fmu
+
+
+def add_documentation(fmu: Path) -> None:
+    """Write ``documentation/index.html`` into ``fmu``, generated from its modelDescription."""
+    from .documentation import index_html
+
+    with zipfile.ZipFile(fmu, "a", zipfile.ZIP_DEFLATED) as z:
+        page = index_html(ET.fromstring(z.read("modelDescription.xml")))
+        z.writestr("documentation/index.html", page)
 
 
 def design_specs(designs) -> list[UnitSpec]:

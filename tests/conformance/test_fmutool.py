@@ -36,7 +36,7 @@ def test_fmutool_check_catches_a_missing_start_value(fmu_dir, tmp_path):
         for item in src.infolist():
             data = src.read(item)
             if item.filename == "modelDescription.xml":
-                data = data.replace(b'<Real start="15" unit="kg"/>', b'<Real unit="kg"/>', 1)
+                data = data.replace(b'<Real start="15" unit="kg"', b'<Real unit="kg"', 1)  # m1
             dst.writestr(item, data)
     done = fmutool(broken)
     assert done.returncode != 0 and "'m1': a start value is required" in done.stdout + done.stderr
