@@ -60,6 +60,17 @@ def native_dir(fmu_dir):
     return out
 
 
+@pytest.fixture(scope="session")
+def fmi3_dir(native_dir):
+    """The FMI 3.0 twins (fmus/native/fmi3.py) of the native units."""
+    from fmus.native.fmi3 import to_fmi3
+
+    out = native_dir.parent / "fmi3"
+    for fmu in sorted(native_dir.glob("*.fmu")):
+        to_fmi3(fmu, out)
+    return out
+
+
 @pytest.fixture(scope="session", params=["python", "native"])
 def any_fmu_dir(request):
     """The units of either kind: a test taking it runs on the pythonfmu and on the native units."""

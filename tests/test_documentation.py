@@ -90,11 +90,8 @@ def test_every_text_from_the_model_description_is_escaped():
         assert html.escape(text) in page, text
 
 
-def test_fmi3_description_gives_the_same_table(native_dir, tmp_path):
-    from fmus.native.fmi3 import to_fmi3
-
-    fmu3 = to_fmi3(native_dir / "CranePlant.fmu", tmp_path)
-    with zipfile.ZipFile(fmu3) as z:
+def test_fmi3_description_gives_the_same_table(native_dir, fmi3_dir):
+    with zipfile.ZipFile(fmi3_dir / "CranePlant.fmu") as z:
         page3 = index_html(ET.fromstring(z.read("modelDescription.xml")))
     with zipfile.ZipFile(native_dir / "CranePlant.fmu") as z:
         page2 = index_html(ET.fromstring(z.read("modelDescription.xml")))
@@ -110,13 +107,11 @@ def test_fmi3_description_gives_the_same_table(native_dir, tmp_path):
 
 
 @pytest.mark.parametrize("model", MODELS)
-def test_native_units_carry_the_page(fmu_dir, native_dir, tmp_path, model):
+def test_native_units_carry_the_page(fmu_dir, native_dir, fmi3_dir, model):
     """The native FMI 2.0 unit carries the page of its pythonfmu unit, the FMI 3.0 one that page
     or the page of its own modelDescription (fmus/native/build.py and fmi3.py put them there)."""
-    from fmus.native.fmi3 import to_fmi3
-
     page, _ = page_of(fmu_dir / f"{model}.fmu")
-    for fmu in (native_dir / f"{model}.fmu", to_fmi3(native_dir / f"{model}.fmu", tmp_path)):
+    for fmu in (native_dir / f"{model}.fmu", fmi3_dir / f"{model}.fmu"):
         with zipfile.ZipFile(fmu) as z:
             if "documentation/index.html" not in z.namelist():
                 pytest.skip(f"LOUD: {fmu.parent.name}/{fmu.name} has no documentation/: the native builds "

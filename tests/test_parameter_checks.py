@@ -88,14 +88,44 @@ def input_message(model, name, value):
 
 
 @pytest.fixture(scope="module")
-def kinds(fmu_dir, native_dir):
-    """{kind: {model: Extracted}} for the pythonfmu and the native FMI 2.0 units."""
+def kinds(fmu_dir, native_dir, fmi3_dir):
+    """{kind: {model: Extracted}} for the pythonfmu, the native FMI 2.0 and FMI 3.0 units."""
     units = {kind: {m: Extracted(folder / f"{m}.fmu") for m in MODELS}
-             for kind, folder in (("python", fmu_dir), ("native", native_dir))}
+             for kind, folder in (("python", fmu_dir), ("native", native_dir), ("fmi3", fmi3_dir))}
     yield units
     for by_model in units.values():
         for u in by_model.values():
             shutil.rmtree(u.dir, ignore_errors=True)
+
+
+def run_fmi3(unit: Extracted, name: str, value, causality: str):
+    """``run`` through FMI 3.0 (fmi3Set/GetFloat64, fmi3SetInt32)."""
+    from fmpy.fmi3 import FMU3Slave
+
+    log = []
+    fmu = FMU3Slave(guid=unit.md.guid, unzipDirectory=unit.dir, instanceName="fuzz",
+                    modelIdentifier=unit.md.coSimulation.modelIdentifier)
+    fmu.instantiate(logMessage=lambda env, status, category, message: log.append((status, message.decode())))
+    var = next(v for v in unit.md.modelVariables if v.name == name)
+    setter = {"Float64": fmu.setFloat64, "Int32": fmu.setInt32}[var.type]
+    outputs = [o.valueReference for o in unit.md.modelVariables if o.causality == "output"]
+    failed = None
+    try:
+        for call, action in (("EnterInitializationMode", lambda: fmu.enterInitializationMode(startTime=0.0)),
+                             ("Set", lambda: causality == "parameter" and setter([var.valueReference], [value])),
+                             ("ExitInitializationMode", fmu.exitInitializationMode),
+                             ("Set", lambda: causality == "input" and setter([var.valueReference], [value])),
+                             ("GetReal", lambda: fmu.getFloat64(outputs))):
+            try:
+                action()
+            except FMICallException as err:
+                assert err.status == ERROR, f"{call}: status {err.status}"
+                failed = call
+                break
+    finally:
+        fmu.terminate()
+        fmu.freeInstance()
+    return failed, [m for s, m in log if s >= ERROR]
 
 
 def run(unit: Extracted, name: str, value, causality: str):
@@ -180,19 +210,19 @@ CASES = cases()
 def test_bad_value_is_one_error_naming_it_in_both_kinds(kinds, model, name, causality, value, call, message):
     seen = {}
     for kind, units in kinds.items():
-        failed, errors = run(units[model], name, value, causality)
+        failed, errors = (run_fmi3 if kind == "fmi3" else run)(units[model], name, value, causality)
         assert failed == call, f"{kind}: {name} = {value!r} failed at {failed}, expected {call}; log {errors}"
         assert errors[0] == f"fuzz: {message}", f"{kind}: {errors}"
-        seen[kind] = errors
-    assert seen["python"] == seen["native"]
+        seen[kind] = errors[0]
+    assert seen["python"] == seen["native"] == seen["fmi3"]
 
 
 @pytest.mark.parametrize("model, name", [(m, n) for m, vs in VARIABLES.items() for n, c, k in vs
                                          if k == "Real" and expected_bound(m, n) and not expected_bound(m, n)[2]])
 def test_inclusive_bound_itself_is_accepted(kinds, model, name):
     """g = 0 and a friction of 0 are a valid model (no gravity, no friction): both kinds run."""
-    for kind, units in kinds.items():
-        assert run(units[model], name, expected_bound(model, name)[0], "parameter") == (None, []), kind
+    for kind in ("python", "native"):
+        assert run(kinds[kind][model], name, expected_bound(model, name)[0], "parameter") == (None, []), kind
 
 
 def declared_bounds(fmu) -> dict:
@@ -226,16 +256,6 @@ def test_min_max_declared_in_every_kind(fmu_dir, native_dir, fmi3_dir, model):
         assert declared_bounds(folder / f"{model}.fmu") == expected, folder
 
 
-@pytest.fixture(scope="module")
-def fmi3_dir(native_dir, tmp_path_factory):
-    from fmus.native.fmi3 import to_fmi3
-
-    out = tmp_path_factory.mktemp("fmi3_bounds")
-    for fmu in sorted(native_dir.glob("*.fmu")):
-        to_fmi3(fmu, out)
-    return out
-
-
 @pytest.mark.parametrize("model", MODELS)
 def test_validate_fmu_stays_empty(fmu_dir, native_dir, fmi3_dir, model):
     from fmpy.validation import validate_fmu
@@ -256,7 +276,7 @@ def test_any_negative_value_of_a_nonnegative_parameter_is_rejected(kinds, case, 
     model, name = case
     bound = expected_bound(model, name)
     value = -magnitude
-    for units in kinds.values():
-        failed, errors = run(units[model], name, value, "parameter")
+    for kind in ("python", "native"):
+        failed, errors = run(kinds[kind][model], name, value, "parameter")
         assert failed == "ExitInitializationMode"
         assert errors[0] == f"fuzz: {parameter_message(name, value, bound)}"
