@@ -26,54 +26,15 @@ import numpy as np
 from pythonfmu import Boolean, DefaultExperiment, Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
 from pythonfmu.enums import Fmi2Status
 
-from plants import ParameterError, ops
+from plants import ops
 
+from .bounds import FINITE, Bound
 from .units import UNITS
 
 VERSION = "0.1.0"
 
 # errors of the model code that a unit reports as fmi2Error instead of crashing
 MODEL_ERRORS = (ArithmeticError, ValueError, np.linalg.LinAlgError)
-
-
-@dataclass(frozen=True)
-class Bound:
-    """The values a variable may take: finite, and within [low, high] (``open_low`` /
-    ``open_high``: the bound itself excluded). The modelDescription declares low as min and high
-    as max (FMI's min / max are inclusive: an excluded bound is declared as it is, because the
-    unit rejects that value with the same message as any other outside the range)."""
-
-    low: float = -math.inf
-    high: float = math.inf
-    open_low: bool = False
-    open_high: bool = False
-
-    def text(self) -> str:
-        """What the message says the value must be ("finite and > 0")."""
-        if self.low == 0.0 and self.high == math.inf:
-            return f"finite and {'>' if self.open_low else '>='} 0"
-        if self.low == -math.inf and self.high == math.inf:
-            return "finite"
-        return (f"finite and in {'(' if self.open_low else '['}{self.low!r}, {self.high!r}"
-                f"{')' if self.open_high else ']'}")
-
-    def check(self, name: str, value) -> None:
-        """Raise ParameterError "parameter <name> = <value> must be <text>" unless ``value`` is
-        in range (``ops.check``: inside the native build's trace, recorded as C guards)."""
-        message = f"parameter {name} = {{}} must be {self.text()}"
-        if self.low == 0.0 and self.high == math.inf:
-            ops.check("finite > 0" if self.open_low else "finite >= 0", value, ParameterError, message, value)
-            return
-        ops.check("finite", value, ParameterError, message, value)
-        if self.low > -math.inf:
-            ops.check("> 0" if self.open_low else ">= 0", value - self.low, ParameterError, message, value)
-        if self.high < math.inf:
-            ops.check("> 0" if self.open_high else ">= 0", self.high - value, ParameterError, message, value)
-
-
-FINITE = Bound()
-POSITIVE = Bound(0.0, open_low=True)  # masses, lengths, gains, time constants
-NONNEGATIVE = Bound(0.0)  # frictions, gravity
 
 
 @dataclass

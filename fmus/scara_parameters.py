@@ -1,7 +1,7 @@
 """The SCARA's physical parameters as FMU variables, shared by the ScaraPlant and ScaraFeedback
 units (the feedback declares the same names for its nominal p0)."""
 
-from fmus.base import NONNEGATIVE, POSITIVE
+from fmus.bounds import NONNEGATIVE, POSITIVE
 from fmus.units import joint_unit
 from plants import scara
 from plants.scara import ScaraParams

@@ -4,7 +4,8 @@ import numpy as np
 from pythonfmu import Boolean
 
 from controllers.crane import CraneFeedback as FlatFeedback
-from fmus.base import NONNEGATIVE, POSITIVE, VarloadSlave, feedforward_rows
+from fmus.base import VarloadSlave, feedforward_rows
+from fmus.bounds import NONNEGATIVE, POSITIVE
 from fmus.integrate import rk4, substeps
 from fmus.varload_crane_plant import BOUNDS, STATE_BOUNDS
 from machines import CRANE_STATES, DERIVATIVE_SUFFIX

@@ -2,7 +2,8 @@
 
 import math
 
-from fmus.base import FINITE, NONNEGATIVE, POSITIVE, Bound, VarloadSlave
+from fmus.base import VarloadSlave
+from fmus.bounds import FINITE, NONNEGATIVE, POSITIVE, Bound
 from fmus.integrate import rk4, substeps
 from machines import CRANE_STATES, MACHINES
 from plants import crane

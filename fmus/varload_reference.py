@@ -12,7 +12,8 @@ from pythonfmu import Integer
 import numpy as np
 
 from controllers.reference import ModelStep, NominalStart, Sinusoid, Step
-from fmus.base import POSITIVE, Bound, VarloadSlave
+from fmus.base import VarloadSlave
+from fmus.bounds import POSITIVE, Bound
 from machines import DERIVATIVE_SUFFIX
 from fmus.config import read_config
 from plants import ParameterError, ops

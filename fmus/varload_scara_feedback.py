@@ -5,7 +5,8 @@ import numpy as np
 from pythonfmu import Boolean
 
 from controllers.scara import ScaraFeedback as ComputedTorque
-from fmus.base import POSITIVE, VarloadSlave, feedforward_rows
+from fmus.base import VarloadSlave, feedforward_rows
+from fmus.bounds import POSITIVE
 from fmus.units import joint_unit
 from fmus.scara_parameters import JOINTS, Q_UNITS, QD_UNITS, declare_scara_parameters, scara_params
 
