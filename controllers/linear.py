@@ -25,7 +25,8 @@ def matrix_exponential(M) -> np.ndarray:
     from scipy.linalg import expm  # not at import: the Reference unit needs it only for kinds 1, 3
 
     M = np.asarray(M)
-    E = expm(M) if np.isfinite(M).all() else None
+    with np.errstate(all="ignore"):  # an overflow is reported below, not as a RuntimeWarning
+        E = expm(M) if np.isfinite(M).all() else None
     if E is None or not np.isfinite(E).all():
         raise ArithmeticError("matrix exponential failed")
     return E
