@@ -42,12 +42,12 @@ def expected_bound(model: str, name: str):
         return POSITIVE
     if model.startswith("Scara") and (name.startswith("Fv[") or name == "g"):
         return NONNEGATIVE
-    if model in ("CranePlant", "CraneFeedback"):
-        if name in CRANE_POSITIVE or (model == "CraneFeedback" and name == "L"):
+    if model in ("CranePlant", "CraneFeedback"):  # L and theta: the feedback's inputs
+        if name in CRANE_POSITIVE or name == "L":
             return POSITIVE
         if name == "g":
             return NONNEGATIVE
-        if name in ("theta0", "theta") and not (model == "CranePlant" and name == "theta"):
+        if name in ("theta0", "theta"):
             return ANGLE
     if model.endswith("Reference") and name in ("omega_m", "xi_m"):
         return POSITIVE
@@ -62,7 +62,8 @@ def bound_text(bound) -> str:
 
 
 def outside(bound) -> list[float]:
-    """Values the bound rejects: the excluded bound itself and a value beyond each side."""
+    """Values the bound rejects: an excluded bound itself, a value beyond each side, and next to an
+    included bound the nearest value outside (-5e-324 below 0)."""
     low, high, open_low, open_high = bound
     values = []
     if low > -math.inf:
