@@ -185,3 +185,21 @@ def run_system(ssp: Path, tuple_: str, work: Path, *, stop: float, step: float, 
                                   env=env, timeout=timeout, cwd=work)
     result = read_csv(out) if out.is_file() and out.stat().st_size else None
     return done.returncode, result, (work / "stderr.txt").read_text(errors="replace")
+
+
+# a Table corner of each machine (the tests' and the benchmark's, as tests/test_native.py's)
+CORNER = {"scara": {"plant": {"m4": 4.0, "Fv[1]": 0.2, "Fv[2]": 0.8}}, "crane": {"plant": {"m": 1.6, "M": 0.2}}}
+
+
+def closed_loop_runs(system: str):
+    """(point, step, stop, parameters) of the runs that check a platform on ``system``: the
+    nominal point and a Table corner, each over the full horizon at h = 10 ms and for 1 s at
+    h = 1 ms, with one RK4 substep per step as the study runs."""
+    from .systems import SYSTEMS, substep_overrides
+
+    for point in ("nominal", "corner"):
+        for step, stop in ((1e-2, SYSTEMS[system].stop_time), (1e-3, 1.0)):
+            params = substep_overrides(system, step)
+            for unit, values in (CORNER[system.split("_")[0]] if point == "corner" else {}).items():
+                params.setdefault(unit, {}).update(values)
+            yield point, step, stop, params

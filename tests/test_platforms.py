@@ -18,7 +18,6 @@ from fmus.native import platforms as pl
 
 REQUIRED = os.environ.get("VARLOAD_REQUIRE_CROSS") == "1"  # .ci/run: the cross runs may not skip
 SYSTEMS = ["scara_nominal", "scara_prefilter", "crane_nominal", "crane_prefilter"]
-CORNER = {"scara": {"plant": {"m4": 4.0, "Fv[1]": 0.2, "Fv[2]": 0.8}}, "crane": {"plant": {"m": 1.6, "M": 0.2}}}
 TOL = 1e-9  # relative to max(1, |y|): the bound; measured: 4e-14 (Wine's libm), 0 (qemu)
 MACHO_LINKER_SYMBOLS = {"__mh_dylib_header", "___dso_handle"}  # zig's Mach-O linker defines both in every dylib
 
@@ -182,17 +181,6 @@ def wine_env(tmp_path_factory):
         yield env
 
 
-def _runs(system):
-    from study.systems import SYSTEMS, substep_overrides
-
-    for point in ("nominal", "corner"):
-        for step, stop in ((1e-2, SYSTEMS[system].stop_time), (1e-3, 1.0)):
-            params = substep_overrides(system, step)
-            for unit, values in (CORNER[system.split("_")[0]] if point == "corner" else {}).items():
-                params.setdefault(unit, {}).update(values)
-            yield point, step, stop, params
-
-
 def _worst(a, b):
     return float(np.max(np.abs(a - b) / np.maximum(1.0, np.abs(b))))
 
@@ -207,7 +195,7 @@ def test_the_closed_loop_on_the_other_platform_equals_this_machines_run(cross_ss
 
     need(hosts.runner(target)[1])
     env = request.getfixturevalue("wine_env") if target.endswith("windows") else None
-    for point, step, stop, params in _runs(system):
+    for point, step, stop, params in hosts.closed_loop_runs(system):
         with Master(cross_ssp / f"{system}.ssp", params) as master:
             ref = master.run(stop, step)
         work = tmp_path / f"{point}_{step}"

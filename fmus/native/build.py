@@ -280,8 +280,9 @@ def _build(python_fmu: Path, unit_module: str, out_dir: Path, guid: str) -> Path
             dst.write(lib, f"binaries/linux64/{identifier}.so")
             for f in sorted(sources.iterdir()):
                 dst.write(f, f"sources/{f.name}")
-            if "resources/unit_config.json" in src.namelist():  # what the unit was built from, for the record
-                dst.writestr("resources/unit_config.json", src.read("resources/unit_config.json"))
+            for name in src.namelist():  # the unit's page, and what it was built from (for the record)
+                if name == "resources/unit_config.json" or (name.startswith("documentation/") and not name.endswith("/")):
+                    dst.writestr(name, src.read(name))
     return fmu
 
 

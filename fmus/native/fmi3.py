@@ -187,6 +187,10 @@ def to_fmi3(native_fmu2: Path, out_dir: Path) -> Path:
                 for name in names:  # resources/unit_config.json: what the unit was built from
                     if name.startswith("resources/") and not name.endswith("/"):
                         dst.writestr(name, z.read(name))
+                if "documentation/index.html" in names:  # the FMI 2 unit's page, told of FMI 3.0
+                    from ..documentation import index_html
+
+                    dst.writestr("documentation/index.html", index_html(md, "3.0"))
     return fmu
 
 
