@@ -51,7 +51,7 @@ def runtime_file(name: str) -> Path:
         raise NativeBuildError(f"{name}: neither in {RUNTIME} nor in fmpy's c-code/ ({standard.parent})")
     return standard
 RUNTIME_SOURCES = ("varload_runtime.c", "fmi2_api.c")
-HEADERS = ("varload_runtime.h", "fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
+HEADERS = ("varload_runtime.h", "vl_lifecycle.h", "fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
 # no FMA: the same sums as numpy. -O1: per step as fast as -O2 on all four systems and bit-identical
 # (neither level reassociates), a third of -O2's compile time for the pre-filters' long sources
 CFLAGS = ("-std=c99", "-O1", "-ffp-contract=off", "-fPIC", "-shared", "-Wall")

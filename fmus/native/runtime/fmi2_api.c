@@ -21,9 +21,10 @@ static void host_log(void *env, const char *instance, int status, const char *ca
     size_t i, k = 0;
     if (!host->logger) return;
     /* the message is the format, its '%' doubled: a C host formats it back to the message, and a
-     * host that shows the format unformatted (fmpy, ctypes callbacks) shows the message as well */
+     * host that shows the format unformatted (fmpy, ctypes callbacks) shows the message as well.
+     * '#' doubled too: FMI 2 reads "#r12#" as the name of value reference 12, "##" as a '#'. */
     for (i = 0; message[i] && k + 2 < sizeof escaped; i++) {
-        if (message[i] == '%') escaped[k++] = '%';
+        if (message[i] == '%' || message[i] == '#') escaped[k++] = message[i];
         escaped[k++] = message[i];
     }
     escaped[k] = '\0';
@@ -31,12 +32,18 @@ static void host_log(void *env, const char *instance, int status, const char *ca
 }
 
 /* Every call starts with a clean call_failed: its status is that of this call only. */
-static VlInstance *begin(fmi2Component c)
+static VlInstance *begin(fmi2Component c, const char *name)
 {
     VlInstance *m = c;
-    if (m)
-        m->call_failed = 0;
+    if (m) vl_begin(m, name);
     return m;
+}
+
+/* the instance, or NULL (an error naming the state is logged) if the state forbids ``call`` */
+static VlInstance *enter(fmi2Component c, const char *name, VlCall call)
+{
+    VlInstance *m = begin(c, name);
+    return m && !vl_refused_in_state(m, call) ? m : NULL;
 }
 
 static fmi2Status status(const VlInstance *m)
@@ -46,7 +53,7 @@ static fmi2Status status(const VlInstance *m)
 
 static fmi2Status unsupported(fmi2Component c, const char *function)
 {
-    VlInstance *m = begin(c);
+    VlInstance *m = begin(c, function);
     if (!m) return fmi2Error;
     vl_refuse(m, "%s is not supported by this FMU", function);
     return fmi2Error;
@@ -77,11 +84,10 @@ const char *fmi2GetVersion(void) { return fmi2Version; }
 fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nCategories,
                                const fmi2String categories[])
 {
-    VlInstance *m = begin(c);
-    (void)nCategories, (void)categories; /* errors are always logged, everything else on demand */
+    VlInstance *m = enter(c, "fmi2SetDebugLogging", VL_CALL_SET_DEBUG_LOGGING);
     if (!m) return fmi2Error;
-    m->logging_on = loggingOn;
-    return fmi2OK;
+    vl_set_logging(m, loggingOn, nCategories, (const char *const *)categories);
+    return status(m);
 }
 
 fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
@@ -106,7 +112,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         return NULL;
     }
     host = malloc(sizeof *host);
-    m = host ? vl_instantiate(name, fmuResourceLocation, host_log, host, loggingOn) : NULL;
+    m = host ? vl_instantiate(name, fmuResourceLocation, host_log, host, loggingOn, 0) : NULL;
     if (!m) {
         free(host);
         functions->logger(functions->componentEnvironment, name, fmi2Error, "logStatusError",
@@ -131,21 +137,24 @@ void fmi2FreeInstance(fmi2Component c)
 fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fmi2Real tolerance,
                                fmi2Real startTime, fmi2Boolean stopTimeDefined, fmi2Real stopTime)
 {
-    VlInstance *m = begin(c);
-    (void)toleranceDefined, (void)tolerance, (void)stopTimeDefined, (void)stopTime;
+    VlInstance *m = enter(c, "fmi2SetupExperiment", VL_CALL_SETUP_EXPERIMENT);
+    (void)toleranceDefined, (void)tolerance; /* fixed-step RK4 or exact: no tolerance to meet */
     if (!m) return fmi2Error;
-    vl_setup(m, startTime);
+    vl_setup(m, startTime, stopTimeDefined, stopTime);
     return status(m);
 }
 
 fmi2Status fmi2EnterInitializationMode(fmi2Component c)
 {
-    return begin(c) ? fmi2OK : fmi2Error;
+    VlInstance *m = enter(c, "fmi2EnterInitializationMode", VL_CALL_ENTER_INITIALIZATION);
+    if (!m) return fmi2Error;
+    vl_enter_initialization(m);
+    return status(m);
 }
 
 fmi2Status fmi2ExitInitializationMode(fmi2Component c)
 {
-    VlInstance *m = begin(c);
+    VlInstance *m = enter(c, "fmi2ExitInitializationMode", VL_CALL_EXIT_INITIALIZATION);
     if (!m) return fmi2Error;
     vl_exit_initialization(m);
     return status(m);
@@ -153,21 +162,24 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c)
 
 fmi2Status fmi2Terminate(fmi2Component c)
 {
-    return begin(c) ? fmi2OK : fmi2Error;
+    VlInstance *m = enter(c, "fmi2Terminate", VL_CALL_TERMINATE);
+    if (!m) return fmi2Error;
+    vl_terminate(m);
+    return status(m);
 }
 
 fmi2Status fmi2Reset(fmi2Component c)
 {
-    VlInstance *m = begin(c);
+    VlInstance *m = enter(c, "fmi2Reset", VL_CALL_RESET);
     if (!m) return fmi2Error;
     vl_reset(m);
-    return fmi2OK;
+    return status(m);
 }
 
 /* -- variables: every value is a double in s.v; a failed element does not stop the others -- */
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[])
 {
-    VlInstance *m = begin(c);
+    VlInstance *m = enter(c, "fmi2GetReal", VL_CALL_GET);
     size_t i;
     if (!m || missing(m, "fmi2GetReal", nvr, vr, value)) return fmi2Error;
     for (i = 0; i < nvr; i++)
@@ -179,7 +191,7 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
 fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                           fmi2Integer value[])
 {
-    VlInstance *m = begin(c);
+    VlInstance *m = enter(c, "fmi2GetInteger", VL_CALL_GET);
     double v;
     size_t i;
     if (!m || missing(m, "fmi2GetInteger", nvr, vr, value)) return fmi2Error;
@@ -192,7 +204,7 @@ fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
 fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                           fmi2Boolean value[])
 {
-    VlInstance *m = begin(c);
+    VlInstance *m = enter(c, "fmi2GetBoolean", VL_CALL_GET);
     double v;
     size_t i;
     if (!m || missing(m, "fmi2GetBoolean", nvr, vr, value)) return fmi2Error;
@@ -205,7 +217,7 @@ fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t
 fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                          fmi2String value[])
 {
-    VlInstance *m = begin(c);
+    VlInstance *m = enter(c, "fmi2GetString", VL_CALL_GET);
     (void)vr, (void)value;
     if (!m) return fmi2Error;
     if (nvr > 0) vl_refuse(m, "fmi2GetString: %s has no String variables", VL_MODEL_IDENTIFIER);
@@ -215,7 +227,7 @@ fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
 fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                        const fmi2Real value[])
 {
-    VlInstance *m = begin(c);
+    VlInstance *m = enter(c, "fmi2SetReal", VL_CALL_SET);
     size_t i;
     if (!m || missing(m, "fmi2SetReal", nvr, vr, value)) return fmi2Error;
     for (i = 0; i < nvr; i++)
@@ -227,7 +239,7 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
 fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                           const fmi2Integer value[])
 {
-    VlInstance *m = begin(c);
+    VlInstance *m = enter(c, "fmi2SetInteger", VL_CALL_SET);
     size_t i;
     if (!m || missing(m, "fmi2SetInteger", nvr, vr, value)) return fmi2Error;
     for (i = 0; i < nvr; i++)
@@ -239,7 +251,7 @@ fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
 fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                           const fmi2Boolean value[])
 {
-    VlInstance *m = begin(c);
+    VlInstance *m = enter(c, "fmi2SetBoolean", VL_CALL_SET);
     size_t i;
     if (!m || missing(m, "fmi2SetBoolean", nvr, vr, value)) return fmi2Error;
     for (i = 0; i < nvr; i++)
@@ -251,7 +263,7 @@ fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t
 fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                          const fmi2String value[])
 {
-    VlInstance *m = begin(c);
+    VlInstance *m = enter(c, "fmi2SetString", VL_CALL_SET);
     (void)vr, (void)value;
     if (!m) return fmi2Error;
     if (nvr > 0) vl_refuse(m, "fmi2SetString: %s has no String variables", VL_MODEL_IDENTIFIER);
@@ -261,7 +273,7 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
 /* -- FMU state: a malloc'd copy of VlSaved ------------------------------------------------- */
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
 {
-    VlInstance *m = begin(c);
+    VlInstance *m = enter(c, "fmi2GetFMUstate", VL_CALL_FMU_STATE);
     VlSaved *saved;
     if (!m) return fmi2Error;
     if (!FMUstate) {
@@ -280,7 +292,7 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
 
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate)
 {
-    VlInstance *m = begin(c);
+    VlInstance *m = enter(c, "fmi2SetFMUstate", VL_CALL_FMU_STATE);
     if (!m) return fmi2Error;
     if (!FMUstate) {
         vl_refuse(m, "fmi2SetFMUstate: NULL FMUstate");
@@ -293,7 +305,7 @@ fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate)
 
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
 {
-    if (!begin(c)) return fmi2Error;
+    if (!enter(c, "fmi2FreeFMUstate", VL_CALL_FMU_STATE)) return fmi2Error;
     if (FMUstate) {
         free(*FMUstate);
         *FMUstate = NULL;
@@ -304,7 +316,7 @@ fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, size_t *size)
 {
     (void)FMUstate;
-    if (!begin(c) || !size) return fmi2Error;
+    if (!enter(c, "fmi2SerializedFMUstateSize", VL_CALL_FMU_STATE) || !size) return fmi2Error;
     *size = vl_serialized_size();
     return fmi2OK;
 }
@@ -312,7 +324,7 @@ fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, si
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byte serializedState[],
                                  size_t size)
 {
-    VlInstance *m = begin(c);
+    VlInstance *m = enter(c, "fmi2SerializeFMUstate", VL_CALL_FMU_STATE);
     if (!m) return fmi2Error;
     if (!FMUstate || !serializedState || vl_serialize_state(FMUstate, serializedState, size)) {
         vl_refuse(m, "fmi2SerializeFMUstate: needs a state and a buffer of %zu bytes (got %zu)",
@@ -325,7 +337,7 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byt
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[], size_t size,
                                    fmi2FMUstate *FMUstate)
 {
-    VlInstance *m = begin(c);
+    VlInstance *m = enter(c, "fmi2DeSerializeFMUstate", VL_CALL_FMU_STATE);
     VlSaved *saved;
     if (!m) return fmi2Error;
     if (!serializedState || !FMUstate) {
@@ -373,10 +385,14 @@ fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReferenc
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
                       fmi2Real communicationStepSize, fmi2Boolean noSetFMUStatePriorToCurrentPoint)
 {
-    VlInstance *m = begin(c);
+    VlInstance *m = enter(c, "fmi2DoStep", VL_CALL_DO_STEP);
     (void)noSetFMUStatePriorToCurrentPoint;
-    if (!m) return fmi2Error;
+    if (!m) {
+        if (c) ((VlInstance *)c)->last_step_status = fmi2Error;
+        return fmi2Error;
+    }
     vl_do_step(m, currentCommunicationPoint, communicationStepSize);
+    m->last_step_status = status(m);
     return status(m);
 }
 
@@ -385,38 +401,70 @@ fmi2Status fmi2CancelStep(fmi2Component c)
     return unsupported(c, "fmi2CancelStep");
 }
 
-/* fmi2DoStep never returns fmi2Pending, so only the step status and the last time are known */
-fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value)
+/* fmi2DoStep is synchronous (never fmi2Pending) and never fmi2Discard: each kind has one answer.
+ * A kind the function does not serve is fmi2Discard ("not able to return the status"). */
+static fmi2Status status_kind(VlInstance *m, const char *function, fmi2StatusKind s, fmi2StatusKind served,
+                              const void *value)
 {
-    if (!begin(c) || !value) return fmi2Error;
-    if (s != fmi2DoStepStatus) return fmi2Discard;
-    *value = fmi2OK;
-    return fmi2OK;
+    static const char *kinds[] = {"fmi2DoStepStatus", "fmi2PendingStatus", "fmi2LastSuccessfulTime",
+                                  "fmi2Terminated"};
+    if (!value) {
+        vl_refuse(m, "%s: NULL value pointer", function);
+        return fmi2Error;
+    }
+    if ((int)s == (int)served) return fmi2OK;
+    vl_log(m, fmi2Discard, "%s: no status of kind %s%s", function,
+           (unsigned)s < 4 ? kinds[s] : "(unknown)", (unsigned)s < 4 ? " here" : "");
+    return fmi2Discard;
 }
 
+/* the status of the last fmi2DoStep (fmi2OK, or fmi2Error if it was refused) */
+fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value)
+{
+    VlInstance *m = enter(c, "fmi2GetStatus", VL_CALL_GET_STATUS);
+    fmi2Status answer;
+    if (!m) return fmi2Error;
+    if ((answer = status_kind(m, "fmi2GetStatus", s, fmi2DoStepStatus, value)) == fmi2OK)
+        *value = (fmi2Status)m->last_step_status;
+    return answer;
+}
+
+/* the end of the last completed step (the start time before the first) */
 fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value)
 {
-    VlInstance *m = begin(c);
-    if (!m || !value) return fmi2Error;
-    if (s != fmi2LastSuccessfulTime) return fmi2Discard;
-    *value = m->s.time;
-    return fmi2OK;
+    VlInstance *m = enter(c, "fmi2GetRealStatus", VL_CALL_GET_STATUS);
+    fmi2Status answer;
+    if (!m) return fmi2Error;
+    if ((answer = status_kind(m, "fmi2GetRealStatus", s, fmi2LastSuccessfulTime, value)) == fmi2OK)
+        *value = m->s.time;
+    return answer;
 }
 
 fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value)
 {
-    (void)s, (void)value;
-    return begin(c) ? fmi2Discard : fmi2Error;
+    VlInstance *m = enter(c, "fmi2GetIntegerStatus", VL_CALL_GET_STATUS);
+    if (!m) return fmi2Error;
+    return status_kind(m, "fmi2GetIntegerStatus", s, (fmi2StatusKind)-1, value); /* FMI 2 has no kind for it */
 }
 
+/* fmi2Terminated: the unit never asks the master to end the simulation */
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value)
 {
-    (void)s, (void)value;
-    return begin(c) ? fmi2Discard : fmi2Error;
+    VlInstance *m = enter(c, "fmi2GetBooleanStatus", VL_CALL_GET_STATUS);
+    fmi2Status answer;
+    if (!m) return fmi2Error;
+    if ((answer = status_kind(m, "fmi2GetBooleanStatus", s, fmi2Terminated, value)) == fmi2OK)
+        *value = fmi2False;
+    return answer;
 }
 
+/* fmi2PendingStatus: nothing is ever pending */
 fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value)
 {
-    (void)s, (void)value;
-    return begin(c) ? fmi2Discard : fmi2Error;
+    VlInstance *m = enter(c, "fmi2GetStringStatus", VL_CALL_GET_STATUS);
+    fmi2Status answer;
+    if (!m) return fmi2Error;
+    if ((answer = status_kind(m, "fmi2GetStringStatus", s, fmi2PendingStatus, value)) == fmi2OK)
+        *value = "no fmi2DoStep is pending (the FMU steps synchronously)";
+    return answer;
 }

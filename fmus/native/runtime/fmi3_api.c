@@ -34,11 +34,18 @@ static void host_log(void *env, const char *instance, int status, const char *ca
 }
 
 /* Every call starts with a clean call_failed: its status is that of this call only. */
-static VlInstance *begin(fmi3Instance instance)
+static VlInstance *begin(fmi3Instance instance, const char *name)
 {
     VlInstance *m = instance;
-    if (m) m->call_failed = 0;
+    if (m) vl_begin(m, name);
     return m;
+}
+
+/* the instance, or NULL (an error naming the state is logged) if the state forbids ``call`` */
+static VlInstance *enter(fmi3Instance instance, const char *name, VlCall call)
+{
+    VlInstance *m = begin(instance, name);
+    return m && !vl_refused_in_state(m, call) ? m : NULL;
 }
 
 static fmi3Status status(const VlInstance *m)
@@ -48,7 +55,7 @@ static fmi3Status status(const VlInstance *m)
 
 static fmi3Status unsupported(fmi3Instance instance, const char *function)
 {
-    VlInstance *m = begin(instance);
+    VlInstance *m = begin(instance, function);
     if (!m) return fmi3Error;
     vl_refuse(m, "%s is not supported by this FMU (co-simulation without event mode, clocks or "
               "derivatives)", function);
@@ -94,7 +101,7 @@ static int wrong_type(VlInstance *m, const char *function, fmi3ValueReference vr
 static fmi3Status no_variables(fmi3Instance instance, const char *function, const char *type,
                                const fmi3ValueReference vr[], size_t nvr)
 {
-    VlInstance *m = begin(instance);
+    VlInstance *m = enter(instance, function, strncmp(function, "fmi3Get", 7) == 0 ? VL_CALL_GET : VL_CALL_SET);
     if (!m) return fmi3Error;
     if (nvr == 0) return fmi3OK;
     if (vr && vr[0] <= VR_TIME)
@@ -112,11 +119,10 @@ const char *fmi3GetVersion(void) { return fmi3Version; }
 fmi3Status fmi3SetDebugLogging(fmi3Instance instance, fmi3Boolean loggingOn, size_t nCategories,
                                const fmi3String categories[])
 {
-    VlInstance *m = begin(instance);
-    (void)nCategories, (void)categories; /* errors are always logged, everything else on demand */
+    VlInstance *m = enter(instance, "fmi3SetDebugLogging", VL_CALL_SET_DEBUG_LOGGING);
     if (!m) return fmi3Error;
-    m->logging_on = loggingOn;
-    return fmi3OK;
+    vl_set_logging(m, loggingOn, nCategories, (const char *const *)categories);
+    return status(m);
 }
 
 /* an error before there is an instance: straight to the host's logger (which may be NULL) */
@@ -184,7 +190,7 @@ fmi3Instance fmi3InstantiateCoSimulation(
         return NULL;
     }
     host = malloc(sizeof *host);
-    m = host ? vl_instantiate(name, resourcePath, host_log, host, loggingOn) : NULL;
+    m = host ? vl_instantiate(name, resourcePath, host_log, host, loggingOn, 1) : NULL;
     if (!m) {
         free(host);
         host_error(instanceEnvironment, logMessage, name, "%s", "out of memory");
@@ -209,16 +215,16 @@ fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean tolera
                                        fmi3Float64 tolerance, fmi3Float64 startTime,
                                        fmi3Boolean stopTimeDefined, fmi3Float64 stopTime)
 {
-    VlInstance *m = begin(instance);
-    (void)toleranceDefined, (void)tolerance, (void)stopTimeDefined, (void)stopTime;
-    if (!m) return fmi3Error;
-    vl_setup(m, startTime);
+    VlInstance *m = enter(instance, "fmi3EnterInitializationMode", VL_CALL_ENTER_INITIALIZATION);
+    (void)toleranceDefined, (void)tolerance; /* fixed-step RK4 or exact: no tolerance to meet */
+    if (!m || vl_setup(m, startTime, stopTimeDefined, stopTime)) return fmi3Error;
+    vl_enter_initialization(m);
     return status(m);
 }
 
 fmi3Status fmi3ExitInitializationMode(fmi3Instance instance)
 {
-    VlInstance *m = begin(instance);
+    VlInstance *m = enter(instance, "fmi3ExitInitializationMode", VL_CALL_EXIT_INITIALIZATION);
     if (!m) return fmi3Error;
     vl_exit_initialization(m);
     return status(m);
@@ -231,22 +237,25 @@ fmi3Status fmi3EnterEventMode(fmi3Instance instance)
 
 fmi3Status fmi3Terminate(fmi3Instance instance)
 {
-    return begin(instance) ? fmi3OK : fmi3Error;
+    VlInstance *m = enter(instance, "fmi3Terminate", VL_CALL_TERMINATE);
+    if (!m) return fmi3Error;
+    vl_terminate(m);
+    return status(m);
 }
 
 fmi3Status fmi3Reset(fmi3Instance instance)
 {
-    VlInstance *m = begin(instance);
+    VlInstance *m = enter(instance, "fmi3Reset", VL_CALL_RESET);
     if (!m) return fmi3Error;
     vl_reset(m);
-    return fmi3OK;
+    return status(m);
 }
 
 /* -- variables: every value is a double in s.v; a failed element does not stop the others -- */
 fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                           size_t nValueReferences, fmi3Float64 values[], size_t nValues)
 {
-    VlInstance *m = begin(instance);
+    VlInstance *m = enter(instance, "fmi3GetFloat64", VL_CALL_GET);
     size_t i;
     if (!m || bad_arrays(m, "fmi3GetFloat64", nValueReferences, valueReferences, values, nValues))
         return fmi3Error;
@@ -261,7 +270,7 @@ fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference valueR
 fmi3Status fmi3GetInt32(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                         size_t nValueReferences, fmi3Int32 values[], size_t nValues)
 {
-    VlInstance *m = begin(instance);
+    VlInstance *m = enter(instance, "fmi3GetInt32", VL_CALL_GET);
     double v;
     size_t i;
     if (!m || bad_arrays(m, "fmi3GetInt32", nValueReferences, valueReferences, values, nValues))
@@ -276,7 +285,7 @@ fmi3Status fmi3GetInt32(fmi3Instance instance, const fmi3ValueReference valueRef
 fmi3Status fmi3GetBoolean(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                           size_t nValueReferences, fmi3Boolean values[], size_t nValues)
 {
-    VlInstance *m = begin(instance);
+    VlInstance *m = enter(instance, "fmi3GetBoolean", VL_CALL_GET);
     double v;
     size_t i;
     if (!m || bad_arrays(m, "fmi3GetBoolean", nValueReferences, valueReferences, values, nValues))
@@ -291,7 +300,7 @@ fmi3Status fmi3GetBoolean(fmi3Instance instance, const fmi3ValueReference valueR
 fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                           size_t nValueReferences, const fmi3Float64 values[], size_t nValues)
 {
-    VlInstance *m = begin(instance);
+    VlInstance *m = enter(instance, "fmi3SetFloat64", VL_CALL_SET);
     size_t i;
     if (!m || bad_arrays(m, "fmi3SetFloat64", nValueReferences, valueReferences, values, nValues))
         return fmi3Error;
@@ -306,7 +315,7 @@ fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference valueR
 fmi3Status fmi3SetInt32(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                         size_t nValueReferences, const fmi3Int32 values[], size_t nValues)
 {
-    VlInstance *m = begin(instance);
+    VlInstance *m = enter(instance, "fmi3SetInt32", VL_CALL_SET);
     size_t i;
     if (!m || bad_arrays(m, "fmi3SetInt32", nValueReferences, valueReferences, values, nValues))
         return fmi3Error;
@@ -319,7 +328,7 @@ fmi3Status fmi3SetInt32(fmi3Instance instance, const fmi3ValueReference valueRef
 fmi3Status fmi3SetBoolean(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                           size_t nValueReferences, const fmi3Boolean values[], size_t nValues)
 {
-    VlInstance *m = begin(instance);
+    VlInstance *m = enter(instance, "fmi3SetBoolean", VL_CALL_SET);
     size_t i;
     if (!m || bad_arrays(m, "fmi3SetBoolean", nValueReferences, valueReferences, values, nValues))
         return fmi3Error;
@@ -409,7 +418,7 @@ fmi3Status fmi3GetVariableDependencies(fmi3Instance instance, fmi3ValueReference
 /* -- FMU state: a malloc'd copy of VlSaved ------------------------------------------------- */
 fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *FMUState)
 {
-    VlInstance *m = begin(instance);
+    VlInstance *m = enter(instance, "fmi3GetFMUState", VL_CALL_FMU_STATE);
     VlSaved *saved;
     if (!m) return fmi3Error;
     if (!FMUState) {
@@ -428,7 +437,7 @@ fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *FMUState)
 
 fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState FMUState)
 {
-    VlInstance *m = begin(instance);
+    VlInstance *m = enter(instance, "fmi3SetFMUState", VL_CALL_FMU_STATE);
     if (!m) return fmi3Error;
     if (!FMUState) {
         vl_refuse(m, "fmi3SetFMUState: NULL FMUState");
@@ -441,7 +450,7 @@ fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState FMUState)
 
 fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *FMUState)
 {
-    if (!begin(instance)) return fmi3Error;
+    if (!enter(instance, "fmi3FreeFMUState", VL_CALL_FMU_STATE)) return fmi3Error;
     if (FMUState) {
         free(*FMUState);
         *FMUState = NULL;
@@ -452,7 +461,7 @@ fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *FMUState)
 fmi3Status fmi3SerializedFMUStateSize(fmi3Instance instance, fmi3FMUState FMUState, size_t *size)
 {
     (void)FMUState;
-    if (!begin(instance) || !size) return fmi3Error;
+    if (!enter(instance, "fmi3SerializedFMUStateSize", VL_CALL_FMU_STATE) || !size) return fmi3Error;
     *size = vl_serialized_size();
     return fmi3OK;
 }
@@ -460,7 +469,7 @@ fmi3Status fmi3SerializedFMUStateSize(fmi3Instance instance, fmi3FMUState FMUSta
 fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState FMUState,
                                  fmi3Byte serializedState[], size_t size)
 {
-    VlInstance *m = begin(instance);
+    VlInstance *m = enter(instance, "fmi3SerializeFMUState", VL_CALL_FMU_STATE);
     if (!m) return fmi3Error;
     if (!FMUState || !serializedState ||
         vl_serialize_state(FMUState, (char *)serializedState, size)) {
@@ -474,7 +483,7 @@ fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState FMUState,
 fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte serializedState[],
                                    size_t size, fmi3FMUState *FMUState)
 {
-    VlInstance *m = begin(instance);
+    VlInstance *m = enter(instance, "fmi3DeserializeFMUState", VL_CALL_FMU_STATE);
     VlSaved *saved;
     if (!m) return fmi3Error;
     if (!serializedState || !FMUState) {
@@ -675,9 +684,10 @@ fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance instance, size_t *nConti
 }
 
 /* -- co-simulation ------------------------------------------------------------------------- */
+/* from Event Mode into Step Mode: no unit has Event Mode, fmi3ExitInitializationMode enters Step Mode */
 fmi3Status fmi3EnterStepMode(fmi3Instance instance)
 {
-    return begin(instance) ? fmi3OK : fmi3Error;
+    return enter(instance, "fmi3EnterStepMode", VL_CALL_ENTER_STEP_MODE) ? fmi3OK : fmi3Error;
 }
 
 fmi3Status fmi3GetOutputDerivatives(fmi3Instance instance,
@@ -696,15 +706,14 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
                       fmi3Boolean *eventHandlingNeeded, fmi3Boolean *terminateSimulation,
                       fmi3Boolean *earlyReturn, fmi3Float64 *lastSuccessfulTime)
 {
-    VlInstance *m = begin(instance);
+    VlInstance *m = enter(instance, "fmi3DoStep", VL_CALL_DO_STEP);
     (void)noSetFMUStatePriorToCurrentPoint;
-    if (!m) return fmi3Error;
-    vl_do_step(m, currentCommunicationPoint, communicationStepSize);
+    if (m) vl_do_step(m, currentCommunicationPoint, communicationStepSize);
     if (eventHandlingNeeded) *eventHandlingNeeded = fmi3False;
     if (terminateSimulation) *terminateSimulation = fmi3False;
     if (earlyReturn) *earlyReturn = fmi3False;
-    if (lastSuccessfulTime) *lastSuccessfulTime = m->s.time;
-    return status(m);
+    if (lastSuccessfulTime && instance) *lastSuccessfulTime = ((VlInstance *)instance)->s.time;
+    return m ? status(m) : fmi3Error;
 }
 
 /* -- scheduled execution (never instantiated) ---------------------------------------------- */

@@ -21,21 +21,61 @@ int vl_error(VlInstance *m, const char *format, ...)
     return 1;
 }
 
-static void log_message(VlInstance *m, int is_error, const char *message)
+/* to the host under the category of its status, if the host enabled it (errors always: the
+ * Reference-FMUs' choice, and FMI 2's "fmi2Error: ... the logger has shown the message") */
+static void log_message(VlInstance *m, int status, const char *message)
 {
-    if (m->log && (is_error || m->logging_on))
-        m->log(m->log_env, m->instance_name, is_error ? 3 : 0,
-               is_error ? "logStatusError" : "logAll", message);
+    if (m->log && vl_log_shown(m->log_enabled, status))
+        m->log(m->log_env, m->instance_name, status, vl_log_category_name(vl_log_category_of(status)),
+               message);
 }
 
-void vl_log(VlInstance *m, int is_error, const char *format, ...)
+void vl_log(VlInstance *m, int status, const char *format, ...)
 {
-    char message[VL_MESSAGE_MAX];
+    char message[VL_MESSAGE_MAX], line[VL_MESSAGE_MAX + 258];
     va_list args;
+    if (!m->log || !vl_log_shown(m->log_enabled, status)) return; /* formatting costs: skip it */
     va_start(args, format);
     vsnprintf(message, sizeof message, format, args);
     va_end(args);
-    log_message(m, is_error, message);
+    snprintf(line, sizeof line, "%.255s: %s", m->instance_name, message);
+    log_message(m, status, line);
+}
+
+void vl_begin(VlInstance *m, const char *name)
+{
+    m->call_failed = 0;
+    m->call = name;
+}
+
+int vl_refused_in_state(VlInstance *m, VlCall call)
+{
+    char allowed[160];
+    unsigned mask = vl_allowed_states[m->fmi3 != 0][call];
+    if (vl_allowed(m->fmi3, call, m->s.state)) return 0;
+    if (!mask)
+        vl_refuse(m, "%s is not allowed in any state of this FMU (now %s)", m->call,
+                  vl_state_name(m->fmi3, m->s.state));
+    else if (m->s.state == VL_ERROR)
+        vl_refuse(m, "%s is not allowed in state error (only in %s): refused after an earlier error: %s",
+                  m->call, vl_state_list(m->fmi3, mask, allowed, sizeof allowed), m->s.failure);
+    else
+        vl_refuse(m, "%s is not allowed in state %s (only in %s)", m->call,
+                  vl_state_name(m->fmi3, m->s.state), vl_state_list(m->fmi3, mask, allowed, sizeof allowed));
+    return 1;
+}
+
+int vl_set_logging(VlInstance *m, int logging_on, size_t n, const char *const categories[])
+{
+    size_t bad = 0;
+    if (vl_set_debug_logging(&m->log_enabled, logging_on, n, categories, &bad)) {
+        vl_refuse(m, "%s: unknown log category %s (categories[%zu]); this FMU has logEvents, "
+                  "logStatusWarning, logStatusDiscard, logStatusError, logStatusFatal, "
+                  "logStatusPending and logAll", m->call,
+                  categories && categories[bad] ? categories[bad] : "(null)", bad);
+        return 1;
+    }
+    return 0;
 }
 
 /* Log "<instance>: <message>" as an error of this call; latch the unit when ``latch``. */
@@ -47,9 +87,10 @@ static void report(VlInstance *m, int latch, const char *format, va_list args)
         m->s.failed = 1;
         memcpy(m->s.failure, message, sizeof message);
     }
+    if (latch) m->s.state = VL_ERROR;
     m->call_failed = 1;
     snprintf(line, sizeof line, "%s: %s", m->instance_name, message);
-    log_message(m, 1, line);
+    log_message(m, 3, line);
 }
 
 /* A call used wrongly (unknown value reference, a bad state buffer): fmi2Error, but the unit
@@ -334,13 +375,17 @@ static void start_over(VlInstance *m)
     memset(&m->s, 0, sizeof m->s);
     memset(m->work, 0, sizeof m->work);
     for (vr = 0; vr < VL_N_VARIABLES; vr++) m->s.v[vr] = vl_variables[vr].start;
+    m->s.state = VL_INSTANTIATED;
+    m->stop_defined = 0;
+    m->stop_time = 0.0;
+    m->last_step_status = 0;
     m->config_stale = m->outputs_stale = 1;
     m->cache_h = NAN;
     m->error[0] = '\0';
 }
 
 VlInstance *vl_instantiate(const char *instance_name, const char *resources, VlLogger log,
-                           void *log_env, int logging_on)
+                           void *log_env, int logging_on, int fmi3)
 {
     VlInstance *m = calloc(1, sizeof *m);
     if (!m) return NULL;
@@ -354,7 +399,9 @@ VlInstance *vl_instantiate(const char *instance_name, const char *resources, VlL
     }
     m->log = log;
     m->log_env = log_env;
-    m->logging_on = logging_on;
+    m->log_enabled = logging_on ? VL_LOG_ALL : 0;
+    m->fmi3 = fmi3;
+    m->call = fmi3 ? "fmi3InstantiateCoSimulation" : "fmi2Instantiate";
     m->cache = NULL;
     start_over(m);
     return m;
@@ -369,11 +416,44 @@ void vl_free(VlInstance *m)
     free(m);
 }
 
-void vl_reset(VlInstance *m) { start_over(m); }
-
-int vl_setup(VlInstance *m, double start_time)
+static void transition(VlInstance *m, unsigned to)
 {
+    char ts[32];
+    vl_log(m, 0, "%s: %s -> %s at t = %s s", m->call, vl_state_name(m->fmi3, m->s.state),
+           vl_state_name(m->fmi3, to), vl_repr(m->s.time, ts));
+    m->s.state = to;
+}
+
+void vl_reset(VlInstance *m)
+{
+    transition(m, VL_INSTANTIATED);
+    start_over(m);
+}
+
+int vl_setup(VlInstance *m, double start_time, int stop_defined, double stop_time)
+{
+    char ts[32], ss[32];
+    if (!isfinite(start_time) || (stop_defined && !(stop_time >= start_time))) {
+        vl_refuse(m, "%s: startTime = %s s and stopTime = %s s (%s): need a finite start, stop >= start",
+                  m->call, vl_repr(start_time, ts), vl_repr(stop_time, ss),
+                  stop_defined ? "stopTimeDefined" : "not defined");
+        return 1;
+    }
     m->s.time = start_time;
+    m->stop_defined = stop_defined;
+    m->stop_time = stop_time;
+    return 0;
+}
+
+int vl_enter_initialization(VlInstance *m)
+{
+    transition(m, VL_INITIALIZATION_MODE);
+    return 0;
+}
+
+int vl_terminate(VlInstance *m)
+{
+    transition(m, VL_TERMINATED);
     return 0;
 }
 
@@ -400,6 +480,7 @@ int vl_exit_initialization(VlInstance *m)
     }
     m->s.initialized = 1;
     m->outputs_stale = 1;
+    if (!failed) transition(m, VL_STEP_MODE);
     return failed;
 }
 
@@ -411,15 +492,11 @@ static void outputs_nan(VlInstance *m)
         if (vl_variables[vr].role == VL_OUTPUT) m->s.v[vr] = NAN;
 }
 
-/* base.refresh_outputs; 1 if it reported an error (a unit that failed earlier reads NaN quietly) */
+/* base.refresh_outputs; 1 if it reported an error */
 static int refresh_outputs(VlInstance *m)
 {
     char ts[32], vs[32];
     size_t vr;
-    if (m->s.failed) {
-        outputs_nan(m);
-        return 0;
-    }
     if (reconfigure(m)) {
         outputs_nan(m);
         return 1;
@@ -449,6 +526,14 @@ int vl_get(VlInstance *m, size_t vr, double *value)
         *value = NAN;
         return 1;
     }
+    if (vl_variables[vr].role == VL_OUTPUT && m->s.failed) {
+        /* FMI: in the error state a getter is for diagnosis only; an output has no value then */
+        if (!m->call_failed)
+            vl_refuse(m, "%s: output %s has no value in state error (NaN): %s", m->call,
+                      vl_variables[vr].name, m->s.failure);
+        *value = NAN;
+        return 1;
+    }
     if (vl_variables[vr].role == VL_OUTPUT && m->outputs_stale) failed = refresh_outputs(m);
     *value = m->s.v[vr];
     return failed;
@@ -474,9 +559,9 @@ int vl_set(VlInstance *m, size_t vr, double value)
                 vl_repr(m->s.time, ts));
         return 1;
     }
-    if (m->s.initialized && var->role == VL_FIXED) {
-        vl_fail(m, "parameter %s is fixed: cannot set it to %s after initialisation", var->name,
-                vl_repr(value, vs));
+    if (var->role == VL_FIXED && !(m->s.state & VL_SET_ANY_VARIABLE)) { /* misuse: no latch */
+        vl_refuse(m, "%s: parameter %s is fixed: cannot set it to %s after initialisation (state %s)",
+                  m->call, var->name, vl_repr(value, vs), vl_state_name(m->fmi3, m->s.state));
         return 1;
     }
     m->s.v[vr] = value;
@@ -498,15 +583,24 @@ static void format_state(const VlInstance *m, char *text, size_t size)
 
 int vl_do_step(VlInstance *m, double t, double h)
 {
-    char ts[32], hs[32], state[VL_MESSAGE_MAX];
+    char ts[32], hs[32], es[32], state[VL_MESSAGE_MAX];
     int i;
     /* t and h are formatted only for a message: vl_repr costs microseconds, a step less */
-    if (m->s.failed) { /* vl_fail keeps the first failure as s.failure */
-        vl_fail(m, "refusing fmi2DoStep at t = %s s after an earlier error: %s", vl_repr(t, ts), m->s.failure);
+    switch (vl_check_step(m->s.time, m->stop_defined, m->stop_time, t, h)) { /* misuse: no latch */
+    case VL_STEP_OK:
+        break;
+    case VL_STEP_BAD_SIZE:
+        vl_refuse(m, "%s: communication step size %s at t = %s s must be > 0", m->call, vl_repr(h, hs),
+                  vl_repr(t, ts));
         return 1;
-    }
-    if (!(isfinite(h) && h > 0.0)) {
-        vl_fail(m, "communication step size %s at t = %s s must be > 0", vl_repr(h, hs), vl_repr(t, ts));
+    case VL_STEP_DISCONTINUOUS:
+        vl_refuse(m, "%s: currentCommunicationPoint = %s s does not continue the last step, which "
+                  "ended at t = %s s (tolerance %s s)", m->call, vl_repr(t, ts), vl_repr(m->s.time, es),
+                  vl_repr(vl_time_tolerance(h, m->s.time), hs));
+        return 1;
+    case VL_STEP_PAST_STOP:
+        vl_refuse(m, "%s: the step from t = %s s (h = %s s) ends past stopTime = %s s", m->call,
+                  vl_repr(t, ts), vl_repr(h, hs), vl_repr(m->stop_time, es));
         return 1;
     }
     if (reconfigure(m)) return 1;
@@ -559,6 +653,7 @@ int vl_deserialize_state(VlInstance *m, const char *buffer, size_t size, VlSaved
 {
     uint32_t saved_size = 0;
     uint64_t hash = 0;
+    unsigned state;
     if (size < STATE_HEADER || memcmp(buffer, "VLS1", 4) != 0) {
         vl_refuse(m, "cannot restore the FMU state: %zu bytes that are not a varload FMU state",
                 size);
@@ -575,6 +670,12 @@ int vl_deserialize_state(VlInstance *m, const char *buffer, size_t size, VlSaved
         vl_refuse(m, "cannot restore the FMU state: %zu bytes holding a %lu-byte state, expected %zu "
                 "bytes holding %zu", size, (unsigned long)saved_size, vl_serialized_size(),
                 sizeof(VlSaved));
+        return 1;
+    }
+    memcpy(&state, buffer + STATE_HEADER + offsetof(VlSaved, state), sizeof state);
+    if (state != VL_INSTANTIATED && state != VL_INITIALIZATION_MODE && state != VL_STEP_MODE &&
+        state != VL_TERMINATED && state != VL_ERROR) { /* a hand-made buffer: no call would be allowed */
+        vl_refuse(m, "cannot restore the FMU state: its life-cycle state %u is none of this FMU's", state);
         return 1;
     }
     memcpy(s, buffer + STATE_HEADER, sizeof *s);

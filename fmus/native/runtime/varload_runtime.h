@@ -20,6 +20,7 @@
 #include <stddef.h>
 
 #include "model_config.h"
+#include "vl_lifecycle.h"
 
 /* Everything below is internal to one unit's shared library: units loaded into one process must
  * not bind to each other's vl_* symbols (the FMI functions are exported explicitly). */
@@ -47,7 +48,8 @@ extern const VlVariable vl_variables[VL_N_VARIABLES];
 typedef struct {
     double time;
     int initialized;
-    int failed;                       /* latched: every later doStep is refused */
+    unsigned state;                   /* VlState (vl_lifecycle.h): restored with the FMU state */
+    int failed;                       /* latched: the unit is in VL_ERROR */
     char failure[VL_MESSAGE_MAX];     /* the first error's message */
     double v[VL_N_VARIABLES];         /* every variable by value reference (Integer/Boolean too) */
     double x[VL_N_STATES > 0 ? VL_N_STATES : 1];
@@ -69,8 +71,13 @@ typedef struct VlInstance {
     char *resource_location;
     VlLogger log;
     void *log_env;
-    int logging_on;
+    unsigned log_enabled;             /* VlLogCategory bits the host switched on */
+    int fmi3;                         /* the FMI 3 wrapper drives it: FMI 3 names in messages */
+    const char *call;                 /* the FMI function being called, for messages */
     int call_failed;                  /* set by vl_fail during the current FMI call */
+    int stop_defined;                 /* stopTime of fmi2SetupExperiment / fmi3EnterInitializationMode */
+    double stop_time;
+    int last_step_status;             /* fmi2DoStepStatus: 0 (OK) or 3 (Error) of the last DoStep */
 } VlInstance;
 
 /* -- model hooks (generated model.c); each returns 0, or 1 after vl_error ----------------- */
@@ -99,14 +106,24 @@ void vl_affine(int p, int n, int q, const double *A, int lda, const double *x, c
 
 /* -- what the FMI 2 and FMI 3 wrappers call (varload_runtime.c) --------------------------- */
 VlInstance *vl_instantiate(const char *instance_name, const char *resources, VlLogger log,
-                           void *log_env, int logging_on);
+                           void *log_env, int logging_on, int fmi3);
 void vl_free(VlInstance *m);
 void vl_reset(VlInstance *m);
 void vl_fail(VlInstance *m, const char *format, ...);  /* latch + log an error now */
 void vl_refuse(VlInstance *m, const char *format, ...);  /* log an error for this call, no latch */
-void vl_log(VlInstance *m, int is_error, const char *format, ...);
-int vl_setup(VlInstance *m, double start_time);
+/* Log "<instance>: <message>" with FMI status ``status`` (0 OK: logEvents, 2 Discard, ...) when
+ * the host enabled its category (errors always). */
+void vl_log(VlInstance *m, int status, const char *format, ...);
+/* Start an FMI call ``name``: its status is that of this call only. */
+void vl_begin(VlInstance *m, const char *name);
+/* 1 (an error naming m->call and the state, nothing changed) if the state forbids ``call`` */
+int vl_refused_in_state(VlInstance *m, VlCall call);
+/* fmi2SetDebugLogging / fmi3SetDebugLogging: 1 (logged) for an unknown category */
+int vl_set_logging(VlInstance *m, int logging_on, size_t n, const char *const categories[]);
+int vl_setup(VlInstance *m, double start_time, int stop_defined, double stop_time);
+int vl_enter_initialization(VlInstance *m);
 int vl_exit_initialization(VlInstance *m);
+int vl_terminate(VlInstance *m);
 int vl_get(VlInstance *m, size_t vr, double *value);   /* 0 ok, 1 error (logged) */
 int vl_set(VlInstance *m, size_t vr, double value);
 int vl_do_step(VlInstance *m, double t, double h);
