@@ -33,6 +33,26 @@ VERSION = "0.1.0"
 # errors of the model code that a unit reports as fmi2Error instead of crashing
 MODEL_ERRORS = (ArithmeticError, ValueError, np.linalg.LinAlgError)
 
+# the modelDescription's LogCategories, the same in both kinds (fmus/native/runtime/vl_lifecycle.h)
+LOG_CATEGORIES = {
+    "logEvents": "Life-cycle transitions (initialisation, termination, reset), with fmi2OK.",
+    "logStatusWarning": "Log messages with fmi2Warning status.",
+    "logStatusDiscard": "Log messages with fmi2Discard status (a status kind fmi2GetXXXStatus cannot answer).",
+    "logStatusError": "Log messages with fmi2Error status (shown even with logging off).",
+    "logStatusFatal": "Log messages with fmi2Fatal status (shown even with logging off).",
+    "logStatusPending": "Log messages with fmi2Pending status.",
+    "logAll": "Log all messages.",
+}
+# the private category by which a unit tells the status shim that a model error latched it
+# (fmus/shim/status_shim.c LATCH_CATEGORY); the shim never shows it to the host
+LATCH_CATEGORY = "vlLatched"
+
+
+def step_tolerance(h: float, expected: float) -> float:
+    """How far a communication point may lie from the time it is expected at: vl_time_tolerance
+    of fmus/native/runtime/vl_lifecycle.h, 1e-9 max(1, |h|) plus 4 ulps of ``expected``."""
+    return 1e-9 * max(1.0, abs(h)) + 4.0 * sys.float_info.epsilon * abs(expected)
+
 
 @dataclass
 class Declared:
@@ -111,6 +131,7 @@ class VarloadSlave(Fmi2Slave):
 
     author = "varload developers"
     license = "MIT"
+    log_categories = LOG_CATEGORIES
     hidden_state: tuple[str, ...] = ()
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=1e-3)
 
@@ -121,6 +142,7 @@ class VarloadSlave(Fmi2Slave):
         self._storage: list[str] = []  # attributes backing variables, saved in the FMU state
         self._output_attrs: list[str] = []
         self.time = 0.0
+        self.stop_time: float | None = None  # fmi2SetupExperiment's, None when not defined
         self.failed: str | None = None
         self.initialized = False
         self._outputs_stale = True
@@ -240,7 +262,7 @@ class VarloadSlave(Fmi2Slave):
         per_output = depends if depends and isinstance(depends[0], (tuple, list)) else [tuple(depends)] * n
         for k, name in enumerate(names):
             var = Real(name, causality=Fmi2Causality.output, description=f"{description}: {name}",
-                       getter=self._output_getter(attr, k))
+                       getter=self._output_getter(attr, k, names))
             self._register(var, Declared(name, "output", units[k], depends=tuple(per_output[k]), attr=attr,
                                          index=k))
 
@@ -255,6 +277,10 @@ class VarloadSlave(Fmi2Slave):
             return lambda v: self._set_parameter(name, v, lambda: store(v))
 
         def set_input(v):
+            if self.failed is not None:  # the shim refuses first; without it: the same answer
+                self.refuse(f"fmi2SetReal is not allowed in state error (only in instantiated, "
+                            f"initializationMode, stepComplete): refused after an earlier error: {self.failed}")
+                return
             if not math.isfinite(v):
                 self.fail(f"input {name} = {v!r} at t = {self.time!r} s is not finite")
             store(v)
@@ -262,8 +288,11 @@ class VarloadSlave(Fmi2Slave):
 
         return set_input
 
-    def _output_getter(self, attr, k):
+    def _output_getter(self, attr, k, names):
         def get():
+            if self.failed is not None:  # FMI: in the error state getters are for diagnosis only
+                self.refuse(f"fmi2GetReal: output {names[k]} has no value in state error (NaN): {self.failed}")
+                return math.nan
             if self._outputs_stale:
                 self.refresh_outputs()
             return getattr(self, attr)[k]
@@ -271,8 +300,9 @@ class VarloadSlave(Fmi2Slave):
         return get
 
     def _set_parameter(self, name, value, store):
-        if self.initialized and self.declared[name].fixed:
-            self.fail(f"parameter {name} is fixed: cannot set it to {value!r} after initialisation")
+        if self.initialized and self.declared[name].fixed:  # misuse: refused, nothing latched
+            self.refuse(f"fmi2SetReal: parameter {name} is fixed: cannot set it to {value!r} after "
+                        f"initialisation (state stepComplete)")
             return
         store()
         self._config_stale = True
@@ -280,9 +310,14 @@ class VarloadSlave(Fmi2Slave):
 
     # -- errors ------------------------------------------------------------------------------
     def fail(self, message: str) -> None:
-        """Log an fmi2Error message and latch the instance as failed."""
+        """Log an fmi2Error message and latch the instance as failed (the FMI error state)."""
         if self.failed is None:
             self.failed = message
+        self.log(f"{self.instance_name}: {message}", Fmi2Status.error)
+        self.log(self.failed, Fmi2Status.ok, category=LATCH_CATEGORY)
+
+    def refuse(self, message: str) -> None:
+        """Log an fmi2Error message for this call only: a misuse, the instance stays usable."""
         self.log(f"{self.instance_name}: {message}", Fmi2Status.error)
 
     # -- hooks -------------------------------------------------------------------------------
@@ -337,6 +372,7 @@ class VarloadSlave(Fmi2Slave):
         # not in __init__: pythonfmu's builder also constructs the slave and removes the entry itself
         _forget_resources_path(self.resources)
         self.time = float(start_time)
+        self.stop_time = None if stop_time is None else float(stop_time)
 
     def exit_initialization_mode(self):
         if self._reconfigure():
@@ -348,12 +384,11 @@ class VarloadSlave(Fmi2Slave):
         self._outputs_stale = True
 
     def do_step(self, current_time: float, step_size: float) -> bool:
-        if self.failed is not None:
-            self.log(f"{self.instance_name}: refusing fmi2DoStep at t = {current_time!r} s after an "
-                     f"earlier error: {self.failed}", Fmi2Status.error)
+        if self.failed is not None:  # the shim refuses first; without it: the same answer
+            self.refuse(f"fmi2DoStep is not allowed in state error (only in stepComplete): refused after "
+                        f"an earlier error: {self.failed}")
             return False
-        if not (math.isfinite(step_size) and step_size > 0.0):
-            self.fail(f"communication step size {step_size!r} at t = {current_time!r} s must be > 0")
+        if self._bad_step(current_time, step_size):
             return False
         if not self._reconfigure():
             return False
@@ -368,6 +403,20 @@ class VarloadSlave(Fmi2Slave):
             return False
         self.time = current_time + step_size
         self._outputs_stale = True
+        return True
+
+    def _bad_step(self, t: float, h: float) -> bool:
+        """Refuse (no latch) a step that is not the next one: vl_do_step's checks, same messages."""
+        if not (math.isfinite(h) and h > 0.0):
+            self.refuse(f"fmi2DoStep: communication step size {h!r} at t = {t!r} s must be > 0")
+        elif not abs(t - self.time) <= step_tolerance(h, self.time):
+            self.refuse(f"fmi2DoStep: currentCommunicationPoint = {t!r} s does not continue the last step, "
+                        f"which ended at t = {self.time!r} s (tolerance {step_tolerance(h, self.time)!r} s)")
+        elif self.stop_time is not None and not t + h <= self.stop_time + step_tolerance(h, self.stop_time):
+            self.refuse(f"fmi2DoStep: the step from t = {t!r} s (h = {h!r} s) ends past stopTime = "
+                        f"{self.stop_time!r} s")
+        else:
+            return False
         return True
 
     def _non_finite_state(self) -> str | None:

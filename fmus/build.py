@@ -30,6 +30,7 @@ from machines import MACHINES, SCARA_STEP
 
 HERE = Path(__file__).resolve().parent
 SHIM_SOURCE = HERE / "shim" / "status_shim.c"
+LIFECYCLE_DIR = HERE / "native" / "runtime"  # vl_lifecycle.h, shared by the shim and the native units
 INNER_NAME = "varload-pythonfmu-export.so"  # the name status_shim.c loads
 PACKAGES = [Path(plants.__file__).parent, Path(machines.__file__).parent, Path(controllers.__file__).parent, HERE]
 
@@ -131,7 +132,9 @@ def compile_shim(dest: Path) -> Path:
         raise BuildError("no C compiler (cc/gcc) on PATH: it builds the FMUs' status shim "
                          "(apt-get install -y gcc), or pass --no-shim to ship pythonfmu's binary as it is")
     headers = Path(fmpy.__file__).parent / "c-code"
-    cmd = [cc, "-shared", "-fPIC", "-O2", "-Wall", f"-I{headers}", "-o", str(dest), str(SHIM_SOURCE), "-ldl"]
+    # the state machine's table: the native runtime's own header (fmus/native/runtime/vl_lifecycle.h)
+    cmd = [cc, "-shared", "-fPIC", "-O2", "-Wall", f"-I{headers}", f"-I{LIFECYCLE_DIR}", "-o", str(dest),
+           str(SHIM_SOURCE), "-ldl"]
     done = subprocess.run(cmd, capture_output=True, text=True)
     if done.returncode != 0:
         raise BuildError(f"compiling the status shim failed: {' '.join(cmd)}\n{done.stderr}")

@@ -18,17 +18,9 @@ static void host_log(void *env, const char *instance, int status, const char *ca
 {
     const Host *host = env;
     char escaped[2 * VL_MESSAGE_MAX + 64];
-    size_t i, k = 0;
     if (!host->logger) return;
-    /* the message is the format, its '%' doubled: a C host formats it back to the message, and a
-     * host that shows the format unformatted (fmpy, ctypes callbacks) shows the message as well.
-     * '#' doubled too: FMI 2 reads "#r12#" as the name of value reference 12, "##" as a '#'. */
-    for (i = 0; message[i] && k + 2 < sizeof escaped; i++) {
-        if (message[i] == '%' || message[i] == '#') escaped[k++] = message[i];
-        escaped[k++] = message[i];
-    }
-    escaped[k] = '\0';
-    host->logger(host->env, instance, (fmi2Status)status, category, escaped);
+    host->logger(host->env, instance, (fmi2Status)status, category,
+                 vl_fmi2_escape(message, escaped, sizeof escaped));
 }
 
 /* Every call starts with a clean call_failed: its status is that of this call only. */
