@@ -4,7 +4,8 @@ Properties (FMI 2.0 section 2.1.3 on status codes):
 * the process never crashes and no call returns fmi2Fatal or fmi2Pending;
 * every call that does not return fmi2OK logged at least one message of status >= Warning
   during that call, and that message is what the host sees;
-* after fmi2Error every later fmi2DoStep is refused with fmi2Error (the unit is latched);
+* after a model error every later fmi2DoStep is refused with fmi2Error (the unit is latched);
+  a step refused for its size (h <= 0, not finite) is a misuse that latches nothing;
 * while every call returned fmi2OK, every output read is finite;
 * terminate and freeInstance succeed in any state.
 """
@@ -140,7 +141,8 @@ def exercise(unit: Extracted, p_values, steps):
             status = call(fmu, log, f"doStep({t!r}, {h!r})", fmu.doStep, t, h)
             if failed:
                 assert status == ERROR, f"doStep after an error returned {status}"
-            worst = max(worst, status)
+            if math.isfinite(h) and h > 0.0:  # else refused: the unit stays as it was
+                worst = max(worst, status)
             failed = failed or worst >= ERROR
             if status == OK:
                 t += h

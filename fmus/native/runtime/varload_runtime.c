@@ -53,8 +53,8 @@ int vl_refused_in_state(VlInstance *m, VlCall call)
     char allowed[160];
     unsigned mask = vl_allowed_states[m->fmi3 != 0][call];
     if (vl_allowed(m->fmi3, call, m->s.state)) return 0;
-    if (!mask)
-        vl_refuse(m, "%s is not allowed in any state of this FMU (now %s)", m->call,
+    if (!mask) /* fmi3EnterStepMode: it leaves Event Mode, which no unit has */
+        vl_refuse(m, "%s is not allowed in state %s (nor in any other state of this FMU)", m->call,
                   vl_state_name(m->fmi3, m->s.state));
     else if (m->s.state == VL_ERROR)
         vl_refuse(m, "%s is not allowed in state error (only in %s): refused after an earlier error: %s",
