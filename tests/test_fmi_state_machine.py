@@ -8,8 +8,12 @@ state, and change nothing: the serialised FMU state (every variable, the time, t
 the life-cycle state) is byte-identical before and after it.
 """
 
-import itertools
 import math
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 from fmpy import extract, read_model_description
@@ -44,7 +48,6 @@ FMI3_ALLOWED = {
     "setFloat64": {"instantiated", "initializationMode", "stepComplete", "terminated"},
     "getFMUState": EVERY, "doStep": {"stepComplete"},
 }
-_dirs = itertools.count()
 
 
 @pytest.fixture(scope="module")
@@ -180,10 +183,8 @@ def fmi_name(version, call):
     return f"fmi{version}{call[0].upper()}{call[1:]}"
 
 
-@pytest.mark.parametrize("state", STATES)
-@pytest.mark.parametrize("kind", KINDS)
-def test_every_function_in_every_state(units, kind, state):
-    unzipped, version = units[kind]
+def walk(unzipped, version, state):
+    """Call every function of the table in ``state``, each on a fresh instance, and check it."""
     table = FMI2_ALLOWED if version == 2 else FMI3_ALLOWED
     state_name = state if version == 2 else NAMES3[state]
     for call, allowed_in in table.items():
@@ -204,6 +205,49 @@ def test_every_function_in_every_state(units, kind, state):
             assert host.snapshot() == before, f"refused {call} in {state} changed the FMU state"
         finally:
             host.free()
+
+
+@pytest.mark.parametrize("state", STATES)
+@pytest.mark.parametrize("kind", KINDS)
+def test_every_function_in_every_state(units, kind, state):
+    walk(*units[kind], state)
+
+
+def test_the_walk_under_asan_and_ubsan(units, tmp_path):
+    """The native units' walk with their runtime compiled -fsanitize=address,undefined (fmpy in
+    a Python with the sanitizer runtimes preloaded): no report, every assertion holds."""
+    import fmpy
+
+    cc = shutil.which("cc") or shutil.which("gcc")
+    if cc is None:
+        pytest.fail("no C compiler (apt-get install -y gcc): the native units need one anyway")
+    runtimes = [subprocess.run([cc, f"-print-file-name={lib}"], capture_output=True, text=True).stdout.strip()
+                for lib in ("libasan.so", "libubsan.so")]
+    if not all(Path(r).is_absolute() for r in runtimes):
+        pytest.fail(f"{cc} has no ASan/UBSan runtimes ({runtimes}): apt-get install -y libasan8 libubsan1")
+    dirs = []
+    for kind in ("native", "fmi3"):
+        unzipped, version = units[kind]
+        folder = tmp_path / kind
+        shutil.copytree(unzipped, folder)
+        sources = folder / "sources"
+        api = "fmi2_api.c" if version == 2 else "fmi3_api.c"
+        platform = "linux64" if version == 2 else "x86_64-linux"
+        lib = next((folder / "binaries" / platform).glob("*.so"))
+        done = subprocess.run([cc, "-std=c99", "-O1", "-g", "-fPIC", "-shared", "-fsanitize=address,undefined",
+                               "-fno-sanitize-recover=all", f"-I{sources}", f"-I{Path(fmpy.__file__).parent / 'c-code'}",
+                               "-o", str(lib), str(sources / "model.c"), str(sources / "varload_runtime.c"),
+                               str(sources / api), "-lm"], capture_output=True, text=True)
+        assert done.returncode == 0, done.stderr
+        dirs.append((str(folder), version))
+    script = ("import sys; sys.path.insert(0, sys.argv[1]); from test_fmi_state_machine import STATES, walk\n"
+              f"for d, v in {dirs!r}:\n    for s in STATES: walk(d, v, s)\nprint('walked')")
+    env = dict(os.environ, LD_PRELOAD=" ".join(runtimes), ASAN_OPTIONS="detect_leaks=0:abort_on_error=0",
+               UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1")
+    done = subprocess.run([sys.executable, "-c", script, str(Path(__file__).parent)], capture_output=True,
+                          text=True, env=env, timeout=600)
+    assert done.returncode == 0 and "walked" in done.stdout, done.stderr[-4000:]
+    assert "runtime error" not in done.stderr and "AddressSanitizer" not in done.stderr, done.stderr[-4000:]
 
 
 @pytest.mark.parametrize("kind", KINDS)

@@ -246,8 +246,7 @@ def test_types_and_unsupported_calls(unzipped):
             call()
         assert info.value.status == FMI3_ERROR and pattern in log.errors().splitlines()[-1], pattern
     assert fmu.getFloat32([]) == []  # nothing asked, nothing wrong
-    fmu.exitInitializationMode()  # the refused calls latched nothing
-    fmu.enterStepMode()
+    fmu.exitInitializationMode()  # the refused calls latched nothing; Step Mode now (no event mode)
     fmu.doStep(0.5, STEP)
     assert fmu.getVersion() == "3.0"
     fmu.reset()

@@ -50,18 +50,18 @@ void vl_begin(VlInstance *m, const char *name)
 
 int vl_refused_in_state(VlInstance *m, VlCall call)
 {
-    char allowed[160];
+    char states[160], where[200];
     unsigned mask = vl_allowed_states[m->fmi3 != 0][call];
     if (vl_allowed(m->fmi3, call, m->s.state)) return 0;
-    if (!mask) /* fmi3EnterStepMode: it leaves Event Mode, which no unit has */
-        vl_refuse(m, "%s is not allowed in state %s (nor in any other state of this FMU)", m->call,
-                  vl_state_name(m->fmi3, m->s.state));
-    else if (m->s.state == VL_ERROR)
-        vl_refuse(m, "%s is not allowed in state error (only in %s): refused after an earlier error: %s",
-                  m->call, vl_state_list(m->fmi3, mask, allowed, sizeof allowed), m->s.failure);
+    if (mask)
+        snprintf(where, sizeof where, "only in %s", vl_state_list(m->fmi3, mask, states, sizeof states));
+    else /* fmi3EnterStepMode: it leaves Event Mode, which no unit has */
+        snprintf(where, sizeof where, "nor in any other state of this FMU");
+    if (m->s.state == VL_ERROR)
+        vl_refuse(m, "%s is not allowed in state error (%s): refused after an earlier error: %s", m->call,
+                  where, m->s.failure);
     else
-        vl_refuse(m, "%s is not allowed in state %s (only in %s)", m->call,
-                  vl_state_name(m->fmi3, m->s.state), vl_state_list(m->fmi3, mask, allowed, sizeof allowed));
+        vl_refuse(m, "%s is not allowed in state %s (%s)", m->call, vl_state_name(m->fmi3, m->s.state), where);
     return 1;
 }
 
