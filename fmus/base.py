@@ -26,33 +26,13 @@ from pythonfmu.enums import Fmi2Status
 
 from plants import ops
 
+from .lifecycle import LATCH_CATEGORY, LOG_CATEGORIES, step_refusal
 from .units import UNITS
 
 VERSION = "0.1.0"
 
 # errors of the model code that a unit reports as fmi2Error instead of crashing
 MODEL_ERRORS = (ArithmeticError, ValueError, np.linalg.LinAlgError)
-
-# the modelDescription's LogCategories, the same in both kinds (fmus/native/runtime/vl_lifecycle.h)
-LOG_CATEGORIES = {
-    "logEvents": "Life-cycle transitions (initialisation, termination, reset), with fmi2OK.",
-    "logStatusWarning": "Log messages with fmi2Warning status.",
-    "logStatusDiscard": "Log messages with fmi2Discard status (a status kind fmi2GetXXXStatus cannot answer).",
-    "logStatusError": "Log messages with fmi2Error status (shown even with logging off).",
-    "logStatusFatal": "Log messages with fmi2Fatal status (shown even with logging off).",
-    "logStatusPending": "Log messages with fmi2Pending status.",
-    "logAll": "Log all messages.",
-}
-# the private category by which a unit tells the status shim that a model error latched it
-# (fmus/shim/status_shim.c LATCH_CATEGORY); the shim never shows it to the host
-LATCH_CATEGORY = "vlLatched"
-
-
-def step_tolerance(h: float, expected: float) -> float:
-    """How far a communication point may lie from the time it is expected at: vl_time_tolerance
-    of fmus/native/runtime/vl_lifecycle.h, 1e-9 max(1, |h|) plus 4 ulps of ``expected``."""
-    return 1e-9 * max(1.0, abs(h)) + 4.0 * sys.float_info.epsilon * abs(expected)
-
 
 @dataclass
 class Declared:
@@ -310,14 +290,26 @@ class VarloadSlave(Fmi2Slave):
 
     # -- errors ------------------------------------------------------------------------------
     def fail(self, message: str) -> None:
-        """Log an fmi2Error message and latch the instance as failed (the FMI error state)."""
+        """Log an fmi2Error message and latch the instance as failed (the FMI error state).
+
+        Parameters
+        ----------
+        message : str
+            What went wrong, with the variable, its value and the time.
+        """
         if self.failed is None:
             self.failed = message
         self.log(f"{self.instance_name}: {message}", Fmi2Status.error)
         self.log(self.failed, Fmi2Status.ok, category=LATCH_CATEGORY)
 
     def refuse(self, message: str) -> None:
-        """Log an fmi2Error message for this call only: a misuse, the instance stays usable."""
+        """Log an fmi2Error message for this call only: a misuse, the instance stays usable.
+
+        Parameters
+        ----------
+        message : str
+            The text after the instance name (name the FMI function first).
+        """
         self.log(f"{self.instance_name}: {message}", Fmi2Status.error)
 
     # -- hooks -------------------------------------------------------------------------------
@@ -407,17 +399,10 @@ class VarloadSlave(Fmi2Slave):
 
     def _bad_step(self, t: float, h: float) -> bool:
         """Refuse (no latch) a step that is not the next one: vl_do_step's checks, same messages."""
-        if not (math.isfinite(h) and h > 0.0):
-            self.refuse(f"fmi2DoStep: communication step size {h!r} at t = {t!r} s must be > 0")
-        elif not abs(t - self.time) <= step_tolerance(h, self.time):
-            self.refuse(f"fmi2DoStep: currentCommunicationPoint = {t!r} s does not continue the last step, "
-                        f"which ended at t = {self.time!r} s (tolerance {step_tolerance(h, self.time)!r} s)")
-        elif self.stop_time is not None and not t + h <= self.stop_time + step_tolerance(h, self.stop_time):
-            self.refuse(f"fmi2DoStep: the step from t = {t!r} s (h = {h!r} s) ends past stopTime = "
-                        f"{self.stop_time!r} s")
-        else:
-            return False
-        return True
+        why = step_refusal(t, h, self.time, self.stop_time)
+        if why:
+            self.refuse(f"fmi2DoStep: {why}")
+        return why is not None
 
     def _non_finite_state(self) -> str | None:
         """Name of the first hidden state (``hidden_state``) holding a NaN or Inf, if any."""
