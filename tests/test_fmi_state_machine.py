@@ -214,9 +214,12 @@ def test_every_function_in_every_state(units, kind, state):
 
 
 def test_the_walk_under_asan_and_ubsan(units, tmp_path):
-    """The native units' walk with their runtime compiled -fsanitize=address,undefined (fmpy in
-    a Python with the sanitizer runtimes preloaded): no report, every assertion holds."""
+    """The walk with the native units' runtime and the pythonfmu unit's status shim compiled
+    -fsanitize=address,undefined (fmpy in a Python with the sanitizer runtimes preloaded; the
+    pythonfmu library behind the shim as it is): no report, every assertion holds."""
     import fmpy
+
+    from fmus.build import LIFECYCLE_DIR, SHIM_SOURCE
 
     cc = shutil.which("cc") or shutil.which("gcc")
     if cc is None:
@@ -225,19 +228,21 @@ def test_the_walk_under_asan_and_ubsan(units, tmp_path):
                 for lib in ("libasan.so", "libubsan.so")]
     if not all(Path(r).is_absolute() for r in runtimes):
         pytest.fail(f"{cc} has no ASan/UBSan runtimes ({runtimes}): apt-get install -y libasan8 libubsan1")
+    flags = ["-O1", "-g", "-fPIC", "-shared", "-fsanitize=address,undefined", "-fno-sanitize-recover=all",
+             f"-I{Path(fmpy.__file__).parent / 'c-code'}"]
     dirs = []
-    for kind in ("native", "fmi3"):
+    for kind in KINDS:
         unzipped, version = units[kind]
         folder = tmp_path / kind
         shutil.copytree(unzipped, folder)
         sources = folder / "sources"
-        api = "fmi2_api.c" if version == 2 else "fmi3_api.c"
-        platform = "linux64" if version == 2 else "x86_64-linux"
-        lib = next((folder / "binaries" / platform).glob("*.so"))
-        done = subprocess.run([cc, "-std=c99", "-O1", "-g", "-fPIC", "-shared", "-fsanitize=address,undefined",
-                               "-fno-sanitize-recover=all", f"-I{sources}", f"-I{Path(fmpy.__file__).parent / 'c-code'}",
-                               "-o", str(lib), str(sources / "model.c"), str(sources / "varload_runtime.c"),
-                               str(sources / api), "-lm"], capture_output=True, text=True)
+        lib = next((folder / "binaries" / ("linux64" if version == 2 else "x86_64-linux")).glob("*.so"))
+        if kind == "python":  # the shim in front of pythonfmu's library
+            files = [f"-I{LIFECYCLE_DIR}", str(SHIM_SOURCE), "-ldl"]
+        else:
+            files = ["-std=c99", f"-I{sources}", str(sources / "model.c"), str(sources / "varload_runtime.c"),
+                     str(sources / ("fmi2_api.c" if version == 2 else "fmi3_api.c")), "-lm"]
+        done = subprocess.run([cc, *flags, "-o", str(lib), *files], capture_output=True, text=True)
         assert done.returncode == 0, done.stderr
         dirs.append((str(folder), version))
     script = ("import sys; sys.path.insert(0, sys.argv[1]); from test_fmi_state_machine import STATES, walk\n"
