@@ -186,10 +186,13 @@ static int refused(Shim *s, const char *function, VlCall call) {
 }
 
 static void transition(Shim *s, const char *function, unsigned to) {
-    char line[512];
+    char line[512], t[40], *p;
     if (vl_log_shown(s->log_enabled, fmi2OK)) {
-        snprintf(line, sizeof line, "%s: %s: %s -> %s at t = %.17g s", s->name, function,
-                 vl_state_name(0, s->state), vl_state_name(0, to), s->time);
+        snprintf(t, sizeof t, "%.17g", s->time);
+        for (p = t; *p; p++)
+            if (*p == ',') *p = '.';  /* a comma-decimal locale's point: the messages are C-locale */
+        snprintf(line, sizeof line, "%s: %s: %s -> %s at t = %s s", s->name, function,
+                 vl_state_name(0, s->state), vl_state_name(0, to), t);
         to_host(s, s->name, fmi2OK, line);
     }
     s->state = to;
