@@ -10,7 +10,8 @@ import sys
 
 # the modelDescription's LogCategories, the same in both kinds (fmus/native/runtime/vl_lifecycle.h)
 LOG_CATEGORIES = {
-    "logEvents": "Life-cycle transitions (initialisation, termination, reset), with fmi2OK.",
+    "logEvents": "Life-cycle transitions (initialisation, termination, reset) and restored FMU states, "
+                 "with fmi2OK.",
     "logStatusWarning": "Log messages with fmi2Warning status.",
     "logStatusDiscard": "Log messages with fmi2Discard status (a status kind fmi2GetXXXStatus cannot answer).",
     "logStatusError": "Log messages with fmi2Error status (shown even with logging off).",

@@ -374,9 +374,15 @@ def test_logging_categories(units, kind):
         host.fmu.setDebugLogging(True, [])  # no categories: all of them
         host.fmu.reset()
         assert len(_events(host)) == 2 and _events(host)[-1][0] == "logEvents"
+        get, put = ((host.fmu.getFMUstate, host.fmu.setFMUstate) if version == 2 else
+                    (host.fmu.getFMUState, host.fmu.setFMUState))
+        put(get())
+        restored = "fmi2SetFMUstate: restored a state in instantiated" if version == 2 else \
+            "fmi3SetFMUState: restored a state in Instantiated"
+        assert len(_events(host)) == 3 and f"{restored} at t = 0" in _events(host)[-1][1]
         host.fmu.setDebugLogging(False, [])
         host.setup()
-        assert len(_events(host)) == 2
+        assert len(_events(host)) == 3
     finally:
         host.free()
 

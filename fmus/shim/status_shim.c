@@ -185,16 +185,22 @@ static int refused(Shim *s, const char *function, VlCall call) {
     return 1;
 }
 
+/* a logEvents message "<instance>: <format>", format taking a state name, then the time */
+static void log_event(Shim *s, const char *format, const char *state) {
+    char message[256], line[600], t[40], *p;
+    if (!vl_log_shown(s->log_enabled, fmi2OK)) return;
+    snprintf(t, sizeof t, "%.17g", s->time);
+    for (p = t; *p; p++)
+        if (*p == ',') *p = '.';  /* a comma-decimal locale's point: the messages are C-locale */
+    snprintf(message, sizeof message, format, state, t);
+    snprintf(line, sizeof line, "%s: %s", s->name, message);
+    to_host(s, s->name, fmi2OK, line);
+}
+
 static void transition(Shim *s, const char *function, unsigned to) {
-    char line[512], t[40], *p;
-    if (vl_log_shown(s->log_enabled, fmi2OK)) {
-        snprintf(t, sizeof t, "%.17g", s->time);
-        for (p = t; *p; p++)
-            if (*p == ',') *p = '.';  /* a comma-decimal locale's point: the messages are C-locale */
-        snprintf(line, sizeof line, "%s: %s: %s -> %s at t = %s s", s->name, function,
-                 vl_state_name(0, s->state), vl_state_name(0, to), t);
-        to_host(s, s->name, fmi2OK, line);
-    }
+    char format[200];
+    snprintf(format, sizeof format, "%s: %s -> %%s at t = %%s s", function, vl_state_name(0, s->state));
+    log_event(s, format, vl_state_name(0, to));
     s->state = to;
 }
 
@@ -396,6 +402,7 @@ fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate st)
     if (status <= fmi2Warning) {
         S->state = w->state, S->time = w->time;
         if (S->state != VL_ERROR) S->failure[0] = '\0';
+        log_event(S, "fmi2SetFMUstate: restored a state in %s at t = %s s", vl_state_name(0, S->state));
     }
     return status;
 }

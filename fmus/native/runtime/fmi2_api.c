@@ -284,6 +284,7 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
 
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate)
 {
+    char t[32];
     VlInstance *m = enter(c, "fmi2SetFMUstate", VL_CALL_FMU_STATE);
     if (!m) return fmi2Error;
     if (!FMUstate) {
@@ -292,6 +293,9 @@ fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate)
     }
     m->s = *(const VlSaved *)FMUstate;
     vl_after_state_restore(m);
+    if (vl_log_shown(m->log_enabled, 0)) /* vl_repr costs microseconds: a rollback master restores often */
+        vl_log(m, 0, "%s: restored a state in %s at t = %s s", m->call, vl_state_name(m->fmi3, m->s.state),
+               vl_repr(m->s.time, t));
     return fmi2OK;
 }
 

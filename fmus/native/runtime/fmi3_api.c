@@ -437,6 +437,7 @@ fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *FMUState)
 
 fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState FMUState)
 {
+    char t[32];
     VlInstance *m = enter(instance, "fmi3SetFMUState", VL_CALL_FMU_STATE);
     if (!m) return fmi3Error;
     if (!FMUState) {
@@ -445,6 +446,9 @@ fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState FMUState)
     }
     m->s = *(const VlSaved *)FMUState;
     vl_after_state_restore(m);
+    if (vl_log_shown(m->log_enabled, 0)) /* vl_repr costs microseconds: a rollback master restores often */
+        vl_log(m, 0, "%s: restored a state in %s at t = %s s", m->call, vl_state_name(m->fmi3, m->s.state),
+               vl_repr(m->s.time, t));
     return fmi3OK;
 }
 
