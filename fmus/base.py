@@ -29,13 +29,13 @@ from pythonfmu.enums import Fmi2Status
 from plants import ops
 
 from .bounds import FINITE, Bound
+from .lifecycle import LATCH_CATEGORY, LOG_CATEGORIES, step_refusal
 from .units import UNITS
 
 VERSION = "0.1.0"
 
 # errors of the model code that a unit reports as fmi2Error instead of crashing
 MODEL_ERRORS = (ArithmeticError, ValueError, np.linalg.LinAlgError)
-
 
 @dataclass
 class Declared:
@@ -116,6 +116,7 @@ class VarloadSlave(Fmi2Slave):
 
     author = "varload developers"
     license = "MIT"
+    log_categories = LOG_CATEGORIES
     hidden_state: tuple[str, ...] = ()
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=1e-3)
 
@@ -126,6 +127,7 @@ class VarloadSlave(Fmi2Slave):
         self._storage: list[str] = []  # attributes backing variables, saved in the FMU state
         self._output_attrs: list[str] = []
         self.time = 0.0
+        self.stop_time: float | None = None  # fmi2SetupExperiment's, None when not defined
         self.failed: str | None = None
         self.initialized = False
         self._outputs_stale = True
@@ -256,7 +258,7 @@ class VarloadSlave(Fmi2Slave):
         per_output = depends if depends and isinstance(depends[0], (tuple, list)) else [tuple(depends)] * n
         for k, name in enumerate(names):
             var = Real(name, causality=Fmi2Causality.output, description=f"{description}: {name}",
-                       getter=self._output_getter(attr, k))
+                       getter=self._output_getter(attr, k, names))
             self._register(var, Declared(name, "output", units[k], depends=tuple(per_output[k]), attr=attr,
                                          index=k))
 
@@ -271,6 +273,10 @@ class VarloadSlave(Fmi2Slave):
             return lambda v: self._set_parameter(name, v, lambda: store(v))
 
         def set_input(v):
+            if self.failed is not None:  # the shim refuses first; without it: the same answer
+                self.refuse(f"fmi2SetReal is not allowed in state error (only in instantiated, "
+                            f"initializationMode, stepComplete): refused after an earlier error: {self.failed}")
+                return
             if not math.isfinite(v):
                 self.fail(f"input {name} = {v!r} at t = {self.time!r} s is not finite")
             store(v)
@@ -278,8 +284,11 @@ class VarloadSlave(Fmi2Slave):
 
         return set_input
 
-    def _output_getter(self, attr, k):
+    def _output_getter(self, attr, k, names):
         def get():
+            if self.failed is not None:  # FMI: in the error state getters are for diagnosis only
+                self.refuse(f"fmi2GetReal: output {names[k]} has no value in state error (NaN): {self.failed}")
+                return math.nan
             if self._outputs_stale:
                 self.refresh_outputs()
             return getattr(self, attr)[k]
@@ -287,8 +296,9 @@ class VarloadSlave(Fmi2Slave):
         return get
 
     def _set_parameter(self, name, value, store):
-        if self.initialized and self.declared[name].fixed:
-            self.fail(f"parameter {name} is fixed: cannot set it to {value!r} after initialisation")
+        if self.initialized and self.declared[name].fixed:  # misuse: refused, nothing latched
+            self.refuse(f"fmi2SetReal: parameter {name} is fixed: cannot set it to {value!r} after "
+                        f"initialisation (state stepComplete)")
             return
         store()
         self._config_stale = True
@@ -296,9 +306,26 @@ class VarloadSlave(Fmi2Slave):
 
     # -- errors ------------------------------------------------------------------------------
     def fail(self, message: str) -> None:
-        """Log an fmi2Error message and latch the instance as failed."""
+        """Log an fmi2Error message and latch the instance as failed (the FMI error state).
+
+        Parameters
+        ----------
+        message : str
+            What went wrong, with the variable, its value and the time.
+        """
         if self.failed is None:
             self.failed = message
+        self.log(f"{self.instance_name}: {message}", Fmi2Status.error)
+        self.log(self.failed, Fmi2Status.ok, category=LATCH_CATEGORY)
+
+    def refuse(self, message: str) -> None:
+        """Log an fmi2Error message for this call only: a misuse, the instance stays usable.
+
+        Parameters
+        ----------
+        message : str
+            The text after the instance name (name the FMI function first).
+        """
         self.log(f"{self.instance_name}: {message}", Fmi2Status.error)
 
     def check_parameters(self) -> None:
@@ -362,6 +389,7 @@ class VarloadSlave(Fmi2Slave):
         # not in __init__: pythonfmu's builder also constructs the slave and removes the entry itself
         _forget_resources_path(self.resources)
         self.time = float(start_time)
+        self.stop_time = None if stop_time is None else float(stop_time)
 
     def exit_initialization_mode(self):
         if self._reconfigure():
@@ -373,12 +401,11 @@ class VarloadSlave(Fmi2Slave):
         self._outputs_stale = True
 
     def do_step(self, current_time: float, step_size: float) -> bool:
-        if self.failed is not None:
-            self.log(f"{self.instance_name}: refusing fmi2DoStep at t = {current_time!r} s after an "
-                     f"earlier error: {self.failed}", Fmi2Status.error)
+        if self.failed is not None:  # the shim refuses first; without it: the same answer
+            self.refuse(f"fmi2DoStep is not allowed in state error (only in stepComplete): refused after "
+                        f"an earlier error: {self.failed}")
             return False
-        if not (math.isfinite(step_size) and step_size > 0.0):
-            self.fail(f"communication step size {step_size!r} at t = {current_time!r} s must be > 0")
+        if self._bad_step(current_time, step_size):
             return False
         if not self._reconfigure():
             return False
@@ -394,6 +421,13 @@ class VarloadSlave(Fmi2Slave):
         self.time = current_time + step_size
         self._outputs_stale = True
         return True
+
+    def _bad_step(self, t: float, h: float) -> bool:
+        """Refuse (no latch) a step that is not the next one: vl_do_step's checks, same messages."""
+        why = step_refusal(t, h, self.time, self.stop_time)
+        if why:
+            self.refuse(f"fmi2DoStep: {why}")
+        return why is not None
 
     def _non_finite_state(self) -> str | None:
         """Name of the first hidden state (``hidden_state``) holding a NaN or Inf, if any."""
