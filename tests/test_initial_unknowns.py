@@ -47,8 +47,7 @@ def initial_outputs(unit: Extracted, change=None):
         return np.array(fmu.getReal(outputs))
     except FMICallException:
         return None
-    finally:
-        fmu.terminate()
+    finally:  # still in initialisation mode, where FMI 2.0.4 allows fmi2FreeInstance but not fmi2Terminate
         fmu.freeInstance()
 
 

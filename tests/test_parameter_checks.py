@@ -124,7 +124,8 @@ def run_fmi3(unit: Extracted, name: str, value, causality: str):
                 failed = call
                 break
     finally:
-        fmu.terminate()
+        if failed is None:  # after an error the FMU is in its error state: no Terminate (FMI 2.0.4 4.2.4)
+            fmu.terminate()
         fmu.freeInstance()
     return failed, [m for s, m in log if s >= ERROR]
 
@@ -151,7 +152,8 @@ def run(unit: Extracted, name: str, value, causality: str):
                 failed = call
                 break
     finally:
-        fmu.terminate()
+        if failed is None:  # after an error the FMU is in its error state: no Terminate (FMI 2.0.4 4.2.4)
+            fmu.terminate()
         fmu.freeInstance()
     return failed, [m for s, m in log if s >= ERROR]
 
