@@ -44,6 +44,8 @@ def _build(args) -> int:
     from .systems import SOURCE_DIR, SYSTEMS
 
     native = out / "native" if args.fmus == "native" else None
+    if args.platforms and native is None:
+        print("note: --platforms is for the native units; --fmus python builds pythonfmu's own binaries only")
     paths = build_all(out / "fmus", designs, use_shim=not args.no_shim, native_dir=native,
                       fmi3_dir=out / "fmi3" if native else None)
     status = _cross_build(args, [p for p in paths if p.parent in (native, out / "fmi3")]) if native else 0

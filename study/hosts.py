@@ -60,9 +60,9 @@ def host_uri(tuple_: str, path: Path) -> str:
     return "file:///Z:" + str(path) if tuple_.endswith("windows") else Path(path).as_uri()
 
 
-def compile_host(tuple_: str, cache="default") -> Path:
+def compile_host(tuple_: str, fallback: Path, cache="default") -> Path:
     """The C host for ``tuple_`` (``varload_host`` or ``.exe``), compiled once per source and
-    toolchain into the binary cache."""
+    toolchain into the binary cache (into ``fallback`` when there is no cache)."""
     import fmpy
 
     from cosim.host import KERNEL, SOURCE
@@ -74,25 +74,22 @@ def compile_host(tuple_: str, cache="default") -> Path:
     name = "varload_host.exe" if tuple_.endswith("windows") else "varload_host"
     flags = ["-std=c99", "-O1", "-ffp-contract=off", "-Wall", f"-I{headers}", f"-I{SOURCE.parent}"]
     libs = [] if tuple_.endswith("windows") else ["-ldl"]  # dlopen is in libdl before glibc 2.34
-    if tuple_ == pl.host():
-        cmd = [shutil.which("cc") or shutil.which("gcc"), *flags]
-    else:
-        cmd = [*pl.zig(), "cc", "-target", pl.PLATFORMS[tuple_].zig_target, *flags]
-    h = hashlib.sha256(" ".join([*cmd[-len(flags):], tuple_, pl.toolchain_version(tuple_)]).encode())
+    h = hashlib.sha256(" ".join([*flags[:4], *libs, tuple_, pl.toolchain_version(tuple_)]).encode())
     for f in (SOURCE, KERNEL, *sorted(headers.glob("fmi[23]*.h"))):
         h.update(f.read_bytes())
     root = pl.cache_root() if cache == "default" else cache
-    folder = Path(root) / "hosts" / h.hexdigest()[:40] if root is not None else Path(tempfile.mkdtemp())
-    exe = folder / name
-    if not exe.is_file():
-        folder.mkdir(parents=True, exist_ok=True)
-        part = folder / f".{os.getpid()}.{name}"
-        done = subprocess.run([*cmd, "-o", str(part), str(SOURCE), *libs], capture_output=True, text=True)
-        if done.returncode != 0:
+    exe = (Path(root) / "hosts" / h.hexdigest()[:40] if root is not None else Path(fallback)) / name
+    if exe.is_file():
+        return exe
+    with tempfile.TemporaryDirectory(prefix="varload_host_") as tmp:  # zig leaves a .pdb / .lib beside it
+        out = Path(tmp) / name
+        done = subprocess.run([*pl.compiler(tuple_), *flags, "-o", str(out), str(SOURCE), *libs],
+                              capture_output=True, text=True)
+        if done.returncode != 0 or not out.is_file():
             raise RuntimeError(f"compiling the {tuple_} host failed:\n{done.stderr[-3000:]}")
-        os.replace(part, exe)
-        for stray in folder.glob(f".{os.getpid()}.*"):  # zig's .pdb / .lib beside the .exe
-            stray.unlink()
+        pl.store(exe, out.read_bytes())
+    if not exe.is_file():
+        raise RuntimeError(f"could not write the {tuple_} host to {exe}")
     return exe
 
 
@@ -150,9 +147,9 @@ def run_system(ssp: Path, tuple_: str, work: Path, *, stop: float, step: float, 
     prefix, why = runner(tuple_)
     if prefix is None:
         raise RuntimeError(why)
-    exe = compile_host(tuple_)
     work = Path(work)
     work.mkdir(parents=True, exist_ok=True)
+    exe = compile_host(tuple_, work)
     p = pl.PLATFORMS[tuple_]
     with Master(ssp, parameters, record) as master:
         libraries = {}
@@ -173,7 +170,9 @@ def run_system(ssp: Path, tuple_: str, work: Path, *, stop: float, step: float, 
             if not library.is_file():
                 raise RuntimeError(f"{name}: {identifier} has no {tuple_} binary "
                                    f"({library.relative_to(folder)}): build it with varload build --platforms {tuple_}")
-            libraries[name] = (host_path(tuple_, library), token, host_uri(tuple_, folder / "resources"))
+            resources = (host_path(tuple_, folder / "resources") + ("\\" if tuple_.endswith("windows") else "/")
+                         if fmi == "3" else host_uri(tuple_, folder / "resources"))  # FMI 3: a path, FMI 2: a URI
+            libraries[name] = (host_path(tuple_, library), token, resources)
         text = plan(master, stop=stop, step=step, libraries=libraries, fmi=fmi)
         (work / "plan.txt").write_text(text)
         out = work / "result.csv"

@@ -146,13 +146,15 @@ def comma_locale():
         listed = subprocess.run(["locale", "-a"], capture_output=True, text=True).stdout.lower().split()
         return "de_de.utf8" in listed or "de_de.utf-8" in listed
 
+    # .ci/run sets VARLOAD_REQUIRE_LOCALE=1: there the locale checks may not skip
+    skip = pytest.fail if os.environ.get("VARLOAD_REQUIRE_LOCALE") == "1" else pytest.skip
     if shutil.which("locale") and present():
         return COMMA_LOCALE
     if shutil.which("localedef") is None:
-        pytest.skip(f"SKIPPED LOUDLY: no {COMMA_LOCALE} and no localedef to generate it "
+        skip(f"SKIPPED LOUDLY: no {COMMA_LOCALE} and no localedef to generate it "
                     "(apt-get install -y locales): the comma-decimal locale checks did not run")
     done = subprocess.run(["localedef", "-i", "de_DE", "-f", "UTF-8", COMMA_LOCALE], capture_output=True, text=True)
     if done.returncode != 0 or not present():
-        pytest.skip(f"SKIPPED LOUDLY: localedef could not generate {COMMA_LOCALE} ({done.stderr.strip()[-300:]}): "
+        skip(f"SKIPPED LOUDLY: localedef could not generate {COMMA_LOCALE} ({done.stderr.strip()[-300:]}): "
                     "the comma-decimal locale checks did not run")
     return COMMA_LOCALE

@@ -213,6 +213,7 @@ def test_every_function_in_every_state(units, kind, state):
     walk(*units[kind], state)
 
 
+@pytest.mark.slow  # compiles the runtime and the shim with the sanitizers: 9 s
 def test_the_walk_under_asan_and_ubsan(units, tmp_path):
     """The walk with the native units' runtime and the pythonfmu unit's status shim compiled
     -fsanitize=address,undefined (fmpy in a Python with the sanitizer runtimes preloaded; the

@@ -208,8 +208,19 @@ VARIABLES = _variables()
 CASES = cases()
 
 
-@pytest.mark.parametrize("model, name, causality, value, call, message", CASES,
-                         ids=[f"{c[0]}-{c[1]}-{c[3]!r}" for c in CASES])
+def _every_model_fast(cases):
+    """Each unit's first case of each kind of value runs in the fast loop, the rest is slow:
+    the whole table is ~1000 runs of three FMUs (30 s), past the fast loop's budget."""
+    seen, out = set(), []
+    for c in cases:
+        key = (c[0], c[2], type(c[3]).__name__, math.isnan(c[3]) if isinstance(c[3], float) else c[3] < 0)
+        out.append(pytest.param(*c, id=f"{c[0]}-{c[1]}-{c[3]!r}",
+                                marks=() if key not in seen else pytest.mark.slow))
+        seen.add(key)
+    return out
+
+
+@pytest.mark.parametrize("model, name, causality, value, call, message", _every_model_fast(CASES))
 def test_bad_value_is_one_error_naming_it_in_both_kinds(kinds, model, name, causality, value, call, message):
     seen = {}
     for kind, units in kinds.items():
@@ -271,6 +282,7 @@ BOUNDED = [(m, n) for m, vs in VARIABLES.items() for n, c, k in vs
            if c == "parameter" and k == "Real" and expected_bound(m, n) and expected_bound(m, n)[0] == 0.0]
 
 
+@pytest.mark.slow  # 40 examples of three FMUs: 8 s
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(case=st.sampled_from(BOUNDED), magnitude=st.floats(min_value=5e-324, max_value=1.7e308))
 def test_any_negative_value_of_a_nonnegative_parameter_is_rejected(kinds, case, magnitude):

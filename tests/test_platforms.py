@@ -18,7 +18,12 @@ from fmus.native import platforms as pl
 
 REQUIRED = os.environ.get("VARLOAD_REQUIRE_CROSS") == "1"  # .ci/run: the cross runs may not skip
 SYSTEMS = ["scara_nominal", "scara_prefilter", "crane_nominal", "crane_prefilter"]
-TOL = 1e-9  # relative to max(1, |y|): the issue's bound; measured: 4e-14 (Wine's libm), 0 (qemu)
+TOL = 1e-9  # relative to max(1, |y|); measured (benchmarks/cross_platform.py): Wine <= 3.6e-12, qemu 0
+# FMI 2.0's Model Exchange functions: a co-simulation-only FMI 2 unit has no reason to export them
+FMI2_MODEL_EXCHANGE = {f"fmi2{n}" for n in (
+    "EnterEventMode", "NewDiscreteStates", "EnterContinuousTimeMode", "CompletedIntegratorStep", "SetTime",
+    "SetContinuousStates", "GetDerivatives", "GetEventIndicators", "GetContinuousStates",
+    "GetNominalsOfContinuousStates")}
 MACHO_LINKER_SYMBOLS = {"__mh_dylib_header", "___dso_handle"}  # zig's Mach-O linker defines both in every dylib
 
 
@@ -93,7 +98,10 @@ def _standard_functions(fmu: zipfile.ZipFile, version: str) -> set[str]:
 
 def _inspect(data: bytes, suffix: str, identifier: str):
     """(needed libraries, exported names, machine, extra facts) of a shared library."""
-    lief = pytest.importorskip("lief", reason="lief reads PE / ELF / Mach-O (pip install lief)")
+    try:
+        import lief
+    except ImportError:
+        need("no lief, which reads PE / ELF / Mach-O: pip install lief")
     lief.logging.disable()  # its notes on empty sections are not findings
     b = lief.parse(list(data))
     if suffix == ".dll":
@@ -124,10 +132,11 @@ def test_every_binary_needs_only_the_os_and_exports_only_fmi(cross_units, versio
     for path in sorted(cross_units[version].glob("*.fmu")):
         with zipfile.ZipFile(path) as z:
             standard = _standard_functions(z, version)
-            assert len(standard) >= 30, "the header's FMI functions could not be read"
+            assert len(standard) >= 40, "the header's FMI functions could not be read"
+            if version == "2.0" and b"<ModelExchange" not in z.read("modelDescription.xml"):
+                standard -= FMI2_MODEL_EXCHANGE
             found = pl.binaries(path)
             assert set(found) == set(pl.PLATFORMS), f"{path.name}: {sorted(found)}"
-            linux = None
             for t, entry in found.items():
                 p = pl.PLATFORMS[t]
                 libs, exports, machine, facts = _inspect(z.read(entry), p.suffix, path.stem)
@@ -142,12 +151,8 @@ def test_every_binary_needs_only_the_os_and_exports_only_fmi(cross_units, versio
                     assert facts["minos"] == ([10, 13] if t == "x86_64-darwin" else [11, 0])
                     exports = {e[1:] for e in exports - MACHO_LINKER_SYMBOLS}  # C names have a leading _
                 assert machine == MACHINES[t], (path.name, t, machine)
-                assert exports <= standard, (path.name, t, sorted(exports - standard))
-                if t == "x86_64-linux":
-                    linux = exports
+                assert exports == standard, (path.name, t, sorted(exports - standard), sorted(standard - exports))
                 seen += 1
-                assert exports == (linux if linux is not None else exports)
-            assert linux and all(e.startswith(f"fmi{version[0]}") for e in linux)
     assert seen == 8 * len(pl.PLATFORMS)
 
 
@@ -187,7 +192,7 @@ def _worst(a, b):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("version", ["2", "3"])
-@pytest.mark.parametrize("target", ["x86_64-windows", "aarch64-linux"])
+@pytest.mark.parametrize("target", [pl.host(), "x86_64-windows", "aarch64-linux"])
 @pytest.mark.parametrize("system", SYSTEMS)
 def test_the_closed_loop_on_the_other_platform_equals_this_machines_run(cross_ssp, cross_units, request, tmp_path,
                                                                          system, target, version):
@@ -203,8 +208,9 @@ def test_the_closed_loop_on_the_other_platform_equals_this_machines_run(cross_ss
                                           parameters=params, fmi=version, fmi3_dir=cross_units["3.0"], env=env)
         assert code == 0, f"{target} host: exit {code}\n{err[-2000:]}"
         assert res.dtype.names == ref.dtype.names and len(res) == len(ref) == round(stop / step) + 1
+        tol = 0.0 if target == pl.host() else TOL  # this machine's host runs the master's own loop: bit for bit
         for name in ref.dtype.names:
-            assert _worst(res[name], ref[name]) <= TOL, f"{system} {point} h={step} {name}: {_worst(res[name], ref[name]):.3g}"
+            assert _worst(res[name], ref[name]) <= tol, f"{system} {point} h={step} {name}: {_worst(res[name], ref[name]):.3g}"
 
 
 def _messages(err: str) -> list[str]:
@@ -238,3 +244,24 @@ def test_bad_inputs_fail_with_the_same_message_as_on_this_machine(cross_ssp, cro
         (code_here, _, err_here), (code_there, _, err_there) = outcomes
         assert code_here == code_there == 6, (case, code_here, code_there, err_there[-1000:])  # 3 + Error
         assert _messages(err_here) and _messages(err_here) == _messages(err_there), (case, err_here, err_there)
+
+
+@pytest.mark.slow
+def test_varload_build_puts_every_platform_into_the_ssps_and_the_containers(cross_units, fmu_dir, tmp_path, capsys):
+    from study.cli import main
+
+    out = tmp_path / "build"
+    designs = [a for system in ("scara", "crane") for a in ("--design", str(fmu_dir / f"{system}.json"))]
+    assert main(["build", "--out", str(out), *designs]) == 0
+    assert f"platforms: {', '.join(pl.PLATFORMS)} (16 native FMUs)" in capsys.readouterr().out
+    for archive in sorted(out.glob("ssp/*.ssp")) + sorted(out.glob("systems/*.fmu")):
+        with zipfile.ZipFile(archive) as z:
+            inner = [n for n in z.namelist() if n.endswith(".fmu")]  # an SSP's units
+            folders = {n.split("/binaries/")[0] for n in z.namelist() if "/binaries/" in n}  # a container's
+            assert inner or folders, archive.name
+            for n in inner:
+                (tmp_path / "x.fmu").write_bytes(z.read(n))
+                assert set(pl.binaries(tmp_path / "x.fmu")) == set(pl.PLATFORMS), (archive.name, n)
+            for folder in folders:
+                found = {n.split("/binaries/")[1].split("/")[0] for n in z.namelist() if n.startswith(folder + "/binaries/")}
+                assert found == {p.fmi2 for p in pl.PLATFORMS.values()}, (archive.name, folder, found)

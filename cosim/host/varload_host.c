@@ -134,8 +134,26 @@ static void word(FILE *f, char *out, int size)
         }                                                                                     \
     } while (0)
 
-static unsigned int *vrs(size_t n) { return calloc(n ? n : 1, sizeof(unsigned int)); }
-static long *slots(size_t n) { return calloc(n ? n : 1, sizeof(long)); }
+static void *zeros(size_t n, size_t size)
+{
+    void *p = calloc(n ? n : 1, size);
+    if (!p) {
+        fprintf(stderr, "varload_host: out of memory\n");
+        exit(2);
+    }
+    return p;
+}
+
+static unsigned int *vrs(size_t n) { return zeros(n, sizeof(unsigned int)); }
+static long *slots(size_t n) { return zeros(n, sizeof(long)); }
+
+static int bad(const char *what, long value)
+{
+    fprintf(stderr, "varload_host: bad plan: %s %ld\n", what, value);
+    return 2;
+}
+
+#define MAX_VALUES 100000000L /* rows x records the host keeps in memory */
 
 int main(int argc, char **argv)
 {
@@ -163,12 +181,14 @@ int main(int argc, char **argv)
     fmi = (int)integer(plan);
     t0 = real(plan), h = real(plan), n = integer(plan), stop = real(plan);
     n_units = (int)integer(plan), n_buf = integer(plan), n_rec = integer(plan);
-    if (n_units < 1 || n_units > MAX_UNITS || n_buf < 0 || n_rec < 0 || n < 0 || (fmi != 2 && fmi != 3)) {
-        fprintf(stderr, "varload_host: bad plan header\n");
+    if (n_units < 1 || n_units > MAX_UNITS || n_buf < 0 || n_buf > MAX_VALUES || n_rec < 0 || n < 0 ||
+        (fmi != 2 && fmi != 3) || (n_rec > 0 && n >= MAX_VALUES / n_rec)) {
+        fprintf(stderr, "varload_host: bad plan header (units %d, buffer %ld, records %ld, steps %ld, FMI %d)\n",
+                n_units, n_buf, n_rec, n, fmi);
         return 2;
     }
-    buf = calloc((size_t)n_buf + 1, sizeof(double));
-    scratch = calloc((size_t)n_buf + 1, sizeof(double));
+    buf = zeros((size_t)n_buf + 1, sizeof(double));
+    scratch = zeros((size_t)n_buf + 1, sizeof(double));
     memset(units, 0, sizeof units);
     for (j = 0; j < n_units; j++) {
         char path[4096], token[256], uri[4096];
@@ -215,7 +235,7 @@ int main(int argc, char **argv)
                       l->c, fmi3False, 0.0, t0, fmi3True, stop),
                   "fmi3EnterInitializationMode", l->name);
         }
-        np = integer(plan);
+        if ((np = integer(plan)) < 0) return bad("parameter count", np);
         for (p = 0; p < np; p++) { /* the SSP's parameter bindings, set in initialisation mode */
             unsigned int vr = (unsigned int)integer(plan);
             char type[4];
@@ -223,6 +243,10 @@ int main(int argc, char **argv)
             word(plan, type, sizeof type);
             value = real(plan);
             kind = type[0];
+            if (strlen(type) != 1 || !strchr("RIB", kind)) {
+                fprintf(stderr, "varload_host: bad plan: variable type %s (R, I or B)\n", type);
+                return 2;
+            }
             if (fmi == 2) {
                 fmi2Integer iv = (fmi2Integer)value;
                 fmi2Boolean bv = value != 0.0;
@@ -238,39 +262,42 @@ int main(int argc, char **argv)
             }
             CHECK(st, "setting a parameter", l->name);
         }
-        u->n_early = (size_t)integer(plan);
+        if ((np = integer(plan)) < 0 || np > n_buf) return bad("input count", np);
+        u->n_early = (size_t)np;
         u->early_vr = vrs(u->n_early), u->early_src = slots(u->n_early);
         for (i = 0; i < (long)u->n_early; i++) {
             ((unsigned int *)u->early_vr)[i] = (unsigned int)integer(plan);
             ((long *)u->early_src)[i] = integer(plan);
         }
-        u->n_late = (size_t)integer(plan);
+        if ((np = integer(plan)) < 0 || np > n_buf) return bad("input count", np);
+        u->n_late = (size_t)np;
         u->late_vr = vrs(u->n_late), u->late_src = slots(u->n_late);
         for (i = 0; i < (long)u->n_late; i++) {
             ((unsigned int *)u->late_vr)[i] = (unsigned int)integer(plan);
             ((long *)u->late_src)[i] = integer(plan);
         }
-        u->n_out = (size_t)integer(plan);
+        if ((np = integer(plan)) < 0 || np > n_buf) return bad("output count", np);
+        u->n_out = (size_t)np;
         u->out_start = integer(plan);
         u->out_vr = vrs(u->n_out);
         for (i = 0; i < (long)u->n_out; i++) ((unsigned int *)u->out_vr)[i] = (unsigned int)integer(plan);
         for (i = 0; i < (long)u->n_early; i++)
-            if (u->early_src[i] < 0 || u->early_src[i] >= n_buf) return 2;
+            if (u->early_src[i] < 0 || u->early_src[i] >= n_buf) return bad("slot", u->early_src[i]);
         for (i = 0; i < (long)u->n_late; i++)
-            if (u->late_src[i] < 0 || u->late_src[i] >= n_buf) return 2;
-        if (u->out_start < 0 || u->out_start + (long)u->n_out > n_buf) return 2;
+            if (u->late_src[i] < 0 || u->late_src[i] >= n_buf) return bad("slot", u->late_src[i]);
+        if (u->out_start < 0 || u->out_start + (long)u->n_out > n_buf) return bad("output slot", u->out_start);
     }
     rec = slots((size_t)n_rec);
-    columns = calloc((size_t)n_rec + 1, sizeof *columns);
+    columns = zeros((size_t)n_rec + 1, sizeof *columns);
     for (i = 0; i < n_rec; i++) {
         rec[i] = integer(plan);
         word(plan, columns[i], sizeof columns[i]);
-        if (rec[i] < 0 || rec[i] >= n_buf) return 2;
+        if (rec[i] < 0 || rec[i] >= n_buf) return bad("record slot", rec[i]);
     }
     fclose(plan);
 
     /* initialisation: one exchange inside initialisation mode (Master.initialize), then exit */
-    data = calloc((size_t)(n + 1) * (size_t)(n_rec ? n_rec : 1), sizeof(double));
+    data = zeros((size_t)(n + 1) * (size_t)(n_rec ? n_rec : 1), sizeof(double));
     if ((st = run_gauss_seidel(units, n_units, buf, scratch, t0, h, 0, 0, 0, rec, (size_t)n_rec, data, &fail)) > 1) {
         fprintf(stderr, "varload_host: %s failed in initialisation (call %d, status %d)\n", loaded[fail.unit].name,
                 fail.call, st);
@@ -283,7 +310,10 @@ int main(int argc, char **argv)
         CHECK(st, "ExitInitializationMode", l->name);
     }
     st = run_gauss_seidel(units, n_units, buf, scratch, t0, h, 0, n, n, rec, (size_t)n_rec, data, &fail);
-    if (!(out = fopen(argv[2], "w"))) return 2;
+    if (!(out = fopen(argv[2], "w"))) {
+        fprintf(stderr, "varload_host: cannot write %s\n", argv[2]);
+        return 2;
+    }
     fprintf(out, "\"time\"");
     for (i = 0; i < n_rec; i++) fprintf(out, ",\"%s\"", columns[i]);
     fprintf(out, "\n");

@@ -129,18 +129,22 @@ def missing(tuple_: str) -> str | None:
     return None if zig() else f"no zig (the cross compiler): {INSTALL_ZIG}"
 
 
-def command(tuple_: str, sources: Path, files: list[str], output: Path) -> list[str]:
-    """The compiler call that builds ``output`` for ``tuple_`` from ``files`` in ``sources``."""
-    p = PLATFORMS[tuple_]
-    inputs = [str(sources / f) for f in files]
+def compiler(tuple_: str) -> list[str]:
+    """The C compiler of ``tuple_``: this machine's ``cc``, else ``zig cc -target ...``."""
     if tuple_ == host():
-        cc = shutil.which("cc") or shutil.which("gcc")
-        return [cc, *COMMON_FLAGS, *p.flags, f"-I{sources}", "-o", str(output), *inputs, "-lm"]
+        return [shutil.which("cc") or shutil.which("gcc")]
+    return [*zig(), "cc", "-target", PLATFORMS[tuple_].zig_target]
+
+
+def command(tuple_: str, sources: Path, files: list[str], output: Path) -> list[str]:
+    """The compiler call that builds the shared library ``output`` for ``tuple_`` from ``files``
+    in ``sources``."""
+    p = PLATFORMS[tuple_]
     extra = list(p.flags)
     if p.suffix == ".dylib":  # the install name defaults to the build path; the host's rpath finds it
         extra.append(f"-Wl,-install_name,@rpath/{output.name}")
-    return [*zig(), "cc", "-target", p.zig_target, *COMMON_FLAGS, *extra, f"-I{sources}", "-o", str(output),
-            *inputs, "-lm"]
+    return [*compiler(tuple_), *COMMON_FLAGS, *extra, f"-I{sources}", "-o", str(output),
+            *(str(sources / f) for f in files), "-lm"]
 
 
 def cache_root() -> Path | None:
@@ -190,14 +194,27 @@ def compile_binary(tuple_: str, sources: Path, files: list[str], name: str, cach
             raise RuntimeError(f"{' '.join(cmd[:6])} ... failed:\n{(done.stderr or done.stdout)[-3000:]}")
         data = output.read_bytes()
     if kept is not None:
-        try:  # written under a temporary name, then renamed: parallel builds never see half a file
-            kept.parent.mkdir(parents=True, exist_ok=True)
-            part = kept.with_name(f".{os.getpid()}.{name}")
-            part.write_bytes(data)
-            os.replace(part, kept)
-        except OSError:
-            pass
+        store(kept, data)
     return data
+
+
+def store(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` under a unique temporary name, then rename it: a parallel build
+    never sees half a file; a cache that cannot be written costs time, not the build."""
+    part = None
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, part = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.chmod(part, 0o755)
+        os.replace(part, path)
+        part = None
+    except OSError:
+        pass
+    finally:
+        if part is not None:
+            Path(part).unlink(missing_ok=True)
 
 
 def fmu_sources(z: zipfile.ZipFile) -> tuple[str, str, list[str]]:
@@ -254,8 +271,8 @@ def add_binaries(fmu: Path, platforms: list[str], cache="default", workers: int 
             def build(t):
                 try:
                     return t, compile_binary(t, sources, files, identifier + PLATFORMS[t].suffix, cache), None
-                except RuntimeError as err:
-                    return t, None, str(err)
+                except (RuntimeError, OSError, subprocess.SubprocessError) as err:  # that platform's, not the build's
+                    return t, None, f"{type(err).__name__}: {err}" if not isinstance(err, RuntimeError) else str(err)
 
             with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
                 results = list(pool.map(build, jobs))
