@@ -80,6 +80,9 @@ def monolithic(system, p, fmu_dir, h, t_final, wiring):
 # every system at three Table points in its default wiring, the pre-filter loops also in the other one
 CASES = ([(s, i, DEFAULT_WIRING.get(s, "additive")) for s in sorted(SYSTEMS) for i in range(3)]
          + [(s, 1, "error") for s in sorted(WIRINGS)])
+# the fast loop takes the first point of each system in its default wiring; the rest is slow (2-12 s each)
+CASES = [pytest.param(*c, marks=() if c[1] == 0 and c[2] == DEFAULT_WIRING.get(c[0], "additive") else pytest.mark.slow)
+         for c in CASES]
 
 
 @pytest.mark.parametrize("system, vertex, wiring", CASES)
@@ -176,7 +179,7 @@ def test_unknown_parameter_or_unit_is_a_clear_error(ssp_dir):
 
 @pytest.mark.parametrize("system, p, names", [
     ("scara_nominal", SCARA_POINTS[1], [f"plant.q[{i}]" for i in range(1, 5)]),
-    ("crane_nominal", CRANE_POINTS[2], ["plant.xm", "plant.zm"]),
+    pytest.param("crane_nominal", CRANE_POINTS[2], ["plant.xm", "plant.zm"], marks=pytest.mark.slow),  # 15 s
 ])
 def test_sampled_controller_converges_to_the_continuous_loop(ssp_dir, system, p, names):
     """Against the continuous loop (solve_ivp, rtol 1e-12): < 5e-3 at h = 1 ms and >= 5x smaller

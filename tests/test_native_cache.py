@@ -68,6 +68,7 @@ def test_the_key_follows_the_configuration_and_the_description_not_the_guid(fmu_
     assert native.build_key(fmu, "varload_crane_plant") != key  # another slave module: another trace
 
 
+@pytest.mark.slow  # 7 s: three cold native builds
 def test_another_configuration_or_no_cache_builds(fmu_dir, tmp_path, monkeypatch):
     cache = tmp_path / "cache"
     native.build_native(fmu_dir / "CraneReference.fmu", unit_module("CraneReference"), tmp_path / "a", cache=cache)

@@ -46,6 +46,7 @@ def test_every_design_has_a_stable_offset_free_k(designs, default_designs, syste
         assert min(dc) > 1000, (c["weights"], dc)
 
 
+@pytest.mark.slow  # 11 s: the four designs' vertex loops
 def test_additive_k_is_transparent_at_the_nominal_point_by_construction(default_designs):
     """Monolithic solve at p = p0: with K in the additive wiring and the kind-3 reference the
     crane's output equals the loop without K (eq 36) to the integration tolerance."""

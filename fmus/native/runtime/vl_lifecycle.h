@@ -221,9 +221,9 @@ static inline int vl_log_shown(unsigned enabled, int status)
 }
 
 /* A message as the format of FMI 2's printf-style logger, into out[size]: '%' doubled, so that a
- * C host formats it back to the message and a host that shows the format unformatted (fmpy,
- * ctypes callbacks) shows the message as well; '#' doubled, since FMI 2 reads "#r12#" as the
- * name of value reference 12 and "##" as a '#'. */
+ * C host that formats it gets the message back (a host that shows the format unformatted, as
+ * fmpy does, shows "%%" and "##"); '#' doubled, since FMI 2 reads "#r12#" as the name of value
+ * reference 12 and "##" as a '#'. */
 static inline const char *vl_fmi2_escape(const char *message, char *out, size_t size)
 {
     size_t i, k = 0;
