@@ -110,13 +110,19 @@ def run_fmi3(unit: Extracted, name: str, value, causality: str):
     var = next(v for v in unit.md.modelVariables if v.name == name)
     setter = {"Float64": fmu.setFloat64, "Int32": fmu.setInt32}[var.type]
     outputs = [o.valueReference for o in unit.md.modelVariables if o.causality == "output"]
-    failed = None
-    try:
-        for call, action in (("EnterInitializationMode", lambda: fmu.enterInitializationMode(startTime=0.0)),
+    return _calls(fmu, log, (("EnterInitializationMode", lambda: fmu.enterInitializationMode(startTime=0.0)),
                              ("Set", lambda: causality == "parameter" and setter([var.valueReference], [value])),
                              ("ExitInitializationMode", fmu.exitInitializationMode),
                              ("Set", lambda: causality == "input" and setter([var.valueReference], [value])),
-                             ("GetReal", lambda: fmu.getFloat64(outputs))):
+                             ("GetReal", lambda: fmu.getFloat64(outputs))))
+
+
+def _calls(fmu, log, calls):
+    """Make ``calls`` ((name, action) in order) until one fails with an Error, then end the
+    instance: (the call that failed or None, the error messages logged)."""
+    failed = None
+    try:
+        for call, action in calls:
             try:
                 action()
             except FMICallException as err:
@@ -136,26 +142,13 @@ def run(unit: Extracted, name: str, value, causality: str):
     fmu, log = unit.instance()
     var = next(v for v in unit.md.modelVariables if v.name == name)
     setter = {"Real": fmu.setReal, "Integer": fmu.setInteger, "Boolean": fmu.setBoolean}[var.type]
-    failed = None
-    try:
-        for call, action in (("SetupExperiment", lambda: fmu.setupExperiment(startTime=0.0)),
+    outputs = [o.valueReference for o in unit.md.modelVariables if o.causality == "output"]
+    return _calls(fmu, log, (("SetupExperiment", lambda: fmu.setupExperiment(startTime=0.0)),
                              ("EnterInitializationMode", fmu.enterInitializationMode),
                              ("Set", lambda: causality == "parameter" and setter([var.valueReference], [value])),
                              ("ExitInitializationMode", fmu.exitInitializationMode),
                              ("Set", lambda: causality == "input" and setter([var.valueReference], [value])),
-                             ("GetReal", lambda: fmu.getReal([o.valueReference for o in unit.md.modelVariables
-                                                              if o.causality == "output"]))):
-            try:
-                action()
-            except FMICallException as err:
-                assert err.status == ERROR, f"{call}: status {err.status}"
-                failed = call
-                break
-    finally:
-        if failed is None:  # after an error the FMU is in its error state: no Terminate (FMI 2.0.4 4.2.4)
-            fmu.terminate()
-        fmu.freeInstance()
-    return failed, [m for s, m in log if s >= ERROR]
+                             ("GetReal", lambda: fmu.getReal(outputs))))
 
 
 def cases():
