@@ -350,6 +350,16 @@ class VarloadSlave(Fmi2Slave):
     def start(self) -> None:
         """Set the internal state from the initial-value parameters (once, at initialisation)."""
 
+    def derivatives(self):
+        """The hidden state's time derivative at the current state, inputs and time, with the
+        domain checks the step makes (Model Exchange: the native build traces it; the step
+        integrates the same model function). None for a unit without a state."""
+        return None
+
+    def event_times(self) -> tuple:
+        """Times at which the outputs jump (Model Exchange: time events), e.g. a step's time."""
+        return ()
+
     # -- the FMI life cycle ------------------------------------------------------------------
     def _reconfigure(self) -> bool:
         if not self._config_stale:

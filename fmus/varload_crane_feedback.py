@@ -76,6 +76,9 @@ class CraneFeedback(VarloadSlave):
         self.u[:], _ = self.fb.control(self.x_in, zeta, self._ref())
         self.zeta_out[:] = zeta
 
+    def derivatives(self):
+        return self.fb.zeta_rate(self.x_in, self.zeta, self._ref())
+
     def step(self, t, h):
         x, ref, fb = self.x_in.copy(), self._ref(), self.fb
         self.zeta = rk4(lambda z: fb.zeta_rate(x, z, ref), self.zeta, h, substeps(h, self.max_substep))

@@ -54,6 +54,10 @@ class CranePlant(VarloadSlave):
         self.y_state[:] = x
         self.y_load[:] = crane.load_position(x, self.p)
 
+    def derivatives(self):
+        crane.check_taut(self.x, self.u, self.p)  # the step's domain: a taut rope, L > 0, |theta| < pi/2
+        return crane.rhs(self.x, self.u, self.p)
+
     def step(self, t, h):
         u, p = self.u.copy(), self.p
         crane.check_taut(self.x, u, p)

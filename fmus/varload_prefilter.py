@@ -87,6 +87,10 @@ class PreFilter(VarloadSlave):
         u = [ops.select(self.additive, r + k_i, k_i) for r, k_i in zip(self.r, k)]
         self.u[:] = [ops.select(self.enabled, u_i, r) for u_i, r in zip(u, self.r)]
 
+    def derivatives(self):
+        """xK' = A xK + B (r - y): the continuous form the step's exact discretisation integrates."""
+        return self.K.derivative(self.xK, self.r - self.y)
+
     def transition(self, h: float):
         """(Phi, Gamma) with xK(t + h) = Phi xK(t) + Gamma e for e held over the step."""
         if h not in self._phi:

@@ -82,6 +82,9 @@ class Reference(VarloadSlave):
                 y0[0] = self.ref.evaluate(0.0, 0)[0]
                 self.ref = NominalStart(self.ref, self.lam.reshape(n, self.order), y0)
 
+    def event_times(self):
+        return tuple(self.ref.breakpoints)  # the step's time: the outputs (or their derivatives) jump
+
     def compute_outputs(self):
         t = self.time
         for b in self.ref.breakpoints:

@@ -41,6 +41,9 @@ class ScaraPlant(VarloadSlave):
         self.q[:] = x[:4]
         self.qd[:] = x[4:]
 
+    def derivatives(self):
+        return scara.rhs(self.x, self.tau, self.p)
+
     def step(self, t, h):
         tau, p = self.tau.copy(), self.p
         self.x = rk4(lambda x: scara.rhs(x, tau, p), self.x, h, substeps(h, self.max_substep))

@@ -73,6 +73,8 @@ def cos(x):
 
 
 def _passes(test: str, value) -> bool:
+    if isinstance(value, complex):  # a complex-step derivative (tests): the real part is the value
+        value = value.real
     if test == "== 0":
         return value == 0.0
     finite = math.isfinite(value) if test.startswith("finite") else True

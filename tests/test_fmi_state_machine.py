@@ -21,6 +21,8 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (FMU2Slave, calloc, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, free)
 from fmpy.fmi3 import FMU3Slave
+from fmus.native.build import RUNTIME_SOURCES
+from fmus.native.fmi3 import FMI2_ONLY, FMI3_SOURCES
 
 OK, DISCARD, ERROR = 0, 2, 3
 H = 0.01
@@ -241,8 +243,8 @@ def test_the_walk_under_asan_and_ubsan(units, tmp_path):
         if kind == "python":  # the shim in front of pythonfmu's library
             files = [f"-I{LIFECYCLE_DIR}", str(SHIM_SOURCE), "-ldl"]
         else:
-            files = ["-std=c99", f"-I{sources}", str(sources / "model.c"), str(sources / "varload_runtime.c"),
-                     str(sources / ("fmi2_api.c" if version == 2 else "fmi3_api.c")), "-lm"]
+            names = RUNTIME_SOURCES if version == 2 else [*(f for f in RUNTIME_SOURCES if f not in FMI2_ONLY), *FMI3_SOURCES]
+            files = ["-std=c99", f"-I{sources}", *(str(sources / f) for f in ("model.c", *names)), "-lm"]
         done = subprocess.run([cc, *flags, "-o", str(lib), *files], capture_output=True, text=True)
         assert done.returncode == 0, done.stderr
         dirs.append((str(folder), version))

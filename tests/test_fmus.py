@@ -229,7 +229,8 @@ def test_instances_stay_independent(unit):
 
 @pytest.mark.parametrize("model", ["ScaraFeedback", "CraneFeedback", "ScaraPreFilter", "CranePreFilter"])
 def test_declared_dependencies_equal_numerical_sparsity(unit, model):
-    """Perturb each input at a regular point: the outputs that move are exactly the declared ones."""
+    """Perturb each input at a regular point: the outputs that move are exactly the declared ones
+    (the inputs among them; a native unit's outputs also list the Model Exchange states)."""
     u = unit(model)
     u.initialize({"additive": True} if model.endswith("PreFilter") else {})
     base = drive_inputs(model)
@@ -246,7 +247,8 @@ def test_declared_dependencies_equal_numerical_sparsity(unit, model):
         for o, m in zip(outs, moved):
             if m:
                 found[o].add(n)
-    declared = {o.variable.name: {d.name for d in (o.dependencies or [])} for o in u.md.outputs}
+    declared = {o.variable.name: {d.name for d in (o.dependencies or []) if d.causality == "input"}
+                for o in u.md.outputs}
     assert found == declared
 
 

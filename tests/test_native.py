@@ -21,6 +21,7 @@ import pytest
 from fmpy import read_model_description
 
 from cosim.unit import Unit
+from fmus.native.build import RUNTIME_SOURCES
 from plants import crane, scara
 
 TOL = 1e-12
@@ -113,11 +114,14 @@ def test_closed_loop_over_its_horizon_equals_the_pythonfmu_loop(ssp_dir, native_
 def test_model_description_is_the_pythonfmu_one(fmu_dir, native_dir, model):
     py, c = (read_model_description(str(d / f"{model}.fmu")) for d in (fmu_dir, native_dir))
     fields = ("name", "valueReference", "causality", "variability", "type", "start", "unit", "description")
+    n = len(py.modelVariables)  # the native unit's Model Exchange variables follow (states, der(), indicators)
     assert [[getattr(v, f) for f in fields] for v in py.modelVariables] == \
-           [[getattr(v, f) for f in fields] for v in c.modelVariables]
-    for kind in ("outputs", "initialUnknowns"):
-        assert [(u.variable.name, [d.name for d in u.dependencies]) for u in getattr(py, kind)] == \
-               [(u.variable.name, [d.name for d in u.dependencies]) for u in getattr(c, kind)]
+           [[getattr(v, f) for f in fields] for v in c.modelVariables[:n]]
+    assert all(v.causality == "local" for v in c.modelVariables[n:])
+    assert [(u.variable.name, [d.name for d in u.dependencies]) for u in py.outputs] == \
+           [(u.variable.name, [d.name for d in u.dependencies if d.causality != "local"]) for u in c.outputs]
+    assert [(u.variable.name, [d.name for d in u.dependencies]) for u in py.initialUnknowns] == \
+           [(u.variable.name, [d.name for d in u.dependencies]) for u in c.initialUnknowns[:len(py.initialUnknowns)]]
     assert c.coSimulation.canGetAndSetFMUstate and c.coSimulation.canSerializeFMUstate
     assert not c.coSimulation.needsExecutionTool
     assert c.guid != py.guid  # another binary: another guid
@@ -160,7 +164,7 @@ def test_sources_are_listed_in_the_model_description(native_dir):
         root = ET.fromstring(z.read("modelDescription.xml"))
         listed = {f.get("name") for f in root.find("CoSimulation").find("SourceFiles")}
         shipped = {n[len("sources/"):] for n in z.namelist() if n.startswith("sources/")}
-    assert listed == {"model.c", "varload_runtime.c", "fmi2_api.c"}
+    assert listed == {"model.c", "varload_runtime.c", "varload_me.c", "fmi2_api.c", "fmi2_me.c"}
     assert listed <= shipped and "model_config.h" in shipped and "varload_runtime.h" in shipped
 
 
@@ -182,7 +186,7 @@ def runtime(native_dir, tmp_path_factory):
                 (tmp / n[len("sources/"):]).write_bytes(z.read(n))
     (tmp / "expose.c").write_text(EXPOSE)
     subprocess.run(["cc", "-std=c99", "-O2", "-fPIC", "-shared", f"-I{tmp}", "-o", str(tmp / "t.so"),
-                    *(str(tmp / f) for f in ("model.c", "varload_runtime.c", "fmi2_api.c", "expose.c")), "-lm"],
+                    *(str(tmp / f) for f in ("model.c", *RUNTIME_SOURCES, "expose.c")), "-lm"],
                    check=True)
     return ctypes.CDLL(str(tmp / "t.so"))
 

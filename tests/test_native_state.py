@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from cosim.unit import Unit, UnitError
+from fmus.native.build import RUNTIME_SOURCES
 
 H = 1e-2
 COUNT = """#include "varload_runtime.h"
@@ -33,7 +34,7 @@ def counting(native_dir, tmp_path_factory):
     lib = tmp / "ScaraPreFilter.so"
     cc = shutil.which("cc") or shutil.which("gcc")
     subprocess.run([cc, "-std=c99", "-O1", "-fPIC", "-shared", "-DVL_COUNT_EXPM", f"-I{tmp}", "-o", str(lib),
-                    *(str(tmp / f) for f in ("model.c", "varload_runtime.c", "fmi2_api.c", "count.c")), "-lm"],
+                    *(str(tmp / f) for f in ("model.c", *RUNTIME_SOURCES, "count.c")), "-lm"],
                    check=True)
     out = tmp / "ScaraPreFilter.fmu"
     with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(out, "w") as dst:

@@ -184,7 +184,7 @@ def _call_code(ev: Call, inputs: list[str], names: dict, earlier: list) -> list[
         values, lines, args = iter(inputs), [f"double {k}[{max(p, 1)}];"], []
         for label, view, rows, cols in zip("AxBu", ev.views, (p, 1, p, 1), (n, n, q, q)):
             if view is not None:
-                base = {"V": "V", "cache": "m->cache", "state": "m->s.x"}[view.where]
+                base = {"V": "V", "cache": "m->cache", "state": "m->s.x", "dX": "dX", "dV": "dV"}[view.where]
                 args.append((f"{base} + {view.start}", view.stride))
                 continue
             name = f"{k}_{label}"
@@ -202,8 +202,67 @@ def _body(section: Section, names: dict, indent="    ") -> list[str]:
     return _Emitter(section, names, indent).emit(_call_code)
 
 
-def model_c(traced: Traced, header: str) -> str:
-    """The whole model.c of a traced unit (``header``: the variable table and includes)."""
+def _without_guards(section: Section) -> Section:
+    return Section(events=[ev for ev in section.events if not isinstance(ev, Guard)],
+                   assignments=section.assignments)
+
+
+def me_functions(traced: Traced, me) -> list[str]:
+    """The Model Exchange hooks of model.c (``model_exchange.Layout`` ``me``): derivatives (with
+    or without the domain's guards), event indicators, time events and directional derivatives."""
+    from . import jacobian  # sympy's diff: build time only
+
+    ns = traced.n_states
+    state = {f"x{i}": f"m->s.x[{i}]" for i in range(ns)}
+    seeds = {jacobian.seed(k).name: (f"dX[{k.name[1:]}]" if k.name[0] == "x" else f"dV[{k.name[1:]}]")
+             for k in me.knowns}
+    to_v = lambda target: f"V[{me.first_derivative + int(target[3:-1])}]"  # dx[i] -> V[vr of der(x[i])]
+    out = ["int vl_model_derivatives(VlInstance *m, int check) {", "    const double t = m->s.time; (void) t;"]
+    if traced.derivatives is not None:
+        renamed = Section(traced.derivatives.events, [(to_v(t), e) for t, e in traced.derivatives.assignments])
+        out += ["    if (check) {", *_body(renamed, state, "        "), "    } else {",
+                *_body(_without_guards(renamed), state, "        "), "    }"]
+    else:
+        out += ["    (void) check;"]
+    out += ["    return 0;", "}", ""]
+    values = Section(assignments=[(f"V[{me.first_indicator + k}]", sympy.sympify(g.value))
+                                  for k, g in enumerate(me.indicators)])
+    out += ["int vl_model_indicators(VlInstance *m) {", "    const double t = m->s.time; (void) t;",
+            *_body(values, state), "    return 0;", "}", ""]
+
+    def switch(body_of) -> list[str]:  # per value of the enumerated parameter (the reference's kind)
+        if traced.enumeration is None:
+            return body_of(None, "    ")
+        vr = traced.enumeration[0]
+        lines = [f"    switch ((int) V[{vr}]) {{"]
+        for value in traced.enumeration[2]:
+            lines += [f"    case {value}: {{", *body_of(value, "        "), "        break;", "    }"]
+        return lines + ["    default: return 0;", "    }"]
+
+    def times(value, ind):
+        found = traced.event_times.get(value, [])
+        return [*(f"{ind}times[{k}] = {_Printer({}).doprint(e)};" for k, e in enumerate(found)),
+                f"{ind}return {len(found)};"]
+    out += ["int vl_model_event_times(VlInstance *m, double *times) {", "    (void) m; (void) times;",
+            *switch(times), "    return 0;", "}", ""]
+
+    def directional(value, ind):
+        d = jacobian.directional(traced.outputs[(value, True)], me.knowns, lambda t: "dY" + t[1:])
+        return [f"{ind}{{", *_body(d, {**state, **seeds}, ind + "    "), f"{ind}}}"]
+    out += ["int vl_model_directional(VlInstance *m, const double *dX, const double *dV, double *dY) {",
+            "    const double t = m->s.time; (void) t; (void) dX; (void) dV; (void) dY;"]
+    if traced.derivatives is not None:
+        d = jacobian.directional(traced.derivatives, me.knowns, lambda t: f"dY[{me.first_derivative + int(t[3:-1])}]")
+        out += ["    {", *_body(d, {**state, **seeds}, "        "), "    }"]
+    out += [*switch(directional), "    return 0;", "}", ""]
+    nominals = ", ".join(repr(float(v)) for v in me.nominals) or "0.0"
+    out += [f"const double vl_nominals[{max(ns, 1)}] = {{{nominals}}};", ""]
+    return out
+
+
+def model_c(traced: Traced, header: str, me=None) -> str:
+    """The whole model.c of a traced unit (``header``: the variable table and includes; ``me``:
+    its ``model_exchange.Layout``, for the Model Exchange hooks)."""
     ns = traced.n_states
     state = {f"x{i}": f"m->s.x[{i}]" for i in range(ns)}
     out = [header]
@@ -254,4 +313,6 @@ def model_c(traced: Traced, header: str) -> str:
         out += ["int vl_model_step(VlInstance *m, double t, double h) {", "    (void) m; (void) t; (void) h;",
                 "    return 0;", "}", ""]
     out += ["void vl_model_free(VlInstance *m) {", "    free(m->cache);", "    m->cache = NULL;", "}", ""]
+    if me is not None:
+        out += me_functions(traced, me)
     return "\n".join(out)

@@ -20,8 +20,8 @@ from pathlib import Path
 from .build import CFLAGS, NativeBuildError, runtime_file
 
 PLATFORM = "x86_64-linux"
-FMI2_ONLY = ("fmi2_api.c", "fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
-FMI3_SOURCES = ("fmi3_api.c",)
+FMI2_ONLY = ("fmi2_api.c", "fmi2_me.c", "fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
+FMI3_SOURCES = ("fmi3_api.c", "fmi3_me.c")
 FMI3_HEADERS = ("fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h")
 TYPES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean"}
 ROOT_ATTRIBUTES = ("modelName", "instantiationToken", "description", "author", "version", "copyright",
@@ -33,6 +33,7 @@ VARIABLE_ATTRIBUTES = ("name", "valueReference", "description", "causality", "va
 TYPE_ATTRIBUTES = ("quantity", "unit", "displayUnit", "relativeQuantity", "min", "max", "nominal",
                    "unbounded", "start", "reinit")
 TIME = "time"
+INDICATOR = "event_indicator["  # fmus/native/model_exchange.py names them so
 
 
 def _translate(root: ET.Element) -> tuple[ET.Element, str, list[str]]:
@@ -47,10 +48,16 @@ def _translate(root: ET.Element) -> tuple[ET.Element, str, list[str]]:
     for name in ROOT_ATTRIBUTES:
         if fmi3.get(name, root.get(name)) is not None:
             md.set(name, fmi3.get(name, root.get(name)))
+    me2 = root.find("ModelExchange")
+    if me2 is not None:
+        ET.SubElement(md, "ModelExchange", modelIdentifier=identifier, needsCompletedIntegratorStep="true",
+                      canGetAndSetFMUState="true", canSerializeFMUState="true",
+                      providesDirectionalDerivatives=me2.get("providesDirectionalDerivative", "false"))
     ET.SubElement(md, "CoSimulation", modelIdentifier=identifier, canGetAndSetFMUState="true",
                   canSerializeFMUState="true", canHandleVariableCommunicationStepSize="true",
                   providesIntermediateUpdate="false",
-                  canReturnEarlyAfterIntermediateUpdate="false", hasEventMode="false")
+                  canReturnEarlyAfterIntermediateUpdate="false", hasEventMode="false",
+                  providesDirectionalDerivatives=cs2.get("providesDirectionalDerivative", "false"))
     if root.find("TypeDefinitions") is not None:
         raise NativeBuildError(f"{identifier}: TypeDefinitions are not translated to FMI 3")
     units = root.find("UnitDefinitions")
@@ -77,7 +84,7 @@ def _translate(root: ET.Element) -> tuple[ET.Element, str, list[str]]:
                   variability="continuous")
     for sv in scalars:
         kind = next(iter(sv))
-        if kind.tag not in TYPES or set(kind.attrib) - set(TYPE_ATTRIBUTES):
+        if kind.tag not in TYPES or set(kind.attrib) - set(TYPE_ATTRIBUTES) - {"derivative"}:
             raise NativeBuildError(f"{identifier}: variable {sv.get('name')}: <{kind.tag} "
                                    f"{' '.join(sorted(kind.attrib))}> has no FMI 3 translation here")
         var = ET.SubElement(variables, TYPES[kind.tag])
@@ -87,20 +94,24 @@ def _translate(root: ET.Element) -> tuple[ET.Element, str, list[str]]:
         for name in TYPE_ATTRIBUTES:
             if kind.get(name) is not None:
                 var.set(name, kind.get(name))
+        if kind.get("derivative") is not None:  # FMI 2: the state's 1-based index; FMI 3: its value reference
+            var.set("derivative", str(vrs[int(kind.get("derivative")) - 1]))
 
     def refs(indices: str | None) -> str | None:  # FMI 2: 1-based indices; FMI 3: value references
         return None if indices is None else " ".join(str(vrs[int(i) - 1]) for i in indices.split())
 
     structure = ET.SubElement(md, "ModelStructure")
-    for fmi2_list, fmi3_tag in (("Outputs", "Output"), ("InitialUnknowns", "InitialUnknown")):
+    for fmi2_list, fmi3_tag in (("Outputs", "Output"), ("Derivatives", "ContinuousStateDerivative"),
+                                ("InitialUnknowns", "InitialUnknown")):
         for unknown in root.findall(f"ModelStructure/{fmi2_list}/Unknown"):
             element = ET.SubElement(structure, fmi3_tag, valueReference=refs(unknown.get("index")))
             if unknown.get("dependencies") is not None:
                 element.set("dependencies", refs(unknown.get("dependencies")))
             if unknown.get("dependenciesKind") is not None:
                 element.set("dependenciesKind", unknown.get("dependenciesKind"))
-    if root.find("ModelStructure/Derivatives") is not None:
-        raise NativeBuildError(f"{identifier}: ModelStructure/Derivatives has no FMI 3 translation here")
+    for sv in scalars:  # FMI 3 lists the event indicators (FMI 2 counts them: numberOfEventIndicators)
+        if sv.get("name").startswith(INDICATOR):
+            ET.SubElement(structure, "EventIndicator", valueReference=sv.get("valueReference"))
 
     files = [f.get("name") for f in cs2.findall("SourceFiles/File") if f.get("name") not in FMI2_ONLY]
     return md, identifier, files + list(FMI3_SOURCES)

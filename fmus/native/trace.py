@@ -65,6 +65,8 @@ class Traced:
     n_states: int
     enumeration: tuple | None  # (vr, name, {value: text}) of an enumerated parameter, if any
     cache_size: int = 0
+    derivatives: Section | None = None  # Model Exchange: x' at the state x<i>, inputs and t (with the step's guards)
+    event_times: dict = field(default_factory=dict)  # enumeration value (or None) -> [time expressions]
 
 
 def _symbols(slave, variables) -> dict:
@@ -216,14 +218,15 @@ def trace_unit(slave, variables, module) -> Traced:
         (name, labels), = enumerations.items()
         enum_vr = next(vr for vr, d in by_vr.items() if d.name == name)
         enum, values = (enum_vr, name, labels), list(labels)
-    configure, outs = {}, {}
-    start = step = None
+    configure, outs, times = {}, {}, {}
+    start = step = derivatives = None
     with _patched(module, recorder):
         for value in values:
             if enum is not None:
                 setattr(slave, enum[1], value)
             slave.time = sympy.Symbol("t", real=True)
             configure[value] = _section(slave.configure)
+            times[value] = [sympy.sympify(b) for b in slave.event_times()]
             for initialized in (True, False):
                 slave.initialized = initialized
                 if state_attr:
@@ -237,7 +240,20 @@ def trace_unit(slave, variables, module) -> Traced:
                     if state_attr else [])
                 if state_attr:
                     setattr(slave, state_attr, state.copy())
+                    slave.initialized = True
+                    derivatives = _derivatives(slave, n_states)
+                    setattr(slave, state_attr, state.copy())
                     step = _section(lambda: slave.step(sympy.Symbol("t", real=True), sympy.Symbol("h", real=True)),
                                     lambda: [(f"x_new[{i}]", sympy.sympify(v))
                                              for i, v in enumerate(getattr(slave, state_attr))])
-    return Traced(configure, start, outs, step, n_states, enum, recorder.cache_size)
+    return Traced(configure, start, outs, step, n_states, enum, recorder.cache_size, derivatives, times)
+
+
+def _derivatives(slave, n_states: int) -> Section:
+    """``slave.derivatives()`` at the state symbols: its guards, calls and ``dx[i]`` results."""
+    result = []
+    with ops.trace() as events:
+        result = list(slave.derivatives())
+    if len(result) != n_states:
+        raise ValueError(f"{type(slave).__name__}.derivatives() gave {len(result)} values for {n_states} states")
+    return Section(events=events, assignments=[(f"dx[{i}]", sympy.sympify(e)) for i, e in enumerate(result)])

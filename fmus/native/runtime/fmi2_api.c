@@ -92,9 +92,9 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     VlInstance *m;
     (void)visible;
     if (!functions || !functions->logger) return NULL;
-    if (fmuType != fmi2CoSimulation) {
+    if (fmuType != fmi2CoSimulation && fmuType != fmi2ModelExchange) {
         functions->logger(functions->componentEnvironment, name, fmi2Error, "logStatusError",
-                          "%s: %s is a co-simulation FMU only", name, VL_MODEL_IDENTIFIER);
+                          "%s: fmuType %d is neither fmi2ModelExchange nor fmi2CoSimulation", name, (int)fmuType);
         return NULL;
     }
     if (!fmuGUID || strcmp(fmuGUID, VL_GUID) != 0) {
@@ -104,7 +104,8 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         return NULL;
     }
     host = malloc(sizeof *host);
-    m = host ? vl_instantiate(name, fmuResourceLocation, host_log, host, loggingOn, 0) : NULL;
+    m = host ? vl_instantiate(name, fmuResourceLocation, host_log, host, loggingOn, 0,
+                                  fmuType == fmi2ModelExchange) : NULL;
     if (!m) {
         free(host);
         functions->logger(functions->componentEnvironment, name, fmi2Error, "logStatusError",
@@ -358,9 +359,22 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReferenc
                                         size_t nKnown, const fmi2Real dvKnown[],
                                         fmi2Real dvUnknown[])
 {
-    (void)vUnknown_ref, (void)nUnknown, (void)vKnown_ref, (void)nKnown, (void)dvKnown,
-        (void)dvUnknown;
-    return unsupported(c, "fmi2GetDirectionalDerivative");
+    VlInstance *m = enter(c, "fmi2GetDirectionalDerivative", VL_CALL_DIRECTIONAL);
+    size_t unknowns[VL_N_VARIABLES], knowns[VL_N_VARIABLES], i;
+    if (!m) return fmi2Error;
+    if (nUnknown > VL_N_VARIABLES || nKnown > VL_N_VARIABLES) {
+        vl_refuse(m, "fmi2GetDirectionalDerivative: %zu unknowns and %zu knowns, more than the %d variables",
+                  nUnknown, nKnown, VL_N_VARIABLES);
+        return fmi2Error;
+    }
+    if ((nUnknown && !vUnknown_ref) || (nKnown && !vKnown_ref)) {
+        vl_refuse(m, "fmi2GetDirectionalDerivative: NULL value reference array");
+        return fmi2Error;
+    }
+    for (i = 0; i < nUnknown; i++) unknowns[i] = vUnknown_ref[i];
+    for (i = 0; i < nKnown; i++) knowns[i] = vKnown_ref[i];
+    vl_directional(m, unknowns, nUnknown, knowns, nKnown, dvKnown, dvUnknown);
+    return status(m);
 }
 
 /* -- co-simulation ------------------------------------------------------------------------- */

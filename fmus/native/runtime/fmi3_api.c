@@ -57,8 +57,8 @@ static fmi3Status unsupported(fmi3Instance instance, const char *function)
 {
     VlInstance *m = begin(instance, function);
     if (!m) return fmi3Error;
-    vl_refuse(m, "%s is not supported by this FMU (co-simulation without event mode, clocks or "
-              "derivatives)", function);
+    vl_refuse(m, "%s is not supported by this FMU (Model Exchange and co-simulation without event "
+              "mode, clocks, adjoint or output derivatives)", function);
     return fmi3Error;
 }
 
@@ -139,18 +139,6 @@ static void host_error(fmi3InstanceEnvironment env, fmi3LogMessageCallback logge
     logger(env, fmi3Error, "logStatusError", message);
 }
 
-fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String instantiationToken,
-                                          fmi3String resourcePath, fmi3Boolean visible,
-                                          fmi3Boolean loggingOn,
-                                          fmi3InstanceEnvironment instanceEnvironment,
-                                          fmi3LogMessageCallback logMessage)
-{
-    (void)instantiationToken, (void)resourcePath, (void)visible, (void)loggingOn;
-    host_error(instanceEnvironment, logMessage, instanceName ? instanceName : "",
-               "%s is a co-simulation FMU only (no model exchange)", VL_MODEL_IDENTIFIER);
-    return NULL;
-}
-
 fmi3Instance fmi3InstantiateScheduledExecution(
     fmi3String instanceName, fmi3String instantiationToken, fmi3String resourcePath,
     fmi3Boolean visible, fmi3Boolean loggingOn, fmi3InstanceEnvironment instanceEnvironment,
@@ -164,25 +152,14 @@ fmi3Instance fmi3InstantiateScheduledExecution(
     return NULL;
 }
 
-fmi3Instance fmi3InstantiateCoSimulation(
-    fmi3String instanceName, fmi3String instantiationToken, fmi3String resourcePath,
-    fmi3Boolean visible, fmi3Boolean loggingOn, fmi3Boolean eventModeUsed,
-    fmi3Boolean earlyReturnAllowed, const fmi3ValueReference requiredIntermediateVariables[],
-    size_t nRequiredIntermediateVariables, fmi3InstanceEnvironment instanceEnvironment,
-    fmi3LogMessageCallback logMessage, fmi3IntermediateUpdateCallback intermediateUpdate)
+/* an instance for Model Exchange (me) or co-simulation, after the token is checked */
+static fmi3Instance instantiate(fmi3String instanceName, fmi3String instantiationToken, fmi3String resourcePath,
+                                fmi3Boolean loggingOn, fmi3InstanceEnvironment instanceEnvironment,
+                                fmi3LogMessageCallback logMessage, int me)
 {
     const char *name = instanceName ? instanceName : "";
     Host *host;
     VlInstance *m;
-    /* never returns early and provides no intermediate update: those arguments change nothing */
-    (void)visible, (void)earlyReturnAllowed, (void)requiredIntermediateVariables,
-        (void)nRequiredIntermediateVariables, (void)intermediateUpdate;
-    if (eventModeUsed) {
-        host_error(instanceEnvironment, logMessage, name,
-                   "%s has no event mode (hasEventMode = false): instantiate it with "
-                   "eventModeUsed = false", VL_MODEL_IDENTIFIER);
-        return NULL;
-    }
     if (!instantiationToken || strcmp(instantiationToken, VL_GUID) != 0) {
         host_error(instanceEnvironment, logMessage, name,
                    "instantiation token %s does not match %s's %s",
@@ -190,7 +167,7 @@ fmi3Instance fmi3InstantiateCoSimulation(
         return NULL;
     }
     host = malloc(sizeof *host);
-    m = host ? vl_instantiate(name, resourcePath, host_log, host, loggingOn, 1) : NULL;
+    m = host ? vl_instantiate(name, resourcePath, host_log, host, loggingOn, 1, me) : NULL;
     if (!m) {
         free(host);
         host_error(instanceEnvironment, logMessage, name, "%s", "out of memory");
@@ -199,6 +176,37 @@ fmi3Instance fmi3InstantiateCoSimulation(
     host->logger = logMessage;
     host->env = instanceEnvironment;
     return m;
+}
+
+fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String instantiationToken,
+                                          fmi3String resourcePath, fmi3Boolean visible,
+                                          fmi3Boolean loggingOn,
+                                          fmi3InstanceEnvironment instanceEnvironment,
+                                          fmi3LogMessageCallback logMessage)
+{
+    (void)visible;
+    return instantiate(instanceName, instantiationToken, resourcePath, loggingOn, instanceEnvironment,
+                       logMessage, 1);
+}
+
+fmi3Instance fmi3InstantiateCoSimulation(
+    fmi3String instanceName, fmi3String instantiationToken, fmi3String resourcePath,
+    fmi3Boolean visible, fmi3Boolean loggingOn, fmi3Boolean eventModeUsed,
+    fmi3Boolean earlyReturnAllowed, const fmi3ValueReference requiredIntermediateVariables[],
+    size_t nRequiredIntermediateVariables, fmi3InstanceEnvironment instanceEnvironment,
+    fmi3LogMessageCallback logMessage, fmi3IntermediateUpdateCallback intermediateUpdate)
+{
+    /* never returns early and provides no intermediate update: those arguments change nothing */
+    (void)visible, (void)earlyReturnAllowed, (void)requiredIntermediateVariables,
+        (void)nRequiredIntermediateVariables, (void)intermediateUpdate;
+    if (eventModeUsed) {
+        host_error(instanceEnvironment, logMessage, instanceName ? instanceName : "",
+                   "%s has no event mode (hasEventMode = false): instantiate it with "
+                   "eventModeUsed = false", VL_MODEL_IDENTIFIER);
+        return NULL;
+    }
+    return instantiate(instanceName, instantiationToken, resourcePath, loggingOn, instanceEnvironment,
+                       logMessage, 0);
 }
 
 void fmi3FreeInstance(fmi3Instance instance)
@@ -228,11 +236,6 @@ fmi3Status fmi3ExitInitializationMode(fmi3Instance instance)
     if (!m) return fmi3Error;
     vl_exit_initialization(m);
     return status(m);
-}
-
-fmi3Status fmi3EnterEventMode(fmi3Instance instance)
-{
-    return unsupported(instance, "fmi3EnterEventMode");
 }
 
 fmi3Status fmi3Terminate(fmi3Instance instance)
@@ -507,15 +510,28 @@ fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte seriali
     return fmi3OK;
 }
 
-/* -- partial derivatives, configuration mode, clocks: not provided ------------------------- */
+/* -- partial derivatives (directional; no adjoint), configuration mode, clocks ------------ */
 fmi3Status fmi3GetDirectionalDerivative(fmi3Instance instance, const fmi3ValueReference unknowns[],
                                         size_t nUnknowns, const fmi3ValueReference knowns[],
                                         size_t nKnowns, const fmi3Float64 seed[], size_t nSeed,
                                         fmi3Float64 sensitivity[], size_t nSensitivity)
 {
-    (void)unknowns, (void)nUnknowns, (void)knowns, (void)nKnowns, (void)seed, (void)nSeed,
-        (void)sensitivity, (void)nSensitivity;
-    return unsupported(instance, "fmi3GetDirectionalDerivative");
+    VlInstance *m = enter(instance, "fmi3GetDirectionalDerivative", VL_CALL_DIRECTIONAL);
+    size_t u[VL_N_VARIABLES + 1], k[VL_N_VARIABLES + 1], i;
+    if (!m) return fmi3Error;
+    if (nSeed != nKnowns || nSensitivity != nUnknowns || nUnknowns > VL_N_VARIABLES || nKnowns > VL_N_VARIABLES) {
+        vl_refuse(m, "fmi3GetDirectionalDerivative: nSeed = %zu for %zu knowns, nSensitivity = %zu for %zu "
+                  "unknowns (all variables are scalars)", nSeed, nKnowns, nSensitivity, nUnknowns);
+        return fmi3Error;
+    }
+    if ((nUnknowns && !unknowns) || (nKnowns && !knowns)) {
+        vl_refuse(m, "fmi3GetDirectionalDerivative: NULL value reference array");
+        return fmi3Error;
+    }
+    for (i = 0; i < nUnknowns; i++) u[i] = unknowns[i];
+    for (i = 0; i < nKnowns; i++) k[i] = knowns[i];
+    vl_directional(m, u, nUnknowns, k, nKnowns, seed, sensitivity);
+    return status(m);
 }
 
 fmi3Status fmi3GetAdjointDerivative(fmi3Instance instance, const fmi3ValueReference unknowns[],
@@ -600,91 +616,6 @@ fmi3Status fmi3SetShiftFraction(fmi3Instance instance, const fmi3ValueReference 
 {
     (void)valueReferences, (void)nValueReferences, (void)counters, (void)resolutions;
     return unsupported(instance, "fmi3SetShiftFraction");
-}
-
-fmi3Status fmi3EvaluateDiscreteStates(fmi3Instance instance)
-{
-    return unsupported(instance, "fmi3EvaluateDiscreteStates");
-}
-
-fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *discreteStatesNeedUpdate,
-                                    fmi3Boolean *terminateSimulation,
-                                    fmi3Boolean *nominalsOfContinuousStatesChanged,
-                                    fmi3Boolean *valuesOfContinuousStatesChanged,
-                                    fmi3Boolean *nextEventTimeDefined, fmi3Float64 *nextEventTime)
-{
-    (void)discreteStatesNeedUpdate, (void)terminateSimulation,
-        (void)nominalsOfContinuousStatesChanged, (void)valuesOfContinuousStatesChanged,
-        (void)nextEventTimeDefined, (void)nextEventTime;
-    return unsupported(instance, "fmi3UpdateDiscreteStates");
-}
-
-/* -- model exchange (never instantiated: fmi3InstantiateModelExchange returns NULL) --------- */
-fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance instance)
-{
-    return unsupported(instance, "fmi3EnterContinuousTimeMode");
-}
-
-fmi3Status fmi3CompletedIntegratorStep(fmi3Instance instance,
-                                       fmi3Boolean noSetFMUStatePriorToCurrentPoint,
-                                       fmi3Boolean *enterEventMode,
-                                       fmi3Boolean *terminateSimulation)
-{
-    (void)noSetFMUStatePriorToCurrentPoint, (void)enterEventMode, (void)terminateSimulation;
-    return unsupported(instance, "fmi3CompletedIntegratorStep");
-}
-
-fmi3Status fmi3SetTime(fmi3Instance instance, fmi3Float64 time)
-{
-    (void)time;
-    return unsupported(instance, "fmi3SetTime");
-}
-
-fmi3Status fmi3SetContinuousStates(fmi3Instance instance, const fmi3Float64 continuousStates[],
-                                   size_t nContinuousStates)
-{
-    (void)continuousStates, (void)nContinuousStates;
-    return unsupported(instance, "fmi3SetContinuousStates");
-}
-
-fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance instance, fmi3Float64 derivatives[],
-                                             size_t nContinuousStates)
-{
-    (void)derivatives, (void)nContinuousStates;
-    return unsupported(instance, "fmi3GetContinuousStateDerivatives");
-}
-
-fmi3Status fmi3GetEventIndicators(fmi3Instance instance, fmi3Float64 eventIndicators[],
-                                  size_t nEventIndicators)
-{
-    (void)eventIndicators, (void)nEventIndicators;
-    return unsupported(instance, "fmi3GetEventIndicators");
-}
-
-fmi3Status fmi3GetContinuousStates(fmi3Instance instance, fmi3Float64 continuousStates[],
-                                   size_t nContinuousStates)
-{
-    (void)continuousStates, (void)nContinuousStates;
-    return unsupported(instance, "fmi3GetContinuousStates");
-}
-
-fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance instance, fmi3Float64 nominals[],
-                                             size_t nContinuousStates)
-{
-    (void)nominals, (void)nContinuousStates;
-    return unsupported(instance, "fmi3GetNominalsOfContinuousStates");
-}
-
-fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance instance, size_t *nEventIndicators)
-{
-    (void)nEventIndicators;
-    return unsupported(instance, "fmi3GetNumberOfEventIndicators");
-}
-
-fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance instance, size_t *nContinuousStates)
-{
-    (void)nContinuousStates;
-    return unsupported(instance, "fmi3GetNumberOfContinuousStates");
 }
 
 /* -- co-simulation ------------------------------------------------------------------------- */

@@ -68,8 +68,8 @@ void vl_begin(VlInstance *m, const char *name)
 int vl_refused_in_state(VlInstance *m, VlCall call)
 {
     char states[160], where[200];
-    unsigned mask = vl_allowed_states[m->fmi3 != 0][call];
-    if (vl_allowed(m->fmi3, call, m->s.state)) return 0;
+    unsigned mask = vl_allowed_mask(m->fmi3, m->me, call);
+    if (mask & m->s.state) return 0;
     if (mask)
         snprintf(where, sizeof where, "only in %s", vl_state_list(m->fmi3, mask, states, sizeof states));
     else /* fmi3EnterStepMode: it leaves Event Mode, which no unit has */
@@ -538,14 +538,14 @@ static void start_over(VlInstance *m)
     m->stop_defined = 0;
     m->stop_time = 0.0;
     m->last_step_status = 0;
-    m->config_stale = m->outputs_stale = 1;
+    m->config_stale = m->outputs_stale = m->derived_stale = 1;
     m->cache_h = NAN;
     m->configured = 0;
     m->error[0] = '\0';
 }
 
 VlInstance *vl_instantiate(const char *instance_name, const char *resources, VlLogger log,
-                           void *log_env, int logging_on, int fmi3)
+                           void *log_env, int logging_on, int fmi3, int me)
 {
     VlInstance *m = calloc(1, sizeof *m);
     if (!m) return NULL;
@@ -561,7 +561,8 @@ VlInstance *vl_instantiate(const char *instance_name, const char *resources, VlL
     m->log_env = log_env;
     m->log_enabled = logging_on ? VL_LOG_ALL : 0;
     m->fmi3 = fmi3;
-    m->call = fmi3 ? "fmi3InstantiateCoSimulation" : "fmi2Instantiate";
+    m->me = me;
+    m->call = fmi3 ? (me ? "fmi3InstantiateModelExchange" : "fmi3InstantiateCoSimulation") : "fmi2Instantiate";
     m->cache = NULL;
     start_over(m);
     return m;
@@ -576,7 +577,7 @@ void vl_free(VlInstance *m)
     free(m);
 }
 
-static void transition(VlInstance *m, unsigned to)
+void vl_transition(VlInstance *m, unsigned to)
 {
     char ts[32];
     vl_log(m, 0, "%s: %s -> %s at t = %s s", m->call, vl_state_name(m->fmi3, m->s.state),
@@ -586,7 +587,7 @@ static void transition(VlInstance *m, unsigned to)
 
 void vl_reset(VlInstance *m)
 {
-    transition(m, VL_INSTANTIATED);
+    vl_transition(m, VL_INSTANTIATED);
     start_over(m);
 }
 
@@ -607,18 +608,18 @@ int vl_setup(VlInstance *m, double start_time, int stop_defined, double stop_tim
 
 int vl_enter_initialization(VlInstance *m)
 {
-    transition(m, VL_INITIALIZATION_MODE);
+    vl_transition(m, VL_INITIALIZATION_MODE);
     return 0;
 }
 
 int vl_terminate(VlInstance *m)
 {
-    transition(m, VL_TERMINATED);
+    vl_transition(m, VL_TERMINATED);
     return 0;
 }
 
 /* base._reconfigure; 1 if it reported an error */
-static int reconfigure(VlInstance *m)
+int vl_reconfigure(VlInstance *m)
 {
     char ts[32];
     if (!m->config_stale) return 0;
@@ -636,14 +637,14 @@ static int reconfigure(VlInstance *m)
 
 int vl_exit_initialization(VlInstance *m)
 {
-    int failed = reconfigure(m);
+    int failed = vl_reconfigure(m);
     if (!failed) {
         m->error[0] = '\0';
         if ((failed = vl_model_start(m))) vl_fail(m, "bad initial state: %s", m->error);
     }
     m->s.initialized = 1;
-    m->outputs_stale = 1;
-    if (!failed) transition(m, VL_STEP_MODE);
+    m->outputs_stale = m->derived_stale = 1;
+    if (!failed) vl_transition(m, m->me ? VL_EVENT_MODE : VL_STEP_MODE);
     return failed;
 }
 
@@ -656,11 +657,11 @@ static void outputs_nan(VlInstance *m)
 }
 
 /* base.refresh_outputs; 1 if it reported an error */
-static int refresh_outputs(VlInstance *m)
+int vl_refresh_outputs(VlInstance *m)
 {
     char ts[32], vs[32];
     size_t vr;
-    if (reconfigure(m)) {
+    if (vl_reconfigure(m)) {
         outputs_nan(m);
         return 1;
     }
@@ -689,7 +690,12 @@ int vl_get(VlInstance *m, size_t vr, double *value)
         *value = NAN;
         return 1;
     }
-    if (vl_variables[vr].role == VL_OUTPUT && m->s.failed) {
+    if (vl_variables[vr].role == VL_STATE) { /* before initialisation: the start state */
+        failed = vl_me_state(m);
+        *value = m->s.x[vr - VL_FIRST_STATE];
+        return failed;
+    }
+    if ((vl_variables[vr].role == VL_OUTPUT || vl_variables[vr].role >= VL_DERIVATIVE) && m->s.failed) {
         /* FMI: in the error state a getter is for diagnosis only; an output has no value then */
         if (!m->call_failed)
             vl_refuse(m, "%s: output %s has no value in state error (NaN): %s", m->call,
@@ -697,7 +703,8 @@ int vl_get(VlInstance *m, size_t vr, double *value)
         *value = NAN;
         return 1;
     }
-    if (vl_variables[vr].role == VL_OUTPUT && m->outputs_stale) failed = refresh_outputs(m);
+    if (vl_variables[vr].role == VL_OUTPUT && m->outputs_stale) failed = vl_refresh_outputs(m);
+    if (vl_variables[vr].role >= VL_DERIVATIVE && m->derived_stale) failed = vl_me_derived(m);
     *value = m->s.v[vr];
     return failed;
 }
@@ -714,9 +721,15 @@ int vl_set(VlInstance *m, size_t vr, double value)
         vl_refuse(m, "cannot set output %s", var->name);
         return 1;
     }
+    if (var->role >= VL_STATE) { /* calculated from the start parameters and the inputs */
+        vl_refuse(m, "cannot set %s %s%s", var->role == VL_STATE ? "the continuous state" : "the calculated variable",
+                  var->name, var->role == VL_STATE ? " (its start is a parameter; Model Exchange: "
+                  "SetContinuousStates)" : "");
+        return 1;
+    }
     if (var->role == VL_INPUT) {
         m->s.v[vr] = value; /* stored anyway, as in Python: the latch already stops the run */
-        m->outputs_stale = 1;
+        m->outputs_stale = m->derived_stale = 1;
         if (isfinite(value)) return 0;
         vl_fail(m, "input %s = %s at t = %s s is not finite", var->name, vl_repr(value, vs),
                 vl_repr(m->s.time, ts));
@@ -728,7 +741,7 @@ int vl_set(VlInstance *m, size_t vr, double value)
         return 1;
     }
     m->s.v[vr] = value;
-    m->config_stale = m->outputs_stale = 1;
+    m->config_stale = m->outputs_stale = m->derived_stale = 1;
     return 0;
 }
 
@@ -766,7 +779,7 @@ int vl_do_step(VlInstance *m, double t, double h)
                   vl_repr(t, ts), vl_repr(h, hs), vl_repr(m->stop_time, es));
         return 1;
     }
-    if (reconfigure(m)) return 1;
+    if (vl_reconfigure(m)) return 1;
     m->error[0] = '\0';
     if (vl_model_step(m, t, h)) {
         vl_fail(m, "during the step from t = %s s (h = %s s): %s", vl_repr(t, ts), vl_repr(h, hs), m->error);
@@ -780,7 +793,7 @@ int vl_do_step(VlInstance *m, double t, double h)
             return 1;
         }
     m->s.time = t + h;
-    m->outputs_stale = 1;
+    m->outputs_stale = m->derived_stale = 1;
     return 0;
 }
 
@@ -837,7 +850,7 @@ int vl_deserialize_state(VlInstance *m, const char *buffer, size_t size, VlSaved
     }
     memcpy(&state, buffer + STATE_HEADER + offsetof(VlSaved, state), sizeof state);
     if (state != VL_INSTANTIATED && state != VL_INITIALIZATION_MODE && state != VL_STEP_MODE &&
-        state != VL_TERMINATED && state != VL_ERROR) { /* a hand-made buffer: no call would be allowed */
+        state != VL_TERMINATED && state != VL_ERROR && state != VL_EVENT_MODE && state != VL_CONTINUOUS_TIME_MODE) { /* a hand-made buffer: no call would be allowed */
         vl_refuse(m, "cannot restore the FMU state: its life-cycle state %u is none of this FMU's", state);
         return 1;
     }
@@ -869,7 +882,7 @@ static int same_parameters(const VlInstance *m)
  * parameters they were built from keeps them, so a rollback master computes no expm per step */
 void vl_after_state_restore(VlInstance *m)
 {
-    m->outputs_stale = 1;
+    m->outputs_stale = m->derived_stale = 1;
     m->config_stale = !same_parameters(m);
     if (m->config_stale) m->cache_h = NAN;
 }

@@ -69,6 +69,24 @@
 #define vl_refused_in_state VL_NAME(vl_refused_in_state)
 #define vl_set_logging VL_NAME(vl_set_logging)
 #define vl_terminate VL_NAME(vl_terminate)
+#define vl_model_derivatives VL_NAME(vl_model_derivatives)
+#define vl_model_indicators VL_NAME(vl_model_indicators)
+#define vl_model_event_times VL_NAME(vl_model_event_times)
+#define vl_model_directional VL_NAME(vl_model_directional)
+#define vl_nominals VL_NAME(vl_nominals)
+#define vl_reconfigure VL_NAME(vl_reconfigure)
+#define vl_refresh_outputs VL_NAME(vl_refresh_outputs)
+#define vl_transition VL_NAME(vl_transition)
+#define vl_me_state VL_NAME(vl_me_state)
+#define vl_me_derived VL_NAME(vl_me_derived)
+#define vl_set_time VL_NAME(vl_set_time)
+#define vl_set_states VL_NAME(vl_set_states)
+#define vl_get_states VL_NAME(vl_get_states)
+#define vl_get_derivatives VL_NAME(vl_get_derivatives)
+#define vl_get_indicators VL_NAME(vl_get_indicators)
+#define vl_check_domain VL_NAME(vl_check_domain)
+#define vl_next_event_time VL_NAME(vl_next_event_time)
+#define vl_directional VL_NAME(vl_directional)
 #endif
 
 /* Everything below is internal to one unit's shared library: units loaded into one process must
@@ -81,7 +99,9 @@
 #define VL_MAX_SUBSTEPS 100000 /* fmus/integrate.py MAX_SUBSTEPS */
 
 typedef enum { VL_REAL = 0, VL_INTEGER = 1, VL_BOOLEAN = 2 } VlType;
-typedef enum { VL_FIXED = 0, VL_TUNABLE = 1, VL_INPUT = 2, VL_OUTPUT = 3 } VlRole;
+/* VL_STATE, VL_DERIVATIVE, VL_INDICATOR: Model Exchange's x[i], der(x[i]), event_indicator[k] */
+typedef enum { VL_FIXED = 0, VL_TUNABLE = 1, VL_INPUT = 2, VL_OUTPUT = 3, VL_STATE = 4, VL_DERIVATIVE = 5,
+               VL_INDICATOR = 6 } VlRole;
 
 typedef struct {
     const char *name; /* FMI name, e.g. "Fv[1]" */
@@ -132,6 +152,8 @@ typedef struct VlInstance {
     int stop_defined;                 /* stopTime of fmi2SetupExperiment / fmi3EnterInitializationMode */
     double stop_time;
     int last_step_status;             /* fmi2DoStepStatus: 0 (OK) or 3 (Error) of the last DoStep */
+    int me;                           /* instantiated for Model Exchange */
+    int derived_stale;                /* der(x) and the event indicators need computing */
 } VlInstance;
 
 /* -- model hooks (generated model.c); each returns 0, or 1 after vl_error ----------------- */
@@ -140,6 +162,13 @@ int vl_model_start(VlInstance *m);      /* set s.x from the initial-value parame
 int vl_model_outputs(VlInstance *m);    /* fill the outputs in s.v (start state if !initialized) */
 int vl_model_step(VlInstance *m, double t, double h);  /* advance s.x over [t, t + h] */
 void vl_model_free(VlInstance *m);      /* release m->cache (may be a no-op) */
+/* Model Exchange (model.c, generated from the same traced model as the step): */
+int vl_model_derivatives(VlInstance *m, int check); /* der(x) into s.v; check: the step's guards too */
+int vl_model_indicators(VlInstance *m);  /* the guards' values into s.v: > 0 inside the domain */
+int vl_model_event_times(VlInstance *m, double *times); /* the outputs' jump times; their number */
+/* dY[vr] for every derivative and output: d(der x, y) / d(x, inputs) times the seeds dX, dV[vr] */
+int vl_model_directional(VlInstance *m, const double *dX, const double *dV, double *dY);
+extern const double vl_nominals[VL_N_STATES > 0 ? VL_N_STATES : 1];
 
 /* -- helpers the model uses --------------------------------------------------------------- */
 /* Record the hook's error (printf format); the runtime adds the context, like base.py. */
@@ -163,7 +192,7 @@ void vl_affine(int p, int n, int q, const double *A, int lda, const double *x, c
 
 /* -- what the FMI 2 and FMI 3 wrappers call (varload_runtime.c) --------------------------- */
 VlInstance *vl_instantiate(const char *instance_name, const char *resources, VlLogger log,
-                           void *log_env, int logging_on, int fmi3);
+                           void *log_env, int logging_on, int fmi3, int me);
 void vl_free(VlInstance *m);
 void vl_reset(VlInstance *m);
 void vl_fail(VlInstance *m, const char *format, ...);  /* latch + log an error now */
@@ -188,6 +217,23 @@ size_t vl_serialized_size(void);
 int vl_serialize(const VlInstance *m, char *buffer, size_t size);
 int vl_deserialize(VlInstance *m, const char *buffer, size_t size);
 void vl_after_state_restore(VlInstance *m);
+int vl_reconfigure(VlInstance *m);          /* configure if a parameter changed; 1 after vl_fail */
+int vl_refresh_outputs(VlInstance *m);      /* the outputs from state and inputs; 1 after vl_fail */
+void vl_transition(VlInstance *m, unsigned to); /* change the life-cycle state (logEvents) */
+
+/* -- Model Exchange (varload_me.c) --------------------------------------------------------- */
+int vl_me_state(VlInstance *m);             /* before initialisation s.x is the start state */
+int vl_me_derived(VlInstance *m);           /* der(x) and indicators into s.v (no guards) */
+int vl_set_time(VlInstance *m, double time);
+int vl_set_states(VlInstance *m, const double *x, size_t nx);
+int vl_get_states(VlInstance *m, double *x, size_t nx);
+int vl_get_derivatives(VlInstance *m, double *dx, size_t nx);
+int vl_get_indicators(VlInstance *m, double *z, size_t nz);
+int vl_check_domain(VlInstance *m);         /* the step's guards at the current point: vl_fail if out */
+int vl_next_event_time(VlInstance *m, double *next); /* 1 and *next if an output jumps after s.time */
+/* FMI's directional derivative: dvUnknown = J dvKnown, knowns states or inputs (CS: inputs) */
+int vl_directional(VlInstance *m, const size_t *unknowns, size_t n_unknown, const size_t *knowns,
+                   size_t n_known, const double *seed, double *out);
 /* The same for any saved state, as FMI's (De)SerializeFMUstate need: serialize returns 1 if size
  * is too small (nothing logged); deserialize checks magic, GUID hash and size (vl_fail) before
  * it writes s. */

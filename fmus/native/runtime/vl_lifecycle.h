@@ -28,10 +28,14 @@ typedef enum {
     VL_INITIALIZATION_MODE = 2,
     VL_STEP_MODE = 4, /* FMI 2 stepComplete */
     VL_TERMINATED = 8,
-    VL_ERROR = 16
+    VL_ERROR = 16,
+    VL_EVENT_MODE = 32,          /* Model Exchange only */
+    VL_CONTINUOUS_TIME_MODE = 64 /* Model Exchange only */
 } VlState;
 
-#define VL_ANY_STATE (VL_INSTANTIATED | VL_INITIALIZATION_MODE | VL_STEP_MODE | VL_TERMINATED | VL_ERROR)
+#define VL_N_STATE_NAMES 7
+#define VL_ANY_STATE (VL_INSTANTIATED | VL_INITIALIZATION_MODE | VL_STEP_MODE | VL_TERMINATED | VL_ERROR | \
+                      VL_EVENT_MODE | VL_CONTINUOUS_TIME_MODE)
 
 /* the calls the tables know; an unsupported function is refused whatever the state */
 typedef enum {
@@ -47,6 +51,14 @@ typedef enum {
     VL_CALL_FMU_STATE,         /* Get/Set/Free/(De)Serialize FMU state, SerializedFMUstateSize */
     VL_CALL_DO_STEP,
     VL_CALL_GET_STATUS,        /* fmi2Get{,Real,Integer,Boolean,String}Status: FMI 2 only */
+    VL_CALL_DIRECTIONAL,       /* GetDirectionalDerivative */
+    VL_CALL_ENTER_EVENT_MODE,  /* Model Exchange from here on */
+    VL_CALL_NEW_DISCRETE_STATES, /* fmi2NewDiscreteStates / fmi3UpdateDiscreteStates */
+    VL_CALL_ENTER_CONTINUOUS_TIME_MODE,
+    VL_CALL_COMPLETED_INTEGRATOR_STEP,
+    VL_CALL_SET_TIME,
+    VL_CALL_SET_STATES,
+    VL_CALL_GET_STATES,        /* derivatives, event indicators, states, nominals */
     VL_N_CALLS
 } VlCall;
 
@@ -66,6 +78,7 @@ static const unsigned vl_allowed_states[2][VL_N_CALLS] = {
         VL_ANY_STATE,                                             /* FMU state */
         VL_STEP_MODE,                                             /* DoStep */
         VL_STEP_MODE | VL_TERMINATED,                             /* GetStatus */
+        VL_INITIALIZATION_MODE | VL_STEP_MODE | VL_TERMINATED | VL_ERROR, /* GetDirectionalDerivative */
     },
     { /* FMI 3.0, co-simulation without event mode */
         VL_ANY_STATE,                                             /* SetDebugLogging */
@@ -80,6 +93,56 @@ static const unsigned vl_allowed_states[2][VL_N_CALLS] = {
         VL_ANY_STATE,                                             /* FMU state */
         VL_STEP_MODE,                                             /* DoStep */
         0,                                                        /* (no GetStatus) */
+        VL_INITIALIZATION_MODE | VL_STEP_MODE | VL_TERMINATED | VL_ERROR, /* GetDirectionalDerivative */
+    },
+};
+
+#define VL_ME_READ (VL_INITIALIZATION_MODE | VL_EVENT_MODE | VL_CONTINUOUS_TIME_MODE | VL_TERMINATED | VL_ERROR)
+/* the same for a Model Exchange instance (FMI 2.0.4 section 3.2.3, FMI 3.0 section 3.2) */
+static const unsigned vl_allowed_states_me[2][VL_N_CALLS] = {
+    { /* FMI 2.0 */
+        VL_ANY_STATE,                                             /* SetDebugLogging */
+        VL_INSTANTIATED,                                          /* SetupExperiment */
+        VL_INSTANTIATED,                                          /* EnterInitializationMode */
+        VL_INITIALIZATION_MODE,                                   /* ExitInitializationMode */
+        0,                                                        /* (no EnterStepMode) */
+        VL_EVENT_MODE | VL_CONTINUOUS_TIME_MODE,                  /* Terminate */
+        VL_ANY_STATE,                                             /* Reset */
+        VL_ME_READ,                                               /* Get */
+        VL_INSTANTIATED | VL_INITIALIZATION_MODE | VL_EVENT_MODE | VL_CONTINUOUS_TIME_MODE, /* Set */
+        VL_ANY_STATE,                                             /* FMU state */
+        0,                                                        /* (no DoStep) */
+        0,                                                        /* (no GetStatus) */
+        VL_ME_READ,                                               /* GetDirectionalDerivative */
+        VL_EVENT_MODE | VL_CONTINUOUS_TIME_MODE,                  /* EnterEventMode */
+        VL_EVENT_MODE,                                            /* NewDiscreteStates */
+        VL_EVENT_MODE,                                            /* EnterContinuousTimeMode */
+        VL_CONTINUOUS_TIME_MODE,                                  /* CompletedIntegratorStep */
+        VL_EVENT_MODE | VL_CONTINUOUS_TIME_MODE,                  /* SetTime */
+        VL_CONTINUOUS_TIME_MODE,                                  /* SetContinuousStates */
+        VL_ME_READ,                                               /* Get{Derivatives,EventIndicators,...} */
+    },
+    { /* FMI 3.0 */
+        VL_ANY_STATE,                                             /* SetDebugLogging */
+        0,                                                        /* (no SetupExperiment) */
+        VL_INSTANTIATED,                                          /* EnterInitializationMode */
+        VL_INITIALIZATION_MODE,                                   /* ExitInitializationMode */
+        0,                                                        /* (no EnterStepMode) */
+        VL_EVENT_MODE | VL_CONTINUOUS_TIME_MODE,                  /* Terminate */
+        VL_ANY_STATE,                                             /* Reset */
+        VL_INSTANTIATED | VL_ME_READ,                             /* Get */
+        VL_INSTANTIATED | VL_INITIALIZATION_MODE | VL_EVENT_MODE | VL_CONTINUOUS_TIME_MODE | VL_TERMINATED, /* Set */
+        VL_ANY_STATE,                                             /* FMU state */
+        0,                                                        /* (no DoStep) */
+        0,                                                        /* (no GetStatus) */
+        VL_ME_READ,                                               /* GetDirectionalDerivative */
+        VL_EVENT_MODE | VL_CONTINUOUS_TIME_MODE,                  /* EnterEventMode */
+        VL_EVENT_MODE,                                            /* UpdateDiscreteStates */
+        VL_EVENT_MODE,                                            /* EnterContinuousTimeMode */
+        VL_CONTINUOUS_TIME_MODE,                                  /* CompletedIntegratorStep */
+        VL_EVENT_MODE | VL_CONTINUOUS_TIME_MODE,                  /* SetTime */
+        VL_CONTINUOUS_TIME_MODE,                                  /* SetContinuousStates */
+        VL_ME_READ,                                               /* GetContinuousStateDerivatives, ... */
     },
 };
 
@@ -91,15 +154,23 @@ static inline int vl_allowed(int fmi3, VlCall call, unsigned state)
     return (vl_allowed_states[fmi3 != 0][call] & state) != 0;
 }
 
+/* the states in which ``call`` is allowed, for a co-simulation or a Model Exchange instance */
+static inline unsigned vl_allowed_mask(int fmi3, int me, VlCall call)
+{
+    return (me ? vl_allowed_states_me : vl_allowed_states)[fmi3 != 0][call];
+}
+
 /* the standard's name of a state (FMI 2: section 4.2.4; FMI 3: the Reference-FMUs' names) */
 static inline const char *vl_state_name(int fmi3, unsigned state)
 {
-    static const char *names[2][5] = {
-        {"instantiated", "initializationMode", "stepComplete", "terminated", "error"},
-        {"Instantiated", "InitializationMode", "StepMode", "Terminated", "error"},
+    static const char *names[2][VL_N_STATE_NAMES] = {
+        {"instantiated", "initializationMode", "stepComplete", "terminated", "error", "eventMode",
+         "continuousTimeMode"},
+        {"Instantiated", "InitializationMode", "StepMode", "Terminated", "error", "EventMode",
+         "ContinuousTimeMode"},
     };
     int i;
-    for (i = 0; i < 5; i++)
+    for (i = 0; i < VL_N_STATE_NAMES; i++)
         if (state == (1u << i)) return names[fmi3 != 0][i];
     return "unknown";
 }
@@ -110,7 +181,7 @@ static inline const char *vl_state_list(int fmi3, unsigned mask, char *buf, size
     size_t used = 0;
     int i;
     buf[0] = '\0';
-    for (i = 0; i < 5; i++) {
+    for (i = 0; i < VL_N_STATE_NAMES; i++) {
         const char *name = vl_state_name(fmi3, 1u << i);
         size_t n = strlen(name);
         if (!(mask & (1u << i)) || used + n + 3 > size) continue;
