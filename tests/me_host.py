@@ -5,6 +5,7 @@ read derivatives, outputs, indicators and directional derivatives."""
 from __future__ import annotations
 
 import ctypes
+from pathlib import Path
 
 import numpy as np
 from fmpy import extract, read_model_description
@@ -15,13 +16,13 @@ DOUBLES = ctypes.POINTER(ctypes.c_double)
 
 
 class MeUnit:
-    """One Model Exchange instance of ``fmu`` (a path), unzipped into ``tmp``."""
+    """One Model Exchange instance of ``fmu`` (an FMU, unzipped into ``tmp``, or its unzipped folder)."""
 
     def __init__(self, fmu, tmp, name="me"):
         self.md = read_model_description(str(fmu))
         self.fmi3 = self.md.fmiVersion.startswith("3")
         self.messages: list[str] = []
-        directory = extract(str(fmu), str(tmp))
+        directory = str(fmu) if Path(fmu).is_dir() else extract(str(fmu), str(tmp))  # a folder: unzipped already
         cls = FMU3Model if self.fmi3 else FMU2Model
         token = {"guid": self.md.instantiationToken if self.fmi3 else self.md.guid}
         self.fmu = cls(unzipDirectory=directory, modelIdentifier=self.md.modelExchange.modelIdentifier,

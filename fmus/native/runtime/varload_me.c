@@ -87,9 +87,17 @@ int vl_get_states(VlInstance *m, double *x, size_t nx)
     return 0;
 }
 
+/* in state error the derivatives and indicators have no value, as the outputs (vl_get) */
+static int failed_before(VlInstance *m, const char *what)
+{
+    if (!m->s.failed) return 0;
+    vl_refuse(m, "%s: %s have no value in state error: %s", m->call, what, m->s.failure);
+    return 1;
+}
+
 int vl_get_derivatives(VlInstance *m, double *dx, size_t nx)
 {
-    if (wrong_size(m, "derivatives", nx, VL_N_STATES)) return 1;
+    if (wrong_size(m, "derivatives", nx, VL_N_STATES) || failed_before(m, "the derivatives")) return 1;
     if (m->derived_stale && vl_me_derived(m)) return 1;
     if (nx) memcpy(dx, m->s.v + VL_FIRST_DERIVATIVE, nx * sizeof *dx);
     return 0;
@@ -97,7 +105,7 @@ int vl_get_derivatives(VlInstance *m, double *dx, size_t nx)
 
 int vl_get_indicators(VlInstance *m, double *z, size_t nz)
 {
-    if (wrong_size(m, "event indicators", nz, VL_N_INDICATORS)) return 1;
+    if (wrong_size(m, "event indicators", nz, VL_N_INDICATORS) || failed_before(m, "the event indicators")) return 1;
     if (m->derived_stale && vl_me_derived(m)) return 1;
     if (nz) memcpy(z, m->s.v + VL_FIRST_INDICATOR, nz * sizeof *z);
     return 0;
