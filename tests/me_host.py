@@ -22,19 +22,25 @@ class MeUnit:
         self.md = read_model_description(str(fmu))
         self.fmi3 = self.md.fmiVersion.startswith("3")
         self.messages: list[str] = []
+        self.log: list[tuple[int, str]] = []  # (status, message) of every message
         directory = str(fmu) if Path(fmu).is_dir() else extract(str(fmu), str(tmp))  # a folder: unzipped already
         cls = FMU3Model if self.fmi3 else FMU2Model
         token = {"guid": self.md.instantiationToken if self.fmi3 else self.md.guid}
         self.fmu = cls(unzipDirectory=directory, modelIdentifier=self.md.modelExchange.modelIdentifier,
                        instanceName=name, **token)
         if self.fmi3:
-            self.fmu.instantiate(logMessage=lambda env, status, category, message: self.messages.append(message.decode()))
+            def log3(env, status, category, message):
+                self.messages.append(message.decode())
+                self.log.append((status, message.decode()))
+            self._log3 = log3
+            self.fmu.instantiate(logMessage=log3)
         else:
             from fmpy.fmi2 import fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2CallbackAllocateMemoryTYPE, \
                 fmi2CallbackFreeMemoryTYPE, calloc, free
 
             def log(env, instance, status, category, message):
                 self.messages.append(message.decode())
+                self.log.append((status, message.decode()))
             self._callbacks = fmi2CallbackFunctions()
             self._callbacks.logger = fmi2CallbackLoggerTYPE(log)
             self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
@@ -115,6 +121,15 @@ class MeUnit:
         """d unknowns / d knowns, one directional derivative per known (a unit seed)."""
         return np.column_stack([self.directional(unknowns, [k], [1.0]) for k in knowns]) if knowns else \
             np.zeros((len(unknowns), 0))
+
+    def renew(self):
+        """Free the instance and instantiate a new one from the same loaded library (fmpy's
+        freeInstance would unload it)."""
+        (self.fmu.fmi3FreeInstance if self.fmi3 else self.fmu.fmi2FreeInstance)(self.fmu.component)
+        if self.fmi3:
+            self.fmu.instantiate(logMessage=self._log3)
+        else:
+            self.fmu.instantiate(callbacks=self._callbacks)
 
     def free(self):
         try:

@@ -284,3 +284,44 @@ def test_reference_step_is_a_time_event(me):
     unit.fmu.setTime(0.7)
     assert unit.event_update() is None  # no time event after the step
     np.testing.assert_array_equal(unit.get(["y[1]", "y[2]"]), amplitude)
+
+
+def test_two_instances_in_one_process_are_independent(me):
+    """Two ME instances with different loads, interleaved: each one's derivatives and Jacobian
+    equal those of an instance alone (no state shared through the library)."""
+    a, xa, ua = _at_point(me, "CranePlant", 2, 11)
+    b, xb, ub = _at_point(me, "CranePlant", 2, 12)
+    together = []
+    for unit in (a, b, a):
+        together.append((unit.get_derivatives(), unit.jacobian(unit.derivatives, unit.states + unit.inputs)))
+    alone, _, _ = _at_point(me, "CranePlant", 2, 11)
+    np.testing.assert_array_equal(together[0][0], alone.get_derivatives())
+    np.testing.assert_array_equal(together[2][1], alone.jacobian(alone.derivatives, alone.states + alone.inputs))
+    assert not np.allclose(together[0][0], together[1][0])
+
+
+@pytest.mark.slow  # a thousand ME life cycles per unit
+def test_a_thousand_model_exchange_cycles_do_not_grow_memory(native_dir, tmp_path):
+    """Instantiate, initialise, evaluate derivatives and a Jacobian column, free: 1000 times per
+    unit in one process; the resident set grows less than 0.5 KiB per cycle after the first 100."""
+    from fmpy import extract
+
+    def rss_kib():
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * 4  # 4 KiB pages
+
+    for model in UNITS:  # one loaded library: what grows is the unit's, not the host's
+        unit = MeUnit(extract(str(native_dir / f"{model}.fmu"), str(tmp_path / model)), None)
+        for k in range(1000):
+            unit.renew()
+            unit.initialize()
+            unit.continuous()
+            unit.get_derivatives()
+            if unit.states or unit.inputs:
+                unit.directional(unit.derivatives + unit.outputs, [(unit.states + unit.inputs)[0]], [1.0])
+            unit.fmu.terminate()
+            if k == 99:
+                warm = rss_kib()
+        unit.fmu.freeInstance()
+        growth = (rss_kib() - warm) / 900
+        assert growth < 0.5, f"{model}: {growth:.2f} KiB per cycle"
