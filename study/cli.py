@@ -299,6 +299,13 @@ def build_parser() -> argparse.ArgumentParser:
                                 "the FMI 3.0 units of a native build, fmus/3.0/cs/x86_64-linux/...)")
     cc.add_argument("--build", default="build", help="folder of `varload build` (its fmus/ and ssp/; default build)")
     cc.set_defaults(func=_export_crosscheck)
+    lin = sub.add_parser("linearise", help="the design's set-point linearisation from the native units' exact "
+                         "Jacobians (Model Exchange), against the central differences the design uses")
+    lin.add_argument("machine", choices=("scara", "crane"))
+    lin.add_argument("--native", default="build/native", help="folder of the native FMUs (default: build/native)")
+    lin.add_argument("--vertices", type=int, default=50, help="first N vertices of the design grid (default: 50)")
+    lin.add_argument("--tolerance", type=float, default=1e-9, help="exit 1 above this difference (default: 1e-9)")
+    lin.set_defaults(func=_linearise)
     run = sub.add_parser("run", help="co-simulate an .ssp with the varload master")
     run.add_argument("ssp", help="system, e.g. build/ssp/scara_nominal.ssp")
     run.add_argument("--stop", type=float, default=None, help="stop time in s (default: the SSP's)")
@@ -311,6 +318,28 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
     run.set_defaults(func=_run)
     return parser
+
+
+def _linearise(args) -> int:
+    from controllers.prefilter.grid import crane_grid, scara_grid
+    from machines import MACHINES
+    from plants.crane import CraneParams
+    from plants.scara import ScaraParams
+
+    from .linearise import compare
+
+    native = Path(args.native)
+    if not (native / f"{args.machine.title()}Plant.fmu").is_file():
+        raise OSError(f"{native}: no {args.machine.title()}Plant.fmu (varload build --out DIR writes DIR/native)")
+    grid, nominal = (scara_grid(), ScaraParams()) if args.machine == "scara" else (crane_grid(), CraneParams())
+    vertices = list(grid.params(nominal))[: args.vertices]
+    worst = 0.0
+    for wiring, y_star in MACHINES[args.machine].operating_point.items():
+        d = compare(args.machine, native, vertices, y_star)
+        print(f"{args.machine} {wiring} y* = {list(y_star)}: {len(vertices)} vertices, largest |A, B, C from the "
+              f"FMUs' directional derivatives - central differences| / max(1, |entry|) = {d:.2e}")
+        worst = max(worst, d)
+    return 0 if worst <= args.tolerance else 1
 
 
 def main(argv: list[str] | None = None) -> int:
