@@ -87,13 +87,12 @@ def _structured(names: list[str], data: np.ndarray) -> np.ndarray:
 
 README = """# {model} (varload {version})
 
-FMI {fmi} co-simulation unit of varload (Wang & Kiss 2019 pre-filter design for exact
+FMI {fmi} {interface} unit of varload (Wang & Kiss 2019 pre-filter design for exact
 linearisation-based tracking of variable-load systems), {made}.
 
 - `{model}_in.csv`: {inputs}
-- `{model}_ref.csv`: the unit alone at its default parameters driven by that input, read at
-  every communication point after that point's inputs are set.
-- `{model}_ref.opt`: a fixed communication step of {step} s from 0 to {stop} s.
+- `{model}_ref.csv`: the unit alone at its default parameters driven by that input, {how}.
+- `{model}_ref.opt`: {opt} of {step} s from 0 to {stop} s.
 
 {needs} Regenerate with `varload export-crosscheck DIR`.
 """
@@ -104,6 +103,9 @@ MADE = {"python": ("exported with pythonfmu 0.7 and the varload status shim (lin
                    "sets PYTHONPATH."),
         "native": ("C generated from varload's model code (fmus/native), sources in sources/",
                    "The importing process needs nothing but libc and libm.")}
+HOW = {"cs": ("read at every communication point after that point's inputs are set", "a fixed communication step"),
+       "me": ("integrated by fmpy's CVode (rtol 1e-6), the input held between its rows (each change an input event)",
+              "an output interval")}
 TREES = {"2.0": "linux64", "3.0": "x86_64-linux"}  # the cross-check platform folder of each FMI version
 
 
@@ -113,25 +115,56 @@ def _kind(fmu: Path) -> str:
 
 def export_model(model: str, fmu: Path, ssp: Path, root: Path, fmi3: Path | None = None) -> list[Path]:
     """The model's cross-check folder (and its FMI 3.0 twin's when ``fmi3`` is given: the same
-    input and reference files, which the FMI 2.0 unit computes; the two units run the same C)."""
-    folder = _export(model, fmu, ssp, root, "2.0", fmu)
-    if fmi3 is None:
-        return [folder]
-    return [folder, _export(model, fmi3, ssp, root, "3.0", fmu)]
+    input and reference files, which the FMI 2.0 unit computes; the two units run the same C).
+    A native unit also gets ``me/`` folders: the same FMU and input, the reference from fmpy's
+    CVode on its Model Exchange interface."""
+    folders = [_export(model, fmu, ssp, root, "2.0", fmu)]
+    if fmi3 is not None:
+        folders.append(_export(model, fmi3, ssp, root, "3.0", fmu))
+    if _kind(fmu) == "native":
+        folders.append(_export(model, fmu, ssp, root, "2.0", fmu, "me"))
+        if fmi3 is not None:
+            folders.append(_export(model, fmi3, ssp, root, "3.0", fmu, "me"))
+    return folders
 
 
-def _export(model: str, fmu: Path, ssp: Path, root: Path, fmi: str, reference_fmu: Path) -> Path:
+def held(table: np.ndarray) -> np.ndarray:
+    """The recorded inputs as a master holds them: each row's values until the next row (a
+    repeated time carries the jump, which fmpy reads as an input event)."""
+    rows = [table[0]]
+    for k in range(1, len(table)):
+        rows += [np.r_[table[k, 0], table[k - 1, 1:]], table[k]]
+    return np.array(rows)
+
+
+def unit_alone_me(fmu: Path, inputs: list[str], table: np.ndarray, source: Source, outputs: list[str]) -> np.ndarray:
+    """The unit alone as Model Exchange in fmpy's CVode (rtol 1e-6) on the input table as fmpy
+    reads an _in.csv (``held``: piecewise constant), outputs every communication step."""
+    from fmpy import simulate_fmu
+
+    res = simulate_fmu(str(fmu), fmi_type="ModelExchange", stop_time=source.stop_time, relative_tolerance=1e-6,
+                       output_interval=source.step_size, output=outputs,
+                       input=_structured(["time", *inputs], table) if inputs else None)
+    times = source.step_size * np.arange(int(round(source.stop_time / source.step_size)) + 1)
+    at = {round(t, 9): i for i, t in enumerate(res["time"])}  # an event time may repeat: the last row counts
+    rows = [at[round(t, 9)] for t in times]
+    return np.column_stack([times] + [res[o][rows] for o in outputs])
+
+
+def _export(model: str, fmu: Path, ssp: Path, root: Path, fmi: str, reference_fmu: Path, interface: str = "cs") -> Path:
     source = SOURCES[model]
-    folder = root / "fmus" / fmi / "cs" / TREES[fmi] / "varload" / VERSION / model
+    folder = root / "fmus" / fmi / interface / TREES[fmi] / "varload" / VERSION / model
     if folder.exists():
         shutil.rmtree(folder)
     folder.mkdir(parents=True)
     shutil.copy2(fmu, folder / f"{model}.fmu")
     fmu = reference_fmu
     inputs, table = closed_loop_inputs(ssp, source.instance, source)
+    if interface == "me" and inputs:
+        table = held(table)
     md = read_model_description(str(fmu))
     outputs = [v.name for v in md.modelVariables if v.causality == "output"][:MAX_REF_VARIABLES]
-    ref = unit_alone(fmu, inputs, table, source, outputs)
+    ref = (unit_alone if interface == "cs" else unit_alone_me)(fmu, inputs, table, source, outputs)
     write_csv(str(folder / f"{model}_ref.csv"), _structured(["time", *outputs], ref))
     if inputs:
         write_csv(str(folder / f"{model}_in.csv"), _structured(["time", *inputs], table))
@@ -141,6 +174,8 @@ def _export(model: str, fmu: Path, ssp: Path, root: Path, fmi: str, reference_fm
             "recorded by the varload master" if inputs else "none (the unit has no inputs)")
     made, needs = MADE["native" if fmi == "3.0" else _kind(fmu)]
     (folder / "README.md").write_text(README.format(model=model, version=VERSION, inputs=what, fmi=fmi, made=made,
+                                                    interface={"cs": "co-simulation", "me": "Model Exchange"}[interface],
+                                                    how=HOW[interface][0], opt=HOW[interface][1],
                                                     needs=needs, step=source.step_size, stop=source.stop_time))
     return folder
 

@@ -66,14 +66,15 @@ def test_fmpy_cross_check_simulates_every_model_to_100_percent(exported, tmp_pat
     assert set(seen) == set(SOURCES)
 
 
-def simulate_folder(folder, model):
+def simulate_folder(folder, model, fmi_type=None):
     """(result, reference, options): fmpy on a cross-check folder's FMU and _in.csv with its _ref.opt."""
     opts = read_ref_opt_file(str(folder / f"{model}_ref.opt"))
+    me = {"fmi_type": "ModelExchange", "relative_tolerance": opts["RelTol"]} if fmi_type == "ModelExchange" else {}
     ref = read_csv(folder / f"{model}_ref.csv")
     in_file = folder / f"{model}_in.csv"
     res = fmpy.simulate_fmu(str(folder / f"{model}.fmu"), step_size=opts["StepSize"], stop_time=opts["StopTime"],
                             output_interval=opts["StepSize"], input=read_csv(in_file) if in_file.is_file() else None,
-                            output=list(ref.dtype.names[1:]))
+                            output=list(ref.dtype.names[1:]), **me)
     return res, ref, opts
 
 
@@ -104,19 +105,21 @@ def exported_native(native_dir, native_ssp_dir, tmp_path_factory):
         to_fmi3(native_dir / f"{model}.fmu", fmi3)
     root = tmp_path_factory.mktemp("crosscheck_native")
     folders, missing = export_crosscheck(native_dir, native_ssp_dir, root, fmi3)
-    assert missing == [] and len(folders) == 2 * len(SOURCES)
+    assert missing == [] and len(folders) == 4 * len(SOURCES)  # FMI 2.0 and 3.0, cs/ and me/
     return root
 
 
 def test_native_and_fmi3_trees_pass_the_vendor_check_and_simulate_to_100_percent(exported_native, tmp_path):
     fmu_count, result_count, problems = validate_repo(str(exported_native))
-    assert (fmu_count, problems) == (2 * len(SOURCES), [])
+    assert (fmu_count, problems) == (4 * len(SOURCES), [])
     assert (exported_native / "fmus" / "3.0" / "cs" / "x86_64-linux" / "varload" / VERSION).is_dir()
+    assert (exported_native / "fmus" / "2.0" / "me" / "linux64" / "varload" / VERSION).is_dir()
     report = tmp_path / "report.html"
     done = subprocess.run([sys.executable, "-m", "fmpy.cross_check", "--fmus_dir", str(exported_native / "fmus"),
                            "--report", str(report), "--simulate"], capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-3000:]
-    assert len(scores(report)) == len(SOURCES)  # fmpy's cross_check scores FMI 1.0 and 2.0 only (it skips 3.0/)
+    seen = scores(report)  # fmpy's cross_check scores FMI 1.0 and 2.0 only (it skips 3.0/): cs/ and me/
+    assert len(seen) == 2 * len(SOURCES) and sum("/me/" in path for path in seen) == len(SOURCES)
 
 
 @pytest.mark.parametrize("model", sorted(SOURCES))
@@ -126,4 +129,14 @@ def test_fmi3_folders_score_like_the_cross_check_does(exported_native, model):
     folder = exported_native / "fmus" / "3.0" / "cs" / "x86_64-linux" / "varload" / VERSION / model
     assert validate_fmu(str(folder / f"{model}.fmu")) == []
     res, ref, opts = simulate_folder(folder, model)
+    assert validate_result(res, ref, opts["StartTime"], opts["StopTime"]) is None
+
+
+@pytest.mark.parametrize("fmi", ["2.0", "3.0"])
+@pytest.mark.parametrize("model", sorted(SOURCES))
+def test_model_exchange_folders_score_like_the_cross_check_does(exported_native, model, fmi):
+    """The me/ folders: fmpy's CVode at the _ref.opt's RelTol on the _in.csv reproduces the
+    reference within the cross-check's band (validate_result)."""
+    folder = exported_native / "fmus" / fmi / "me" / {"2.0": "linux64", "3.0": "x86_64-linux"}[fmi] / "varload" / VERSION / model
+    res, ref, opts = simulate_folder(folder, model, "ModelExchange")
     assert validate_result(res, ref, opts["StartTime"], opts["StopTime"]) is None
