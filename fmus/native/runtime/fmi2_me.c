@@ -91,40 +91,33 @@ fmi2Status fmi2SetContinuousStates(fmi2Component c, const fmi2Real x[], size_t n
     return status(m);
 }
 
-fmi2Status fmi2GetDerivatives(fmi2Component c, fmi2Real derivatives[], size_t nx)
+/* the getters that fill one array of the state's size (or the indicators') */
+static fmi2Status fill(fmi2Component c, const char *name, double *array, size_t n,
+                       int (*get)(VlInstance *, double *, size_t))
 {
-    VlInstance *m = enter(c, "fmi2GetDerivatives", VL_CALL_GET_STATES);
+    VlInstance *m = enter(c, name, VL_CALL_GET_STATES);
     if (!m) return fmi2Error;
-    if (nx && !derivatives) {
-        vl_refuse(m, "fmi2GetDerivatives: NULL array");
+    if (n && !array) {
+        vl_refuse(m, "%s: NULL array", name);
         return fmi2Error;
     }
-    vl_get_derivatives(m, derivatives, nx);
+    get(m, array, n);
     return status(m);
+}
+
+fmi2Status fmi2GetDerivatives(fmi2Component c, fmi2Real derivatives[], size_t nx)
+{
+    return fill(c, "fmi2GetDerivatives", derivatives, nx, vl_get_derivatives);
 }
 
 fmi2Status fmi2GetEventIndicators(fmi2Component c, fmi2Real eventIndicators[], size_t ni)
 {
-    VlInstance *m = enter(c, "fmi2GetEventIndicators", VL_CALL_GET_STATES);
-    if (!m) return fmi2Error;
-    if (ni && !eventIndicators) {
-        vl_refuse(m, "fmi2GetEventIndicators: NULL array");
-        return fmi2Error;
-    }
-    vl_get_indicators(m, eventIndicators, ni);
-    return status(m);
+    return fill(c, "fmi2GetEventIndicators", eventIndicators, ni, vl_get_indicators);
 }
 
 fmi2Status fmi2GetContinuousStates(fmi2Component c, fmi2Real x[], size_t nx)
 {
-    VlInstance *m = enter(c, "fmi2GetContinuousStates", VL_CALL_GET_STATES);
-    if (!m) return fmi2Error;
-    if (nx && !x) {
-        vl_refuse(m, "fmi2GetContinuousStates: NULL array");
-        return fmi2Error;
-    }
-    vl_get_states(m, x, nx);
-    return status(m);
+    return fill(c, "fmi2GetContinuousStates", x, nx, vl_get_states);
 }
 
 fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component c, fmi2Real x_nominal[], size_t nx)

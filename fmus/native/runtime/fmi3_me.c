@@ -106,29 +106,30 @@ fmi3Status fmi3SetContinuousStates(fmi3Instance instance, const fmi3Float64 cont
     return status(m);
 }
 
+/* the getters that fill one array of the state's size (or the indicators') */
+static fmi3Status fill(fmi3Instance instance, const char *name, double *array, size_t n,
+                       int (*get)(VlInstance *, double *, size_t))
+{
+    VlInstance *m = enter(instance, name, VL_CALL_GET_STATES);
+    if (!m || missing(m, n, array)) return fmi3Error;
+    get(m, array, n);
+    return status(m);
+}
+
 fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance instance, fmi3Float64 derivatives[],
                                              size_t nContinuousStates)
 {
-    VlInstance *m = enter(instance, "fmi3GetContinuousStateDerivatives", VL_CALL_GET_STATES);
-    if (!m || missing(m, nContinuousStates, derivatives)) return fmi3Error;
-    vl_get_derivatives(m, derivatives, nContinuousStates);
-    return status(m);
+    return fill(instance, "fmi3GetContinuousStateDerivatives", derivatives, nContinuousStates, vl_get_derivatives);
 }
 
 fmi3Status fmi3GetEventIndicators(fmi3Instance instance, fmi3Float64 eventIndicators[], size_t nEventIndicators)
 {
-    VlInstance *m = enter(instance, "fmi3GetEventIndicators", VL_CALL_GET_STATES);
-    if (!m || missing(m, nEventIndicators, eventIndicators)) return fmi3Error;
-    vl_get_indicators(m, eventIndicators, nEventIndicators);
-    return status(m);
+    return fill(instance, "fmi3GetEventIndicators", eventIndicators, nEventIndicators, vl_get_indicators);
 }
 
 fmi3Status fmi3GetContinuousStates(fmi3Instance instance, fmi3Float64 continuousStates[], size_t nContinuousStates)
 {
-    VlInstance *m = enter(instance, "fmi3GetContinuousStates", VL_CALL_GET_STATES);
-    if (!m || missing(m, nContinuousStates, continuousStates)) return fmi3Error;
-    vl_get_states(m, continuousStates, nContinuousStates);
-    return status(m);
+    return fill(instance, "fmi3GetContinuousStates", continuousStates, nContinuousStates, vl_get_states);
 }
 
 fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance instance, fmi3Float64 nominals[], size_t nContinuousStates)
@@ -146,22 +147,22 @@ fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance instance, fmi3Float64 
 }
 
 /* the numbers do not depend on the parameters' values: allowed in every state, as FMI 3 says */
-fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance instance, size_t *nEventIndicators)
+static fmi3Status count(fmi3Instance instance, const char *name, size_t *out, size_t value)
 {
     VlInstance *m = instance;
     if (!m) return fmi3Error;
-    vl_begin(m, "fmi3GetNumberOfEventIndicators");
-    if (missing(m, 1, nEventIndicators)) return fmi3Error;
-    *nEventIndicators = VL_N_INDICATORS;
+    vl_begin(m, name);
+    if (missing(m, 1, out)) return fmi3Error;
+    *out = value;
     return fmi3OK;
+}
+
+fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance instance, size_t *nEventIndicators)
+{
+    return count(instance, "fmi3GetNumberOfEventIndicators", nEventIndicators, VL_N_INDICATORS);
 }
 
 fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance instance, size_t *nContinuousStates)
 {
-    VlInstance *m = instance;
-    if (!m) return fmi3Error;
-    vl_begin(m, "fmi3GetNumberOfContinuousStates");
-    if (missing(m, 1, nContinuousStates)) return fmi3Error;
-    *nContinuousStates = VL_N_STATES;
-    return fmi3OK;
+    return count(instance, "fmi3GetNumberOfContinuousStates", nContinuousStates, VL_N_STATES);
 }
