@@ -113,7 +113,7 @@ def test_model_description(units, name):
             "sources/model_config.h", "sources/buildDescription.xml"} <= set(files)
     sources = md3.buildConfigurations[0].sourceFileSets[0]
     assert md3.buildConfigurations[0].modelIdentifier == name and sources.language == "C99"
-    assert sources.sourceFiles == ["model.c", "varload_runtime.c", "fmi3_api.c"]
+    assert sources.sourceFiles == ["model.c", "varload_runtime.c", "varload_me.c", "fmi3_api.c", "fmi3_me.c"]
 
 
 @pytest.mark.parametrize("name", UNITS)
@@ -238,8 +238,8 @@ def test_types_and_unsupported_calls(unzipped):
         (lambda: fmu.getString([0]), "has no String variables"),
         (lambda: fmu.setFloat64([v["time"].valueReference], [1.0]), "independent variable time"),
         (lambda: fmu.getFloat64([len(v) + 5]), f"unknown value reference {len(v) + 5}"),
-        (lambda: fmu.getDirectionalDerivative([0], [0], [1.0]), "fmi3GetDirectionalDerivative is not supported"),
-        (lambda: fmu.enterEventMode(), "fmi3EnterEventMode is not supported"),
+        (lambda: fmu.getDirectionalDerivative([0], [0], [1.0]), f"known {next(x.name for x in md.modelVariables if x.valueReference == 0)} is not an input"),
+        (lambda: fmu.enterEventMode(), "fmi3EnterEventMode is not allowed in state InitializationMode"),
         (lambda: fmu.getOutputDerivatives([0], [1]), "fmi3GetOutputDerivatives is not supported"),
     ]:
         with pytest.raises(FMICallException) as info:
@@ -267,15 +267,13 @@ def test_boolean_parameter(unzipped):
     fmu.freeInstance()
 
 
-def test_only_co_simulation(unzipped):
+def test_model_exchange_instantiates_and_a_wrong_token_is_refused(unzipped):
     md = read_model_description(unzipped["CranePlant"])
     log = Logged()
     me = FMU3Model(guid=md.guid, unzipDirectory=unzipped["CranePlant"], instanceName="me",
                    modelIdentifier="CranePlant")
-    with pytest.raises(Exception, match="Failed to instantiate"):
-        me.instantiate(logMessage=log)
-    assert "CranePlant is a co-simulation FMU only" in log.errors()
-    me.freeLibrary()
+    me.instantiate(logMessage=log)  # Model Exchange: tests/test_model_exchange.py
+    me.freeInstance()
     wrong = FMU3Slave(guid="{not-the-token}", unzipDirectory=unzipped["CranePlant"],
                       instanceName="wrong", modelIdentifier="CranePlant")
     with pytest.raises(Exception, match="Failed to instantiate"):
