@@ -47,9 +47,12 @@ class MeInstance:
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
         self.fmu.setupExperiment(startTime=t)
         self.fmu.enterInitializationMode()
+        types = {v.name: v.type for v in self.md.modelVariables}
         for name, value in parameters.items():
-            if isinstance(value, bool):
-                self.fmu.setBoolean([self.vr[name]], [value])
+            if types[name] == "Boolean":
+                self.fmu.setBoolean([self.vr[name]], [bool(value)])
+            elif types[name] == "Integer":
+                self.fmu.setInteger([self.vr[name]], [int(value)])
             else:
                 self.fmu.setReal([self.vr[name]], [float(value)])
         self.fmu.exitInitializationMode()
