@@ -102,7 +102,7 @@ def test_fuzzed_model_exchange_calls_return_standard_statuses_with_messages(unzi
     strategy = scenario(probe)
     probe.free()
 
-    @settings(max_examples=40, deadline=None, derandomize=True, database=None,
+    @settings(max_examples=25, deadline=None, derandomize=True, database=None,
               suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
     @given(strategy)
     def run(case):

@@ -14,7 +14,7 @@ from study.systems import SYSTEMS, machine_of, vertex_parameters
 from conformance.test_libcosim import OUTPUTS, POINTS
 from conformance.test_omsimulator_me import DT, STOP, monolithic
 
-pytestmark = pytest.mark.slow  # four closed loops at rtol 1e-10, twice
+pytestmark = pytest.mark.slow  # four closed loops at rtol 1e-9
 
 
 def me_run(name, native_dir, **options):
@@ -32,19 +32,13 @@ def me_run(name, native_dir, **options):
 
 @pytest.mark.parametrize("name", sorted(SYSTEMS))
 def test_model_exchange_loops_equal_the_monolithic_solve(native_dir, fmu_dir, name):
+    """BDF (rtol 1e-9) with the system's exact Jacobian from the units' directional derivatives:
+    the stiff pre-filter loops take 2-3 s so (DOP853 at rtol 1e-10 agrees to 1e-9 but takes
+    7-20 s: benchmarks/me_loops.py)."""
     ref = monolithic(name, fmu_dir)
-    res, seconds, n = me_run(name, native_dir)
+    res, seconds, n = me_run(name, native_dir, method="BDF", rtol=1e-9, atol=1e-10, jacobian=True)
     y = np.column_stack([res[f"plant.{o}"] for o in OUTPUTS[machine_of(name)]])
     np.testing.assert_allclose(res["time"], ref.t, rtol=0, atol=1e-12)
     assert np.ptp(ref.y, axis=0).max() > 0.09  # the loop moved
     err = np.abs(y - ref.y).max()
     assert err < 1e-6, f"{name}: {err:.2e} ({seconds:.1f} s, {n} evaluations)"
-
-
-@pytest.mark.parametrize("name", ["scara_nominal", "crane_nominal"])
-def test_a_stiff_solver_with_the_exact_jacobian_gives_the_same_loop(native_dir, fmu_dir, name):
-    """BDF with the system's Jacobian from the units' directional derivatives (rtol 1e-9)."""
-    ref = monolithic(name, fmu_dir)
-    res, _, _ = me_run(name, native_dir, method="BDF", rtol=1e-9, atol=1e-10, jacobian=True)
-    y = np.column_stack([res[f"plant.{o}"] for o in OUTPUTS[machine_of(name)]])
-    assert np.abs(y - ref.y).max() < 1e-6
