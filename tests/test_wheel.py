@@ -1,6 +1,7 @@
 """The wheel is complete (issue 18): built from this checkout, installed in a fresh venv, it runs
 `varload build` and `varload reproduce --quick` from a folder outside the checkout."""
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -18,8 +19,11 @@ def test_installed_wheel_builds_and_reproduces_outside_the_checkout(tmp_path):
     wheel = next(wheels.glob("varload-*.whl"))
     venv = tmp_path / "venv"
     subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
+    # the fresh venv must not see this process's PYTHONPATH: a checkout on it holds the
+    # varload.egg-info that `pip wheel` just left there, and pip would take that for an install
+    fresh = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     pip = subprocess.run([str(venv / "bin" / "python"), "-m", "pip", "install", "-q", str(wheel)],
-                         capture_output=True, text=True)
+                         capture_output=True, text=True, env=fresh)
     assert pip.returncode == 0, pip.stderr[-2000:]
     work = tmp_path / "elsewhere"
     work.mkdir()
