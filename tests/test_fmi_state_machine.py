@@ -51,14 +51,12 @@ FMI3_ALLOWED = {
 
 
 @pytest.fixture(scope="module")
-def units(fmu_dir, native_dir, tmp_path_factory):
+def units(fmu_dir, native_dir, fmi3_dir, tmp_path_factory):
     """{kind: (unzipped ScaraPlant, FMI version)}: the plant has inputs, fixed and tunable
-    parameters and outputs."""
-    from fmus.native.fmi3 import to_fmi3
-
+    parameters and outputs (FMI 3.0: conftest's to_fmi3 twin of the native unit)."""
     root = tmp_path_factory.mktemp("fsm")
     fmus = {"python": (fmu_dir / "ScaraPlant.fmu", 2), "native": (native_dir / "ScaraPlant.fmu", 2),
-            "fmi3": (to_fmi3(native_dir / "ScaraPlant.fmu", root / "fmi3"), 3)}
+            "fmi3": (fmi3_dir / "ScaraPlant.fmu", 3)}
     return {kind: (extract(str(path), str(root / kind)), version) for kind, (path, version) in fmus.items()}
 
 

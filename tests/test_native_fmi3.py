@@ -4,7 +4,6 @@ modelDescription, the FMI 2.0 unit's numbers, FMU state round trips, and the sam
 import math
 import shutil
 import zipfile
-from concurrent.futures import ThreadPoolExecutor
 from ctypes import POINTER, byref, c_bool, c_double, c_int, c_void_p
 
 import numpy as np
@@ -18,20 +17,17 @@ UNITS = ["ScaraPlant", "ScaraFeedback", "CranePlant", "CraneFeedback", "ScaraRef
          "CraneReference", "ScaraPreFilter", "CranePreFilter"]
 FMI3_ERROR = 3
 STEP, HORIZON = 1e-3, 1.0
-pytestmark = pytest.mark.slow  # compiles eight FMI 3.0 units
+pytestmark = [pytest.mark.slow,  # compiles eight FMI 3.0 units
+              pytest.mark.xdist_group("native_fmi3")]  # once, in one xdist worker (module fixture)
 
 
 @pytest.fixture(scope="module")
-def units(native_dir, tmp_path_factory):
-    """{name: (native FMI 2.0 FMU, its FMI 3.0 twin)} for every unit (conftest's native units)."""
-    from fmus.native.fmi3 import to_fmi3
-
-    root = tmp_path_factory.mktemp("fmi3")
+def units(native_dir, fmi3_dir):
+    """{name: (native FMI 2.0 FMU, its FMI 3.0 twin)} for every unit (conftest's native units and
+    their to_fmi3 twins, which conftest's fmi3_dir has built already; the tests only read them)."""
     natives = sorted(native_dir.glob("*.fmu"))
-    with ThreadPoolExecutor(max_workers=4) as pool:  # cc runs outside the GIL
-        twins = list(pool.map(lambda p: to_fmi3(p, root / "fmi3"), natives))
-    out = {p.stem: (p, q) for p, q in zip(natives, twins)}
-    assert sorted(out) == sorted(UNITS)
+    out = {p.stem: (p, fmi3_dir / p.name) for p in natives}
+    assert sorted(out) == sorted(UNITS) and sorted(fmi3_dir.glob("*.fmu")) == [q for _, q in out.values()]
     return out
 
 

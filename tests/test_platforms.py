@@ -75,19 +75,19 @@ def test_a_failing_compiler_stops_only_its_platform(native_dir, tmp_path, monkey
 
 # -- every unit on every platform ------------------------------------------------------------
 @pytest.fixture(scope="module")
-def cross_units(native_dir, tmp_path_factory):
-    """{"2.0" / "3.0": folder} of conftest's native units and their FMI 3 twins with every platform."""
+def cross_units(native_dir, fmi3_dir, tmp_path_factory):
+    """{"2.0" / "3.0": folder} of copies of conftest's native units and their FMI 3 twins
+    (fmi3_dir, to_fmi3 of the same units) with every platform."""
     need(pl.missing("x86_64-windows"))
-    from fmus.native.fmi3 import to_fmi3
-
     root = tmp_path_factory.mktemp("cross")
-    fmi2 = root / "native"
+    fmi2, fmi3 = root / "native", root / "fmi3"
     fmi2.mkdir()
+    fmi3.mkdir()
     units = [Path(shutil.copy(f, fmi2)) for f in sorted(native_dir.glob("*.fmu"))]
-    units += [to_fmi3(f, root / "fmi3") for f in list(units)]
+    units += [Path(shutil.copy(fmi3_dir / f.name, fmi3)) for f in list(units)]
     failed = pl.cross_build(units, list(pl.PLATFORMS))
     assert not failed, failed
-    return {"2.0": fmi2, "3.0": root / "fmi3"}
+    return {"2.0": fmi2, "3.0": fmi3}
 
 
 def _standard_functions(fmu: zipfile.ZipFile, version: str) -> set[str]:

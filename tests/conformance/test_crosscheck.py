@@ -20,7 +20,8 @@ from study.cli import main
 from study.crosscheck import MAX_REF_VARIABLES, SOURCES, export_crosscheck
 from fmus.base import VERSION
 
-pytestmark = pytest.mark.slow  # fmpy's cross-check of every exported FMU
+pytestmark = [pytest.mark.slow,  # fmpy's cross-check of every exported FMU
+              pytest.mark.xdist_group("crosscheck")]  # each export once, in one xdist worker
 
 NO_FEEDTHROUGH = {"ScaraPlant", "CranePlant", "ScaraReference", "CraneReference", "CranePreFilter"}
 
@@ -95,15 +96,10 @@ def test_cli_without_a_build_is_a_one_line_error(tmp_path, capsys):
 
 
 @pytest.fixture(scope="module")
-def exported_native(native_dir, native_ssp_dir, tmp_path_factory):
-    """The native units and their FMI 3.0 twins (fmus/native/fmi3.py) in one tree."""
-    from fmus.native.fmi3 import to_fmi3
-
-    fmi3 = tmp_path_factory.mktemp("fmi3")
-    for model in SOURCES:
-        to_fmi3(native_dir / f"{model}.fmu", fmi3)
+def exported_native(native_dir, native_ssp_dir, fmi3_dir, tmp_path_factory):
+    """The native units and their FMI 3.0 twins (fmus/native/fmi3.py, conftest's fmi3_dir) in one tree."""
     root = tmp_path_factory.mktemp("crosscheck_native")
-    folders, missing = export_crosscheck(native_dir, native_ssp_dir, root, fmi3)
+    folders, missing = export_crosscheck(native_dir, native_ssp_dir, root, fmi3_dir)
     assert missing == [] and len(folders) == 2 * len(SOURCES)
     return root
 

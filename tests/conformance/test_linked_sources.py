@@ -20,7 +20,8 @@ import pytest
 from cosim.master import Master
 from fmus.native.build import CFLAGS
 
-pytestmark = pytest.mark.slow  # compiles four units twice (FMI 2 and 3), once more sanitized
+pytestmark = [pytest.mark.slow,  # compiles four units twice (FMI 2 and 3), once more sanitized
+              pytest.mark.xdist_group("linked_sources")]  # each link once, in one xdist worker
 
 HERE = Path(__file__).resolve().parent
 H, N = 2e-3, 500
@@ -114,18 +115,16 @@ def lines_of(stdout: str, tag: str) -> list[list[str]]:
 
 
 @pytest.fixture(scope="module")
-def system(native_ssp_dir, native_dir, tmp_path_factory):
-    """(the .ssp, its units' native FMI 2 and FMI 3 FMUs, the master's result on the binaries)."""
-    from fmus.native.fmi3 import to_fmi3
-
+def system(native_ssp_dir, native_dir, fmi3_dir):
+    """(the .ssp, its units' native FMI 2 and FMI 3 FMUs (conftest's to_fmi3 twins), the master's
+    result on the binaries)."""
     ssp = native_ssp_dir / f"{SYSTEM}.ssp"
     with Master(ssp) as m:
         idents = [u.md.coSimulation.modelIdentifier for u in m.units.values()]
         reference = m.run(stop_time=N * H, step_size=H)
         columns = {s: f"{n}.{v}" for (n, v), s in m.slot.items()}
     fmi2 = [native_dir / f"{i}.fmu" for i in idents]
-    out = tmp_path_factory.mktemp("fmi3_units")
-    fmi3 = [to_fmi3(f, out) for f in fmi2]
+    fmi3 = [fmi3_dir / f.name for f in fmi2]
     return ssp, {2: fmi2, 3: fmi3}, reference, columns
 
 
