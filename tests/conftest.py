@@ -1,5 +1,12 @@
-"""Shared fixtures: the FMUs are built once per test session into a temporary folder."""
+"""Shared fixtures: the FMUs are built once per test session into a temporary folder.
 
+``python -m pytest`` runs in two pytest-xdist workers (pyproject.toml); each worker is a session
+of its own, with its own temporary folder and its own FMUs. What the workers of one run share is
+the folder above theirs (``run_folder``): the cache of native builds and the locks of
+``one_worker_at_a_time``."""
+
+import contextlib
+import fcntl
 import json
 import os
 from pathlib import Path
@@ -8,12 +15,39 @@ import numpy as np
 import pytest
 
 
+def run_folder(tmp_path_factory) -> Path:
+    """This run's own temporary folder: the xdist workers' common parent, else the session's
+    basetemp. pytest removes it after a passing run (tmp_path_retention_policy = "failed")."""
+    base = tmp_path_factory.getbasetemp()
+    return base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base
+
+
+@contextlib.contextmanager
+def one_worker_at_a_time(tmp_path_factory, name: str):
+    """This run's lock ``name`` (an flock in ``run_folder``): a second worker waits here until the
+    first is done, then finds what the first left in the shared cache instead of building it too."""
+    with open(run_folder(tmp_path_factory) / f"{name}.lock", "w") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        yield
+
+
+def pytest_collection_modifyitems(config, items):
+    """Under xdist, the tests marked ``xdist_early`` first: xdist hands out the groups
+    (``xdist_group``) first, then single tests in this order, and a worker that got a
+    minutes-long test last would finish long after the other. Serial runs keep pytest's order."""
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        items.sort(key=lambda item: item.get_closest_marker("xdist_early") is None)  # stable
+
+
 @pytest.fixture(scope="session", autouse=True)
 def native_cache(tmp_path_factory):
-    """The session's own cache of native builds (fmus.native.build): the tests neither read what
-    an earlier build left in ~/.cache nor leave anything there; builds within the session share it."""
+    """This run's own cache of native builds (fmus.native.build): the tests neither read what
+    an earlier build left in ~/.cache nor leave anything there; builds within the run share it,
+    across xdist workers too (the cache writes each entry under a temporary name, then renames it)."""
     before = os.environ.get("VARLOAD_CACHE")
-    os.environ["VARLOAD_CACHE"] = str(tmp_path_factory.mktemp("native_cache"))
+    cache = run_folder(tmp_path_factory) / "native_cache"
+    cache.mkdir(exist_ok=True)
+    os.environ["VARLOAD_CACHE"] = str(cache)
     yield Path(os.environ["VARLOAD_CACHE"])
     if before is None:
         os.environ.pop("VARLOAD_CACHE", None)
@@ -51,12 +85,14 @@ def fmu_dir(tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
-def native_dir(fmu_dir):
-    """The native twins (fmus/native) of the units in ``fmu_dir``."""
+def native_dir(fmu_dir, tmp_path_factory):
+    """The native twins (fmus/native) of the units in ``fmu_dir``: built by the first xdist worker
+    that needs them (one process per core), copied from the shared cache by the other."""
     from fmus.build import native_twins
 
     out = fmu_dir.parent / "native"
-    native_twins(sorted(fmu_dir.glob("*.fmu")), out)
+    with one_worker_at_a_time(tmp_path_factory, "native_twins"):
+        native_twins(sorted(fmu_dir.glob("*.fmu")), out)
     return out
 
 
@@ -136,9 +172,10 @@ COMMA_LOCALE = "de_DE.UTF-8"
 
 
 @pytest.fixture(scope="session")
-def comma_locale():
+def comma_locale(tmp_path_factory):
     """A locale whose decimal point is a comma (what a German desktop host gets from
-    setlocale(LC_ALL, "")), generated with localedef when the machine lacks it."""
+    setlocale(LC_ALL, "")), generated with localedef when the machine lacks it (by one xdist
+    worker at a time: both would write the same locale archive)."""
     import shutil
     import subprocess
 
@@ -148,13 +185,15 @@ def comma_locale():
 
     # .ci/run sets VARLOAD_REQUIRE_LOCALE=1: there the locale checks may not skip
     skip = pytest.fail if os.environ.get("VARLOAD_REQUIRE_LOCALE") == "1" else pytest.skip
-    if shutil.which("locale") and present():
-        return COMMA_LOCALE
-    if shutil.which("localedef") is None:
-        skip(f"SKIPPED LOUDLY: no {COMMA_LOCALE} and no localedef to generate it "
-                    "(apt-get install -y locales): the comma-decimal locale checks did not run")
-    done = subprocess.run(["localedef", "-i", "de_DE", "-f", "UTF-8", COMMA_LOCALE], capture_output=True, text=True)
-    if done.returncode != 0 or not present():
-        skip(f"SKIPPED LOUDLY: localedef could not generate {COMMA_LOCALE} ({done.stderr.strip()[-300:]}): "
-                    "the comma-decimal locale checks did not run")
+    with one_worker_at_a_time(tmp_path_factory, "comma_locale"):
+        if shutil.which("locale") and present():
+            return COMMA_LOCALE
+        if shutil.which("localedef") is None:
+            skip(f"SKIPPED LOUDLY: no {COMMA_LOCALE} and no localedef to generate it "
+                 "(apt-get install -y locales): the comma-decimal locale checks did not run")
+        done = subprocess.run(["localedef", "-i", "de_DE", "-f", "UTF-8", COMMA_LOCALE], capture_output=True,
+                              text=True)
+        if done.returncode != 0 or not present():
+            skip(f"SKIPPED LOUDLY: localedef could not generate {COMMA_LOCALE} ({done.stderr.strip()[-300:]}): "
+                 "the comma-decimal locale checks did not run")
     return COMMA_LOCALE

@@ -16,7 +16,8 @@ from study.containers import exposed
 from cosim.master import Master
 from study.systems import SYSTEMS
 
-pytestmark = pytest.mark.slow  # container FMUs built and run in three hosts
+pytestmark = [pytest.mark.slow,  # container FMUs built and run in three hosts
+              pytest.mark.xdist_group("containers")]  # one xdist worker builds the containers (conftest)
 
 CORNER = {"scara": {"plant.m4": 2.0, "plant.Fv[1]": 0.8, "plant.Fv[2]": 0.2, "plant.Fv[3]": 0.08, "plant.Fv[4]": 0.02},
           "crane": {"plant.m": 1.6, "plant.M": 0.6}}

@@ -17,7 +17,8 @@ from pathlib import Path
 
 import pytest
 
-pytestmark = pytest.mark.slow  # a thousand FMU cycles and valgrind
+pytestmark = [pytest.mark.slow,  # a thousand FMU cycles and valgrind
+              pytest.mark.xdist_group("lifetime")]  # one xdist worker runs the cycles (module fixture, 3 min)
 
 HERE = Path(__file__).resolve().parent
 CYCLES = 1000

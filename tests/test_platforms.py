@@ -25,6 +25,8 @@ FMI2_MODEL_EXCHANGE = {f"fmi2{n}" for n in (
     "SetContinuousStates", "GetDerivatives", "GetEventIndicators", "GetContinuousStates",
     "GetNominalsOfContinuousStates")}
 MACHO_LINKER_SYMBOLS = {"__mh_dylib_header", "___dso_handle"}  # zig's Mach-O linker defines both in every dylib
+# one xdist worker runs the module: cross_units builds the 16 units for every platform once, wine_env boots one prefix
+pytestmark = pytest.mark.xdist_group("platforms")
 
 
 def need(what: str | None) -> None:

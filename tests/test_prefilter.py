@@ -20,6 +20,8 @@ from fmus.build import build_unit, compile_shim, prefilter_spec
 from plants import scara
 from plants.crane import CraneParams
 
+pytestmark = pytest.mark.xdist_group("prefilter")  # the designs (module fixtures, 20 s) once, in one xdist worker
+
 
 @pytest.fixture(scope="module")
 def designs():

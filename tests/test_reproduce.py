@@ -11,7 +11,8 @@ import pytest
 from cosim.batch import RunSpec, read_index, run_batch
 from study.cli import main
 
-pytestmark = pytest.mark.slow  # the quick study and batch processes
+pytestmark = [pytest.mark.slow,  # the quick study and batch processes
+              pytest.mark.xdist_group("reproduce")]  # the quick study once, in one xdist worker
 
 N_VERTICES = 5  # nominal + 4 corners of each box
 

@@ -12,7 +12,8 @@ from cosim.master import Master
 from study.robustness import read_table, sample, vertex_metrics
 from study.systems import WIRINGS
 
-pytestmark = pytest.mark.slow  # a robustness map of 2 x 6 runs
+pytestmark = [pytest.mark.slow,  # a robustness map of 2 x 6 runs
+              pytest.mark.xdist_group("robustness")]  # the map once, in one xdist worker
 
 N = 6
 

@@ -15,7 +15,8 @@ from cosim.unit import Unit
 
 from .conftest import non_python_host_env
 
-pytestmark = pytest.mark.slow  # a C compiler and a host process per case
+pytestmark = [pytest.mark.slow,  # a C compiler and a host process per case
+              pytest.mark.xdist_group("c_host")]  # the host compiled once, in one xdist worker
 
 HERE = Path(__file__).resolve().parent
 H, N = 1e-2, 200

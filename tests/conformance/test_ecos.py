@@ -24,7 +24,8 @@ from study.systems import SYSTEMS, vertex_parameters
 from .conftest import non_python_host_env, require_host, variant
 from .test_libcosim import CONTINUOUS_TOL, OUTPUTS, POINTS
 
-pytestmark = pytest.mark.slow  # third-party host ecos, in and out of process
+pytestmark = [pytest.mark.slow,  # third-party host ecos, in and out of process
+              pytest.mark.xdist_group("ecos")]  # one xdist worker: no two proxyfmu servers pick local ports at once
 
 H = 2.0**-7  # exact under repeated addition
 # ecos applies an SSP's ParameterBindings only when their parameter set is named (the name
