@@ -44,7 +44,8 @@ from study.systems import DEFAULT_WIRING, SYSTEMS, machine_of, vertex_parameters
 from .test_libcosim import OUTPUTS, POINTS
 from .test_omsimulator import omsimulator, read_result
 
-pytestmark = pytest.mark.slow  # third-party host OMSimulator
+pytestmark = [pytest.mark.slow,  # third-party host OMSimulator
+              pytest.mark.xdist_group("omsimulator_me")]  # the runs (module fixture) once, in one xdist worker
 
 ROOT = Path(__file__).resolve().parents[2]
 RTOL = 1e-10
