@@ -1,4 +1,4 @@
-"""The native units as Model Exchange in a third-party host (issue 25, item 3): OpenModelica's
+"""The native units as Model Exchange in a third-party host: OpenModelica's
 OMSimulator runs the four SSP systems in a strongly coupled ("sc") system, every unit's states
 in its CVODE (study/omsimulator_me.py says how it is told), against the monolithic continuous
 solve (controllers/closed_loop.py ``ClosedLoop.simulate``: DOP853, rtol = atol = 1e-10) with the
