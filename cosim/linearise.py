@@ -9,6 +9,7 @@ long as it makes no algebraic loop (I - D P invertible), gives the system's (A, 
 
 from __future__ import annotations
 
+import ctypes
 import tempfile
 from dataclasses import dataclass
 
@@ -68,7 +69,7 @@ class MeInstance:
             x = np.array(self.fmu.getReal([self.vr[n] for n in self.states]))
             for n, v in states.items():
                 x[self.states.index(n)] = v
-            self.fmu.setContinuousStates((len(x) * __import__("ctypes").c_double)(*x), len(x))
+            self.fmu.setContinuousStates((len(x) * ctypes.c_double)(*x), len(x))
         others = {n: v for n, v in values.items() if n not in states}
         if others:
             self.fmu.setReal([self.vr[n] for n in others], [float(v) for v in others.values()])

@@ -6,6 +6,7 @@ an allowed call returns OK, any other fmi*Error with one message naming the func
 state, and the FMU state unchanged. Then a whole ME life cycle under ASan and UBSan.
 """
 
+import ctypes
 import math
 import os
 import shutil
@@ -54,7 +55,7 @@ def _calls(unit: MeUnit) -> dict:
         "setTime": lambda: f.setTime(0.0), "setContinuousStates": lambda: unit.set_states([0.0, 2.0, 0, 0, 0, 0]),
         "getContinuousStates": unit.get_states,
         "getNominalsOfContinuousStates": lambda: f.getNominalsOfContinuousStates(
-            (unit.nx * __import__("ctypes").c_double)(), unit.nx),
+            (unit.nx * ctypes.c_double)(), unit.nx),
         "getDirectionalDerivative": lambda: unit.directional(["der(x[4])"], ["x[3]"], [1.0]),
     }
     calls["doStep"] = lambda: _do_step(unit)
@@ -63,8 +64,6 @@ def _calls(unit: MeUnit) -> dict:
 
 def _do_step(unit):
     """fmi*DoStep on a Model Exchange instance: the symbol is in the library (co-simulation)."""
-    import ctypes
-
     fn = getattr(unit.fmu.dll, "fmi3DoStep" if unit.fmi3 else "fmi2DoStep")
     c, t, h = ctypes.c_void_p(unit.fmu.component), ctypes.c_double(0.0), ctypes.c_double(0.01)
     if unit.fmi3:

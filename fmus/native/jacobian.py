@@ -108,7 +108,7 @@ def expanded(section: Section) -> list:
             ops = []
             for operand, (rows, cols) in zip(_operands(ev), ((p, n), (1, n), (p, q), (1, q))):
                 if isinstance(operand, View):
-                    name = {"V": "v", "state": "x", "cache": f"cache_"}[operand.where]
+                    name = {"V": "v", "state": "x", "cache": "cache_"}[operand.where]
                     entries = [sympy.Symbol(f"{name}{operand.start + operand.stride * i + j}", real=True)
                                for i in range(rows) for j in range(cols)]
                 else:
