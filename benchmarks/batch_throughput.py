@@ -12,7 +12,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from controllers.prefilter.grid import crane_grid, scara_grid
+from machines.grid import crane_grid, scara_grid
 from cosim.batch import RunSpec, run_batch
 from study.systems import SYSTEMS, vertex_parameters
 from plants.crane import CraneParams

@@ -21,7 +21,9 @@ import numpy as np
 
 from controllers.closed_loop import crane_loop, scara_loop
 from cosim.master import Master
-from study.reproduce import CRANE_OUT, SCARA_OUT
+from study.metrics import OUTPUTS
+
+SCARA_OUT, CRANE_OUT = OUTPUTS["scara"], OUTPUTS["crane"]
 from study.systems import SYSTEMS, substep_overrides
 
 H = 1e-2

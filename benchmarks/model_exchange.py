@@ -25,7 +25,8 @@ from fmpy import read_model_description
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from fmus.build import slave_class, unit_module  # noqa: E402
+from fmus.base import slave_class  # noqa: E402
+from fmus.build import unit_module  # noqa: E402
 from fmus.native.build import runtime_file  # noqa: E402
 
 UNITS = ["ScaraPlant", "CranePlant", "ScaraFeedback", "CraneFeedback", "ScaraPreFilter", "CranePreFilter"]

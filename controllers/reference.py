@@ -8,7 +8,6 @@ stepping over a discontinuity.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -111,12 +110,12 @@ class Sinusoid:
 
 
 def crane_sinusoid(omega_x: float | None = None, omega_z: float | None = None) -> Sinusoid:
-    """The crane reference of eq 36, starting from the idle load position [0, 2]; omega_x =
-    omega_z = 2 rad/s (``machines.MACHINES["crane"].reference_omega``) unless given."""
-    omega = MACHINES["crane"].reference_omega
-    omega_x, omega_z = (omega if w is None else w for w in (omega_x, omega_z))
-    return Sinusoid(offset=[0.0, 3.0], amplitude=[1.0, 1.0], omega=[omega_x, omega_z],
-                    phase=[0.0, -math.pi / 2.0])
+    """The crane reference of eq 36 (``machines.MACHINES["crane"].reference``), starting from the
+    idle load position [0, 2]; its omega_x = omega_z = 2 rad/s unless given."""
+    ref = MACHINES["crane"].reference
+    omega_x, omega_z = (w0 if w is None else w for w0, w in zip(ref.omega, (omega_x, omega_z)))
+    return Sinusoid(offset=list(ref.offset), amplitude=list(ref.amplitude), omega=[omega_x, omega_z],
+                    phase=list(ref.phase))
 
 
 @dataclass(frozen=True)

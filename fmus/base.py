@@ -505,3 +505,23 @@ class VarloadSlave(Fmi2Slave):
                 init = " ".join(str(i) for i in sorted({index[n] for n in (*d.depends, *initial[d.name])}))
                 SubElement(init_node, "Unknown", index=str(index[d.name]), dependencies=init)
         return root
+
+
+def slave_class(script: str) -> type:
+    """The VarloadSlave subclass defined in ``fmus/<script>`` (e.g. ``varload_scara_plant.py``).
+
+    Raises
+    ------
+    TypeError
+        The module defines no such class, or more than one.
+    """
+    import importlib
+    import inspect
+    from pathlib import Path
+
+    module = importlib.import_module(f"fmus.{Path(script).stem}")
+    found = [c for _, c in inspect.getmembers(module, inspect.isclass)
+             if issubclass(c, VarloadSlave) and c.__module__ == module.__name__]
+    if len(found) != 1:
+        raise TypeError(f"fmus/{script} must define exactly one VarloadSlave class, found {found}")
+    return found[0]

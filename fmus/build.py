@@ -8,8 +8,6 @@ Each FMU's resources hold a small entry module (``ENTRY``, below), the ``plants`
 
 from __future__ import annotations
 
-import importlib
-import inspect
 import json
 import shutil
 import sys
@@ -23,6 +21,8 @@ from pathlib import Path
 import numpy as np
 import scipy
 from pythonfmu import FmuBuilder
+
+from .base import slave_class
 
 import controllers
 import machines
@@ -155,18 +155,6 @@ def install_shim(fmu: Path, model_identifier: str, shim: Path) -> None:
                 data = shim.read_bytes()
             dst.writestr(item, data)
     tmp.replace(fmu)
-
-
-def slave_class(script: str) -> type:
-    """The VarloadSlave subclass defined in ``fmus/<script>``."""
-    from .base import VarloadSlave
-
-    module = importlib.import_module(f"fmus.{Path(script).stem}")
-    found = [c for _, c in inspect.getmembers(module, inspect.isclass)
-             if issubclass(c, VarloadSlave) and c.__module__ == module.__name__]
-    if len(found) != 1:
-        raise BuildError(f"fmus/{script} must define exactly one VarloadSlave class, found {found}")
-    return found[0]
 
 
 def write_entry(spec: UnitSpec, folder: Path) -> Path:

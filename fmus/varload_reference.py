@@ -14,12 +14,11 @@ import numpy as np
 from controllers.reference import ModelStep, NominalStart, Sinusoid, Step
 from fmus.base import VarloadSlave
 from fmus.bounds import POSITIVE, Bound
-from machines import DERIVATIVE_SUFFIX
+from machines import DERIVATIVE_SUFFIX, ReferenceKind
 from fmus.config import read_config
 from plants import ParameterError, ops
 
-KINDS = {0: "step", 1: "step through M(s)", 2: "sinusoid",
-         3: "sinusoid as the nominal loop follows it from rest (minus the free error of the lambda dynamics)"}
+KINDS = {int(k): k.text for k in ReferenceKind}
 SUFFIX = DERIVATIVE_SUFFIX
 SNAP = 1e-9  # s
 

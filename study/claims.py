@@ -1,4 +1,4 @@
-"""The paper's claims about K(s), checked on the study's runs (issue 14): each run's metrics
+"""The paper's claims about K(s), checked on the study's runs: each run's metrics
 from every step (``study.metrics``, in its index.csv row), the spread from the saved samples.
 
 Per system and output, in each system's default wiring against the loop without K:
@@ -17,22 +17,11 @@ from pathlib import Path
 
 import numpy as np
 
-from machines import MACHINES, SCARA_STEP
-from controllers.reference import crane_sinusoid
+from .metrics import OUTPUTS
 
-OUTPUTS = {name: [f"plant.{o}" for o in m.outputs] for name, m in MACHINES.items()}
-SETTLE = {name: m.settle for name, m in MACHINES.items()}  # s: after the SCARA step / the crane's start-up
 OFFSET_LIMIT = 1e-3  # rad or m: |q_i(end) - step_i| with K
 IMPROVED_SHARE = 0.9
 TRANSPARENT = (1.1, 1e-3)  # with K <= max(1.1 x, x + 1e-3) at p = p0
-
-
-def target(system: str, t: np.ndarray) -> np.ndarray:
-    """The paper's reference at the sample times, shape (len(t), outputs)."""
-    if system == "scara":
-        return np.where(t[:, None] >= 1.0, np.asarray(SCARA_STEP)[None], 0.0)
-    ref = crane_sinusoid()  # Sinusoid.evaluate's arithmetic, for all samples at once
-    return ref.amplitude * np.sin(np.asarray(t, dtype=float)[:, None] * ref.omega + ref.phase) + ref.offset
 
 
 def _row(system, output, claim, value, limit, passed, where=""):
@@ -107,22 +96,16 @@ def continuous_response(system: str, design_file: Path | None, stop: float, dt: 
     (``python benchmarks/continuous_tolerance.py out/build``), against deviations of 1e-4 and more."""
     import json
 
-    from controllers.closed_loop import crane_loop, scara_loop
-    from controllers.crane import CraneFeedback
     from controllers.linear import LinearFilter
-    from controllers.reference import ModelStep, NominalStart
+    from controllers.systems import CONTROLS
 
+    control = CONTROLS[system]
     K, ref = None, None
     if design_file is not None:
         d = json.loads(Path(design_file).read_text())
         K = LinearFilter(*(np.array(d["K"][k], dtype=float) for k in "ABCD"))
-        if system == "scara":
-            ref = ModelStep(SCARA_STEP, 1.0)
-        else:
-            fb = CraneFeedback()
-            ref = NominalStart(crane_sinusoid(), [fb.lambda_x, fb.lambda_z], [[0.0, 2.0], [0, 0], [0, 0], [0, 0]])
-    make = scara_loop if system == "scara" else crane_loop
-    loop = make(prefilter=K, wiring="additive", reference=ref)
+        ref = control.additive_reference(control.feedback())
+    loop = control.loop(prefilter=K, wiring="additive", reference=ref)
     return loop.simulate(stop, dt, rtol=rtol, atol=atol, method=method).y
 
 

@@ -7,7 +7,10 @@ import sys
 from pathlib import Path
 
 from fmus.build import FMU_KINDS
+from machines import DEFAULT_WIRING, MACHINES, WIRINGS
 from plants import ParameterError, SingularityError
+
+from .vertices import METHODS
 
 
 def _reproduce(args) -> int:
@@ -16,7 +19,7 @@ def _reproduce(args) -> int:
     quick = args.quick
     n = args.vertices if args.vertices is not None else (5 if quick else 50)
     step = args.step if args.step is not None else 1e-2
-    horizons = {"scara": 4.0, "crane": 8.0} if quick else None
+    horizons = {name: m.quick_stop_time for name, m in MACHINES.items()} if quick else None
     summary = run_study(Path(args.out), n_vertices=n, n_unseen=3 if quick else 20, long_runs=not quick,
                         step=step, horizons=horizons, workers=args.workers,
                         scheduler=args.scheduler, progress=not args.no_progress, resume=args.resume,
@@ -199,7 +202,7 @@ def _design(args) -> int:
         print(f"  {k + 1:8d} {c['gamma_lower_bound_per_channel'][k]:10.1f} {c['gamma_opt_per_channel'][k]:10.1f} "
               f"{c['gamma_per_channel'][k]:10.1f} {c['rs_index_per_channel'][k]:9.4f}")
     print(f"  gamma = {c['gamma']:.1f}, RS index ||W2 G0 K So W1|| = {c['rs_index']:.4f} "
-          f"(paper: {'0.5025' if args.system == 'scara' else '0.2021'}), K order {c['K_order']}, "
+          f"(paper: {MACHINES[args.system].paper_rs_index}), K order {c['K_order']}, "
           f"K stable: {c['K_stable']}")
     print(f"  cover index max {c['cover_index_max']:.4f} (all vertices covered: {c['all_vertices_covered']}), "
           f"every vertex loop with K stable: {c['vertex_loops_stable']}")
@@ -249,11 +252,11 @@ def build_parser() -> argparse.ArgumentParser:
                      help="the units the systems hold: native (generated C, default) or python (pythonfmu)")
     rep.set_defaults(func=_reproduce)
     rob = sub.add_parser("robustness", help="K over many unseen vertices of the uncertainty box (a robustness map)")
-    rob.add_argument("system", choices=["scara", "crane"])
+    rob.add_argument("system", choices=list(MACHINES))
     rob.add_argument("--vertices", type=int, default=2000, help="vertices (default 2000)")
-    rob.add_argument("--method", choices=["sobol", "lhs", "random"], default="sobol", help="sampling (default sobol)")
+    rob.add_argument("--method", choices=METHODS, default="sobol", help="sampling (default sobol)")
     rob.add_argument("--seed", type=int, default=0, help="seed of the sampling (default 0)")
-    rob.add_argument("--wiring", choices=["additive", "error"], default="additive", help="wiring with K (default additive)")
+    rob.add_argument("--wiring", choices=list(WIRINGS), default=DEFAULT_WIRING, help="wiring with K (default additive)")
     rob.add_argument("--step", type=float, help="communication step in s (default 1e-2)")
     rob.add_argument("--out", default="out/robustness", help="output folder (default out/robustness)")
     rob.add_argument("--build", metavar="DIR", help="folder with ssp/ (and error/ssp/) from varload reproduce; "
@@ -285,8 +288,8 @@ def build_parser() -> argparse.ArgumentParser:
                           "pythonfmu; built either way)")
     bld.set_defaults(func=_build)
     des = sub.add_parser("design", help="design the H-infinity pre-filter (writes OUT/<system>.json)")
-    des.add_argument("system", choices=["scara", "crane"])
-    des.add_argument("--wiring", choices=["additive", "error"], default="additive",
+    des.add_argument("system", choices=list(MACHINES))
+    des.add_argument("--wiring", choices=list(WIRINGS), default=DEFAULT_WIRING,
                      help="the wiring K is designed for (default additive; error: the paper's eqs 8-11)")
     des.add_argument("--paper-weights", action="store_true", default=None,
                      help="use the printed W1, W2 (eqs 19, 34; default: only for the SCARA's error wiring)")
@@ -301,7 +304,7 @@ def build_parser() -> argparse.ArgumentParser:
     cc.set_defaults(func=_export_crosscheck)
     lin = sub.add_parser("linearise", help="the design's set-point linearisation from the native units' exact "
                          "Jacobians (Model Exchange), against the central differences the design uses")
-    lin.add_argument("machine", choices=("scara", "crane"))
+    lin.add_argument("machine", choices=list(MACHINES))
     lin.add_argument("--native", default="build/native", help="folder of the native FMUs (default: build/native)")
     lin.add_argument("--vertices", type=int, default=50, help="first N vertices of the design grid (default: 50)")
     lin.add_argument("--tolerance", type=float, default=1e-9, help="exit 1 above this difference (default: 1e-9)")
@@ -311,7 +314,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--stop", type=float, default=None, help="stop time in s (default: the SSP's)")
     run.add_argument("--step", type=float, default=1e-3, help="communication step in s (default 1e-3)")
     run.add_argument("--set", action="append", metavar="UNIT.VAR=VALUE", help="parameter override (repeatable)")
-    run.add_argument("--wiring", choices=["error", "additive"], help="pre-filter wiring (the *_prefilter systems)")
+    run.add_argument("--wiring", choices=list(WIRINGS), help="pre-filter wiring (the *_prefilter systems)")
     run.add_argument("--record", nargs="+", metavar="UNIT.VAR", help="variables to record (default: all outputs)")
     run.add_argument("--out", help="CSV file (fmpy's format)")
     run.add_argument("--plot", help="PNG file with the recorded signals")
@@ -321,18 +324,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _linearise(args) -> int:
-    from controllers.prefilter.grid import crane_grid, scara_grid
-    from machines import MACHINES
-    from plants.crane import CraneParams
-    from plants.scara import ScaraParams
-
     from .linearise import compare
 
     native = Path(args.native)
-    if not (native / f"{args.machine.title()}Plant.fmu").is_file():
-        raise OSError(f"{native}: no {args.machine.title()}Plant.fmu (varload build --out DIR writes DIR/native)")
-    grid, nominal = (scara_grid(), ScaraParams()) if args.machine == "scara" else (crane_grid(), CraneParams())
-    vertices = list(grid.params(nominal))[: args.vertices]
+    if not (native / f"{MACHINES[args.machine].stem}Plant.fmu").is_file():
+        raise OSError(f"{native}: no {MACHINES[args.machine].stem}Plant.fmu (varload build --out DIR writes DIR/native)")
+    machine = MACHINES[args.machine]
+    vertices = list(machine.grid().params(machine.base()))[: args.vertices]
     worst = 0.0
     for wiring, y_star in MACHINES[args.machine].operating_point.items():
         d = compare(args.machine, native, vertices, y_star)

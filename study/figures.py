@@ -6,6 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
+from machines import MACHINES
+
 from .metrics import load_runs
 
 TITLES = {"scara_nominal": "without pre-filter", "scara_error": "with K, error wiring (eqs 8-11)",
@@ -95,23 +97,21 @@ def study_figures(out: Path, labels: list[str], loaded: dict | None = None) -> l
     return written
 
 
-PAPER_FIGURES = [("fig8_crane_zm", "plant.zm", "zm (m)"), ("fig9_crane_xm", "plant.xm", "xm (m)"),
-                 ("fig10_crane_theta", "plant.theta", "theta (rad)"), ("fig11_crane_T", "feedback.T", "T (N)"),
-                 ("fig12_crane_F", "feedback.F", "F (N)")]
-
-
 def representative(system: str, rows: list[dict]) -> list[int]:
-    """Five representative vertices: the nominal one and the four extreme corners of the box
-    (SCARA: payload low/high x friction low/high; crane: m low/high x M low/high)."""
-    names = ["m4", "Fv1"] if system == "scara" else ["m", "M"]
+    """Five representative vertices: the nominal one and the four extreme corners of the
+    machine's two axes (SCARA: payload low/high x friction low/high, every friction at the same
+    relative bound; crane: m low/high x M low/high)."""
+    machine = MACHINES[system]
+    names = list(machine.axes)
     vals = np.array([[float(r[n]) for n in names] for r in rows])
     picks = [0]
     for a in (vals[:, 0].min(), vals[:, 0].max()):
         for b in (vals[:, 1].min(), vals[:, 1].max()):
             hit = np.flatnonzero((vals[:, 0] == a) & (vals[:, 1] == b))
-            if system == "scara" and hit.size:  # all frictions at the same bound as Fv1
-                fr = np.array([[float(rows[i][f"Fv{k}"]) for k in range(1, 5)] for i in hit])
-                same = [h for h, f in zip(hit, fr) if np.ptp(f / np.array([0.5, 0.5, 0.05, 0.05])) < 1e-9]
+            if machine.same_bound and hit.size:  # all of same_bound at the same relative bound as axes[1]
+                fr = np.array([[float(rows[i][n]) for n in machine.same_bound] for i in hit])
+                nominal = np.array([machine.nominal(n) for n in machine.same_bound])
+                same = [h for h, f in zip(hit, fr) if np.ptp(f / nominal) < 1e-9]
                 hit = np.array(same or hit)
             if hit.size and int(hit[0]) not in picks:
                 picks.append(int(hit[0]))
@@ -123,16 +123,13 @@ def representative_figures(out: Path, loaded: dict | None = None) -> list[Path]:
     (default wiring), the same axes (SCARA Figs. 4-5, crane Figs. 8-12); ``loaded`` as above."""
     matplotlib, plt = _mpl()
     written = []
-    for system, quantities in (("scara", [(f"plant.q[{j}]", f"q{j} ({u})") for j, u in
-                                          zip(range(1, 5), ("rad", "rad", "m", "rad"))]),
-                               ("crane", None)):
+    for system, machine in MACHINES.items():
         pair = [_runs(out, f"{system}_{kind}", loaded) for kind in ("nominal", "additive")]
         if not pair[0] or not pair[1]:
             continue
         picks = representative(system, [row for row, _ in pair[0]])
-        names = ["m4", "Fv1"] if system == "scara" else ["m", "M"]
-        figs = ([("fig4_5_scara", quantities)] if system == "scara"
-                else [(name, [(col, label)]) for name, col, label in PAPER_FIGURES])
+        names = list(machine.axes)
+        figs = machine.paper_figures
         for fname, qs in figs:
             fig, axes = plt.subplots(2, len(qs), figsize=(4.2 * len(qs) + 1, 6), sharex=True, sharey="col",
                                      squeeze=False)

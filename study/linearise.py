@@ -13,9 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from controllers.crane import CraneFeedback
-from controllers.prefilter.linearize import crane_model_loop, linearize, scara_model_loop
-from controllers.scara import ScaraFeedback
+from controllers.prefilter.linearize import linearize
+from controllers.systems import CONTROLS
 from cosim.linearise import MeInstance, couple
 from machines import MACHINES
 
@@ -25,8 +24,8 @@ from .systems import SYSTEMS, vertex_parameters
 def fmu_linearisation(machine: str, native_dir: Path, p, operating_point) -> tuple:
     """((A, B, C) from the FMUs, the Python loop's LinearLoop) at plant parameters ``p``."""
     system = SYSTEMS[f"{machine}_nominal"]
-    model = (scara_model_loop(p, ScaraFeedback(), operating_point) if machine == "scara"
-             else crane_model_loop(p, CraneFeedback(), operating_point))
+    control = CONTROLS[machine]
+    model = control.model_loop(p, control.feedback(), operating_point)
     python = linearize(model, operating_point)
     plant = MeInstance(Path(native_dir) / f"{system.components['plant']}.fmu", vertex_parameters(system.name, p)["plant"])
     feedback = MeInstance(Path(native_dir) / f"{system.components['feedback']}.fmu", {})

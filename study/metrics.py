@@ -5,7 +5,7 @@ interval of the saved files) and puts its numbers in the run's ``index.csv`` row
 combines the rows of one study; only the spread across vertices needs the trajectories
 themselves, and takes them from the saved samples.
 
-Errors are taken against the paper's reference itself (``claims.target``: the SCARA's steps,
+Errors are taken against the paper's reference itself (``machines.Machine.target``: the SCARA's steps,
 eq 36 for the crane) from the settling window on (``machines.Machine.settle``), and against
 M(s)'s response to it (eq 20) over the whole run.
 """
@@ -20,7 +20,15 @@ from cosim.batch import read_index
 from cosim.results import read_csv
 from machines import MACHINES, ReferenceModel
 
-from .claims import OUTPUTS, SETTLE, target
+OUTPUTS = {name: [f"plant.{o}" for o in m.outputs] for name, m in MACHINES.items()}  # the tracked outputs' columns
+# what the study records: the tracked outputs, then what the figures show
+RECORD = {name: OUTPUTS[name] + list(m.record) for name, m in MACHINES.items()}
+SETTLE = {name: m.settle for name, m in MACHINES.items()}  # s: after the SCARA step / the crane's start-up
+
+
+def target(system: str, t: np.ndarray) -> np.ndarray:
+    """The paper's reference of ``system`` at the sample times, shape (len(t), outputs)."""
+    return MACHINES[system].target(t)
 
 METRICS = ("worst", "ms", "bias", "end", "worst_M", "ms_M")  # per output, in each run's index row
 
@@ -129,7 +137,9 @@ def summary(system: str, runs) -> dict:
     if not rows:
         return {"vertices_ok": 0}
     res = {}
-    spreads, at_3s = spread(runs, system), spread(runs, system, at=3.0) if system == "scara" else {}
+    machine = MACHINES[system]
+    # a step settles: its spread at the window's start and its end offset; a sinusoid moves on: its bias
+    spreads, at_settle = spread(runs, system), spread(runs, system, at=machine.settle) if machine.steps else {}
     for name in OUTPUTS[system]:
         get = {m: np.array([value(r, m, name) for r in rows]) for m in METRICS}
         entry = {"worst_to_reference": float(get["worst"].max()),
@@ -137,8 +147,8 @@ def summary(system: str, runs) -> dict:
                  "worst_to_M": float(get["worst_M"].max()),
                  "rms_to_M": float(np.sqrt(get["ms_M"].mean())),
                  "spread": spreads[name]}
-        if system == "scara":
-            entry["spread_at_3s"] = at_3s[name]
+        if machine.steps:
+            entry[f"spread_at_{machine.settle:g}s"] = at_settle[name]
             entry["offset_at_end"] = float(get["end"].max())
         else:
             entry["bias"] = float(np.abs(get["bias"]).max())

@@ -1,4 +1,4 @@
-"""The robustness map (``varload robustness``, issue 16): K judged over thousands of vertices of
+"""The robustness map (``varload robustness``): K judged over thousands of vertices of
 the uncertainty box that the design never saw, each run without and with K.
 
 Per vertex and output (the report's metrics, computed where the run ran, ``run_batch(reduce=)``):
@@ -21,35 +21,14 @@ from pathlib import Path
 import numpy as np
 
 from cosim.batch import RunSpec, read_index, run_batch
-from .claims import OUTPUTS, SETTLE, target
+from machines import MACHINES
+
 from .claims import write as write_table
-from .systems import SYSTEMS, WIRINGS, substep_overrides, vertex_parameters
+from .metrics import OUTPUTS, RECORD, SETTLE, target
+from .systems import SYSTEMS, WIRINGS
+from .vertices import run_specs, sample
 
-METHODS = ("sobol", "lhs", "random")
 PERCENTILES = (50, 90, 99, 100)
-
-
-def sample(system: str, n: int, method: str = "sobol", seed: int = 0) -> tuple[tuple[str, ...], np.ndarray]:
-    """n points of the uncertain box of Tables 1-2 (names, values of shape (n, parameters))."""
-    from scipy.stats import qmc
-
-    from plants import crane, scara
-
-    if n < 1:
-        raise ValueError(f"--vertices {n}: need at least 1")
-    if method not in METHODS:
-        raise ValueError(f"--method {method!r}: expected one of {METHODS}")
-    box = scara.UNCERTAIN if system == "scara" else crane.UNCERTAIN
-    lo, hi = np.array([u.low for u in box]), np.array([u.high for u in box])
-    d = len(box)
-    if method == "sobol":
-        m = int(np.ceil(np.log2(n)))
-        unit = qmc.Sobol(d=d, seed=seed).random_base2(m)[:n]  # a power-of-2 prefix keeps its balance
-    elif method == "lhs":
-        unit = qmc.LatinHypercube(d=d, seed=seed).random(n)
-    else:
-        unit = np.random.default_rng(seed).random((n, d))
-    return tuple(u.name for u in box), qmc.scale(unit, lo, hi)
 
 
 def vertex_metrics(system: str, nominal: dict, result) -> dict:
@@ -68,24 +47,10 @@ def vertex_metrics(system: str, nominal: dict, result) -> dict:
     return out
 
 
-def _params(system: str, names, row):
-    from plants.crane import CraneParams
-    from plants.scara import ScaraParams
-
-    base = ScaraParams() if system == "scara" else CraneParams()
-    return base.with_values(**dict(zip(names, row)))
-
-
 def _specs(system: str, ssp: str, names, values, wiring: dict, step: float) -> list[RunSpec]:
-    specs = []
-    for i, row in enumerate(values):
-        over = {u: dict(v) for u, v in wiring.items()}
-        for unit, values in substep_overrides(ssp, step).items():
-            over.setdefault(unit, {}).update(values)
-        for u, v in vertex_parameters(ssp, _params(system, names, row)).items():
-            over.setdefault(u, {}).update(v)
-        specs.append(RunSpec(f"v{i:05d}", over, {n: float(x) for n, x in zip(names, row)}))
-    return specs
+    machine = MACHINES[system]
+    return run_specs(ssp, [machine.at(names, row) for row in values], step=step, wiring=wiring,
+                     meta=lambda p: {n: float(getattr(p, n)) for n in names}, key="v{:05d}")
 
 
 def run_map(system: str, out: Path, *, n: int = 2000, method: str = "sobol", seed: int = 0, wiring: str = "additive",
@@ -94,10 +59,10 @@ def run_map(system: str, out: Path, *, n: int = 2000, method: str = "sobol", see
     """Run the map into ``out``; returns the summary (also ``out/summary.json``). ``fmus``: the
     kind of unit a build made here holds (a given ``build`` keeps what it has)."""
     from cosim.master import Master
-    from .reproduce import RECORD, prepare_build
+    from .build import prepare_build
 
     if system not in OUTPUTS:
-        raise ValueError(f"system {system!r}: expected 'scara' or 'crane'")
+        raise ValueError(f"system {system!r}: expected one of {sorted(OUTPUTS)}")
     if wiring not in WIRINGS[f"{system}_prefilter"]:
         raise ValueError(f"--wiring {wiring!r}: expected one of {sorted(WIRINGS[f'{system}_prefilter'])}")
     start = time.perf_counter()
@@ -134,9 +99,7 @@ def run_map(system: str, out: Path, *, n: int = 2000, method: str = "sobol", see
 
 
 def _nominal(system: str, name: str) -> float:
-    from plants import crane, scara
-
-    return next(u.nominal for u in (scara.UNCERTAIN if system == "scara" else crane.UNCERTAIN) if u.name == name)
+    return MACHINES[system].nominal(name)
 
 
 def merge(system: str, names, without: list[dict], with_k: list[dict]) -> list[dict]:
@@ -206,21 +169,22 @@ def markdown(summary: dict) -> str:
 
 
 def influential(system: str, names, table: list[dict]) -> tuple[str, str]:
-    """The two parameters plotted: SCARA m4 and the friction whose rank correlation with the
-    worst error without K is largest; crane m and M."""
-    if system == "crane":
-        return "m", "M"
+    """The two parameters plotted: the machine's first axis (the load mass) and, of the others,
+    the one whose rank correlation with the worst error without K is largest (the other one
+    when there are only two: the crane's m and M)."""
+    first = MACHINES[system].axes[0]
+    rest = [n for n in names if n != first]
+    if len(rest) == 1:
+        return first, rest[0]
     from scipy.stats import spearmanr
 
     ok = [r for r in table if r["status_without"] == "ok"]
     score = {}
-    for n in names:
-        if n == "m4":
-            continue
+    for n in rest:
         x = np.array([float(r[n]) for r in ok])
         score[n] = sum(abs(spearmanr(x, [float(r[f"worst_{o.split('.')[-1]}_without"]) for r in ok])[0] or 0.0)
                        for o in OUTPUTS[system]) if len(ok) > 2 else 0.0
-    return "m4", max(score, key=lambda k: (np.nan_to_num(score[k]), k))
+    return first, max(score, key=lambda k: (np.nan_to_num(score[k]), k))
 
 
 def figures(system: str, names, table: list[dict], out: Path) -> list[Path]:

@@ -1,4 +1,4 @@
-"""The four closed loops of design.md section 3 as plain data: units, wiring, parameter sets.
+"""The four closed loops (docs/design.md) as plain data: units, wiring, parameter sets.
 
 ``ssp/`` holds these as SSP 1.0 sources (written by ``python -m study.systems``); ``varload build``
 packs them with the FMUs into ``build/ssp/*.ssp``.
@@ -15,7 +15,7 @@ from machines import CRANE_STATES as CRANE_STATE_DECL
 from machines import DEFAULT_WIRING as MACHINE_DEFAULT_WIRING
 from machines import DERIVATIVE_SUFFIX, MACHINES, fmi_name, parameter_name
 from machines import WIRINGS as MACHINE_WIRINGS
-from plants import crane, scara
+from plants import scara
 
 JOINTS = range(1, scara.N_JOINTS + 1)
 CRANE_STATES = tuple(name for name, _, _ in CRANE_STATE_DECL)
@@ -59,8 +59,12 @@ _fv = fmi_name  # Fv1 -> Fv[1] (FMI structured name)
 
 
 def machine_of(system: str) -> str:
-    """The machine ("scara" or "crane") an SSP system name belongs to."""
-    return "scara" if system.startswith("scara") else "crane"
+    """The machine of ``machines.MACHINES`` an SSP system name (``<machine>_<loop>``) belongs to."""
+    machine = system.split("_")[0]
+    if machine not in MACHINES:
+        raise ValueError(f"system {system!r}: expected <machine>_nominal or <machine>_prefilter, machine one of "
+                         f"{sorted(MACHINES)}")
+    return machine
 
 
 def substep_overrides(system: str, h: float) -> dict[str, dict[str, float]]:
@@ -69,8 +73,8 @@ def substep_overrides(system: str, h: float) -> dict[str, dict[str, float]]:
     return {unit: {"max_substep": h} for unit in MACHINES[machine_of(system)].integrating}
 
 
-SCARA_UNCERTAIN = _nominal_uncertain(scara.UNCERTAIN, _fv)
-CRANE_UNCERTAIN = _nominal_uncertain(crane.UNCERTAIN)
+UNCERTAIN = {name: _nominal_uncertain(m.uncertain, _fv) for name, m in MACHINES.items()}  # FMI name -> nominal
+SCARA_UNCERTAIN, CRANE_UNCERTAIN = UNCERTAIN["scara"], UNCERTAIN["crane"]
 
 def wiring_parameters(machine: str, wiring: str) -> dict[str, dict]:
     """What a pre-filter loop of ``machine`` sets for ``wiring`` (machines.WIRINGS): the
@@ -80,7 +84,7 @@ def wiring_parameters(machine: str, wiring: str) -> dict[str, dict]:
             "reference": {"kind": MACHINES[machine].reference_kind[wiring]}}
 
 
-# Per wiring, what the pre-filter loops set (design.md 3): K on the error with the feedback
+# Per wiring, what the pre-filter loops set (docs/design.md): K on the error with the feedback
 # told to ignore the reference derivatives, or ybar_r = r + K (r - y) with the flat feed-forward
 # (for the SCARA with r = M y_r, the Reference's kind 1; for the crane kind 3). Each wiring has
 # its own design (controllers/prefilter/weights.py): the SSP's PreFilter holds the additive one.
@@ -95,23 +99,24 @@ def _with_wiring(name: str, params: dict) -> dict:
     return out
 
 
-# per machine: the units' model-name stem, the feedback's nominal parameters, the connections
+# per machine: the feedback's nominal parameters, the connections
 # and the description (without K, and what K adds)
 _LOOPS = {
-    "scara": ("Scara", lambda: dict(SCARA_UNCERTAIN), _scara_connections,
+    "scara": (lambda: dict(SCARA_UNCERTAIN), _scara_connections,
               "SCARA: steps at t = 1 s through the computed-torque feedback (nominal p0) to the arm",
               ", with the H-infinity pre-filter K(s) between reference and feedback"),
-    "crane": ("Crane", lambda: {"m0": CRANE_UNCERTAIN["m"], "M0": CRANE_UNCERTAIN["M"]}, _crane_connections,
+    "crane": (lambda: {"m0": CRANE_UNCERTAIN["m"], "M0": CRANE_UNCERTAIN["M"]}, _crane_connections,
               "2-D crane: the sinusoid of eq 36 through the dynamic flatness-based feedback (nominal p0)",
               ", with the H-infinity pre-filter K(s)"),
 }
 
 
 def _system(machine: str, prefilter: bool) -> SystemSpec:
-    stem, nominal, connections, text, with_k = _LOOPS[machine]
+    nominal, connections, text, with_k = _LOOPS[machine]
+    stem = MACHINES[machine].stem
     name = f"{machine}_prefilter" if prefilter else f"{machine}_nominal"
     components = {"reference": f"{stem}Reference", "feedback": f"{stem}Feedback", "plant": f"{stem}Plant"}
-    uncertain = SCARA_UNCERTAIN if machine == "scara" else CRANE_UNCERTAIN
+    uncertain = UNCERTAIN[machine]
     params = {"reference": {"kind": MACHINES[machine].reference_kind[None]},
               "feedback": {**nominal(), "feedforward": True}, "plant": dict(uncertain)}
     if prefilter:
@@ -126,7 +131,7 @@ SYSTEMS = {s.name: s for s in (_system(m, k) for m in MACHINES for k in (False, 
 
 def vertex_parameters(system: str, params) -> dict[str, dict[str, float]]:
     """Overrides that put the *plant* of ``system`` at a grid vertex (a Scara/CraneParams)."""
-    names = SCARA_UNCERTAIN if system.startswith("scara") else CRANE_UNCERTAIN
+    names = UNCERTAIN[machine_of(system)]
     values = {f.name: getattr(params, f.name) for f in fields(params)}
     out = {}
     for n in names:

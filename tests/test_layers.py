@@ -38,3 +38,61 @@ def test_the_engine_names_no_system_of_the_paper():
         text = path.read_text().lower()
         for word in ("scara", "crane"):
             assert word not in text, f"{path.relative_to(ROOT)} names {word!r}"
+
+
+def _module_name(path: Path) -> str:
+    parts = list(path.relative_to(ROOT).with_suffix("").parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def import_graph() -> dict[str, set[str]]:
+    """Project module -> the project modules it imports anywhere in its text (module level or
+    inside a function: a local import only hides a circle until the function runs)."""
+    paths = {_module_name(p): p for pkg in LAYERS + ["ssp"] for p in (ROOT / pkg).rglob("*.py")}
+    graph = {}
+    for name, path in paths.items():
+        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+        edges = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                targets = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                base = node.module or ""
+                if node.level:
+                    up = package.split(".")[: len(package.split(".")) - node.level + 1]
+                    base = ".".join(up + ([base] if base else []))
+                targets = [f"{base}.{a.name}" if f"{base}.{a.name}" in paths else base for a in node.names]
+            else:
+                continue
+            edges |= {t for t in targets if t in paths and t != name}
+        graph[name] = edges
+    return graph
+
+
+def test_no_import_circle_anywhere():
+    graph, state, circles = import_graph(), {}, []
+
+    def visit(node, stack):
+        state[node] = "open"
+        for nxt in sorted(graph[node]):
+            if state.get(nxt) == "open":
+                circles.append(stack[stack.index(nxt):] + [nxt])
+            elif nxt not in state:
+                visit(nxt, stack + [nxt])
+        state[node] = "done"
+
+    for node in sorted(graph):
+        if node not in state:
+            visit(node, [node])
+    assert not circles, "import circles: " + "; ".join(" -> ".join(c) for c in circles)
+
+
+def test_the_circle_check_sees_a_local_import(tmp_path, monkeypatch):
+    """The check itself: a local import that closes a circle is found."""
+    for name, text in {"a.py": "import plants\ndef f():\n    from plants import b\n", "b.py": "from . import a\n",
+                       "__init__.py": ""}.items():
+        (tmp_path / "plants" / name).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / "plants" / name).write_text(text)
+    monkeypatch.setattr(__import__(__name__), "ROOT", tmp_path, raising=False)
+    graph = import_graph()
+    assert "plants.b" in graph["plants.a"] and "plants.a" in graph["plants.b"]

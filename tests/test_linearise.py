@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from controllers.prefilter.grid import crane_grid, scara_grid
+from machines.grid import crane_grid, scara_grid
 from cosim.linearise import UnitJacobian, couple
 from machines import MACHINES
 from plants.crane import CraneParams

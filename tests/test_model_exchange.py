@@ -15,7 +15,8 @@ import pytest
 from fmpy import simulate_fmu
 from fmpy.validation import validate_fmu
 
-from fmus.build import slave_class, unit_module
+from fmus.base import slave_class
+from fmus.build import unit_module
 from me_host import MeUnit
 from plants import crane, scara
 

@@ -180,7 +180,8 @@ def cases():
 def _variables():
     """{model: [(name, causality, type)]} from the pythonfmu units' declarations (the test's
     table is over what the units declare; a unit that adds a variable adds rows)."""
-    from fmus.build import FIXED_UNITS, prefilter_spec, reference_configs, slave_class
+    from fmus.base import slave_class
+    from fmus.build import FIXED_UNITS, prefilter_spec, reference_configs
 
     from conftest import make_designs
 

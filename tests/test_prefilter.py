@@ -11,7 +11,7 @@ from scipy.integrate import solve_ivp
 from controllers.crane import CraneFeedback
 from controllers.prefilter.cover import cover_index, diagonal_scaling, fit_weight
 from controllers.prefilter.design import design, response_ss
-from controllers.prefilter.grid import crane_grid, scara_grid
+from machines.grid import crane_grid, scara_grid
 from controllers.prefilter.linearize import crane_model_loop, linearize
 from controllers.prefilter.synthesis import augmented_plant, closed_loop, gamma_lower_bound, synthesize
 from controllers.prefilter.weights import response, scara_weights

@@ -6,7 +6,7 @@ import pytest
 
 from machines import MACHINES, SCARA_STEP
 from study import metrics
-from study.claims import OUTPUTS
+from study.metrics import OUTPUTS
 
 
 def m_step(t, a, t_step, w, xi):

@@ -21,36 +21,21 @@ import numpy as np
 import scipy
 import slycot
 
-from controllers.crane import CraneFeedback
-from controllers.scara import ScaraFeedback
-from machines import MACHINES
-from plants.crane import CraneParams
-from plants.scara import ScaraParams
+from controllers.systems import CONTROLS
 
 from .cover import cover_index, diagonal_scaling, fit_weight, relative_error
-from .grid import crane_grid, scara_grid
-from .linearize import crane_model_loop, linearize, scara_model_loop, state_space_response
+from .linearize import state_space_response
 from .synthesis import ChannelDesign, augmented_plant, gamma_lower_bound, hinf_norm, synthesize
-from .weights import CRANE_REFERENCE_OMEGA, WIRINGS, Weights, coefficients, integral_weight, response, system_weights
+from .weights import WIRINGS, Weights, coefficients, integral_weight, response
 
-# y* of the set-point linearisation per (system, wiring), as machines/ declares it
-OPERATING_POINTS = {(name, w): m.operating_point[w] for name, m in MACHINES.items() for w in WIRINGS}
-SYSTEMS = ("scara", "crane")
-# error wiring: the printed W1, W2 where they cover our grid (SCARA eq 19, cover index 0.988);
-# the crane's eq 34 does not (index 20), so it is fitted there
-PAPER_COVER_DEFAULT = {("scara", "error"): True, ("crane", "error"): False,
-                       ("scara", "additive"): False, ("crane", "additive"): False}
+SYSTEMS = tuple(CONTROLS)
 WI_FACTOR = 1.0  # error wiring: wi = WI_FACTOR gamma_0 omega_m / (2 xi_m), see weights.py
 UNITY = ct.ss([], [], [], [[1.0]])
 
 
 def nominal_G0(system: str) -> list[ct.TransferFunction]:
     """G0 of eq 7 per channel, from the feedback's default gains."""
-    if system == "scara":
-        fb = ScaraFeedback()
-        return [ct.tf([l2], [1.0, l1, l2]) for l1, l2 in zip(fb.lambda1, fb.lambda2)]
-    fb = CraneFeedback()
-    return [ct.tf([lam[0]], [1.0, *lam[::-1][:-1], lam[0]]) for lam in (fb.lambda_x, fb.lambda_z)]
+    return CONTROLS[system].G0()
 
 
 @dataclass
@@ -94,15 +79,6 @@ class Design:
         return path
 
 
-def _vertex_loops(system, grid, operating_point):
-    if system == "scara":
-        fb = ScaraFeedback()
-        return [linearize(scara_model_loop(p, fb, operating_point), operating_point)
-                for p in grid.params(ScaraParams())]
-    fb = CraneFeedback()
-    return [linearize(crane_model_loop(p, fb, operating_point), operating_point) for p in grid.params(CraneParams())]
-
-
 def _stable(sys) -> bool:
     return bool(sys.nstates == 0 or np.all(np.linalg.eigvals(sys.A).real < 0))
 
@@ -129,9 +105,9 @@ def design(system: str, *, wiring: str = "additive", paper_weights: bool | None 
         weights.py says how the weights differ.
     paper_weights : bool, optional
         Use the printed W1, W2 (eqs 19, 34) instead of fitting the cover (default
-        PAPER_COVER_DEFAULT: the printed ones for the SCARA's error wiring).
+        ``machines.Machine.paper_cover``: the printed ones for the SCARA's error wiring).
     operating_point : sequence of float, optional
-        y* of the set-point linearisation (default OPERATING_POINTS).
+        y* of the set-point linearisation (default ``machines.Machine.operating_point``).
     n_freq : int
         Points of the log frequency grid 1e-3 .. 1e3 rad/s.
     grid : Grid, optional
@@ -153,25 +129,27 @@ def design(system: str, *, wiring: str = "additive", paper_weights: bool | None 
     ArithmeticError
         No equilibrium with output y*, or no admissible gamma below 1e12.
     """
-    if system not in SYSTEMS:
-        raise ValueError(f"system {system!r}: expected 'scara' or 'crane'")
+    if system not in CONTROLS:
+        raise ValueError(f"system {system!r}: expected one of {SYSTEMS}")
     if wiring not in WIRINGS:
         raise ValueError(f"wiring {wiring!r}: expected one of {WIRINGS}")
+    control = CONTROLS[system]
+    machine = control.machine
     if paper_weights is None:
-        paper_weights = PAPER_COVER_DEFAULT[system, wiring]
+        paper_weights = machine.paper_cover[wiring]
     start = time.perf_counter()
-    y_star = tuple(OPERATING_POINTS[system, wiring] if operating_point is None else operating_point)
-    grid = (scara_grid() if system == "scara" else crane_grid()) if grid is None else grid
+    y_star = tuple(machine.operating_point[wiring] if operating_point is None else operating_point)
+    grid = machine.grid() if grid is None else grid
     omega = np.logspace(-3, 3, n_freq)
-    G0 = nominal_G0(system)
+    G0 = control.G0()
     n = len(G0)
-    loops = _vertex_loops(system, grid, y_star)
+    loops = control.vertex_loops(grid.params(machine.base()), y_star)
     G = np.array([lp.frequency_response(omega) for lp in loops])
     G0w = np.zeros((n_freq, n, n), complex)
     for k, g in enumerate(G0):
         G0w[:, k, k] = response(g, omega)
     E = relative_error(G, G0w)
-    base = system_weights(system, wiring, paper_weights)
+    base = control.design_weights(wiring, paper_weights)
     d = None
     if paper_weights:
         weights = base
@@ -230,10 +208,10 @@ def design(system: str, *, wiring: str = "additive", paper_weights: bool | None 
         "weights": ("paper (eqs 19, 34)" if paper_weights else "fitted cover, W2 = I")
                    + (", M of eq 20 + integral weight on e" if wiring == "error" else ", M = 1, We boosted"),
     }
-    if system == "crane":
-        # |So_i(j 2)| over the vertices' linearised loops: the error wiring's tracking error is So r
-        # (1 m amplitude), the additive wiring's So e_0 (what the mismatch adds) -- item 5 of issue 14
-        w_r = np.array([CRANE_REFERENCE_OMEGA])
+    if machine.reference_omega is not None:
+        # |So_i(j omega_r)| over the vertices' linearised loops at the reference's frequency: the error
+        # wiring's tracking error is So r (1 m amplitude), the additive wiring's So e_0 (what the mismatch adds)
+        w_r = np.array([machine.reference_omega])
         Kw = np.zeros((1, n, n), complex)
         for k, ch in enumerate(channels):
             Kw[:, k, k] = response_ss(ch.K, w_r)

@@ -28,12 +28,7 @@ import control as ct
 import numpy as np
 
 import machines
-from machines import MACHINES, ReferenceModel
-
-
-def reference_model(omega_m: float, xi_m: float) -> ct.TransferFunction:
-    """M(s) = omega_m^2 / (s^2 + 2 xi_m omega_m s + omega_m^2), eq 20."""
-    return ReferenceModel(omega_m, xi_m).transfer_function()
+from machines import MACHINES
 
 
 def tf2(num, den) -> ct.TransferFunction:
@@ -118,18 +113,18 @@ def crane_weights(paper_cover: bool = False) -> Weights:
     return Weights(M=[MACHINES["crane"].model.transfer_function()] * 2, We=[we] * 2, Wu=[wu] * 2, W1=W1, W2=None)
 
 
-def system_weights(system: str, wiring: str, paper_cover: bool = False) -> Weights:
-    """The weights the design of ``system`` uses in ``wiring`` (W1 None: fitted by the cover).
+def scara_system_weights(wiring: str, paper_cover: bool = False) -> Weights:
+    """The SCARA design's weights in ``wiring`` (W1 None: fitted by the cover). Additive: We x
+    lag(2, 1000) (its slide's gravity offset, 0.41 m at m4 = 2 or 4 without K, must come below
+    1e-3 m)."""
+    return for_wiring(scara_weights(paper_cover), wiring, boost=lag(2.0, 1000.0))
 
-    Additive: We x lag(2, 1000) for the SCARA (its slide's gravity offset, 0.41 m at m4 = 2 or 4
-    without K, must come below 1e-3 m); the crane We x lag(1, 1000) x peak(2 rad/s), rho = 2000.
-    """
-    if system == "scara":
-        return for_wiring(scara_weights(paper_cover), wiring, boost=lag(2.0, 1000.0))
-    if system == "crane":
-        return for_wiring(crane_weights(paper_cover), wiring, boost=lag(1.0, 1000.0),
-                          extra=peak(CRANE_REFERENCE_OMEGA), rho=2000.0)
-    raise ValueError(f"system {system!r}: expected 'scara' or 'crane'")
+
+def crane_system_weights(wiring: str, paper_cover: bool = False) -> Weights:
+    """The crane design's weights in ``wiring`` (W1 None: fitted by the cover). Additive: We x
+    lag(1, 1000) x peak(2 rad/s), rho = 2000."""
+    return for_wiring(crane_weights(paper_cover), wiring, boost=lag(1.0, 1000.0),
+                      extra=peak(CRANE_REFERENCE_OMEGA), rho=2000.0)
 
 
 def response(tf: ct.TransferFunction, omega: np.ndarray) -> np.ndarray:

@@ -118,7 +118,7 @@ def _header(identifier: str, guid: str, variables, traced, me) -> tuple[str, str
 
 
 def _slave(unit_module: str, resources: Path):
-    from fmus.build import slave_class
+    from fmus.base import slave_class
 
     cls = slave_class(f"{unit_module}.py")
     return cls(instance_name="trace", resources=str(resources)), importlib.import_module(f"fmus.{unit_module}")

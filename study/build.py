@@ -1,0 +1,102 @@
+"""The study's build stage: the pre-filter designs, the FMUs and the SSP systems, made once
+for ``varload reproduce``, ``varload robustness`` and ``varload build``.
+
+``build/designs/<system>.json`` (the additive wiring, the SSPs' default) and
+``<system>_error.json``; ``build/fmus`` (pythonfmu) and ``build/native`` (generated C);
+``build/ssp/*.ssp`` and ``build/error/ssp/*.ssp`` (the pre-filter loops with the error wiring's K).
+"""
+
+from __future__ import annotations
+
+import functools
+import multiprocessing
+import shutil
+from pathlib import Path
+
+from cosim.ssp import pack
+from fmus.build import FMU_KINDS
+from machines import MACHINES
+
+from .systems import SOURCE_DIR, SYSTEMS
+
+WIRING_ORDER = ("additive", "error")  # the default wiring's design first: its runs start while the other is made
+
+
+def design_into(system: str, wiring: str, path: Path) -> dict:
+    """Design K for ``system`` and ``wiring`` into the file ``path``; return the design's checks
+    (module-level: it runs in the main job's worker processes)."""
+    from controllers.prefilter.design import design  # python-control: 1 s of imports, not in every process
+
+    d = design(system, wiring=wiring)
+    d.save(path)
+    return d.checks
+
+
+def prepare_build(build: Path, fmus: str = "native", ready=None, pool=None) -> tuple[dict, dict]:
+    """Design K for each system and wiring, build the FMUs and pack the SSPs under ``build``.
+
+    Returns ({(system, wiring): design checks}, {wiring or None: folder of its .ssp files}); the
+    additive (default) design is ``designs/<system>.json`` and its systems ``ssp/``, the error
+    wiring's ``designs/<system>_error.json`` and ``error/ssp/``. ``fmus`` ("native" or "python")
+    is the kind of unit the SSPs hold (the pythonfmu units are built either way: the native ones
+    are generated from them). ``ready(wiring, ssp_dirs)``, if given, is called as soon as the
+    systems of a wiring are packed: None (without K) before any design, then "additive" and
+    "error" (the main job starts their runs while the next design is made). ``pool``: a
+    ``cosim.batch.worker_pool`` that makes the four designs while the units without K are built.
+    """
+    if fmus not in FMU_KINDS:
+        raise ValueError(f"fmus = {fmus!r}: expected one of {FMU_KINDS}")
+    from fmus.build import build_all
+
+    designs, ssp_dirs = {}, {None: build / "ssp", "additive": build / "ssp", "error": build / "error" / "ssp"}
+    files = {(system, wiring): build / "designs" / (f"{system}.json" if wiring == "additive" else  # the default
+                                                    f"{system}_{wiring}.json")            # wiring keeps <system>.json
+             for wiring in WIRING_ORDER for system in MACHINES}
+    # the four designs in the pool while the units without K are built here, or one by one below
+    designed = {key: later(pool, design_into, *key, path) for key, path in files.items()} if pool else {}
+    native = build / "native" if fmus == "native" else None
+    build_all(build / "fmus", [], native_dir=native)  # every unit but K
+    for spec in SYSTEMS.values():
+        if not spec.name.endswith("_prefilter"):
+            pack(spec, native or build / "fmus", ssp_dirs[None], sources=SOURCE_DIR)
+    if ready is not None:
+        ready(None, ssp_dirs)
+    for wiring in WIRING_ORDER:
+        for system in MACHINES:
+            key = (system, wiring)
+            designs[key] = designed[key]() if key in designed else design_into(system, wiring, files[key])
+        root = build if wiring == "additive" else build / wiring
+        native = root / "native" if fmus == "native" else None
+        if wiring != "additive":  # only K differs: the other units are the additive build's
+            for kind in ("fmus", "native") if native else ("fmus",):
+                (root / kind).mkdir(parents=True, exist_ok=True)
+                for fmu in (build / kind).glob("*.fmu"):
+                    if not fmu.stem.endswith("PreFilter"):
+                        shutil.copy2(fmu, root / kind / fmu.name)
+        build_all(root / "fmus", [files[s, wiring] for s in MACHINES], native_dir=native,
+                  prefilters_only=True)
+        for spec in SYSTEMS.values():
+            if spec.name.endswith("_prefilter"):
+                pack(spec, native or root / "fmus", ssp_dirs[wiring], sources=SOURCE_DIR)
+        if ready is not None:
+            ready(wiring, ssp_dirs)
+    return designs, ssp_dirs
+
+
+LATER_TIMEOUT = 900.0  # s: a job in the pool (the continuous check, figures) that gives no result by then failed
+
+
+def later(pool, fn, *args):
+    """fn(*args) in ``pool`` now, or here when asked (no pool): a callable that returns the value."""
+    if pool is None:
+        return functools.partial(fn, *args)
+    pending = pool.apply_async(fn, args)
+
+    def get():
+        try:
+            return pending.get(LATER_TIMEOUT)
+        except multiprocessing.TimeoutError:
+            raise RuntimeError(f"{fn.__name__} gave no result in {LATER_TIMEOUT:g} s (did its worker process "
+                               "die?)") from None
+
+    return get
