@@ -1,7 +1,7 @@
 """The whole closed loop (true plant, linearising feedback at p0, optional pre-filter) as one ODE.
 
 This is the monolithic reference that design and co-simulation are checked against. The state
-is z = [x (plant), zeta (feedback), xK (pre-filter)]. Signal flow (Fig. 1, design.md 3):
+is z = [x (plant), zeta (feedback), xK (pre-filter)]. Signal flow (Fig. 1, docs/design.md):
 
     r, r', ...  = reference(t)
     y           = plant output (SCARA q; crane [xm, zm])

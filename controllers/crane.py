@@ -10,7 +10,7 @@ parameters p0 and the flat output y = (xm, zm) of eq 24:
   acceleration -zeta1 [S, C] / m0 + [0, g] with that thetadd;
 * block C: the first two rows of eq 23 at p0 turn (Rdd, Ldd, thetadd) into (F, T).
 
-Eq 30 as printed is inconsistent with eq 29 (design.md section 6); block B here solves eq 29
+Eq 30 as printed is inconsistent with eq 29 (docs/design.md, corrections); block B here solves eq 29
 itself:  Rdd + Ldd S = -zeta1 S / m0 - L C thdd - 2 Ld thd C + L thd^2 S,
          Ldd C       = g - zeta1 C / m0 + L S thdd + 2 Ld thd S + L thd^2 C.
 The third row of eq 23 then holds identically, which is why the linearisation is exact.
@@ -27,7 +27,7 @@ from plants.crane import CraneParams
 
 from .gains import check_hurwitz, coefficients_from_poles
 
-DEFAULT_POLE = -2.0  # rad/s, four poles per axis (design.md section 6)
+DEFAULT_POLE = -2.0  # rad/s, four poles per axis (docs/design.md, conventions)
 
 N_REF_DERIVATIVES = 4  # the feedback reads y_r and its derivatives 1..4
 

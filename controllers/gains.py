@@ -1,7 +1,7 @@
 """Tracking-law coefficients lambda from pole locations (eqs 5-6, 31).
 
 The paper gives no lambda; the project's default puts every pole of the error dynamics at
--2 rad/s (design.md section 6).
+-2 rad/s (docs/design.md, conventions).
 """
 
 from __future__ import annotations

@@ -20,7 +20,7 @@ from plants.scara import ScaraParams
 
 from .gains import check_hurwitz, coefficients_from_poles
 
-DEFAULT_POLE = -2.0  # rad/s, a double pole per joint (design.md section 6)
+DEFAULT_POLE = -2.0  # rad/s, a double pole per joint (docs/design.md, conventions)
 
 N_REF_DERIVATIVES = 2  # the feedback reads yr, yr_d, yr_dd
 

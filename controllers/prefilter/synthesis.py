@@ -3,7 +3,7 @@
 Signals: inputs [u_Delta, y_r, ybar_r], outputs [y_Delta, e_m, e_u, e] with
 y = G0 ybar_r + W1 u_Delta, y_Delta = W2 G0 ybar_r, e_m = We (y - M y_r), e_u = Wu ybar_r,
 e = y_r - y. So P11 = [[0, 0], [We W1, -We M], [0, 0]], P12 = [W2 G0; We G0; Wu],
-P21 = [-W1, I], P22 = -G0 (eqs 9-10 as printed are garbled; design.md 5), and the lower LFT
+P21 = [-W1, I], P22 = -G0 (eqs 9-10 as printed are garbled; docs/design.md, corrections), and the lower LFT
 P11 + P12 K (I - P22 K)^-1 P21 is eq 11 -- except its (3, 1) entry, -Wu K So W1 (the printed
 -Wu So W1 lacks the K; tests/test_prefilter.py checks the whole matrix).
 

@@ -4,7 +4,7 @@ SCARA: M eq 20 (omega_m = 2, xi_m = 0.8), Wu eq 21, We eq 22, the printed W1, W2
 Crane: M with omega_m = 0.5, We and Wu of eq 35, the printed W1 of eq 34, W2 = I.
 Every weight is diagonal, so a system's weight is a list of SISO ``control.TransferFunction``.
 
-Two sets, one per pre-filter wiring (design.md 3, 5):
+Two sets, one per pre-filter wiring (docs/design.md, the wirings):
 
 - ``"error"`` (eqs 8-11 literally, ybar_r = K (r - y)): the paper's M, We, Wu, plus an integral
   weight Wi = wi / (s + eps) on the loop error e. Model matching T = M with M(0) = 1 needs
