@@ -36,3 +36,10 @@ def test_comma_decimal_locale_gives_the_same_messages_results_and_states(kind, r
     assert "input tau[1] = nan at t = 0.01 s is not finite" in german["nan_input"]["message"]
     assert "parameter m4 = -1.0" in german["bad_parameter"]["message"]
     assert german["healthy"]["message"] is None
+    if kind == "native":  # Model Exchange through the container (cosim/me_container.py)
+        nan = german["me"]["nan_state"]
+        assert "fmi2SetContinuousStates" in nan["call"]
+        assert "plant: continuous state x[2] = nan at t = 0.25 s is not finite" in nan["messages"]
+        assert "unit plant (ScaraPlant): fmi2SetContinuousStates returned fmi2Error" in nan["messages"]
+        slack = next(m for m in german["me"]["slack_rope"]["messages"] if "slack rope" in m)
+        assert slack.startswith("plant: at t = 0.48") and "tension T_L = 0.0 N must stay > 0" in slack, slack
