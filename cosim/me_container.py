@@ -1,13 +1,13 @@
 """Model Exchange units as one FMI 2.0 Model Exchange FMU, for any ME host (fmpy's CVode).
 
 The container is the composition ``cosim.me_system.MeSystem`` does with scipy, done in C
-(``me_container.c``) behind the FMI 2.0 ME interface: its continuous states, derivatives and
-event indicators are its units' ones concatenated; whenever time, states or a value change, the
-connections are propagated output -> input before anything is read, in an order worked out
-here from the units' ModelStructure (``link_order``: a connection after every connection that
-feeds, through feedthrough, the output it reads); an algebraic loop is refused. Event mode is
-every unit's, with the earliest of their next time events; a unit that fails ends the call with
-its status and a message naming it.
+(``me_container.c`` with ``me_container_units.c``) behind the FMI 2.0 ME interface: its
+continuous states, derivatives and event indicators are its units' ones concatenated; whenever
+time, states or a value change, the connections are propagated output -> input before anything
+is read, in an order worked out here from the units' ModelStructure (``link_order``: a
+connection after every connection that feeds, through feedthrough, the output it reads); an
+algebraic loop is refused. Event mode is every unit's, with the earliest of their next time
+events; a unit that fails ends the call with its status and a message naming it.
 
 It shows every unit's parameters (start: the system's value, else the unit's), outputs, states
 and derivatives as ``unit.variable``, and an input left unconnected as a container input. The
@@ -34,6 +34,7 @@ from xml.etree import ElementTree as ET
 from .archive import safe_extract
 
 SOURCE = Path(__file__).with_name("me_container.c")
+SOURCES = (SOURCE, SOURCE.with_name("me_container_units.c"))  # the second is #included by the first
 PLAN = "container.txt"
 _KIND = {"Real": "R", "Integer": "I", "Boolean": "B"}
 _NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_\-]*$")  # a unit's folder in resources/ and its token in the plan
@@ -51,7 +52,7 @@ def library() -> Path:
 
     headers = Path(fmpy.__file__).resolve().parent / "c-code"
     flags = ["-std=c99", "-D_GNU_SOURCE", "-O2", "-Wall", "-shared", "-fPIC", "-fvisibility=hidden", f"-I{headers}"]
-    digest = hashlib.sha256(SOURCE.read_bytes() + " ".join(flags[:-1]).encode()).hexdigest()[:16]
+    digest = hashlib.sha256(b"".join(p.read_bytes() for p in SOURCES) + " ".join(flags[:-1]).encode()).hexdigest()[:16]
     target = cache_dir() / f"me_container-{digest}.so"
     if target.is_file():
         return target
@@ -152,8 +153,8 @@ class _Layout:
         for unit, md in descriptions.items():
             known = {v.name: v for v in md.modelVariables}
             for var in parameters.get(unit, {}):
-                if var not in known or known[var].causality != "parameter":
-                    raise MeContainerError(f"unit {unit} has no parameter {var!r}")
+                if var not in known or known[var].causality != "parameter" or known[var].type not in _KIND:
+                    raise MeContainerError(f"unit {unit} has no Real, Integer or Boolean parameter {var!r}")
             for v in md.modelVariables:
                 if v.causality == "parameter" and v.type in _KIND:
                     value = parameters.get(unit, {}).get(v.name, v.start)
@@ -226,7 +227,8 @@ def _unit_definitions(descriptions: dict, used: set) -> ET.Element | None:
         unit = ET.SubElement(root, "Unit", name=name)
         base = defs[name].baseUnit if name in defs else None
         if base is not None:
-            attrs = {k: str(getattr(base, k)) for k in ("kg", "m", "s", "A", "K", "mol", "cd", "rad") if getattr(base, k, 0)}
+            attrs = {k: str(getattr(base, k)) for k in ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
+                     if getattr(base, k, 0)}
             for k, default in (("factor", 1.0), ("offset", 0.0)):
                 if getattr(base, k, default) not in (None, default):
                     attrs[k] = repr(float(getattr(base, k)))

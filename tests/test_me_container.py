@@ -171,3 +171,23 @@ def test_an_algebraic_loop_is_refused(native_dir, tmp_path):
     with pytest.raises(MeContainerError, match="algebraic loop"):
         write_me_container("loop", fmus, loop, tmp_path / "loop.fmu")
     assert not (tmp_path / "loop.fmu").exists()
+
+
+def test_an_unconnected_input_is_the_containers_input(native_dir, tmp_path):
+    """One plant alone: its inputs are the container's, and fmpy's ME loop over the container
+    gives what it gives over the unit itself."""
+    unit = native_dir / "CranePlant.fmu"
+    fmu = write_me_container("plant_alone", {"plant": unit}, [], tmp_path / "alone.fmu", {"plant": {"m": 1.3}})
+    assert validate_fmu(str(fmu)) == []
+    md = read_model_description(str(fmu))
+    assert [v.name for v in md.modelVariables if v.causality == "input"] == ["plant.F", "plant.T"]
+    levels = [(0.0, 0.0, 9.81), (1.0, 0.5, 11.0), (2.0, 0.5, 11.0)]
+    options = dict(fmi_type="ModelExchange", relative_tolerance=1e-10, stop_time=2.0, output_interval=DT)
+    inner = simulate_fmu(str(unit), input=np.array(levels, dtype=[("time", float), ("F", float), ("T", float)]),
+                         start_values={"m": 1.3}, output=["xm", "zm"], **options)
+    outer = simulate_fmu(str(fmu), input=np.array(levels, dtype=[("time", float), ("plant.F", float),
+                                                                 ("plant.T", float)]),
+                         output=["plant.xm", "plant.zm"], **options)
+    assert np.ptp(inner["xm"]) > 0.05
+    np.testing.assert_allclose(outer["plant.xm"], inner["xm"], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(outer["plant.zm"], inner["zm"], rtol=0, atol=1e-12)
