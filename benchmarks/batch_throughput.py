@@ -1,4 +1,4 @@
-"""Batch throughput (issue 8, benchmark 3): the 50-vertex grid of one system through
+"""Batch throughput: the 50-vertex grid of one system through
 ``cosim.batch.run_batch`` with 1 and 2 local worker processes, and through a dask
 LocalCluster of 2 single-threaded worker processes; runs per second and the speed-up.
 

@@ -1,4 +1,4 @@
-"""Co-simulation vs the continuous monolithic loop over the full horizons (issue 4 (b)).
+"""Co-simulation vs the continuous monolithic loop over the full horizons.
 
     python benchmarks/convergence.py [build/ssp] [--out benchmarks/results/convergence.json]
 

@@ -1,5 +1,4 @@
-"""Co-simulation against the monolithic solve of the same closed loop at equal accuracy
-(issue 8, benchmark 2).
+"""Co-simulation against the monolithic solve of the same closed loop at equal accuracy.
 
 The closed loop the co-simulation computes is the sampled-data loop: the controller's output
 held over each communication step h = 10 ms. Its tight reference is the monolithic solve of

@@ -1,4 +1,4 @@
-"""The native units on the other platforms against this machine's run (README, "Platforms").
+"""The native units on the other platforms against this machine's run (docs/fmus.md, "Platforms").
 
     varload build --out build            # every platform whose toolchain is present
     python benchmarks/cross_platform.py build

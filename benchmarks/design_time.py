@@ -1,4 +1,4 @@
-"""Wall time of the pre-filter design per system and cover (issue 5: < 5 s on 2 cores).
+"""Wall time of the pre-filter design per system and cover (the budget: < 5 s on 2 cores).
 
     python benchmarks/design_time.py [--repeat 3] [--out benchmarks/results/design_time.json]
 """

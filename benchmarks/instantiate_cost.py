@@ -1,4 +1,4 @@
-"""What it costs to get a fresh unit (issue 8, benchmark 4, second half): per FMU, unpack +
+"""What it costs to get a fresh unit: per FMU, unpack +
 instantiate + initialise + free through ``cosim.unit.Unit`` (what one batch run pays per
 unit), instantiate + free of an already unpacked FMU, and fmi2Reset + initialise of a live
 instance (the reuse a batch could do instead).

@@ -1,5 +1,5 @@
 """The four closed loops with every native unit as Model Exchange in one ODE (cosim/me_system.py)
-against the monolithic Python loop (README, "Model Exchange").
+against the monolithic Python loop (docs/fmus.md, "Model Exchange").
 
     varload build --out build
     python benchmarks/me_loops.py build

@@ -1,4 +1,4 @@
-"""The cost of Model Exchange per native unit (README, "Model Exchange").
+"""The cost of Model Exchange per native unit (docs/fmus.md, "Model Exchange").
 
     varload build --out build
     python benchmarks/model_exchange.py build

@@ -1,4 +1,4 @@
-"""Native against pythonfmu units (issue 15, item 6): us per macro step at h = 1 ms on the four
+"""Native against pythonfmu units: us per macro step at h = 1 ms on the four
 systems, our master's C loop on both kinds, libcosim and ecos on the same native SSPs.
 
     python benchmarks/native_speed.py NATIVE_SSP_DIR PYTHON_SSP_DIR [--steps 20000]
@@ -6,9 +6,8 @@ systems, our master's C loop on both kinds, libcosim and ecos on the same native
 
 e.g. `varload build --out /tmp/bn --design D` (native, the default) and
 `varload build --fmus python --out /tmp/bp --design D`, then /tmp/bn/ssp /tmp/bp/ssp. The
-pythonfmu systems run 10x fewer steps (they are ~100x slower per step). Each of our master's
-figures is the best of ``--repeat`` runs (timeit's rule: on this shared machine a single run
-varied by up to 2x).
+pythonfmu systems run 10x fewer steps (they are much slower per step). Each of our master's
+figures is the best of ``--repeat`` runs (timeit's rule: on a shared machine single runs vary).
 """
 
 import argparse

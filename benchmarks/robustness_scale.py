@@ -1,4 +1,4 @@
-"""Scale of the robustness map (issue 16, item 2): ``varload robustness`` over N vertices x 2
+"""Scale of the robustness map: ``varload robustness`` over N vertices x 2
 runs per system on this machine's 2 cores, with the units BUILD's systems hold (native by
 default; pythonfmu with a build made by `--fmus python`).
 

@@ -1,6 +1,6 @@
 """Cost of one macro step: our master (Gauss-Seidel and Jacobi) against OSP libcosim, ecos
 (ecospy, in process) and fmpy's simulate_ssp on the same SSP files and FMUs, with the time
-inside FMU calls split off for our master's Python loop (issue 8, benchmark 1); the default C
+inside FMU calls split off for our master's Python loop; the default C
 loop's own cost is in benchmarks/two_fmu_loop.py (FMUs that cost nothing). h = 1 ms for all but ecos,
 which runs at 2^-10 s (its repeated-addition clock is exact there; same number of steps).
 

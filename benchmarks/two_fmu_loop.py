@@ -1,4 +1,4 @@
-"""A master's own cost per macro step (issue 8, benchmark 1, the two-FMU loop): two C FMUs
+"""A master's own cost per macro step (the two-FMU loop): two C FMUs
 that cost next to nothing (benchmarks/two_fmu/loop_fmu.c: a damped mass and a PD law in
 feedback), the same SSP in our master (Gauss-Seidel: the C loop; Jacobi: the Python loop),
 OSP libcosim, ecos (ecospy, in process) and fmpy's simulate_ssp, at h = 2^-10 s (~1 ms, exact

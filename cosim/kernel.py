@@ -1,10 +1,11 @@
 """The Gauss-Seidel step loop in C (``kernel.c``), compiled once per machine and cached.
 
-A Python loop costs about 20 us per macro step even when the FMUs cost nothing (four to six
-ctypes calls and the buffer gathers); the same loop in C costs about 1 us
-(``python benchmarks/two_fmu_loop.py``). ``Master.run`` uses it for ``order="gauss-seidel"``
-when it is available and falls back to its Python loop otherwise (no C compiler, or
-``VARLOAD_NO_KERNEL=1``); both give bit-identical results (tests/test_kernel.py).
+A Python loop makes four to six ctypes calls and the buffer gathers per macro step even when the
+FMUs cost nothing; the same loop in C costs a small fraction of that
+(``python benchmarks/two_fmu_loop.py``; figures in docs/performance.md). ``Master.run`` uses it
+for ``order="gauss-seidel"`` when it is available and falls back to its Python loop otherwise
+(no C compiler, or ``VARLOAD_NO_KERNEL=1``); both give bit-identical results
+(tests/test_kernel.py).
 
 The library is built with ``cc`` into ``$VARLOAD_CACHE`` (default ``~/.cache/varload``),
 named by the hash of its source, written atomically (parallel workers may race to build it).

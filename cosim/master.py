@@ -1,4 +1,5 @@
-"""The co-simulation master (design.md section 4): an SSP system of FMUs, fixed step.
+"""The co-simulation master (docs/design.md, "The closed loops and their wirings"): an SSP
+system of FMUs, fixed step.
 
 * Order: a unit whose output reads an input (declared ``dependencies``) comes after the unit
   that feeds that input -- Gauss-Seidel over the feedthrough graph; a cycle in it is an
@@ -153,8 +154,8 @@ class Master:
         """Make the same units ready for another run with other parameter overrides.
 
         fmi2Reset on every unit (allowed after fmi2Error, not after fmi2Fatal) instead of
-        unpacking and instantiating them again (0.4-1.7 ms against ~20 ms per unit,
-        benchmarks/instantiate_cost.py).
+        unpacking and instantiating them again, which costs far more per unit
+        (benchmarks/instantiate_cost.py; the figures are in docs/performance.md).
 
         Parameters
         ----------

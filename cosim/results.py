@@ -3,10 +3,9 @@
 A result is fmpy's structured array (``time`` and one float field per recorded variable).
 ``write_csv`` writes byte for byte what ``fmpy.util.write_csv`` writes for such an array (a
 quoted header, every value as Python's shortest round-trip repr) but formats whole rows at
-once: fmpy's element-by-element loop took 0.24 s for 20,001 rows of 8 columns, twice what the
-simulation that made them took (the repr formatting is now most of the 0.15 s left).
-``read_csv`` parses with ``numpy.loadtxt`` (C) instead of ``genfromtxt``: about 2.5x faster,
-the same array. ``decimate`` keeps every k-th sample for the file while the metrics see every
+once instead of element by element. ``read_csv`` parses with ``numpy.loadtxt`` (C) instead of
+``genfromtxt``: the same array. Both against fmpy's: ``python benchmarks/results_csv.py``
+(figures in docs/performance.md). ``decimate`` keeps every k-th sample for the file while the metrics see every
 step.
 """
 

@@ -1,6 +1,6 @@
 """SSP 1.0 files: write the sources of ``ssp/``, pack ``.ssp`` archives, read them back.
 
-Rules for third-party hosts (design.md 3): parameter bindings on the components, all with
+Rules for third-party hosts (docs/fmus.md, "Using the FMUs in other tools"): parameter bindings on the components, all with
 the one ParameterSet name ``varload``; no system-level connectors; a component declares only
 connectors that are connected. Reading uses fmpy's SSP reader (with schema validation).
 

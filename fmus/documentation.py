@@ -23,7 +23,7 @@ import xml.etree.ElementTree as ET
 PAPER = ("J. Wang, B. Kiss, <i>Pre-filter design for exact linearisation-based tracking control of "
          "variable-load machines</i>, 2019")
 
-# what each unit computes, by the paper's equation numbers (the README and the modules' docstrings)
+# what each unit computes, by the paper's equation numbers (docs/design.md and the modules' docstrings)
 EQUATIONS = {
     "ScaraPlant": [
         "The four-joint SCARA arm (RRTR) of section 3.2: H(q) q&#776;&#776; + C(q, q&#775;) q&#775; + "

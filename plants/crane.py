@@ -8,7 +8,7 @@ the equivalent pulling force T = tau / rho of the winch (N). The load hangs at
 
 Derived from the Lagrangian K - V with
 K = M Rd^2 / 2 + (J / rho^2) Ld^2 / 2 + m (xmd^2 + zmd^2) / 2,  V = -m g zm,
-generalised forces (F, -T, 0). Correction to the printed paper (design.md section 6): the third
+generalised forces (F, -T, 0). Correction to the printed paper (docs/design.md): the third
 row of eq 23 is m L C Rdd + m L^2 thdd + m L (2 Ld thd + g S) = 0; the printed `- Rd thd S`
 term does not come out of the Lagrangian (tests/test_crane.py checks eq 26 with it removed).
 

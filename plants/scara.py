@@ -7,7 +7,7 @@ joint (m, positive downwards: gravity enters as G3 = -(m3 + m4) g, eq 18). Links
 centre of gravity at mid-length (a_i = l_i / 2); the end segment is a disc of radius r and
 mass m4 (the payload) that turns with the absolute angle q1 + q2 - q4.
 
-Corrections to the printed paper (design.md section 6), each checked in tests/test_scara.py:
+Corrections to the printed paper (docs/design.md), each checked in tests/test_scara.py:
 
 * eq 15 omits D24 and D44. The disc's kinetic energy (1/2)(m4 r^2 / 2)(qd1 + qd2 - qd4)^2
   gives D14 = D24 = -m4 r^2 / 2 and D44 = m4 r^2 / 2 (the printed D14 agrees).

@@ -1,6 +1,6 @@
 """The public API is documented as python-control documents its own (numpydoc): every parameter
 of these callables appears in its Parameters section, and Returns / Raises are there where the
-call returns or raises (issue 18)."""
+call returns or raises; docs/api.md renders them (tests/test_docs_build.py)."""
 
 import inspect
 import re

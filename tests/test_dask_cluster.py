@@ -1,4 +1,4 @@
-"""dask.distributed without a shared file system (issue 16): a scheduler and two workers started
+"""dask.distributed without a shared file system (docs/cluster.md): a scheduler and two workers started
 by dask's own command line, each in its own temporary working directory and TMPDIR."""
 
 import os

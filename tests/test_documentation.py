@@ -113,8 +113,6 @@ def test_native_units_carry_the_page(fmu_dir, native_dir, fmi3_dir, model):
     page, _ = page_of(fmu_dir / f"{model}.fmu")
     for fmu in (native_dir / f"{model}.fmu", fmi3_dir / f"{model}.fmu"):
         with zipfile.ZipFile(fmu) as z:
-            if "documentation/index.html" not in z.namelist():
-                pytest.skip(f"LOUD: {fmu.parent.name}/{fmu.name} has no documentation/: the native builds "
-                            "(fmus/native/build.py, fmi3.py: the lead's part of issue 24) do not copy it yet")
+            assert "documentation/index.html" in z.namelist(), f"{fmu.parent.name}/{fmu.name} has no documentation/"
             own = index_html(ET.fromstring(z.read("modelDescription.xml")))  # or made from its own
             assert z.read("documentation/index.html").decode() in (page, own), fmu

@@ -1,4 +1,4 @@
-"""The layers (issue 18): plants -> machines -> controllers -> fmus; cosim (a generic engine); study on top;
+"""The layers: plants -> machines -> controllers -> fmus; cosim (a generic engine); study on top;
 every import points down, and the engine names no plant of the paper."""
 
 import ast

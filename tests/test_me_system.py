@@ -32,9 +32,9 @@ def me_run(name, native_dir, **options):
 
 @pytest.mark.parametrize("name", sorted(SYSTEMS))
 def test_model_exchange_loops_equal_the_monolithic_solve(native_dir, fmu_dir, name):
-    """BDF (rtol 1e-9) with the system's exact Jacobian from the units' directional derivatives:
-    the stiff pre-filter loops take 2-3 s so (DOP853 at rtol 1e-10 agrees to 1e-9 but takes
-    7-20 s: benchmarks/me_loops.py)."""
+    """BDF (rtol 1e-9) with the system's exact Jacobian from the units' directional derivatives,
+    the cheapest solver for the stiff pre-filter loops (DOP853 at rtol 1e-10 agrees to 1e-9 at a
+    higher cost: benchmarks/me_loops.py, figures in docs/performance.md)."""
     ref = monolithic(name, fmu_dir)
     res, seconds, n = me_run(name, native_dir, method="BDF", rtol=1e-9, atol=1e-10, jacobian=True)
     y = np.column_stack([res[f"plant.{o}"] for o in OUTPUTS[machine_of(name)]])

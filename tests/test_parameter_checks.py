@@ -203,7 +203,7 @@ CASES = cases()
 
 def _every_model_fast(cases):
     """Each unit's first case of each kind of value runs in the fast loop, the rest is slow:
-    the whole table is ~1000 runs of three FMUs (30 s), past the fast loop's budget."""
+    the whole table is ~1000 runs of three FMUs, past the fast loop's budget."""
     seen, out = set(), []
     for c in cases:
         key = (c[0], c[2], type(c[3]).__name__, math.isnan(c[3]) if isinstance(c[3], float) else c[3] < 0)

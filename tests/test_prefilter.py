@@ -37,7 +37,7 @@ def default_designs():
 
 @pytest.mark.parametrize("system", ["scara", "crane"])
 def test_every_design_has_a_stable_offset_free_k(designs, default_designs, system):
-    """Issue 14: K stable in every channel of every design, RS < 1, and a DC gain large enough
+    """K stable in every channel of every design, RS < 1, and a DC gain large enough
     that So(0) = 1 / (1 + K(0)) leaves < 1e-3 of the SCARA slide's 0.41 m gravity offset."""
     for d in (designs[(system, False)], designs[(system, True)], default_designs[system]):
         c = d.checks
@@ -138,9 +138,9 @@ def test_robust_stability_and_every_vertex_loop_stable(designs, system, paper):
 
 def test_gamma_meets_the_e_m_lower_bound(designs):
     """The e_m row forces gamma >= max |We||1 - M||W1| / sqrt(1 + |W1|^2); the optimum sits
-    within 1 % of it (design.md 5: 258 / 3401 / 150 / 7451 for the paper's SCARA weights)."""
+    within 1 % of it (258 / 3401 / 150 / 7451 for the paper's SCARA weights: docs/design.md)."""
     c = designs[("scara", True)].checks
-    # design.md rounds (150 is 150.4 here); the maximum also depends on the 200-point grid: 0.5 %
+    # the page rounds (150 is 150.4 here); the maximum also depends on the 200-point grid: 0.5 %
     np.testing.assert_allclose(c["gamma_lower_bound_per_channel"], [258, 3401, 150, 7451], rtol=5e-3)
     for lb, opt in zip(c["gamma_lower_bound_per_channel"], c["gamma_opt_per_channel"]):
         assert lb <= opt * (1 + 1e-6) and opt <= 1.01 * lb

@@ -78,7 +78,7 @@ CRANE_TARGET = {"plant.xm": lambda t: np.sin(2.0 * t), "plant.zm": lambda t: 3.0
 
 
 def test_claims_table_equals_a_recomputation_and_the_paper_claims_hold(study):
-    """Issue 14 on nominal + 4 corners (+ 3 unseen vertices), default wiring, from the CSVs with
+    """The paper's claims on nominal + 4 corners (+ 3 unseen vertices), default wiring, from the CSVs with
     numpy alone: K transparent at p0, and lower worst error at every vertex, every output."""
     import csv
 

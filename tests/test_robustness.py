@@ -1,4 +1,4 @@
-"""The robustness map (issue 16) on a few vertices: its CSV equals a recomputation from the
+"""The robustness map (docs/robustness.md) on a few vertices: its CSV equals a recomputation from the
 master's own runs, its summary equals numpy on the CSV, resume keeps, failures are kept."""
 
 import json

@@ -1,4 +1,4 @@
-"""The wheel is complete (issue 18): built from this checkout, installed in a fresh venv, it runs
+"""The wheel is complete: built from this checkout, installed in a fresh venv, it runs
 `varload build` and `varload reproduce --quick` from a folder outside the checkout."""
 
 import os

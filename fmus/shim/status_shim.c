@@ -251,7 +251,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         const char *why = dlerror();
         const char *hint = (why != NULL && strstr(why, "undefined symbol: _Py") != NULL)
             ? " -- the host process has no libpython: start it with LD_PRELOAD=<libpython3.x.so> and "
-              "PYTHONPATH=<site-packages with numpy and scipy> (README: Using the FMUs in other tools)" : "";
+              "PYTHONPATH=<site-packages with numpy and scipy> (varload's docs/fmus.md: Using the FMUs in other tools)" : "";
         if (s->host.logger)
             s->host.logger(s->host.componentEnvironment, instanceName, fmi2Fatal, "logStatusFatal",
                            "varload shim: cannot load %s beside the FMU binary: %s%s", INNER_NAME,

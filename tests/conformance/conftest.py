@@ -27,8 +27,8 @@ def require_host(name: str, module: str):
 
 def non_python_host_env(with_python: bool = True, path_prefix: str | None = None) -> dict:
     """The environment of a host that is not a Python process: this interpreter's libpython
-    preloaded and this environment's site-packages on PYTHONPATH (README: what the importing
-    machine needs); ``with_python=False`` strips both, to show what happens without them."""
+    preloaded and this environment's site-packages on PYTHONPATH (docs/fmus.md: what the
+    importing machine needs); ``with_python=False`` strips both, to show what happens without them."""
     env = {k: v for k, v in os.environ.items() if k not in ("LD_PRELOAD", "PYTHONPATH")}
     if with_python:
         env["LD_PRELOAD"] = str(Path(sysconfig.get_config_var("LIBDIR")) / sysconfig.get_config_var("LDLIBRARY"))

@@ -180,7 +180,7 @@ NATIVE_OUT_OF_PROCESS = [(name, proxy) for name in sorted(SYSTEMS) for proxy in 
 @pytest.mark.parametrize("name, proxy", NATIVE_OUT_OF_PROCESS,
                          ids=[f"{n}-{'proxyfmu' if p else 'cli'}" for n, p in NATIVE_OUT_OF_PROCESS])
 def test_ecos_runs_the_native_units_with_no_python_in_the_environment(native_ssp_dir, tmp_path, name, proxy):
-    """No libpython preloaded, no PYTHONPATH: the native units need neither (issue 15, item 4)."""
+    """No libpython preloaded, no PYTHONPATH: the native units need neither."""
     system = "scara" if name.startswith("scara") else "crane"
     overrides = vertex_parameters(name, POINTS[system][1])
     values = {"plant": {**SYSTEMS[name].parameters["plant"], **overrides["plant"]}}

@@ -204,8 +204,8 @@ def test_sanitized_build_reports_nothing(system, tmp_path, comma_locale):
 
 
 def test_valgrind_sees_no_uninitialised_bytes(linked, tmp_path):
-    """The states are written whole (serialised and hashed): valgrind would report the stack
-    garbage the failure text used to carry as a conditional jump on uninitialised values."""
+    """The states are written whole (serialised and hashed): a failure text with stack garbage
+    after its end would show in valgrind as a conditional jump on uninitialised values."""
     if shutil.which("valgrind") is None:
         pytest.fail("valgrind is not installed (apt-get install -y valgrind)")
     _, exe, text, _ = linked

@@ -1,11 +1,11 @@
-"""OpenModelica's OMSimulator runs our four SSP systems unchanged (issue 17): its Python API and
+"""OpenModelica's OMSimulator runs our four SSP systems unchanged: its Python API and
 its command line (the importer OMEdit uses), at the nominal point and a Table corner, equal to
 our master in Gauss-Seidel order (its fixed-step master's order) to 1e-9 -- its CSV prints 12
 digits. The pythonfmu units need libpython in a host that is not Python: the command line runs
 them with it preloaded (``non_python_host_env``), the native units with no Python at all.
 
-OMSimulator is found through VARLOAD_OMSIMULATOR or ../shared/tools/omsimulator; without it
-these tests skip with a one-line reason, unless VARLOAD_REQUIRE_OMSIMULATOR=1 (``.ci/run``).
+OMSimulator is found through VARLOAD_OMSIMULATOR (docs/fmus.md says how to get it), else in
+CI's copy beside the clone; without it these tests skip with a one-line reason, unless VARLOAD_REQUIRE_OMSIMULATOR=1 (``.ci/run``).
 """
 
 import csv

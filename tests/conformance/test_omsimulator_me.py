@@ -19,7 +19,7 @@ first order in h (measured below), and 1e-6 needs h ~ 1e-6 s. The 1e-6 check is 
 xfail: an OMSimulator that couples inside the right-hand side makes it pass and so fail.
 
 The horizons are cut to 3 s (SCARA: 2 s after the step) and 5 s (crane), and one Table corner
-is run per system (the pre-filter then sees a tracking error), to keep the module under ~90 s.
+is run per system (the pre-filter then sees a tracking error), to keep the module short.
 """
 
 import os

@@ -7,7 +7,7 @@
  * DIR is the unpacked FMU. Prints "time,v1,v2,..." per communication point to stdout and
  * every FMU log message to stderr; exits 0, or 2 on a usage error, or 3 + the status of the
  * first call that does not return fmi2OK (the message names the call and the time).
- * Our FMUs need libpython in the process: run it with LD_PRELOAD and PYTHONPATH (README).
+ * Our FMUs need libpython in the process: run it with LD_PRELOAD and PYTHONPATH (docs/fmus.md).
  */
 #include <dlfcn.h>
 #include <stdarg.h>
