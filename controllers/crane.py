@@ -11,8 +11,11 @@ parameters p0 and the flat output y = (xm, zm) of eq 24:
 * block C: the first two rows of eq 23 at p0 turn (Rdd, Ldd, thetadd) into (F, T).
 
 Eq 30 as printed is inconsistent with eq 29 (docs/design.md, corrections); block B here solves eq 29
-itself:  Rdd + Ldd S = -zeta1 S / m0 - L C thdd - 2 Ld thd C + L thd^2 S,
-         Ldd C       = g - zeta1 C / m0 + L S thdd + 2 Ld thd S + L thd^2 C.
+itself::
+
+    Rdd + Ldd S = -zeta1 S / m0 - L C thdd - 2 Ld thd C + L thd^2 S,
+    Ldd C       = g - zeta1 C / m0 + L S thdd + 2 Ld thd S + L thd^2 C.
+
 The third row of eq 23 then holds identically, which is why the linearisation is exact.
 """
 

@@ -44,25 +44,5 @@ def _bars_are_absolute_values(app, what, name, obj, options, lines):
         lines[i] = "".join(p if p.startswith("``") else p.replace("|", r"\|") for p in parts)
 
 
-# Docstrings outside the folders this page set was written with, whose plain-text layout is not
-# valid reStructuredText: the line that opens an indented block, made a literal block here until
-# the docstring itself says "::" (then the entry matches nothing and does nothing)
-_LITERAL_AFTER = {"controllers.crane": "itself:"}
-
-
-def _indented_equations_are_literal(app, what, name, obj, options, lines):
-    opener = _LITERAL_AFTER.get(name)
-    for i, line in enumerate(lines):
-        if opener and line.startswith(opener + " ") and i + 1 < len(lines) and lines[i + 1].startswith(" "):
-            lines[i:i + 1] = [opener + ":", "", "    " + line[len(opener):].strip()]
-            j = i + 3
-            while j < len(lines) and lines[j].startswith(" "):
-                lines[j] = "    " + lines[j].strip()
-                j += 1
-            lines.insert(j, "")
-            return
-
-
 def setup(app):
-    app.connect("autodoc-process-docstring", _indented_equations_are_literal, priority=590)
     app.connect("autodoc-process-docstring", _bars_are_absolute_values, priority=600)  # after numpydoc

@@ -87,7 +87,7 @@ LATER_TIMEOUT = 900.0  # s: a job in the pool (the continuous check, figures) th
 
 
 def later(pool, fn, *args):
-    """fn(*args) in ``pool`` now, or here when asked (no pool): a callable that returns the value."""
+    """``fn(*args)`` in ``pool`` now, or here when asked (no pool): a callable that returns the value."""
     if pool is None:
         return functools.partial(fn, *args)
     pending = pool.apply_async(fn, args)
