@@ -64,6 +64,24 @@ def description(ssp: Path, exposed: dict, step_size: float = STEP_SIZE) -> tuple
     return desc, names, files
 
 
+def unit_definitions(units: dict, used) -> ET.Element:
+    """The ``<UnitDefinitions>`` of a container: each unit name in ``used``, with the SI base
+    unit, factor and offset that the unit FMUs' own definitions (``units``: name -> fmpy's
+    Unit) give it."""
+    root = ET.Element("UnitDefinitions")
+    for name in sorted(used):
+        unit = ET.SubElement(root, "Unit", name=name)
+        base = units[name].baseUnit if name in units else None
+        if base is not None:
+            attrs = {k: str(getattr(base, k)) for k in ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
+                     if getattr(base, k, 0)}
+            for k, default in (("factor", 1.0), ("offset", 0.0)):
+                if getattr(base, k, default) not in (None, default):
+                    attrs[k] = repr(float(getattr(base, k)))
+            ET.SubElement(unit, "BaseUnit", attrs)
+    return root
+
+
 def patch_model_description(fmu: Path, names: dict, unit_fmus: dict[str, Path]) -> None:
     """Copy description and unit of every exposed variable from the unit FMU that owns it."""
     from fmpy import read_model_description
@@ -90,17 +108,7 @@ def patch_model_description(fmu: Path, names: dict, unit_fmus: dict[str, Path]) 
         old = root.find("UnitDefinitions")
         if old is not None:
             root.remove(old)
-        defs = ET.Element("UnitDefinitions")
-        for name in sorted(used):
-            u = ET.SubElement(defs, "Unit", name=name)
-            base = units[name].baseUnit if name in units else None
-            if base is not None:
-                attrs = {k: str(getattr(base, k)) for k in ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
-                         if getattr(base, k, 0)}
-                for k in ("factor", "offset"):
-                    if getattr(base, k, None) not in (None, 1.0 if k == "factor" else 0.0):
-                        attrs[k] = str(getattr(base, k))
-                ET.SubElement(u, "BaseUnit", attrs)
+        defs = unit_definitions(units, used)
         children = list(root)
         after = next(i for i, c in enumerate(children) if c.tag in ("CoSimulation", "ModelExchange"))
         root.insert(after + 1, defs)

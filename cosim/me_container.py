@@ -32,6 +32,7 @@ from pathlib import Path
 from xml.etree import ElementTree as ET
 
 from .archive import safe_extract
+from .container import unit_definitions
 
 SOURCE = Path(__file__).with_name("me_container.c")
 SOURCES = (SOURCE, SOURCE.with_name("me_container_units.c"))  # the second is #included by the first
@@ -218,24 +219,6 @@ class _Layout:
         return "\n".join(lines) + "\n"
 
 
-def _unit_definitions(descriptions: dict, used: set) -> ET.Element | None:
-    defs = {d.name: d for md in descriptions.values() for d in md.unitDefinitions}
-    if not used:
-        return None
-    root = ET.Element("UnitDefinitions")
-    for name in sorted(used):
-        unit = ET.SubElement(root, "Unit", name=name)
-        base = defs[name].baseUnit if name in defs else None
-        if base is not None:
-            attrs = {k: str(getattr(base, k)) for k in ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
-                     if getattr(base, k, 0)}
-            for k, default in (("factor", 1.0), ("offset", 0.0)):
-                if getattr(base, k, default) not in (None, default):
-                    attrs[k] = repr(float(getattr(base, k)))
-            ET.SubElement(unit, "BaseUnit", attrs)
-    return root
-
-
 def model_description(name: str, layout: _Layout, guid: str, description: str = "",
                       stop_time: float | None = None) -> bytes:
     """The container's modelDescription.xml."""
@@ -251,9 +234,8 @@ def model_description(name: str, layout: _Layout, guid: str, description: str = 
         "canNotUseMemoryManagementFunctions": "true", "canGetAndSetFMUstate": "false",
         "canSerializeFMUstate": "false", "providesDirectionalDerivative": "false"})
     used = {r["var"].unit for r in layout.rows if r["var"].type == "Real" and r["var"].unit}
-    defs = _unit_definitions(md, used)
-    if defs is not None:
-        root.append(defs)
+    if used:
+        root.append(unit_definitions({d.name: d for m in md.values() for d in m.unitDefinitions}, used))
     if stop_time is not None:
         ET.SubElement(root, "DefaultExperiment", {"startTime": "0.0", "stopTime": repr(float(stop_time))})
     variables = ET.SubElement(root, "ModelVariables")
