@@ -30,7 +30,7 @@ class Control:
     loop: Callable[..., ClosedLoop]  # the monolithic closed loop (controllers.closed_loop)
     model_loop: Callable[..., LoopModel]  # (p, feedback, y*) -> the loop the design linearises
     gains: Callable[[object], list]  # feedback -> per channel (numerator, denominator) of G0, eq 7
-    weights: str  # the name in controllers.prefilter.weights of (wiring, paper_cover) -> Weights
+    weights: Callable[[str, bool], object]  # (wiring, paper_cover) -> the design's Weights
     # feedback -> the reference of the additive wiring's monolithic loop (the Reference unit's kind)
     additive_reference: Callable[[object], object]
 
@@ -46,9 +46,7 @@ class Control:
 
     def design_weights(self, wiring: str, paper_cover: bool = False):
         """The weights the design uses in ``wiring`` (controllers/prefilter/weights.py)."""
-        from .prefilter import weights
-
-        return getattr(weights, self.weights)(wiring, paper_cover)
+        return self.weights(wiring, paper_cover)
 
     def vertex_loops(self, params, operating_point) -> list:
         """The set-point linearised closed loops (``LinearLoop``) at each parameter object."""
@@ -56,6 +54,18 @@ class Control:
 
         fb = self.feedback()
         return [linearize(self.model_loop(p, fb, operating_point), operating_point) for p in params]
+
+
+def _scara_weights(wiring, paper_cover):
+    from .prefilter.weights import scara_system_weights  # python-control: imported by the design only
+
+    return scara_system_weights(wiring, paper_cover)
+
+
+def _crane_weights(wiring, paper_cover):
+    from .prefilter.weights import crane_system_weights
+
+    return crane_system_weights(wiring, paper_cover)
 
 
 def _scara_gains(fb):
@@ -68,10 +78,10 @@ def _crane_gains(fb):
 
 CONTROLS = {
     "scara": Control(MACHINES["scara"], ScaraFeedback, scara_loop, scara_model_loop, _scara_gains,
-                     "scara_system_weights", lambda fb: ModelStep(MACHINES["scara"].reference.amplitude,
+                     _scara_weights, lambda fb: ModelStep(MACHINES["scara"].reference.amplitude,
                                                                   MACHINES["scara"].reference.t_step)),
     "crane": Control(MACHINES["crane"], CraneFeedback, crane_loop, crane_model_loop, _crane_gains,
-                     "crane_system_weights",
+                     _crane_weights,
                      lambda fb: NominalStart(crane_sinusoid(), [fb.lambda_x, fb.lambda_z],
                                              [[0.0, 2.0], [0, 0], [0, 0], [0, 0]])),
 }

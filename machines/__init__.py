@@ -16,7 +16,7 @@ the two ways K sits in the loop. Changing omega_m is one edit here.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from enum import IntEnum
 from typing import Callable
 
@@ -138,11 +138,16 @@ class Machine:
     paper_rs_index: float  # ||W2 G0 K So W1||_inf as the paper prints it (section 3.3 / 4.3)
     record: tuple[str, ...]  # what the study records beyond the tracked outputs
     axes: tuple[str, ...]  # the two parameters the figures and the representative vertices use
+    stem: str  # the units' model-name stem (ScaraPlant, ScaraFeedback, ...)
     # parameters that the representative corners hold at the same relative bound as axes[1]
     same_bound: tuple[str, ...] = ()
     paper_figures: tuple = ()  # (file stem, ((column, label), ...)) per figure like the paper's
-    reference_omega: float | None = None  # rad/s: the frequency of the paper's reference (eq 36)
-    stem: str = field(default="", compare=False)  # the units' model-name stem (ScaraPlant, ...)
+
+    @property
+    def reference_omega(self) -> float | None:
+        """rad/s: the one frequency of a sinusoidal reference (eq 36), None for a step."""
+        omega = set(getattr(self.reference, "omega", ()))
+        return omega.pop() if len(omega) == 1 else None
 
     def base(self):
         """The nominal parameters (the fixed ones of the tables, the uncertain at their nominal)."""
@@ -208,7 +213,7 @@ MACHINES = {
                                     ("fig10_crane_theta", (("plant.theta", "theta (rad)"),)),
                                     ("fig11_crane_T", (("feedback.T", "T (N)"),)),
                                     ("fig12_crane_F", (("feedback.F", "F (N)"),))),
-                     reference_omega=CRANE_OMEGA, stem="Crane"),
+                     stem="Crane"),
 }
 
 

@@ -81,11 +81,11 @@ def write_report(out: Path, summary: dict, claim_lines=()) -> Path:
         from controllers.prefilter.weights import response
 
         e, a = so[f"{name}_error"], so[f"{name}_additive"]
-        crane_m = MACHINES[name].model
-        one_minus_m = abs(1 - response(crane_m.transfer_function(), [e["omega"]])[0])
+        model = MACHINES[name].model
+        one_minus_m = abs(1 - response(model.transfer_function(), [e["omega"]])[0])
         lines += [f"Why the crane's default is the additive wiring (a bound, from the linearised loops of the 50 "
                   f"vertices): in the error wiring the tracking error is So r, and the paper's model-matching "
-                  f"objective T ~ M (omega_m = {crane_m.omega_m:g} rad/s, |1 - M(2j)| = {one_minus_m:.3f}) keeps |So(2j)| between {e['min']:.3f} "
+                  f"objective T ~ M (omega_m = {model.omega_m:g} rad/s, |1 - M(2j)| = {one_minus_m:.3f}) keeps |So(2j)| between {e['min']:.3f} "
                   f"and {e['max']:.3f} at the vertices, so the 1 m sinusoid of eq 36 leaves an error of about 1 m "
                   f"whatever K meets that objective -- more than the loop without K. In the additive wiring "
                   f"the error is So e_0 with |So(2j)| between {a['min']:.3f} and {a['max']:.3f}.", ""]

@@ -48,19 +48,17 @@ def _studies() -> list[Study]:
     """Per machine, on the design grid: without K, K in each wiring (and, where the additive
     wiring shapes the reference by M(s), the same loop with K disabled: K's own share); then on
     unseen vertices without and with K; then the long nominal runs of the step references."""
-    def of(name, wirings, vertices="grid", suffix=""):
-        out = []
-        for w in wirings:
-            label = f"{name}_{w or 'nominal'}" if vertices == "grid" else f"{name}_{vertices}_{w or 'nominal'}"
-            ssp = f"{name}_prefilter" if w else f"{name}_nominal"
-            out.append(Study(label + suffix if vertices != "unseen" else label, name, ssp, w, vertices))
-            if w == "additive" and vertices == "grid" and MACHINES[name].reference_kind[w] == ReferenceKind.MODEL_STEP:
-                out.append(Study(f"{name}_additive_noK", name, ssp, w, extra=(("prefilter", "enabled", False),)))
-        return out
+    def ssp(name, wiring):
+        return f"{name}_prefilter" if wiring else f"{name}_nominal"
 
-    grid = [st for name in MACHINES for st in of(name, (None, "additive", "error"))]
-    unseen = [st for name in MACHINES for st in of(name, (None, "additive"), "unseen")]
-    long = [Study(f"{name}_{w}_60s", name, f"{name}_prefilter", w, "nominal")
+    grid, unseen = [], []
+    for name, m in MACHINES.items():
+        for w in (None, "additive", "error"):
+            grid.append(Study(f"{name}_{w or 'nominal'}", name, ssp(name, w), w))
+            if w == "additive" and m.reference_kind[w] == ReferenceKind.MODEL_STEP:
+                grid.append(Study(f"{name}_additive_noK", name, ssp(name, w), w, extra=(("prefilter", "enabled", False),)))
+        unseen += [Study(f"{name}_unseen_{w or 'nominal'}", name, ssp(name, w), w, "unseen") for w in (None, "additive")]
+    long = [Study(f"{name}_{w}_60s", name, ssp(name, w), w, "nominal")
             for name, m in MACHINES.items() if m.steps for w in ("additive", "error")]
     return grid + unseen + long
 
