@@ -7,22 +7,20 @@ for ``order="gauss-seidel"`` when it is available and falls back to its Python l
 (no C compiler, or ``VARLOAD_NO_KERNEL=1``); both give bit-identical results
 (tests/test_kernel.py).
 
-The library is built with ``cc`` into ``$VARLOAD_CACHE`` (default ``~/.cache/varload``),
-named by the hash of its source, written atomically (parallel workers may race to build it).
+The library is built with ``cc`` into ``$VARLOAD_CACHE`` (``cosim.ccache``), named by the hash of
+its source, written atomically (parallel workers may race to build it).
 """
 
 from __future__ import annotations
 
 import ctypes
-import hashlib
 import os
-import shutil
-import subprocess
-import tempfile
 from ctypes import POINTER, c_double, c_int, c_long, c_size_t, c_uint, c_void_p
 from pathlib import Path
 
 import numpy as np
+
+from .ccache import CompileError, compiled
 
 SOURCE = Path(__file__).with_name("kernel.c")
 CALLS = {1: "SetReal", 2: "GetReal", 3: "DoStep"}
@@ -42,10 +40,6 @@ class FailureT(ctypes.Structure):
 _LIB: ctypes.CDLL | None | bool = False  # False: not tried yet; None: unavailable
 
 
-def cache_dir() -> Path:
-    return Path(os.environ.get("VARLOAD_CACHE", Path.home() / ".cache" / "varload"))
-
-
 def library() -> ctypes.CDLL | None:
     """The compiled kernel, or None when it cannot be had (then the master loops in Python)."""
     global _LIB
@@ -54,23 +48,10 @@ def library() -> ctypes.CDLL | None:
     if _LIB is not False:
         return _LIB
     _LIB = None
-    source = SOURCE.read_bytes()
-    target = cache_dir() / f"kernel-{hashlib.sha256(source).hexdigest()[:16]}.so"
-    if not target.is_file():
-        cc = shutil.which("cc") or shutil.which("gcc")
-        if cc is None:
-            return None
-        try:
-            target.parent.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(dir=target.parent, suffix=".so.tmp")
-            os.close(fd)
-            done = subprocess.run([cc, "-shared", "-fPIC", "-O2", "-o", tmp, str(SOURCE)], capture_output=True)
-            if done.returncode != 0:
-                os.unlink(tmp)
-                return None
-            os.replace(tmp, target)
-        except OSError:
-            return None
+    try:
+        target = compiled("kernel", [SOURCE], ["-O2"])
+    except (CompileError, OSError):  # no compiler, or no cache folder: the master loops in Python
+        return None
     lib = ctypes.CDLL(str(target))
     lib.run_gauss_seidel.restype = c_int
     lib.run_gauss_seidel.argtypes = [POINTER(UnitT), c_int, POINTER(c_double), POINTER(c_double), c_double,

@@ -19,12 +19,8 @@ loads). ``build_me_container(ssp, out_dir)`` makes one from a packed ``.ssp``;
 
 from __future__ import annotations
 
-import hashlib
-import os
 import re
-import shutil
 import struct
-import subprocess
 import tempfile
 import uuid
 import zipfile
@@ -49,26 +45,14 @@ def library() -> Path:
     """The container's shared library, compiled with ``cc`` into the cache on first use."""
     import fmpy
 
-    from .kernel import cache_dir
+    from .ccache import CompileError, compiled
 
     headers = Path(fmpy.__file__).resolve().parent / "c-code"
-    flags = ["-std=c99", "-D_GNU_SOURCE", "-O2", "-Wall", "-shared", "-fPIC", "-fvisibility=hidden", f"-I{headers}"]
-    digest = hashlib.sha256(b"".join(p.read_bytes() for p in SOURCES) + " ".join(flags[:-1]).encode()).hexdigest()[:16]
-    target = cache_dir() / f"me_container-{digest}.so"
-    if target.is_file():
-        return target
-    cc = shutil.which("cc") or shutil.which("gcc")
-    if cc is None:
-        raise MeContainerError("no C compiler (cc or gcc) to build the Model Exchange container")
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=target.parent, suffix=".so.tmp")
-    os.close(fd)
-    done = subprocess.run([cc, *flags, "-o", tmp, str(SOURCE), "-ldl"], capture_output=True, text=True)
-    if done.returncode != 0:
-        os.unlink(tmp)
-        raise MeContainerError(f"compiling {SOURCE.name} failed:\n{done.stderr[-3000:]}")
-    os.replace(tmp, target)  # atomic: parallel builders may race
-    return target
+    try:
+        return compiled("me_container", SOURCES, ["-std=c99", "-D_GNU_SOURCE", "-O2", "-Wall",
+                                                  "-fvisibility=hidden", f"-I{headers}"], ["-ldl"])
+    except CompileError as err:
+        raise MeContainerError(f"the Model Exchange container: {err}") from None
 
 
 def _inputs(md) -> list:
