@@ -94,98 +94,100 @@ def output_interval(step: float, horizons, interval: float | None = None) -> flo
     return k * step
 
 
+@dataclass(frozen=True)
+class Settings:
+    """What ``run_study`` was asked for, with the horizons and the output interval resolved."""
+
+    n_vertices: int
+    n_unseen: int
+    step: float
+    horizons: dict  # machine -> s
+    long_runs: bool
+    interval: float  # s between the saved samples
+    workers: int
+    scheduler: str | None
+    progress: bool
+    resume: bool
+    fmus: str
+
+    def count(self, st: Study) -> int:
+        """How many runs a study makes here (0: skipped)."""
+        if st.vertices == "nominal":
+            return 1 if self.long_runs else 0
+        return self.n_vertices if st.vertices == "grid" else self.n_unseen
+
+    def stop(self, st: Study) -> float:
+        return LONG_HORIZON if st.vertices == "nominal" else self.horizons[st.system]
+
+
+def run_one_study(st: Study, ssp_dirs: dict, out: Path, s: Settings, pool=None, cancel=None):
+    """One study's batch into ``out/<label>``: (vertex names, index rows, saved runs), or None
+    when it is skipped or ``cancel`` was set while it ran."""
+    count = s.count(st)
+    if count == 0 or (cancel is not None and cancel.is_set()):
+        return None
+    names, specs = _study_specs(st, count, s.step, s.interval)
+    rows = run_batch(ssp_dirs[st.wiring] / f"{st.ssp}.ssp", specs, out / st.label, stop=s.stop(st), step=s.step,
+                     record=RECORD[st.system], workers=s.workers, scheduler=s.scheduler, progress=s.progress,
+                     resume=s.resume, reduce=functools.partial(vertex_metrics, st.system),
+                     output_interval=s.interval, pool=pool, cancel=cancel)
+    if cancel is not None and cancel.is_set():
+        return None
+    return names, rows, load_runs(out / st.label)
+
+
 def run_study(out: Path, *, n_vertices: int = 50, n_unseen: int = 20, step: float = 1e-2, horizons=None,
               long_runs: bool = True, workers: int = 2, scheduler: str | None = None, progress: bool = True,
               resume: bool = False, fmus: str = "native", interval: float | None = None) -> dict:
     """The whole study into ``out``; returns the summary written to ``out/metrics.json``.
 
     ``interval``: seconds between the samples saved per vertex (default ``output_interval``);
-    the metrics see every step wherever it is.
+    the metrics see every step wherever it is. With local workers, each wiring's studies start
+    as soon as its systems are packed (while the next design is made), each as a future of its
+    own; with dask or one worker they run after the build, in this thread.
     """
     t_start = time.perf_counter()
     horizons = horizons or {name: m.stop_time for name, m in MACHINES.items()}
     # a bad interval fails here, before any work
     interval = output_interval(step, [*horizons.values(), *([LONG_HORIZON] if long_runs else [])], interval)
-    local = scheduler is None and workers > 1
+    s = Settings(n_vertices, n_unseen, step, horizons, long_runs, interval, workers, scheduler, progress, resume, fmus)
     build = out / "build"
-    results = {}  # label -> (vertex names, index rows, runs)
-
     stopping = threading.Event()  # set when the main thread fails: the studies' batches stop waiting
-
-    def run_all(studies, ssp_dirs, pool):
-        for st in studies:
-            if stopping.is_set():
-                return
-            count = {"grid": n_vertices, "unseen": n_unseen, "nominal": 1}[st.vertices]
-            if count == 0 or (st.vertices == "nominal" and not long_runs):
-                continue
-            names, specs = _study_specs(st, count, step, interval)
-            stop = LONG_HORIZON if st.vertices == "nominal" else horizons[st.system]
-            rows = run_batch(ssp_dirs[st.wiring] / f"{st.ssp}.ssp", specs, out / st.label, stop=stop, step=step,
-                             record=RECORD[st.system], workers=workers, scheduler=scheduler, progress=progress,
-                             resume=resume, reduce=functools.partial(vertex_metrics, st.system),
-                             output_interval=interval, pool=pool, cancel=stopping)
-            if stopping.is_set():
-                return
-            results[st.label] = names, rows, load_runs(out / st.label)
-
-    with (worker_pool(workers) if local else contextlib.nullcontext()) as pool:
+    with (worker_pool(workers) if scheduler is None and workers > 1 else contextlib.nullcontext()) as pool:
         # one thread per study, each mostly waiting: the pool's queue never runs dry between batches
         runner = concurrent.futures.ThreadPoolExecutor(len(STUDIES))
-        started = []  # each study's batch, started once its wiring's systems exist
-        deferred = []  # dask or one worker: the runs after the build, in this thread
+        studies: dict[str, object] = {}  # label -> future of run_one_study (or its value, run here)
+        deferred = []  # dask or one worker: (study, ssp_dirs) run after the build, in this thread
+        # the continuous loops at the nominal vertex (what the step costs): without K at once, with K per design
+        continuous = {f"{m}_nominal": later(pool, claims.continuous_response, m, None, horizons[m], interval)
+                      for m in MACHINES}
 
-        continuous = {}  # label -> the continuous loop's outputs at the nominal vertex, when asked
-
-        def ready(wiring, ssp_dirs):
-            for job in started:  # a study that failed stops the build as well
+        def ready(wiring, ssp_dirs):  # prepare_build: the systems of ``wiring`` are packed
+            for job in studies.values():  # a study that failed stops the build as well
                 if job.done():
                     job.result()
             if wiring == "additive":
-                for s in MACHINES:
-                    continuous[f"{s}_additive"] = later(pool, claims.continuous_response, s,
-                                                         build / "designs" / f"{s}.json", horizons[s], interval)
-            studies = [st for st in STUDIES if st.wiring == wiring]
-            if pool is not None:  # local workers: the runs go on while the main thread designs and builds
-                started.extend(runner.submit(run_all, [st], dict(ssp_dirs), pool) for st in studies)
-            else:
-                deferred.append((studies, dict(ssp_dirs)))
+                continuous.update({f"{m}_additive": later(pool, claims.continuous_response, m,
+                                                          build / "designs" / f"{m}.json", horizons[m], interval)
+                                   for m in MACHINES})
+            for st in (st for st in STUDIES if st.wiring == wiring):
+                if pool is not None:  # local workers: the runs go on while the main thread designs and builds
+                    studies[st.label] = runner.submit(run_one_study, st, dict(ssp_dirs), out, s, pool, stopping)
+                else:
+                    deferred.append((st, dict(ssp_dirs)))
 
         try:
-            # the continuous loops without K need no design: they run while the designs are made
-            continuous.update({f"{s}_nominal": later(pool, claims.continuous_response, s, None, horizons[s], interval)
-                               for s in MACHINES})
             designs, _ = prepare_build(build, fmus, ready, pool)
-            for studies, ssp_dirs in deferred:
-                run_all(studies, ssp_dirs, pool)
-            for job in started:
-                job.result()  # an error of a study's runs surfaces here
+            results = {st.label: run_one_study(st, dirs, out, s, pool, stopping) for st, dirs in deferred}
+            results.update({label: job.result() for label, job in studies.items()})  # an error surfaces here
         except BaseException:  # a failed design, build or study, Ctrl-C: every batch stops (its finished runs
             stopping.set()      # are in its index.csv), then the pool's workers are ended
             runner.shutdown(wait=True, cancel_futures=True)
             raise
         finally:
             runner.shutdown(wait=True)
-        # what the communication step costs, at the nominal vertex
-        system_of = {st.label: st.system for st in STUDIES}
-        deviation = {label: claims.deviation(system_of[label], results[label][2][0][1], job())
-                     for label, job in continuous.items()
-                     if label in results and results[label][2][0][1] is not None}
-        summary = {"settings": {"vertices": n_vertices, "unseen": n_unseen, "step": step, "output_interval": interval,
-                                "horizons": horizons, "workers": workers, "fmus": fmus},
-                   "designs": {f"{s}_{w}": _design_summary(c) for (s, w), c in designs.items()}, "studies": {},
-                   "continuous_deviation": deviation}
-        data, loaded = {}, {}
-        for st in STUDIES:  # in the table's order, whichever finished first
-            if st.label not in results:
-                continue
-            names, rows, runs = results[st.label]
-            loaded[st.label] = runs
-            data[st.label] = per_vertex(runs, st.system)
-            summary["studies"][st.label] = metrics_summary(st.system, runs)
-            summary["studies"][st.label]["failed"] = [{"key": r["key"], "message": r["message"],
-                                                       "vertex": {n: r.get(n) for n in names}}
-                                                      for r in rows if r["status"] != "ok"]
+        results = {label: r for label, r in results.items() if r is not None}
+        summary, data, loaded = _summarise(s, designs, results, continuous)
         rows, info = _claim_rows(designs, data, horizons)
         claims.write(rows + info, out / "claims.csv")
         summary["claims"] = {"total": len(rows), "failed": [r for r in rows if not r["pass"]]}
@@ -198,9 +200,36 @@ def run_study(out: Path, *, n_vertices: int = 50, n_unseen: int = 20, step: floa
         # the figures: the paper's five vertices in a worker (from the saved files), every vertex here
         pictures = (later(pool, representative_figures, out) if pool is not None
                     else functools.partial(representative_figures, out, loaded))
-        study_figures(out, [s.label for s in STUDIES if s.vertices == "grid" and s.label in loaded], loaded)
+        study_figures(out, [st.label for st in STUDIES if st.vertices == "grid" and st.label in loaded], loaded)
         pictures()
     return summary
+
+
+def _summarise(s: Settings, designs: dict, results: dict, continuous: dict) -> tuple[dict, dict, dict]:
+    """(the summary without its claims, each study's per-vertex data for the claims, each study's
+    saved runs), the studies in ``STUDIES``' order whichever finished first."""
+    system_of = {st.label: st.system for st in STUDIES}
+    # what the communication step costs, at the nominal vertex
+    deviation = {label: claims.deviation(system_of[label], results[label][2][0][1], job())
+                 for label, job in continuous.items()
+                 if label in results and results[label][2][0][1] is not None}
+    summary = {"settings": {"vertices": s.n_vertices, "unseen": s.n_unseen, "step": s.step,
+                            "output_interval": s.interval, "horizons": s.horizons, "workers": s.workers,
+                            "fmus": s.fmus},
+               "designs": {f"{m}_{w}": _design_summary(c) for (m, w), c in designs.items()}, "studies": {},
+               "continuous_deviation": deviation}
+    data, loaded = {}, {}
+    for st in STUDIES:
+        if st.label not in results:
+            continue
+        names, rows, runs = results[st.label]
+        loaded[st.label] = runs
+        data[st.label] = per_vertex(runs, st.system)
+        summary["studies"][st.label] = metrics_summary(st.system, runs)
+        summary["studies"][st.label]["failed"] = [{"key": r["key"], "message": r["message"],
+                                                   "vertex": {n: r.get(n) for n in names}}
+                                                  for r in rows if r["status"] != "ok"]
+    return summary, data, loaded
 
 
 def _design_summary(c: dict) -> dict:
