@@ -179,3 +179,17 @@ def test_a_killed_worker_is_reported_and_the_others_are_kept(ssp_dir, tmp_path):
     again = run_batch(ssp_dir / "crane_nominal.ssp", specs, tmp_path, stop=4.0, step=1e-3, workers=2,
                       progress=False, record=["plant.zm"], resume=True)
     assert all(r["status"] == "ok" for r in again)
+
+
+def test_one_worker_runs_the_studies_after_the_build_with_the_same_results(study, tmp_path):
+    """``--workers 1`` takes run_study's other path (no pool: every study after the build, in
+    the main thread); its first two vertices equal the pooled quick study's, metric by metric."""
+    out, _ = study
+    assert main(["reproduce", "--quick", "--workers", "1", "--vertices", "2", "--out", str(tmp_path),
+                 "--no-progress"]) == 0
+    for label in ("scara_additive", "crane_additive", "crane_unseen_nominal"):
+        pooled, serial = read_index(out / label)[:2], read_index(tmp_path / label)[:2]
+        assert len(serial) == 2
+        for a, b in zip(pooled, serial):
+            metrics = [k for k in a if "(" in k]  # the metric columns, e.g. worst(plant.q[1])
+            assert metrics and all(a[k] == b[k] for k in metrics), label
