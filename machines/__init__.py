@@ -142,6 +142,9 @@ class Machine:
     # parameters that the representative corners hold at the same relative bound as axes[1]
     same_bound: tuple[str, ...] = ()
     paper_figures: tuple = ()  # (file stem, ((column, label), ...)) per figure like the paper's
+    # every vertex of the grid studies: (file stem, title, ((column, label, reference column or None), ...))
+    vertex_figures: tuple = ()
+    colormap: str = "viridis"  # the vertices' colour, by the value of axes[0]
 
     @property
     def reference_omega(self) -> float | None:
@@ -195,6 +198,9 @@ MACHINES = {
                      axes=("m4", "Fv1"), same_bound=("Fv1", "Fv2", "Fv3", "Fv4"),
                      paper_figures=(("fig4_5_scara", tuple((f"plant.q[{j}]", f"q{j} ({u})")
                                                            for j, u in zip(range(1, 5), ("rad", "rad", "m", "rad")))),),
+                     vertex_figures=(("scara_joints", "SCARA joint trajectories at every vertex (paper Figs. 4 and 5)",
+                                      tuple((f"plant.q[{j}]", f"q{j} ({u})", None)
+                                            for j, u in zip(range(1, 5), ("rad", "rad", "m", "rad")))),),
                      stem="Scara"),
     # the crane's additive design at the mean position of eq 36's load path (0, 3) m, where K
     # works; the paper's (error wiring) at the idle load (0, 2) m
@@ -213,7 +219,15 @@ MACHINES = {
                                     ("fig10_crane_theta", (("plant.theta", "theta (rad)"),)),
                                     ("fig11_crane_T", (("feedback.T", "T (N)"),)),
                                     ("fig12_crane_F", (("feedback.F", "F (N)"),))),
-                     stem="Crane"),
+                     vertex_figures=tuple((f"crane_{short}", f"Crane {label.split(' (')[0]} at every vertex (paper Figs. 8-12)",
+                                           ((column, label, ref),))
+                                          for short, column, label, ref in (
+                                              ("zm", "plant.zm", "vertical load position zm (m)", "reference.y[2]"),
+                                              ("xm", "plant.xm", "horizontal load position xm (m)", "reference.y[1]"),
+                                              ("theta", "plant.theta", "rope angle theta (rad)", None),
+                                              ("F", "feedback.F", "cart force F (N)", None),
+                                              ("T", "feedback.T", "winch force T (N)", None))),
+                     colormap="plasma", stem="Crane"),
 }
 
 

@@ -1,4 +1,5 @@
-"""Figures of the study, like the paper's: SCARA joints (Figs. 4-5), crane Figs. 8-12."""
+"""Figures of the study, like the paper's (SCARA Figs. 4-5, crane Figs. 8-12), each machine's as
+``machines.Machine.paper_figures`` and ``vertex_figures`` declare them."""
 
 from __future__ import annotations
 
@@ -10,15 +11,9 @@ from machines import MACHINES
 
 from .metrics import load_runs
 
-TITLES = {"scara_nominal": "without pre-filter", "scara_error": "with K, error wiring (eqs 8-11)",
-          "scara_additive": "with K, additive wiring, r = M y_r", "crane_nominal": "without pre-filter",
-          "crane_additive": "with K, additive wiring", "crane_error": "with K, error wiring (eqs 8-11)",
-          "scara_additive_noK": "r = M y_r, feed-forward, K disabled"}
-CRANE_QUANTITIES = [("zm", "plant.zm", "vertical load position zm (m)", "reference.y[2]"),
-                    ("xm", "plant.xm", "horizontal load position xm (m)", "reference.y[1]"),
-                    ("theta", "plant.theta", "rope angle theta (rad)", None),
-                    ("F", "feedback.F", "cart force F (N)", None),
-                    ("T", "feedback.T", "winch force T (N)", None)]
+# the grid studies by their label's wiring part (<machine>_<wiring>)
+TITLES = {"nominal": "without pre-filter", "error": "with K, error wiring (eqs 8-11)",
+          "additive": "with K, additive wiring", "additive_noK": "r = M y_r, feed-forward, K disabled"}
 
 
 def _mpl():
@@ -48,52 +43,39 @@ def _lines(ax, curves, colors, lw=0.7):
 
 
 def study_figures(out: Path, labels: list[str], loaded: dict | None = None) -> list[Path]:
-    """Every vertex of the grid studies ``labels``; ``loaded``: {label: runs} already read."""
+    """Every vertex of the grid studies ``labels`` (one row each), in each machine's
+    ``vertex_figures``, coloured by its first axis; ``loaded``: {label: runs} already read."""
     matplotlib, plt = _mpl()
     written = []
-    scara = [lb for lb in labels if lb.startswith("scara")]
-    crane = [lb for lb in labels if lb.startswith("crane")]
-    if scara:
-        fig, axes = plt.subplots(len(scara), 4, figsize=(15, 3.2 * len(scara)), sharex=True, squeeze=False)
-        norm = matplotlib.colors.Normalize(2.0, 4.0)
-        cmap = plt.get_cmap("viridis")
-        units = ["rad", "rad", "m", "rad"]
-        for r, label in enumerate(scara):
-            runs = [(row, res) for row, res in _runs(out, label, loaded) if res is not None]
-            for j in range(4):
-                _lines(axes[r, j], [(res["time"], res[f"plant.q[{j + 1}]"]) for _, res in runs],
-                       [cmap(norm(float(row["m4"]))) for row, _ in runs])
-            for j in range(4):
-                axes[r, j].set_title(f"q{j + 1}, {TITLES[label]}", fontsize=8)
-                axes[r, j].set_ylabel(f"q{j + 1} ({units[j]})")
-                axes[r, j].grid(True, alpha=0.3)
-        for j in range(4):
-            axes[-1, j].set_xlabel("time (s)")
-        fig.colorbar(matplotlib.cm.ScalarMappable(norm=norm, cmap=cmap), ax=axes, label="payload m4 (kg)")
-        fig.suptitle("SCARA joint trajectories at every vertex (paper Figs. 4 and 5)")
-        written.append(out / "scara_joints.png")
-        fig.savefig(written[-1], dpi=90)
-        plt.close(fig)
-    norm = matplotlib.colors.Normalize(1.0, 1.6)
-    cmap = plt.get_cmap("plasma")
-    for short, col, ylabel, ref in CRANE_QUANTITIES if crane else []:
-        fig, axes = plt.subplots(len(crane), 1, figsize=(9, 2.8 * len(crane)), sharex=True, squeeze=False)
-        for r, label in enumerate(crane):
-            ax = axes[r, 0]
-            runs = [(row, res) for row, res in _runs(out, label, loaded) if res is not None]
-            _lines(ax, [(res["time"], res[col]) for _, res in runs], [cmap(norm(float(row["m"]))) for row, _ in runs])
-            if ref and runs:
-                ax.plot(runs[0][1]["time"], runs[0][1][ref], "k--", lw=1, label="reference")
-                ax.legend(loc="upper right", fontsize=7)
-            ax.set_title(f"crane, {TITLES[label]}", fontsize=9)
-            ax.set_ylabel(ylabel)
-            ax.grid(True, alpha=0.3)
-        axes[-1, 0].set_xlabel("time (s)")
-        fig.colorbar(matplotlib.cm.ScalarMappable(norm=norm, cmap=cmap), ax=axes, label="load mass m (kg)")
-        fig.suptitle(f"Crane {ylabel.split(' (')[0]} at every vertex (paper Figs. 8-12)")
-        written.append(out / f"crane_{short}.png")
-        fig.savefig(written[-1], dpi=90)
-        plt.close(fig)
+    for system, machine in MACHINES.items():
+        studies = [lb for lb in labels if lb.startswith(f"{system}_")]
+        colour = next(u for u in machine.uncertain if u.name == machine.axes[0])
+        norm, cmap = matplotlib.colors.Normalize(colour.low, colour.high), plt.get_cmap(machine.colormap)
+        for stem, title, quantities in machine.vertex_figures if studies else ():
+            cols = len(quantities)
+            fig, axes = plt.subplots(len(studies), cols, figsize=(3.75 * cols if cols > 1 else 9,
+                                                                  (3.2 if cols > 1 else 2.8) * len(studies)),
+                                     sharex=True, squeeze=False)
+            for r, label in enumerate(studies):
+                runs = [(row, res) for row, res in _runs(out, label, loaded) if res is not None]
+                for c, (column, ylabel, ref) in enumerate(quantities):
+                    ax = axes[r, c]
+                    _lines(ax, [(res["time"], res[column]) for _, res in runs],
+                           [cmap(norm(float(row[colour.name]))) for row, _ in runs])
+                    if ref and runs:
+                        ax.plot(runs[0][1]["time"], runs[0][1][ref], "k--", lw=1, label="reference")
+                        ax.legend(loc="upper right", fontsize=7)
+                    ax.set_title(f"{ylabel.split(' (')[0]}, {TITLES[label[len(system) + 1:]]}", fontsize=8)
+                    ax.set_ylabel(ylabel)
+                    ax.grid(True, alpha=0.3)
+            for c in range(cols):
+                axes[-1, c].set_xlabel("time (s)")
+            fig.colorbar(matplotlib.cm.ScalarMappable(norm=norm, cmap=cmap), ax=axes,
+                         label=f"{colour.name} ({colour.unit})")
+            fig.suptitle(title)
+            written.append(out / f"{stem}.png")
+            fig.savefig(written[-1], dpi=90)
+            plt.close(fig)
     return written
 
 
