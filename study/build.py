@@ -32,6 +32,12 @@ def design_into(system: str, wiring: str, path: Path) -> dict:
     return d.checks
 
 
+def pack_systems(units: Path, ssp_dir: Path, select=lambda spec: True) -> list[Path]:
+    """Pack each system of ``study.systems.SYSTEMS`` that ``select`` takes, with the FMUs in
+    ``units``, into ``ssp_dir/<system>.ssp``; the paths written."""
+    return [pack(spec, units, ssp_dir, sources=SOURCE_DIR) for spec in SYSTEMS.values() if select(spec)]
+
+
 def prepare_build(build: Path, fmus: str = "native", ready=None, pool=None) -> tuple[dict, dict]:
     """Design K for each system and wiring, build the FMUs and pack the SSPs under ``build``.
 
@@ -56,9 +62,7 @@ def prepare_build(build: Path, fmus: str = "native", ready=None, pool=None) -> t
     designed = {key: later(pool, design_into, *key, path) for key, path in files.items()} if pool else {}
     native = build / "native" if fmus == "native" else None
     build_all(build / "fmus", [], native_dir=native)  # every unit but K
-    for spec in SYSTEMS.values():
-        if not spec.name.endswith("_prefilter"):
-            pack(spec, native or build / "fmus", ssp_dirs[None], sources=SOURCE_DIR)
+    pack_systems(native or build / "fmus", ssp_dirs[None], lambda spec: not spec.name.endswith("_prefilter"))
     if ready is not None:
         ready(None, ssp_dirs)
     for wiring in WIRING_ORDER:
@@ -75,9 +79,7 @@ def prepare_build(build: Path, fmus: str = "native", ready=None, pool=None) -> t
                         shutil.copy2(fmu, root / kind / fmu.name)
         build_all(root / "fmus", [files[s, wiring] for s in MACHINES], native_dir=native,
                   prefilters_only=True)
-        for spec in SYSTEMS.values():
-            if spec.name.endswith("_prefilter"):
-                pack(spec, native or root / "fmus", ssp_dirs[wiring], sources=SOURCE_DIR)
+        pack_systems(native or root / "fmus", ssp_dirs[wiring], lambda spec: spec.name.endswith("_prefilter"))
         if ready is not None:
             ready(wiring, ssp_dirs)
     return designs, ssp_dirs

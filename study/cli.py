@@ -43,8 +43,7 @@ def _build(args) -> int:
     for d in designs:
         if not d.is_file():
             raise OSError(f"design file {d} does not exist")
-    from cosim.ssp import pack
-    from .systems import SOURCE_DIR, SYSTEMS
+    from .build import pack_systems
 
     native = out / "native" if args.fmus == "native" else None
     if args.platforms and native is None:
@@ -53,14 +52,12 @@ def _build(args) -> int:
                       fmi3_dir=out / "fmi3" if native else None)
     status = _cross_build(args, [p for p in paths if p.parent in (native, out / "fmi3")]) if native else 0
     built = {p.stem for p in paths}
-    for name, spec in SYSTEMS.items():
-        if set(spec.components.values()) <= built:
-            ssp = pack(spec, native or out / "fmus", out / "ssp", sources=SOURCE_DIR)
-            paths.append(ssp)
-            if not args.no_containers:
-                from .containers import build as build_container
+    for ssp in pack_systems(native or out / "fmus", out / "ssp", lambda spec: set(spec.components.values()) <= built):
+        paths.append(ssp)
+        if not args.no_containers:
+            from .containers import build as build_container
 
-                paths.append(build_container(ssp, out / "systems"))
+            paths.append(build_container(ssp, out / "systems"))
     for p in paths:
         print(f"  {p}  ({p.stat().st_size // 1024} KiB)")
     if not designs:
