@@ -13,7 +13,7 @@ from pathlib import Path
 
 # One BLAS / OpenMP thread per process, set before numpy is first imported; the xdist workers and
 # every host a test starts inherit it. OpenBLAS's spinning thread pools fight over the two cores
-# (the study's batch workers set the same, cosim/batch.py _worker_setup): with them one in-process
+# (the study's batch workers set the same, cosim/executors.py _worker_setup): with them one in-process
 # ecos test is many times slower in a two-worker run (docs/performance.md, "The test suite").
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")

@@ -1,0 +1,208 @@
+"""Where a batch's runs run: one executor per backend behind one interface.
+
+An executor's ``rows(ssp, specs, out_dir, options)`` runs every spec and yields each run's index
+row as the run finishes (in any order), the run's file already in ``out_dir``; a run that fails,
+a worker that dies or a task given up on is a failed row (``runs.failed_row``), never an
+exception. ``cosim.batch.run_batch`` adds what every backend shares: resume, the index, the
+progress bar.
+
+- ``InProcess``: one run after the other in the calling process (its masters freed at the end).
+- ``LocalPool``: ``multiprocessing.Pool`` processes, its own or a shared ``worker_pool``; finds
+  a run whose worker died, and stops waiting once ``cancel`` is set.
+- ``Dask``: a dask.distributed scheduler; nothing assumes a shared file system: the .ssp is
+  broadcast by content (one transfer per worker), a worker keeps it in its own temporary folder
+  under its SHA-256 (``runs.cached_ssp``), and the result array comes back here, where the file
+  is written. A worker needs varload installed and nothing else. A run whose worker dies is
+  rescheduled by dask on another worker; if dask gives up on it, it is a failed row.
+
+Local workers are spawned (no inherited FMU libraries or threads) and recycled every
+``maxtasksperchild`` runs (default 200: a spawned worker pays its imports again, so not every
+run, and what pythonfmu leaks per instance stays bounded, docs/fmus.md "Known issues";
+``ProcessPoolExecutor(max_tasks_per_child=...)`` hangs on CPython 3.11). ``worker_pool`` makes
+one pool that several batches share, so that their workers start once (what a start costs:
+docs/performance.md, "Batch throughput").
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import queue
+from pathlib import Path
+from typing import Iterator, Protocol
+
+from .results import write_csv
+from .runs import RUNNING, BatchOptions, RunSpec, SspBytes, close_masters, failed_row, run_one, run_remote
+
+
+class Executor(Protocol):
+    """Runs a batch's specs somewhere and yields their rows as they finish."""
+
+    by_content: bool
+    """Whether an ``SspBytes`` is enough (the runs get the .ssp by content, not by path)."""
+
+    def rows(self, ssp, specs: list[RunSpec], out_dir: Path, options: BatchOptions) -> Iterator[dict]:
+        """Run every spec of ``ssp`` (a path, or an ``SspBytes`` if ``by_content``) with ``options``;
+        yield one index row per spec as it finishes, its file (if any) written into ``out_dir``."""
+        ...
+
+
+def _local_path(ssp) -> str:
+    if isinstance(ssp, SspBytes):
+        raise ValueError("an SspBytes payload needs a dask scheduler; give local runs the .ssp path")
+    return str(ssp)
+
+
+class InProcess:
+    """The runs one after the other in this process; its masters are freed when the batch ends
+    (this process is the caller's: it does not keep their FMUs loaded)."""
+
+    by_content = False
+
+    def rows(self, ssp, specs: list[RunSpec], out_dir: Path, options: BatchOptions) -> Iterator[dict]:
+        path = _local_path(ssp)
+        try:
+            for spec in specs:
+                yield run_one(path, spec, str(out_dir), options)
+        finally:
+            close_masters()
+
+
+def _worker_setup() -> None:
+    """Pool initializer: one BLAS thread per worker (with as many workers as cores, OpenBLAS's
+    spinning thread pools slow the small matrix work of a run down many times; docs/performance.md,
+    "Batch throughput")."""
+    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
+
+
+def worker_pool(workers: int = 2, maxtasksperchild: int = 200):
+    """A pool of ``workers`` spawned local processes for ``run_batch(pool=...)`` or
+    ``LocalPool(pool=...)`` (a context manager: ``with worker_pool(2) as pool: ...``);
+    ``pool.apply_async`` runs other work in it."""
+    ctx = multiprocessing.get_context("spawn")  # no inherited FMU libraries or threads
+    return ctx.Pool(processes=workers, maxtasksperchild=maxtasksperchild, initializer=_worker_setup)
+
+
+def _run_packed(args):
+    return run_one(*args)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    try:  # a dead worker the pool has not reaped yet is a zombie
+        return Path(f"/proc/{pid}/stat").read_text().split(") ")[-1][:1] != "Z"
+    except OSError:
+        return True
+
+
+def _lost_runs(out_dir: Path, pending: dict) -> list[tuple[str, int]]:
+    """(key, pid) of pending runs whose worker process is gone."""
+    lost = []
+    for marker in (out_dir / RUNNING).glob("*.pid"):
+        try:
+            pid = int(marker.read_text())
+        except (OSError, ValueError):
+            continue
+        if marker.stem in pending and not _alive(pid):
+            lost.append((marker.stem, pid))
+            marker.unlink(missing_ok=True)
+    return lost
+
+
+class LocalPool:
+    """The runs in local worker processes: a pool of its own for each batch, or a shared one.
+
+    Parameters
+    ----------
+    workers : processes of its own pool
+    maxtasksperchild : runs after which a process of its own pool is replaced (bounds any leak)
+    pool : a ``worker_pool`` to run in instead (shared by several batches; not closed here)
+    cancel : a ``threading.Event``: once set, the batch stops waiting for its runs and yields
+        those not finished as failed ("cancelled"); runs already handed to a shared ``pool``
+        may still finish there (terminate the pool to end them)
+    """
+
+    by_content = False
+
+    def __init__(self, workers: int = 2, maxtasksperchild: int = 200, pool=None, cancel=None):
+        self.workers, self.maxtasksperchild, self.pool, self.cancel = workers, maxtasksperchild, pool, cancel
+
+    def rows(self, ssp, specs: list[RunSpec], out_dir: Path, options: BatchOptions) -> Iterator[dict]:
+        path = _local_path(ssp)
+        if self.pool is not None:
+            yield from self._in_pool(self.pool, path, specs, Path(out_dir), options)
+        else:
+            with worker_pool(self.workers, self.maxtasksperchild) as own:  # terminated on leaving
+                yield from self._in_pool(own, path, specs, Path(out_dir), options)
+
+    def _in_pool(self, pool, ssp: str, specs: list[RunSpec], out_dir: Path, options: BatchOptions):
+        """Every spec in ``pool``; a run whose worker died is a failed row, and so is every
+        unfinished one once ``cancel`` is set.
+
+        Finished rows arrive through the pool's callback on a queue: the loop wakes for each one
+        and does not scan every pending run (a robustness map has thousands) on a timer."""
+        finished: queue.Queue = queue.Queue()
+        pending = {s.key: pool.apply_async(_run_packed, ((ssp, s, str(out_dir), options),), callback=finished.put,
+                                           error_callback=finished.put) for s in specs}
+        by_key = {s.key: s for s in specs}
+        while pending:
+            if self.cancel is not None and self.cancel.is_set():
+                for k in list(pending):
+                    pending.pop(k)
+                    yield failed_row(by_key[k], "cancelled")
+                return
+            try:
+                row = finished.get(timeout=0.05)
+            except queue.Empty:  # nothing finished: is a run's worker gone?
+                for k, pid in _lost_runs(out_dir, pending):  # the pool replaces the worker; its result never comes
+                    pending.pop(k)
+                    yield failed_row(by_key[k], f"worker process {pid} died during the run (killed or crashed)")
+                continue
+            if isinstance(row, BaseException):  # run_one never raises: a broken pool or pickling
+                raise row
+            if row["key"] in pending:  # not if it was given up as lost meanwhile
+                pending.pop(row["key"])
+                yield row
+
+
+class Dask:
+    """The runs on a dask.distributed scheduler; the .ssp travels by content and the results come
+    back here, where their files are written.
+
+    Parameters
+    ----------
+    scheduler : address of a dask.distributed scheduler, or a ``distributed.Client`` (used, not
+        closed; a client made from an address is closed when the batch ends)
+    """
+
+    by_content = True
+
+    def __init__(self, scheduler):
+        self.scheduler = scheduler
+
+    def rows(self, ssp, specs: list[RunSpec], out_dir: Path, options: BatchOptions) -> Iterator[dict]:
+        from distributed import Client, as_completed
+
+        payload = ssp if isinstance(ssp, SspBytes) else SspBytes(Path(ssp).name, Path(ssp).read_bytes())
+        client = self.scheduler if isinstance(self.scheduler, Client) else Client(self.scheduler)
+        try:
+            shipped = client.scatter(payload, broadcast=True, hash=False)  # once per worker
+            futures = {client.submit(run_remote, shipped, s, options, pure=False): s for s in specs}
+            for fut in as_completed(futures):
+                spec = futures[fut]
+                try:
+                    row, result = fut.result()
+                except Exception as err:  # e.g. KilledWorker: recorded, the rest go on
+                    row, result = failed_row(spec, f"dask: {type(err).__name__}: {err}"), None
+                if result is not None:
+                    write_csv(Path(out_dir) / row["file"], result)
+                yield row
+        finally:
+            if client is not self.scheduler:
+                client.close()
