@@ -12,11 +12,11 @@ import tempfile
 import time
 from pathlib import Path
 
-from machines.grid import crane_grid, scara_grid
 from cosim.batch import RunSpec, run_batch
-from study.systems import SYSTEMS, vertex_parameters
+from machines.grid import crane_grid, scara_grid
 from plants.crane import CraneParams
 from plants.scara import ScaraParams
+from study.systems import SYSTEMS, vertex_parameters
 
 
 def specs_for(system: str) -> list[RunSpec]:
@@ -59,11 +59,16 @@ def main():
     n = len(specs)
     print(f"{args.system}, {n} vertices, h = {args.step} s, horizon {SYSTEMS[args.system].stop_time} s")
     print(f"{'path':22s} {'wall s':>8s} {'runs/s':>8s}")
-    for key, label in (("one_worker_s", "1 worker"), ("two_workers_s", "2 workers"),
-                       ("dask_two_workers_s", "dask, 2 workers")):
+    for key, label in (
+        ("one_worker_s", "1 worker"),
+        ("two_workers_s", "2 workers"),
+        ("dask_two_workers_s", "dask, 2 workers"),
+    ):
         print(f"{label:22s} {results[key]:8.1f} {n / results[key]:8.2f}")
-    print(f"speed-up on 2 workers: {results['speedup_two_workers']:.2f}x; dask overhead "
-          f"{100 * results['dask_overhead']:+.0f} % against local workers")
+    print(
+        f"speed-up on 2 workers: {results['speedup_two_workers']:.2f}x; dask overhead "
+        f"{100 * results['dask_overhead']:+.0f} % against local workers"
+    )
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(results, indent=1) + "\n")
 

@@ -18,8 +18,13 @@ import numpy as np
 
 from study.claims import continuous_response
 
-SOLVERS = (("DOP853", 1e-10, 1e-11), ("DOP853", 1e-8, 1e-9), ("LSODA", 1e-10, 1e-11), ("LSODA", 1e-11, 1e-12),
-           ("LSODA", 1e-12, 1e-13))  # the first is the reference
+SOLVERS = (
+    ("DOP853", 1e-10, 1e-11),
+    ("DOP853", 1e-8, 1e-9),
+    ("LSODA", 1e-10, 1e-11),
+    ("LSODA", 1e-11, 1e-12),
+    ("LSODA", 1e-12, 1e-13),
+)  # the first is the reference
 HORIZONS = {"scara": 10.0, "crane": 20.0}
 
 
@@ -40,8 +45,9 @@ def main() -> None:
                 base = y if base is None else base
                 dist = float(np.abs(y - base).max())
                 label = f"{system}_{'additive' if design else 'nominal'}"
-                rows.append({"loop": label, "method": method, "rtol": rtol, "atol": atol, "seconds": seconds,
-                             "distance": dist})
+                rows.append(
+                    {"loop": label, "method": method, "rtol": rtol, "atol": atol, "seconds": seconds, "distance": dist}
+                )
                 print(f"{label:16s} {method:>7s} {rtol:7.0e} {seconds:8.2f} {dist:26.2e}")
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(rows, indent=1) + "\n")

@@ -20,9 +20,9 @@ from cosim.master import Master
 from study.metrics import OUTPUTS
 
 SCARA_OUT, CRANE_OUT = OUTPUTS["scara"], OUTPUTS["crane"]
-from study.systems import SYSTEMS, substep_overrides, vertex_parameters
 from plants.crane import CraneParams
 from plants.scara import ScaraParams
+from study.systems import SYSTEMS, substep_overrides, vertex_parameters
 
 CASES = [
     ("scara_nominal", ScaraParams(), scara_loop, SCARA_OUT),
@@ -56,10 +56,20 @@ def main():
             ref_h = ref[:: int(round(h / 1e-3))] if h > 1e-3 else ref
             dev[h] = float(np.abs(co - ref_h).max())
         vertex = ", ".join(f"{k}={v:g}" for k, v in vertex_parameters(system, p)["plant"].items())
-        rows.append({"system": system, "vertex": vertex, "dev_10ms": dev[1e-2], "dev_1ms": dev[1e-3],
-                     "dev_0.1ms": dev[1e-4], "seconds": time.perf_counter() - t0})
-        print(f"{system:15s} {vertex[:32]:32s} {dev[1e-2]:9.2e} {dev[1e-3]:9.2e} {dev[1e-4]:9.2e} "
-              f"{dev[1e-3] / dev[1e-4]:6.1f} {rows[-1]['seconds']:6.1f}")
+        rows.append(
+            {
+                "system": system,
+                "vertex": vertex,
+                "dev_10ms": dev[1e-2],
+                "dev_1ms": dev[1e-3],
+                "dev_0.1ms": dev[1e-4],
+                "seconds": time.perf_counter() - t0,
+            }
+        )
+        print(
+            f"{system:15s} {vertex[:32]:32s} {dev[1e-2]:9.2e} {dev[1e-3]:9.2e} {dev[1e-4]:9.2e} "
+            f"{dev[1e-3] / dev[1e-4]:6.1f} {rows[-1]['seconds']:6.1f}"
+        )
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(rows, indent=1) + "\n")
 

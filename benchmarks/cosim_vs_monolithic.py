@@ -27,8 +27,7 @@ from study.systems import SYSTEMS, substep_overrides
 
 H = 1e-2
 TOL = 1e-4
-CASES = [("scara_nominal", scara_loop, SCARA_OUT),
-         ("crane_nominal", crane_loop, CRANE_OUT)]
+CASES = [("scara_nominal", scara_loop, SCARA_OUT), ("crane_nominal", crane_loop, CRANE_OUT)]
 RTOLS = [1e-3, 1e-4, 1e-5, 1e-6, 1e-7]
 SUBSTEPS = [1e-2, 5e-3, 2e-3, 1e-3]
 
@@ -70,16 +69,29 @@ def main():
         ok_m = min((r for r in mono if r["error"] < TOL), key=lambda r: r["s"], default=None)
         ok_c = min((r for r in cos if r["error"] < TOL), key=lambda r: r["s"], default=None)
         ratio = ok_c["s"] / ok_m["s"] if ok_m and ok_c else None
-        report.append({"system": system, "horizon_s": T, "h": H, "tol": TOL, "monolithic": mono,
-                       "cosimulation": cos, "best_monolithic": ok_m, "best_cosimulation": ok_c, "ratio": ratio})
+        report.append(
+            {
+                "system": system,
+                "horizon_s": T,
+                "h": H,
+                "tol": TOL,
+                "monolithic": mono,
+                "cosimulation": cos,
+                "best_monolithic": ok_m,
+                "best_cosimulation": ok_c,
+                "ratio": ratio,
+            }
+        )
         print(f"{system}: {T} s at h = {H} s, error bound {TOL} against simulate_sampled(rtol=1e-12)")
         for r in mono:
             print(f"  monolithic rtol {r['rtol']:.0e}: {r['s']:6.3f} s, error {r['error']:.1e}")
         for r in cos:
             print(f"  co-sim max_substep {r['max_substep']:.0e}: {r['s']:6.3f} s, error {r['error']:.1e}")
         if ratio is not None:
-            print(f"  cheapest within {TOL}: co-simulation {ok_c['s']:.3f} s / monolithic {ok_m['s']:.3f} s "
-                  f"= {ratio:.2f}x")
+            print(
+                f"  cheapest within {TOL}: co-simulation {ok_c['s']:.3f} s / monolithic {ok_m['s']:.3f} s "
+                f"= {ratio:.2f}x"
+            )
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(report, indent=1) + "\n")
 

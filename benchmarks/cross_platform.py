@@ -45,18 +45,33 @@ def main(build: Path) -> dict:
                                 ref = m.run(stop, step)
                             t0 = time.perf_counter()
                             code, res, err = hosts.run_system(
-                                build / "ssp" / f"{system}.ssp", target, Path(tmp) / f"{target}{version}{system}{point}{step}",
-                                stop=stop, step=step, parameters=params, fmi=version, fmi3_dir=build / "fmi3",
-                                env=wine_env if target.endswith("windows") else None)
+                                build / "ssp" / f"{system}.ssp",
+                                target,
+                                Path(tmp) / f"{target}{version}{system}{point}{step}",
+                                stop=stop,
+                                step=step,
+                                parameters=params,
+                                fmi=version,
+                                fmi3_dir=build / "fmi3",
+                                env=wine_env if target.endswith("windows") else None,
+                            )
                             seconds += time.perf_counter() - t0
                             if code != 0:
                                 raise SystemExit(f"{target} FMI {version} {system} {point}: exit {code}\n{err[-1500:]}")
                             for n in ref.dtype.names:
-                                worst = max(worst, float(np.max(np.abs(res[n] - ref[n]) / np.maximum(1.0, np.abs(ref[n])))))
+                                worst = max(
+                                    worst, float(np.max(np.abs(res[n] - ref[n]) / np.maximum(1.0, np.abs(ref[n]))))
+                                )
                             runs += 1
-                        table[f"{target} FMI {version} {system}"] = {"worst_rel": worst, "seconds": seconds, "runs": runs}
-                        print(f"{target:15s} FMI {version} {system:16s} worst |dy|/max(1,|y|) = {worst:.2g}   "
-                              f"{runs} runs in {seconds:.1f} s")
+                        table[f"{target} FMI {version} {system}"] = {
+                            "worst_rel": worst,
+                            "seconds": seconds,
+                            "runs": runs,
+                        }
+                        print(
+                            f"{target:15s} FMI {version} {system:16s} worst |dy|/max(1,|y|) = {worst:.2g}   "
+                            f"{runs} runs in {seconds:.1f} s"
+                        )
     out = Path(__file__).parent / "results" / "cross_platform.json"
     out.parent.mkdir(exist_ok=True)
     out.write_text(json.dumps(table, indent=1))

@@ -1,6 +1,6 @@
 """Wall time of the pre-filter design per system and cover (the budget: < 5 s on 2 cores).
 
-    python benchmarks/design_time.py [--repeat 3] [--out benchmarks/results/design_time.json]
+python benchmarks/design_time.py [--repeat 3] [--out benchmarks/results/design_time.json]
 """
 
 import argparse
@@ -26,11 +26,22 @@ def main():
                 d = design(system, wiring=wiring, paper_weights=paper)
                 times.append(time.perf_counter() - t0)
             c = d.checks
-            rows.append({"system": system, "wiring": wiring, "weights": "paper" if paper else "fitted",
-                         "seconds": min(times), "gamma": c["gamma"], "rs_index": c["rs_index"],
-                         "K_order": c["K_order"], "K_stable": c["K_stable"]})
-            print(f"{system:8s} {wiring:9s} {rows[-1]['weights']:8s} {min(times):8.2f} {c['gamma']:9.1f} "
-                  f"{c['rs_index']:7.4f} {c['K_order']:8d} {c['K_stable']}")
+            rows.append(
+                {
+                    "system": system,
+                    "wiring": wiring,
+                    "weights": "paper" if paper else "fitted",
+                    "seconds": min(times),
+                    "gamma": c["gamma"],
+                    "rs_index": c["rs_index"],
+                    "K_order": c["K_order"],
+                    "K_stable": c["K_stable"],
+                }
+            )
+            print(
+                f"{system:8s} {wiring:9s} {rows[-1]['weights']:8s} {min(times):8.2f} {c['gamma']:9.1f} "
+                f"{c['rs_index']:7.4f} {c['K_order']:8d} {c['K_stable']}"
+            )
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(rows, indent=1) + "\n")
 

@@ -15,8 +15,16 @@ from pathlib import Path
 
 from cosim.unit import Unit
 
-MODELS = ["ScaraPlant", "ScaraFeedback", "ScaraReference", "ScaraPreFilter",
-          "CranePlant", "CraneFeedback", "CraneReference", "CranePreFilter"]
+MODELS = [
+    "ScaraPlant",
+    "ScaraFeedback",
+    "ScaraReference",
+    "ScaraPreFilter",
+    "CranePlant",
+    "CraneFeedback",
+    "CraneReference",
+    "CranePreFilter",
+]
 
 
 def per_call_ms(fn, repeat: int) -> float:
@@ -46,6 +54,7 @@ def main():
 
         from fmpy import read_model_description
         from fmpy.fmi2 import FMU2Slave
+
         from cosim.archive import safe_extract
 
         folder = tempfile.mkdtemp(prefix="varload_bench_")
@@ -53,8 +62,12 @@ def main():
         md = read_model_description(folder)
 
         def bare():
-            fmu = FMU2Slave(guid=md.guid, unzipDirectory=folder, modelIdentifier=md.coSimulation.modelIdentifier,
-                            instanceName="bench")
+            fmu = FMU2Slave(
+                guid=md.guid,
+                unzipDirectory=folder,
+                modelIdentifier=md.coSimulation.modelIdentifier,
+                instanceName="bench",
+            )
             fmu.instantiate(loggingOn=False)
             fmu.freeInstance()
 
@@ -65,8 +78,12 @@ def main():
                 live._fmu.reset()
                 live.initialize()
 
-            r = {"fmu": model, "full_ms": per_call_ms(full, args.repeat), "bare_ms": per_call_ms(bare, args.repeat),
-                 "reset_ms": per_call_ms(reset, args.repeat)}
+            r = {
+                "fmu": model,
+                "full_ms": per_call_ms(full, args.repeat),
+                "bare_ms": per_call_ms(bare, args.repeat),
+                "reset_ms": per_call_ms(reset, args.repeat),
+            }
         shutil.rmtree(folder, ignore_errors=True)
         rows.append(r)
         print(f"{model:16s} {r['full_ms']:22.1f} {r['bare_ms']:21.1f} {r['reset_ms']:11.2f}")

@@ -22,9 +22,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(ROOT), str(ROOT / "tests")]
 
 from conformance.test_libcosim import OUTPUTS  # noqa: E402
-from conformance.test_omsimulator_me import DT, STOP  # noqa: E402
-from study.systems import SYSTEMS, machine_of  # noqa: E402
 from test_me_system import me_run  # noqa: E402
+
+from study.systems import SYSTEMS, machine_of  # noqa: E402
 
 
 def main(build: Path) -> dict:
@@ -39,7 +39,10 @@ def main(build: Path) -> dict:
             row[f"python_{method}_s"] = time.perf_counter() - t0
             if method == "DOP853":
                 ref = loop_result
-        for label, options in (("fmu_DOP853", {}), ("fmu_BDF_jacobian", {"method": "BDF", "rtol": 1e-9, "jacobian": True})):
+        for label, options in (
+            ("fmu_DOP853", {}),
+            ("fmu_BDF_jacobian", {"method": "BDF", "rtol": 1e-9, "jacobian": True}),
+        ):
             res, seconds, n = me_run(name, build / "native", **options)
             y = np.column_stack([res[f"plant.{o}"] for o in OUTPUTS[machine_of(name)]])
             row[f"{label}_s"], row[f"{label}_evaluations"] = seconds, n

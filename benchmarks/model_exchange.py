@@ -71,21 +71,40 @@ def main(build: Path) -> dict:
             knowns = [vr[n] for n in states + inputs]
             unknowns = [d.variable.valueReference for d in md.derivatives] + [vr[n] for n in outputs]
             lib = folder / "binaries" / "linux64" / f"{md.modelExchange.modelIdentifier}.so"
-            done = subprocess.run([str(exe), str(lib), md.guid, str(len(states)), str(len(knowns)), str(len(unknowns)),
-                                   *map(str, knowns + unknowns)], capture_output=True, text=True, check=True)
+            done = subprocess.run(
+                [
+                    str(exe),
+                    str(lib),
+                    md.guid,
+                    str(len(states)),
+                    str(len(knowns)),
+                    str(len(unknowns)),
+                    *map(str, knowns + unknowns),
+                ],
+                capture_output=True,
+                text=True,
+                check=True,
+            )
             derivative, jacobian = map(float, done.stdout.split()[:2])
             py_dir = tmp / f"py_{model}"
             py_dir.mkdir()
             python = _python_cost(fmu, model, py_dir)
-            table[model] = {"states": len(states), "inputs": len(inputs), "outputs": len(outputs),
-                            "derivative_s": derivative if states else None, "jacobian_s": jacobian,
-                            "python_derivatives_s": python}
+            table[model] = {
+                "states": len(states),
+                "inputs": len(inputs),
+                "outputs": len(outputs),
+                "derivative_s": derivative if states else None,
+                "jacobian_s": jacobian,
+                "python_derivatives_s": python,
+            }
     print("| unit | states | inputs | outputs | one derivative (C) | one Jacobian (C) | derivatives() in Python |")
     print("|---|---|---|---|---|---|---|")
     for model, r in table.items():
         us = lambda s: "-" if s is None else f"{s * 1e6:.2f} us"  # noqa: E731
-        print(f"| {model} | {r['states']} | {r['inputs']} | {r['outputs']} | {us(r['derivative_s'])} | "
-              f"{us(r['jacobian_s'])} | {us(r['python_derivatives_s'])} |")
+        print(
+            f"| {model} | {r['states']} | {r['inputs']} | {r['outputs']} | {us(r['derivative_s'])} | "
+            f"{us(r['jacobian_s'])} | {us(r['python_derivatives_s'])} |"
+        )
     out = Path(__file__).resolve().parent / "results" / "model_exchange.json"
     out.write_text(json.dumps(table, indent=1) + "\n")
     return table
@@ -93,4 +112,3 @@ def main(build: Path) -> dict:
 
 if __name__ == "__main__":
     main(Path(sys.argv[1] if len(sys.argv) > 1 else "build"))
-

@@ -35,8 +35,18 @@ def main() -> None:
         c = min(kernel_cost(native, args.steps) for _ in range(args.repeat))
         py = min(kernel_cost(python, max(200, args.steps // 10)) for _ in range(args.repeat))
         lc, ec = libcosim_cost(native, args.steps), ecos_cost(native, args.steps)
-        rows.append({"system": name, "native_us": c, "pythonfmu_us": py, "ratio": py / c,
-                     "libcosim_native_us": lc, "ecos_native_us": ec, "h": 1e-3, "steps": args.steps})
+        rows.append(
+            {
+                "system": name,
+                "native_us": c,
+                "pythonfmu_us": py,
+                "ratio": py / c,
+                "libcosim_native_us": lc,
+                "ecos_native_us": ec,
+                "h": 1e-3,
+                "steps": args.steps,
+            }
+        )
         shown = [f"{v:9.1f}" if v is not None else "      n/a" for v in (lc, ec)]
         print(f"{name:16s} {c:8.1f} {py:10.1f} {py / c:6.0f}x {' '.join(shown)}")
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)

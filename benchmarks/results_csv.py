@@ -37,10 +37,12 @@ def main():
         def best(f):
             return min(timeit.repeat(f, number=1, repeat=args.repeat))
 
-        times = {"write_varload_s": best(lambda: write_csv(ours, result)),
-                 "write_fmpy_s": best(lambda: fmpy.util.write_csv(str(theirs), result)),
-                 "read_varload_s": best(lambda: read_csv(ours)),
-                 "read_fmpy_s": best(lambda: fmpy.util.read_csv(str(ours)))}
+        times = {
+            "write_varload_s": best(lambda: write_csv(ours, result)),
+            "write_fmpy_s": best(lambda: fmpy.util.write_csv(str(theirs), result)),
+            "read_varload_s": best(lambda: read_csv(ours)),
+            "read_fmpy_s": best(lambda: fmpy.util.read_csv(str(ours))),
+        }
     print(f"{args.rows} rows x 8 outputs, best of {args.repeat}")
     print(f"{'':6s} {'varload s':>10s} {'fmpy s':>8s} {'ratio':>6s}")
     for op in ("write", "read"):

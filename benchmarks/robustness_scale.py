@@ -31,15 +31,34 @@ def main() -> None:
     for system in ("scara", "crane"):
         with tempfile.TemporaryDirectory(prefix="varload_robust_") as out:
             t0 = time.perf_counter()
-            s = run_map(system, Path(out), n=args.vertices, step=args.step, build=Path(args.build),
-                        workers=args.workers, progress=False)
+            s = run_map(
+                system,
+                Path(out),
+                n=args.vertices,
+                step=args.step,
+                build=Path(args.build),
+                workers=args.workers,
+                progress=False,
+            )
             wall = time.perf_counter() - t0
         runs = 2 * args.vertices
-        rows.append({"system": system, "vertices": args.vertices, "runs": runs, "wall_s": wall,
-                     "runs_per_s": runs / wall, "minutes_for_10000": 20000 / (runs / wall) / 60,
-                     "finished": s["finished"], "workers": args.workers, "step": args.step})
+        rows.append(
+            {
+                "system": system,
+                "vertices": args.vertices,
+                "runs": runs,
+                "wall_s": wall,
+                "runs_per_s": runs / wall,
+                "minutes_for_10000": 20000 / (runs / wall) / 60,
+                "finished": s["finished"],
+                "workers": args.workers,
+                "step": args.step,
+            }
+        )
         r = rows[-1]
-        print(f"{system:8s} {args.vertices:8d} {runs:6d} {wall:8.1f} {r['runs_per_s']:8.2f} {r['minutes_for_10000']:18.1f}")
+        print(
+            f"{system:8s} {args.vertices:8d} {runs:6d} {wall:8.1f} {r['runs_per_s']:8.2f} {r['minutes_for_10000']:18.1f}"
+        )
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(rows, indent=1) + "\n")
 

@@ -39,6 +39,7 @@ def master_cost(ssp: Path, steps: int, order: str) -> tuple[float, float]:
 def _master_cost(ssp: Path, steps: int, order: str) -> tuple[float, float]:
     with Master(ssp, record=[]) as m:
         inside = [0.0]
+
         # time every FMU call the step loop makes by wrapping the prepared functions
         def timed(fn):
             def call(*args):
@@ -47,6 +48,7 @@ def _master_cost(ssp: Path, steps: int, order: str) -> tuple[float, float]:
                     return fn(*args)
                 finally:
                     inside[0] += time.perf_counter() - t0
+
             return call
 
         original_prepare = m._prepare_calls
@@ -59,7 +61,7 @@ def _master_cost(ssp: Path, steps: int, order: str) -> tuple[float, float]:
 
         m._prepare_calls = prepare
         for u in m.units.values():
-            u.stepper = (lambda s: (lambda: timed(s())))(u.stepper)
+            u.stepper = (lambda s: lambda: timed(s()))(u.stepper)
         t0 = time.perf_counter()
         m.run(steps * H, H, order=order)
         total = time.perf_counter() - t0
@@ -113,10 +115,14 @@ def main():
     ap.add_argument("--out", default="benchmarks/results/step_cost.json")
     args = ap.parse_args()
     rows = []
-    print("us per step at h = 1 ms; 'C loop' is the master's default, 'Py loop' its Python loop with the time "
-          "inside FMU calls split off")
-    print(f"{'system':16s} {'C loop':>7s} {'Py loop':>8s} {'in FMUs':>8s} {'Py ovh':>7s} {'Jacobi':>7s} "
-          f"{'libcosim':>9s} {'ecos':>9s} {'fmpy ssp':>9s}")
+    print(
+        "us per step at h = 1 ms; 'C loop' is the master's default, 'Py loop' its Python loop with the time "
+        "inside FMU calls split off"
+    )
+    print(
+        f"{'system':16s} {'C loop':>7s} {'Py loop':>8s} {'in FMUs':>8s} {'Py ovh':>7s} {'Jacobi':>7s} "
+        f"{'libcosim':>9s} {'ecos':>9s} {'fmpy ssp':>9s}"
+    )
     for name in SYSTEMS:
         ssp = Path(args.ssp_dir) / f"{name}.ssp"
         if not ssp.is_file():
@@ -127,10 +133,26 @@ def main():
         lc = libcosim_cost(ssp, args.steps)
         ec = ecos_cost(ssp, args.steps)
         fm = fmpy_ssp_cost(ssp, args.steps)
-        rows.append({"system": name, "c_loop_us": fast, "gauss_seidel_us": gs, "inside_fmus_us": gs_in, "jacobi_us": jac,
-                     "libcosim_us": lc, "ecos_us": ec, "fmpy_simulate_ssp_us": fm, "h": H, "steps": args.steps})
-        text = [f"{v:9.0f}" if isinstance(v, float) else ("      n/a" if v is None else "   failed") for v in (lc, ec, fm)]
-        print(f"{name:16s} {fast:7.0f} {gs:8.0f} {gs_in:8.0f} {100 * (gs - gs_in) / gs:6.0f}% {jac:7.0f} {' '.join(text)}")
+        rows.append(
+            {
+                "system": name,
+                "c_loop_us": fast,
+                "gauss_seidel_us": gs,
+                "inside_fmus_us": gs_in,
+                "jacobi_us": jac,
+                "libcosim_us": lc,
+                "ecos_us": ec,
+                "fmpy_simulate_ssp_us": fm,
+                "h": H,
+                "steps": args.steps,
+            }
+        )
+        text = [
+            f"{v:9.0f}" if isinstance(v, float) else ("      n/a" if v is None else "   failed") for v in (lc, ec, fm)
+        ]
+        print(
+            f"{name:16s} {fast:7.0f} {gs:8.0f} {gs_in:8.0f} {100 * (gs - gs_in) / gs:6.0f}% {jac:7.0f} {' '.join(text)}"
+        )
         if isinstance(fm, str):
             print(f"  fmpy simulate_ssp {fm}")
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)

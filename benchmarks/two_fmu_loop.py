@@ -31,40 +31,70 @@ HERE = Path(__file__).resolve().parent
 H = 2.0**-10
 M, C, X0, KP, KD = 1.0, 0.5, 1.0, 4.0, 1.0
 MODELS = {
-    "Mass": ("MASS", [("x", "output", None, 0, "m"), ("v", "output", None, 1, "m/s"), ("F", "input", 0.0, 2, "N"),
-                      ("m", "parameter", M, 3, "kg"), ("c", "parameter", C, 4, "N.s/m"),
-                      ("x0", "parameter", X0, 5, "m")]),
-    "PD": ("PD", [("F", "output", None, 0, "N"), ("x", "input", X0, 1, "m"), ("v", "input", 0.0, 2, "m/s"),
-                  ("kp", "parameter", KP, 3, "N/m"), ("kd", "parameter", KD, 4, "N.s/m")]),
+    "Mass": (
+        "MASS",
+        [
+            ("x", "output", None, 0, "m"),
+            ("v", "output", None, 1, "m/s"),
+            ("F", "input", 0.0, 2, "N"),
+            ("m", "parameter", M, 3, "kg"),
+            ("c", "parameter", C, 4, "N.s/m"),
+            ("x0", "parameter", X0, 5, "m"),
+        ],
+    ),
+    "PD": (
+        "PD",
+        [
+            ("F", "output", None, 0, "N"),
+            ("x", "input", X0, 1, "m"),
+            ("v", "input", 0.0, 2, "m/s"),
+            ("kp", "parameter", KP, 3, "N/m"),
+            ("kd", "parameter", KD, 4, "N.s/m"),
+        ],
+    ),
 }
-SPEC = SystemSpec("two_fmu_loop", "damped mass with a PD law (C FMUs, benchmark only)",
-                  {"mass": "Mass", "pd": "PD"},
-                  (("mass", "x", "pd", "x"), ("mass", "v", "pd", "v"), ("pd", "F", "mass", "F")), {}, stop_time=10.0)
+SPEC = SystemSpec(
+    "two_fmu_loop",
+    "damped mass with a PD law (C FMUs, benchmark only)",
+    {"mass": "Mass", "pd": "PD"},
+    (("mass", "x", "pd", "x"), ("mass", "v", "pd", "v"), ("pd", "F", "mass", "F")),
+    {},
+    stop_time=10.0,
+)
 
 
 def model_description(model: str, variables) -> str:
     rows, outputs = [], []
-    for i, (name, causality, start, vr, unit) in enumerate(variables, 1):
+    for i, (name, causality, start, vr, _unit) in enumerate(variables, 1):
         var = "fixed" if causality == "parameter" else "continuous"
         init = "" if causality == "input" else (' initial="exact"' if causality == "parameter" else "")
         start_attr = f' start="{start!r}"' if start is not None else ""
-        rows.append(f'  <ScalarVariable name="{name}" valueReference="{vr}" causality="{causality}" '
-                    f'variability="{var}"{init}><Real{start_attr}/></ScalarVariable>')
+        rows.append(
+            f'  <ScalarVariable name="{name}" valueReference="{vr}" causality="{causality}" '
+            f'variability="{var}"{init}><Real{start_attr}/></ScalarVariable>'
+        )
         if causality == "output":
             outputs.append((i, name))
     deps = {"F": "x v"}  # the PD output reads both inputs
     index = {name: i for i, (name, *_rest) in enumerate(variables, 1)}
-    unknowns = "".join(f'<Unknown index="{i}" dependencies="'
-                       f'{" ".join(str(index[d]) for d in deps.get(name, "").split())}"/>'
-                       for i, name in outputs) if model == "PD" else "".join(
-                           f'<Unknown index="{i}" dependencies=""/>' for i, _ in outputs)
-    return (f'<?xml version="1.0" encoding="UTF-8"?>\n<fmiModelDescription fmiVersion="2.0" modelName="{model}" '
-            f'guid="{{{uuid.uuid5(uuid.NAMESPACE_URL, "varload-bench-" + model)}}}" '
-            f'variableNamingConvention="structured">\n'
-            f'<CoSimulation modelIdentifier="{model}" canHandleVariableCommunicationStepSize="true"/>\n'
-            f'<DefaultExperiment startTime="0" stopTime="10" stepSize="{H!r}"/>\n<ModelVariables>\n'
-            + "\n".join(rows) + f"\n</ModelVariables>\n<ModelStructure><Outputs>{unknowns}</Outputs>"
-            f"<InitialUnknowns>{unknowns}</InitialUnknowns></ModelStructure>\n</fmiModelDescription>\n")
+    unknowns = (
+        "".join(
+            f'<Unknown index="{i}" dependencies="{" ".join(str(index[d]) for d in deps.get(name, "").split())}"/>'
+            for i, name in outputs
+        )
+        if model == "PD"
+        else "".join(f'<Unknown index="{i}" dependencies=""/>' for i, _ in outputs)
+    )
+    return (
+        f'<?xml version="1.0" encoding="UTF-8"?>\n<fmiModelDescription fmiVersion="2.0" modelName="{model}" '
+        f'guid="{{{uuid.uuid5(uuid.NAMESPACE_URL, "varload-bench-" + model)}}}" '
+        f'variableNamingConvention="structured">\n'
+        f'<CoSimulation modelIdentifier="{model}" canHandleVariableCommunicationStepSize="true"/>\n'
+        f'<DefaultExperiment startTime="0" stopTime="10" stepSize="{H!r}"/>\n<ModelVariables>\n'
+        + "\n".join(rows)
+        + f"\n</ModelVariables>\n<ModelStructure><Outputs>{unknowns}</Outputs>"
+        f"<InitialUnknowns>{unknowns}</InitialUnknowns></ModelStructure>\n</fmiModelDescription>\n"
+    )
 
 
 def build(folder: Path) -> Path:
@@ -75,8 +105,21 @@ def build(folder: Path) -> Path:
     headers = Path(fmpy.__file__).parent / "c-code"
     for model, (flag, variables) in MODELS.items():
         so = folder / f"{model}.so"
-        subprocess.run([cc, "-shared", "-fPIC", "-O2", f"-D{flag}", f"-I{headers}", "-o", str(so),
-                        str(HERE / "two_fmu" / "loop_fmu.c"), "-lm"], check=True)
+        subprocess.run(
+            [
+                cc,
+                "-shared",
+                "-fPIC",
+                "-O2",
+                f"-D{flag}",
+                f"-I{headers}",
+                "-o",
+                str(so),
+                str(HERE / "two_fmu" / "loop_fmu.c"),
+                "-lm",
+            ],
+            check=True,
+        )
         with zipfile.ZipFile(folder / f"{model}.fmu", "w") as z:
             z.writestr("modelDescription.xml", model_description(model, variables))
             z.write(so, f"binaries/linux64/{model}.so")
@@ -168,8 +211,10 @@ def main():
         try:
             wall, res = fmpy_ssp(ssp, n)
             x = res["mass.x"] if "mass.x" in res.dtype.names else res[res.dtype.names[1]]
-            rows["fmpy simulate_ssp"] = {"us_per_step": 1e6 * wall / n,
-                                         "error_vs_exact": float(min(abs(x[-1] - gs[-1]), abs(x[-1] - jac[-1])))}
+            rows["fmpy simulate_ssp"] = {
+                "us_per_step": 1e6 * wall / n,
+                "error_vs_exact": float(min(abs(x[-1] - gs[-1]), abs(x[-1] - jac[-1]))),
+            }
         except Exception as err:  # noqa: BLE001 -- reported
             rows["fmpy simulate_ssp"] = {"failed": f"{type(err).__name__}: {str(err)[:200]}"}
     print(f"two C FMUs in a loop, {n} steps of h = 2^-10 s; error: |x - closed form| (final, or max for ours)")
@@ -179,8 +224,9 @@ def main():
             print(f"{host:32s}  failed: {r['failed']}")
         else:
             print(f"{host:32s} {r['us_per_step']:8.1f} {r['error_vs_exact']:9.1e}")
-    best_ecos = min((r["us_per_step"] for k, r in rows.items() if k.startswith("ecos") and "us_per_step" in r),
-                    default=None)
+    best_ecos = min(
+        (r["us_per_step"] for k, r in rows.items() if k.startswith("ecos") and "us_per_step" in r), default=None
+    )
     if best_ecos:
         ratio = rows["varload master (gauss-seidel)"]["us_per_step"] / best_ecos
         print(f"varload master / ecos: {ratio:.2f}x")

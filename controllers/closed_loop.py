@@ -20,8 +20,8 @@ Examples
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 from scipy.integrate import solve_ivp
@@ -40,7 +40,6 @@ from .scara import ScaraFeedback
 WIRINGS = tuple(machines.WIRINGS)  # ("error", "additive"): machines/ declares them
 
 
-
 @dataclass(frozen=True)
 class Plant:
     """A plant as the loop needs it: x' = rhs(x, u), y = output(x), a default initial state."""
@@ -55,15 +54,27 @@ class Plant:
 
 
 def scara_plant(p: ScaraParams) -> Plant:
-    return Plant("scara", scara.N_STATES, lambda x, u: scara.rhs(x, u, p), lambda x: x[:4],
-                 np.zeros(scara.N_STATES), machines.MACHINES["scara"].outputs,
-                 tuple(f"tau[{i}]" for i in range(1, 5)))
+    return Plant(
+        "scara",
+        scara.N_STATES,
+        lambda x, u: scara.rhs(x, u, p),
+        lambda x: x[:4],
+        np.zeros(scara.N_STATES),
+        machines.MACHINES["scara"].outputs,
+        tuple(f"tau[{i}]" for i in range(1, 5)),
+    )
 
 
 def crane_plant(p: CraneParams, xm0: float = 0.0, zm0: float = 2.0) -> Plant:
-    return Plant("crane", crane.N_STATES, lambda x, u: crane.rhs(x, u, p),
-                 lambda x: crane.load_position(x, p), crane.idle_state(xm0, zm0, p),
-                 machines.MACHINES["crane"].outputs, ("F", "T"))
+    return Plant(
+        "crane",
+        crane.N_STATES,
+        lambda x, u: crane.rhs(x, u, p),
+        lambda x: crane.load_position(x, p),
+        crane.idle_state(xm0, zm0, p),
+        machines.MACHINES["crane"].outputs,
+        ("F", "T"),
+    )
 
 
 @dataclass(frozen=True)
@@ -151,8 +162,9 @@ class ClosedLoop:
         *_, u, zeta_dot, xK_dot = self.signals(t_ref, z)
         return np.concatenate([self.plant.rhs(x, u), zeta_dot, xK_dot])
 
-    def simulate_sampled(self, t_final: float, h: float, z0=None, *, t0: float = 0.0,
-                         rtol: float = 1e-11, atol: float = 1e-12) -> LoopResult:
+    def simulate_sampled(
+        self, t_final: float, h: float, z0=None, *, t0: float = 0.0, rtol: float = 1e-11, atol: float = 1e-12
+    ) -> LoopResult:
         """The loop as a co-simulation master runs it: sample-and-hold at the step h.
 
         At t_k = t0 + k h the controller inputs are sampled from the state; over [t_k, t_k + h]
@@ -189,8 +201,17 @@ class ClosedLoop:
             Z.append(z)
         return self._sample(times, np.array(Z))
 
-    def simulate(self, t_final: float, dt: float, z0=None, *, t0: float = 0.0, rtol: float = 1e-10,
-                 atol: float = 1e-10, method: str = "DOP853") -> LoopResult:
+    def simulate(
+        self,
+        t_final: float,
+        dt: float,
+        z0=None,
+        *,
+        t0: float = 0.0,
+        rtol: float = 1e-10,
+        atol: float = 1e-10,
+        method: str = "DOP853",
+    ) -> LoopResult:
         """Integrate from t0 to t_final, sampling at t0 + k dt (k integer, no drift).
 
         The integration stops at every reference breakpoint (e.g. the step time) so that no
@@ -229,8 +250,9 @@ class ClosedLoop:
         r, ybar, y, u = (np.array([row[i] for row in rows]) for i in range(4))
         n1 = self.plant.n_states
         n2 = n1 + self.feedback.n_states
-        return LoopResult(times, Z[:, :n1], Z[:, n1:n2], Z[:, n2:], r, ybar, y, u,
-                          self.plant.output_names, self.plant.input_names)
+        return LoopResult(
+            times, Z[:, :n1], Z[:, n1:n2], Z[:, n2:], r, ybar, y, u, self.plant.output_names, self.plant.input_names
+        )
 
 
 def _step_count(t0: float, t_final: float, dt: float) -> int:
@@ -240,9 +262,15 @@ def _step_count(t0: float, t_final: float, dt: float) -> int:
     return n
 
 
-def scara_loop(p: ScaraParams | None = None, p0: ScaraParams | None = None, *, reference=None,
-               prefilter: LinearFilter | None = None, wiring: str = "additive",
-               feedback: ScaraFeedback | None = None) -> ClosedLoop:
+def scara_loop(
+    p: ScaraParams | None = None,
+    p0: ScaraParams | None = None,
+    *,
+    reference=None,
+    prefilter: LinearFilter | None = None,
+    wiring: str = "additive",
+    feedback: ScaraFeedback | None = None,
+) -> ClosedLoop:
     """SCARA closed loop; defaults: nominal plant and feedback, steps SCARA_STEP at t = 1 s."""
     p = ScaraParams() if p is None else p
     feedback = ScaraFeedback(p0 if p0 is not None else ScaraParams()) if feedback is None else feedback
@@ -250,9 +278,17 @@ def scara_loop(p: ScaraParams | None = None, p0: ScaraParams | None = None, *, r
     return ClosedLoop(scara_plant(p), feedback, reference, prefilter, wiring)
 
 
-def crane_loop(p: CraneParams | None = None, p0: CraneParams | None = None, *, reference=None,
-               prefilter: LinearFilter | None = None, wiring: str = "additive",
-               feedback: CraneFeedback | None = None, xm0: float = 0.0, zm0: float = 2.0) -> ClosedLoop:
+def crane_loop(
+    p: CraneParams | None = None,
+    p0: CraneParams | None = None,
+    *,
+    reference=None,
+    prefilter: LinearFilter | None = None,
+    wiring: str = "additive",
+    feedback: CraneFeedback | None = None,
+    xm0: float = 0.0,
+    zm0: float = 2.0,
+) -> ClosedLoop:
     """Crane closed loop; defaults: nominal plant and feedback, the sinusoid of eq 36, idle at (0, 2)."""
     p = CraneParams() if p is None else p
     feedback = CraneFeedback(p0 if p0 is not None else CraneParams()) if feedback is None else feedback

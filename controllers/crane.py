@@ -112,21 +112,32 @@ class CraneFeedback:
         R, L, th, Rd, Ld, thd = x[:6]
         s, c = ops.sin(th), ops.cos(th)
         z1, z2 = zeta[0], zeta[1]
-        ex = (ref[0][0] - (R + p0.rho + L * s), ref[1][0] - (Rd + Ld * s + L * thd * c),
-              ref[2][0] + z1 * s / p0.m, ref[3][0] + (z2 * s + z1 * thd * c) / p0.m)
-        ez = (ref[0][1] - L * c, ref[1][1] - (Ld * c - L * thd * s),
-              ref[2][1] - (-z1 * c / p0.m + p0.g), ref[3][1] - (z1 * thd * s - z2 * c) / p0.m)
+        ex = (
+            ref[0][0] - (R + p0.rho + L * s),
+            ref[1][0] - (Rd + Ld * s + L * thd * c),
+            ref[2][0] + z1 * s / p0.m,
+            ref[3][0] + (z2 * s + z1 * thd * c) / p0.m,
+        )
+        ez = (
+            ref[0][1] - L * c,
+            ref[1][1] - (Ld * c - L * thd * s),
+            ref[2][1] - (-z1 * c / p0.m + p0.g),
+            ref[3][1] - (z1 * thd * s - z2 * c) / p0.m,
+        )
         lx, lz = self.lambda_x, self.lambda_z
-        return (ref[4][0] + lx[0] * ex[0] + lx[1] * ex[1] + lx[2] * ex[2] + lx[3] * ex[3],
-                ref[4][1] + lz[0] * ez[0] + lz[1] * ez[1] + lz[2] * ez[2] + lz[3] * ez[3])
+        return (
+            ref[4][0] + lx[0] * ex[0] + lx[1] * ex[1] + lx[2] * ex[2] + lx[3] * ex[3],
+            ref[4][1] + lz[0] * ez[0] + lz[1] * ez[1] + lz[2] * ez[2] + lz[3] * ez[3],
+        )
 
     def _block_a(self, x, zeta, ref):
         """Checks, then block A (eq 28): (zeta2', thetadd, sin, cos) for the tracking law's v."""
         p0 = self.p0
         L, th, thd = x[1], x[2], x[5]
         z1, z2 = zeta[0], zeta[1]
-        ops.check("finite > 0", z1, SingularityError,
-                  "crane feedback: rope tension zeta1 = {} must stay > 0 (slack rope)", z1)
+        ops.check(
+            "finite > 0", z1, SingularityError, "crane feedback: rope tension zeta1 = {} must stay > 0 (slack rope)", z1
+        )
         crane.check_configuration(L, th)  # |theta| < pi/2 keeps cos(theta) != 0 in block B
         s, c = ops.sin(th), ops.cos(th)
         v1, v2 = self.v(x, zeta, ref)

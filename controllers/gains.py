@@ -52,8 +52,9 @@ def check_hurwitz(name: str, coeffs):
     c = list(coeffs)
     shown = f"{name} = [{', '.join('{}' for _ in c)}]"
     for k, entry in enumerate(routh_column(c)):
-        ops.check("finite > 0", entry, ParameterError, f"{shown}: not Hurwitz (Routh column entry {k + 1} = {{}})",
-                  *c, entry)
+        ops.check(
+            "finite > 0", entry, ParameterError, f"{shown}: not Hurwitz (Routh column entry {k + 1} = {{}})", *c, entry
+        )
     return coeffs
 
 

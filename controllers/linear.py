@@ -80,12 +80,12 @@ class LinearFilter:
             object.__setattr__(self, name, arr)
 
     @classmethod
-    def static(cls, D) -> "LinearFilter":
+    def static(cls, D) -> LinearFilter:
         D = np.atleast_2d(np.asarray(D, dtype=float))
         return cls(np.zeros((0, 0)), np.zeros((0, D.shape[1])), np.zeros((D.shape[0], 0)), D)
 
     @classmethod
-    def from_statespace(cls, sys, x0=None) -> "LinearFilter":
+    def from_statespace(cls, sys, x0=None) -> LinearFilter:
         """From a python-control StateSpace (or anything with A, B, C, D)."""
         return cls(sys.A, sys.B, sys.C, sys.D, x0)
 

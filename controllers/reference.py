@@ -24,8 +24,13 @@ def _vector(name: str, value, n: int | None = None) -> np.ndarray:
         raise ParameterError(f"reference parameter {name} must be a vector of length {n}, got {value!r}")
     arr = ops.vector(arr)
     for v in arr:
-        ops.check("finite", v, ParameterError, f"reference parameter {name} = [{', '.join(['{}'] * arr.size)}] "
-                  "must be finite", *arr)
+        ops.check(
+            "finite",
+            v,
+            ParameterError,
+            f"reference parameter {name} = [{', '.join(['{}'] * arr.size)}] must be finite",
+            *arr,
+        )
     return arr
 
 
@@ -99,8 +104,11 @@ class Sinusoid:
         arg = self.omega * t + self.phase
         out = np.empty((order + 1, self.n), dtype=arg.dtype)
         # d^k/dt^k sin = sin(. + k pi/2): the cycle sin, cos, -sin, -cos from one sin and one cos
-        cycle = ((np.sin(arg), np.cos(arg)) if arg.dtype != object else
-                 (np.array([ops.sin(a) for a in arg]), np.array([ops.cos(a) for a in arg])))
+        cycle = (
+            (np.sin(arg), np.cos(arg))
+            if arg.dtype != object
+            else (np.array([ops.sin(a) for a in arg]), np.array([ops.cos(a) for a in arg]))
+        )
         scale = self.amplitude.copy()
         for k in range(order + 1):
             out[k] = scale * (cycle[k % 2] if k % 4 < 2 else -cycle[k % 2])
@@ -114,8 +122,9 @@ def crane_sinusoid(omega_x: float | None = None, omega_z: float | None = None) -
     idle load position [0, 2]; its omega_x = omega_z = 2 rad/s unless given."""
     ref = MACHINES["crane"].reference
     omega_x, omega_z = (w0 if w is None else w for w0, w in zip(ref.omega, (omega_x, omega_z)))
-    return Sinusoid(offset=list(ref.offset), amplitude=list(ref.amplitude), omega=[omega_x, omega_z],
-                    phase=list(ref.phase))
+    return Sinusoid(
+        offset=list(ref.offset), amplitude=list(ref.amplitude), omega=[omega_x, omega_z], phase=list(ref.phase)
+    )
 
 
 @dataclass(frozen=True)
@@ -140,8 +149,9 @@ class ModelStep:
         init = np.zeros_like(amp) if self.initial is None else _vector("initial", self.initial, amp.size)
         object.__setattr__(self, "initial", init)
         for value in (self.omega_m, self.xi_m):
-            ops.positive(value, ParameterError, "ModelStep: omega_m = {} and xi_m = {} must be > 0",
-                         self.omega_m, self.xi_m)
+            ops.positive(
+                value, ParameterError, "ModelStep: omega_m = {} and xi_m = {} must be > 0", self.omega_m, self.xi_m
+            )
 
     @property
     def n(self) -> int:
@@ -158,8 +168,9 @@ class ModelStep:
             return before
         w, xi = self.omega_m, self.xi_m
         A = np.array([[0.0, 1.0], [-w * w, -2.0 * xi * w]])
-        z = linear.matrix_exponential(A * (t - self.t_step)) @ np.vstack([self.initial - self.amplitude,
-                                                                          np.zeros(self.n)])
+        z = linear.matrix_exponential(A * (t - self.t_step)) @ np.vstack(
+            [self.initial - self.amplitude, np.zeros(self.n)]
+        )
         out = np.zeros((order + 1, self.n), dtype=z.dtype)
         for k in range(order + 1):
             out[k] = z[0]
@@ -207,8 +218,10 @@ class NominalStart:
         lam, y0 = (a if a.dtype == object else a.astype(float) for a in (lam, y0))
         n, mu = lam.shape
         if n != self.base.n or y0.shape != (mu, n):
-            raise ParameterError(f"NominalStart: lambdas {lam.shape} and y0 {y0.shape} must be ({self.base.n}, mu) "
-                                 f"and (mu, {self.base.n})")
+            raise ParameterError(
+                f"NominalStart: lambdas {lam.shape} and y0 {y0.shape} must be ({self.base.n}, mu) "
+                f"and (mu, {self.base.n})"
+            )
         object.__setattr__(self, "lambdas", lam)
         object.__setattr__(self, "y0", y0)
         e0 = self.base.evaluate(self.t0, mu - 1) - y0  # (mu, n): the initial tracking error and derivatives

@@ -9,8 +9,8 @@ here beside its ``machines.Machine``.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 from machines import MACHINES, Machine
 
@@ -77,11 +77,22 @@ def _crane_gains(fb):
 
 
 CONTROLS = {
-    "scara": Control(MACHINES["scara"], ScaraFeedback, scara_loop, scara_model_loop, _scara_gains,
-                     _scara_weights, lambda fb: ModelStep(MACHINES["scara"].reference.amplitude,
-                                                                  MACHINES["scara"].reference.t_step)),
-    "crane": Control(MACHINES["crane"], CraneFeedback, crane_loop, crane_model_loop, _crane_gains,
-                     _crane_weights,
-                     lambda fb: NominalStart(crane_sinusoid(), [fb.lambda_x, fb.lambda_z],
-                                             [[0.0, 2.0], [0, 0], [0, 0], [0, 0]])),
+    "scara": Control(
+        MACHINES["scara"],
+        ScaraFeedback,
+        scara_loop,
+        scara_model_loop,
+        _scara_gains,
+        _scara_weights,
+        lambda fb: ModelStep(MACHINES["scara"].reference.amplitude, MACHINES["scara"].reference.t_step),
+    ),
+    "crane": Control(
+        MACHINES["crane"],
+        CraneFeedback,
+        crane_loop,
+        crane_model_loop,
+        _crane_gains,
+        _crane_weights,
+        lambda fb: NominalStart(crane_sinusoid(), [fb.lambda_x, fb.lambda_z], [[0.0, 2.0], [0, 0], [0, 0], [0, 0]]),
+    ),
 }

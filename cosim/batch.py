@@ -27,12 +27,22 @@ import time
 from pathlib import Path
 
 # the names a batch's caller uses, from where they live (``X as X``: re-exported on purpose)
-from .executors import Dask as Dask, Executor, InProcess as InProcess, LocalPool as LocalPool
+from .executors import Dask as Dask
+from .executors import Executor
+from .executors import InProcess as InProcess
+from .executors import LocalPool as LocalPool
 from .executors import worker_pool as worker_pool
-from .runs import RUNNING, BatchOptions as BatchOptions, RunSpec as RunSpec, SspBytes as SspBytes
-from .runs import cached_ssp as cached_ssp, close_masters as close_masters, failed_row as failed_row
-from .runs import run_one as run_one, run_remote as run_remote
-from .runs import _MASTERS as _MASTERS, _reusable_master as _reusable_master  # tests/test_batch_reuse.py
+from .runs import _MASTERS as _MASTERS  # tests/test_batch_reuse.py
+from .runs import RUNNING
+from .runs import BatchOptions as BatchOptions
+from .runs import RunSpec as RunSpec
+from .runs import SspBytes as SspBytes
+from .runs import _reusable_master as _reusable_master
+from .runs import cached_ssp as cached_ssp
+from .runs import close_masters as close_masters
+from .runs import failed_row as failed_row
+from .runs import run_one as run_one
+from .runs import run_remote as run_remote
 
 INDEX = "index.csv"
 INDEX_EVERY = 1.0  # s between rewrites of index.csv during a batch
@@ -75,8 +85,15 @@ def pick_executor(workers: int = 2, maxtasksperchild: int = 200, scheduler=None,
     return LocalPool(workers, maxtasksperchild, pool=pool, cancel=cancel)
 
 
-def run_batch(ssp, specs: list[RunSpec], out_dir, options: BatchOptions | None = None, *,
-              executor: Executor | None = None, **keywords) -> list[dict]:
+def run_batch(
+    ssp,
+    specs: list[RunSpec],
+    out_dir,
+    options: BatchOptions | None = None,
+    *,
+    executor: Executor | None = None,
+    **keywords,
+) -> list[dict]:
     """Run every spec; returns the index rows (also in ``out_dir/index.csv``).
 
     Parameters

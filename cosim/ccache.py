@@ -43,8 +43,9 @@ def compiled(name: str, sources, flags=(), libs=()) -> Path:
     target.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=target.parent, suffix=".so.tmp")
     os.close(fd)
-    done = subprocess.run([cc, *flags, "-shared", "-fPIC", "-o", tmp, str(sources[0]), *libs],
-                          capture_output=True, text=True)
+    done = subprocess.run(
+        [cc, *flags, "-shared", "-fPIC", "-o", tmp, str(sources[0]), *libs], capture_output=True, text=True
+    )
     if done.returncode != 0:
         os.unlink(tmp)
         raise CompileError(f"compiling {sources[0].name} failed:\n{done.stderr[-3000:]}")

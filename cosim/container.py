@@ -29,6 +29,7 @@ from .master import Master
 
 STEP_SIZE = 1e-2  # the container's communication step of its units (the study's h)
 
+
 def _json_value(value):
     """Python values as the container's start values (integers stay integers)."""
     if isinstance(value, bool) or isinstance(value, int):
@@ -45,16 +46,26 @@ def description(ssp: Path, exposed: dict, step_size: float = STEP_SIZE) -> tuple
         sequence = master.sequence()
         files = {n: master.units[n].path.name for n in master.units}
         links = [[files[a], out, files[b], inp] for a, out, b, inp in master.description.connections]
-        starts = [[files[n], var, _json_value(v)] for n, values in master.description.parameters.items()
-                  for var, v in values.items()]
+        starts = [
+            [files[n], var, _json_value(v)]
+            for n, values in master.description.parameters.items()
+            for var, v in values.items()
+        ]
         chosen = {k: list(v) for k, v in exposed.items()}
         for unit, var in chosen["parameters"] + chosen["outputs"]:
             if unit not in master.units or var not in master.units[unit].variables:
                 raise ValueError(f"{ssp.name}: cannot expose {unit}.{var}: no such variable")
     names = {f"{u}.{v}": (u, v) for u, v in chosen["parameters"] + chosen["outputs"]}
     desc = {
-        "name": f"{ssp.stem}.fmu", "step_size": step_size, "sequential": True, "mt": False,
-        "auto_link": False, "auto_input": False, "auto_output": False, "auto_parameter": False, "auto_local": False,
+        "name": f"{ssp.stem}.fmu",
+        "step_size": step_size,
+        "sequential": True,
+        "mt": False,
+        "auto_link": False,
+        "auto_input": False,
+        "auto_output": False,
+        "auto_parameter": False,
+        "auto_local": False,
         "fmu": [files[n] for n in sequence],
         "link": links,
         "start": starts,
@@ -73,8 +84,9 @@ def unit_definitions(units: dict, used) -> ET.Element:
         unit = ET.SubElement(root, "Unit", name=name)
         base = units[name].baseUnit if name in units else None
         if base is not None:
-            attrs = {k: str(getattr(base, k)) for k in ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
-                     if getattr(base, k, 0)}
+            attrs = {
+                k: str(getattr(base, k)) for k in ("kg", "m", "s", "A", "K", "mol", "cd", "rad") if getattr(base, k, 0)
+            }
             for k, default in (("factor", 1.0), ("offset", 0.0)):
                 if getattr(base, k, default) not in (None, default):
                     attrs[k] = repr(float(getattr(base, k)))

@@ -28,8 +28,9 @@ from __future__ import annotations
 import multiprocessing
 import os
 import queue
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Iterator, Protocol
+from typing import Protocol
 
 from .results import write_csv
 from .runs import RUNNING, BatchOptions, RunSpec, SspBytes, close_masters, failed_row, run_one, run_remote
@@ -148,8 +149,12 @@ class LocalPool:
         Finished rows arrive through the pool's callback on a queue: the loop wakes for each one
         and does not scan every pending run (a robustness map has thousands) on a timer."""
         finished: queue.Queue = queue.Queue()
-        pending = {s.key: pool.apply_async(_run_packed, ((ssp, s, str(out_dir), options),), callback=finished.put,
-                                           error_callback=finished.put) for s in specs}
+        pending = {
+            s.key: pool.apply_async(
+                _run_packed, ((ssp, s, str(out_dir), options),), callback=finished.put, error_callback=finished.put
+            )
+            for s in specs
+        }
         by_key = {s.key: s for s in specs}
         while pending:
             if self.cancel is not None and self.cancel.is_set():

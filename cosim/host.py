@@ -22,8 +22,7 @@ def _number(value) -> str:
     return float(value).hex()  # exact, and read by strtod whatever the locale's decimal point
 
 
-def plan(master, *, stop: float, step: float, start: float = 0.0, libraries: dict | None = None,
-         fmi: str = "2") -> str:
+def plan(master, *, stop: float, step: float, start: float = 0.0, libraries: dict | None = None, fmi: str = "2") -> str:
     """The plan file text that makes ``varload_host`` run ``master``'s system.
 
     Parameters
@@ -51,8 +50,10 @@ def plan(master, *, stop: float, step: float, start: float = 0.0, libraries: dic
         raise ValueError(f"fmi={fmi!r}: 2, or 3 with an FMI 3 library for every unit")
     if any(" " in str(part) for lib in libraries.values() for part in lib):
         raise ValueError("a library path, token or URI holds a space, which the plan cannot carry")
-    rows = [f"varload-plan 1 {fmi} {_number(start)} {_number(step)} {n} {_number(stop)} "
-            f"{len(master.order)} {len(master.buffer)} {len(master.record_slots)}"]
+    rows = [
+        f"varload-plan 1 {fmi} {_number(start)} {_number(step)} {n} {_number(stop)} "
+        f"{len(master.order)} {len(master.buffer)} {len(master.record_slots)}"
+    ]
     for name in master.order:
         unit, port, outs = master.units[name], master.ports[name], master.outputs[name]
         if name in libraries:
@@ -62,9 +63,13 @@ def plan(master, *, stop: float, step: float, start: float = 0.0, libraries: dic
             token, uri = unit.md.guid, (Path(unit._dir) / "resources").as_uri()
         values = master.parameters[name]
         rows.append(f"{name} {library} {token} {uri}")
-        rows.append(f"{len(values)} " + " ".join(
-            f"{unit.variables[v].valueReference} {_KIND[unit.variables[v].type]} {_number(x)}"
-            for v, x in values.items()))
+        rows.append(
+            f"{len(values)} "
+            + " ".join(
+                f"{unit.variables[v].valueReference} {_KIND[unit.variables[v].type]} {_number(x)}"
+                for v, x in values.items()
+            )
+        )
         for vrs, src in ((port.early_vrs, port.early_src), (port.late_vrs, port.late_src)):
             rows.append(f"{len(vrs)} " + " ".join(f"{vr} {int(s)}" for vr, s in zip(vrs, src)))
         first = master.slot[(name, outs[0].name)] if outs else 0

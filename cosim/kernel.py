@@ -27,10 +27,21 @@ CALLS = {1: "SetReal", 2: "GetReal", 3: "DoStep"}
 
 
 class UnitT(ctypes.Structure):
-    _fields_ = [("component", c_void_p), ("set_real", c_void_p), ("get_real", c_void_p), ("do_step", c_void_p),
-                ("n_early", c_size_t), ("early_vr", POINTER(c_uint)), ("early_src", POINTER(c_long)),
-                ("n_late", c_size_t), ("late_vr", POINTER(c_uint)), ("late_src", POINTER(c_long)),
-                ("n_out", c_size_t), ("out_vr", POINTER(c_uint)), ("out_start", c_long)]
+    _fields_ = [
+        ("component", c_void_p),
+        ("set_real", c_void_p),
+        ("get_real", c_void_p),
+        ("do_step", c_void_p),
+        ("n_early", c_size_t),
+        ("early_vr", POINTER(c_uint)),
+        ("early_src", POINTER(c_long)),
+        ("n_late", c_size_t),
+        ("late_vr", POINTER(c_uint)),
+        ("late_src", POINTER(c_long)),
+        ("n_out", c_size_t),
+        ("out_vr", POINTER(c_uint)),
+        ("out_start", c_long),
+    ]
 
 
 class FailureT(ctypes.Structure):
@@ -54,9 +65,21 @@ def library() -> ctypes.CDLL | None:
         return None
     lib = ctypes.CDLL(str(target))
     lib.run_gauss_seidel.restype = c_int
-    lib.run_gauss_seidel.argtypes = [POINTER(UnitT), c_int, POINTER(c_double), POINTER(c_double), c_double,
-                                     c_double, c_long, c_long, c_long, POINTER(c_long), c_size_t,
-                                     POINTER(c_double), POINTER(FailureT)]
+    lib.run_gauss_seidel.argtypes = [
+        POINTER(UnitT),
+        c_int,
+        POINTER(c_double),
+        POINTER(c_double),
+        c_double,
+        c_double,
+        c_long,
+        c_long,
+        c_long,
+        POINTER(c_long),
+        c_size_t,
+        POINTER(c_double),
+        POINTER(FailureT),
+    ]
     _LIB = lib
     return lib
 
@@ -118,10 +141,21 @@ class GaussSeidelKernel:
         k0, step = 0, (n + 1 if chunk is None else chunk)
         while k0 <= n:
             k1 = min(n, k0 + step - 1)
-            status = self.lib.run_gauss_seidel(self.units, len(self.names), _ptr(buf, c_double),
-                                               _ptr(self.scratch, c_double), t0, h, k0, k1, n,
-                                               _ptr(self.rec, c_long), len(self.rec),
-                                               _ptr(rows[k0:], c_double), ctypes.byref(fail))
+            status = self.lib.run_gauss_seidel(
+                self.units,
+                len(self.names),
+                _ptr(buf, c_double),
+                _ptr(self.scratch, c_double),
+                t0,
+                h,
+                k0,
+                k1,
+                n,
+                _ptr(self.rec, c_long),
+                len(self.rec),
+                _ptr(rows[k0:], c_double),
+                ctypes.byref(fail),
+            )
             if status > 1:
                 k, name = fail.k, self.names[fail.unit]
                 recorded = k + 1 if fail.call == 3 else k

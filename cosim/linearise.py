@@ -42,8 +42,12 @@ class MeInstance:
     def __init__(self, path, parameters: dict, t: float = 0.0):
         self.md = read_model_description(str(path))
         self._dir = tempfile.TemporaryDirectory(prefix="varload_linearise_")
-        self.fmu = FMU2Model(guid=self.md.guid, unzipDirectory=extract(str(path), self._dir.name),
-                             modelIdentifier=self.md.modelExchange.modelIdentifier, instanceName="linearise")
+        self.fmu = FMU2Model(
+            guid=self.md.guid,
+            unzipDirectory=extract(str(path), self._dir.name),
+            modelIdentifier=self.md.modelExchange.modelIdentifier,
+            instanceName="linearise",
+        )
         self.fmu.instantiate()
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
         self.fmu.setupExperiment(startTime=t)
@@ -81,9 +85,15 @@ class MeInstance:
         """The four blocks at the current point, from the FMU's directional derivatives."""
         der = [self.vr[f"der({s})"] for s in self.states]
         outs, xs, us = ([self.vr[n] for n in names] for names in (self.outputs, self.states, self.inputs))
-        return UnitJacobian(list(self.states), list(self.inputs), list(self.outputs),
-                            _directional(self.fmu, der, xs), _directional(self.fmu, der, us),
-                            _directional(self.fmu, outs, xs), _directional(self.fmu, outs, us))
+        return UnitJacobian(
+            list(self.states),
+            list(self.inputs),
+            list(self.outputs),
+            _directional(self.fmu, der, xs),
+            _directional(self.fmu, der, us),
+            _directional(self.fmu, outs, xs),
+            _directional(self.fmu, outs, us),
+        )
 
     def free(self):
         self.fmu.terminate()
@@ -120,10 +130,17 @@ def couple(units: dict, connections, inputs, outputs):
         M = np.zeros((rows, cols))
         for n in names:
             J, unit = getattr(units[n], attr), units[n]
-            r = [{"A": sx, "B": sx, "C": sy, "D": sy}[attr][(n, v)] for v in (unit.states if attr in "AB" else unit.outputs)]
-            c = [{"A": sx, "C": sx, "B": su, "D": su}[attr][(n, v)] for v in (unit.states if attr in "AC" else unit.inputs)]
+            r = [
+                {"A": sx, "B": sx, "C": sy, "D": sy}[attr][(n, v)]
+                for v in (unit.states if attr in "AB" else unit.outputs)
+            ]
+            c = [
+                {"A": sx, "C": sx, "B": su, "D": su}[attr][(n, v)]
+                for v in (unit.states if attr in "AC" else unit.inputs)
+            ]
             M[np.ix_(r, c)] = J
         return M
+
     A, B, C, D = blocks("A", nx, nx), blocks("B", nx, nu), blocks("C", ny, nx), blocks("D", ny, nu)
     P, Q = np.zeros((nu, ny)), np.zeros((nu, len(inputs)))
     for a, y, b, u in connections:

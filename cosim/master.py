@@ -63,8 +63,10 @@ def feedthrough_order(names: list[str], edges: set[tuple[str, str]]) -> list[str
                     ready.append(b)
     if len(order) < len(names):
         stuck = [n for n in names if n not in order]
-        raise AlgebraicLoopError("algebraic loop: the feedthrough outputs of units "
-                                 f"{', '.join(repr(n) for n in stuck)} depend on each other in a cycle")
+        raise AlgebraicLoopError(
+            "algebraic loop: the feedthrough outputs of units "
+            f"{', '.join(repr(n) for n in stuck)} depend on each other in a cycle"
+        )
     return order
 
 
@@ -140,15 +142,17 @@ class Master:
     def _set_parameters(self, parameters: dict) -> None:
         for name in parameters:
             if name not in self.units:
-                raise ValueError(f"{self.ssp.name}: parameter override for unknown unit {name!r} "
-                                 f"(units: {', '.join(self.units)})")
+                raise ValueError(
+                    f"{self.ssp.name}: parameter override for unknown unit {name!r} (units: {', '.join(self.units)})"
+                )
         desc = self.description
         self.parameters = {n: {**desc.parameters.get(n, {}), **parameters.get(n, {})} for n in self.units}
         for n, values in self.parameters.items():
             for var in values:
                 if var not in self.units[n].variables:
-                    raise ValueError(f"{self.ssp.name}: unit {n!r} ({self.units[n].path.name}) has no "
-                                     f"variable {var!r} to set")
+                    raise ValueError(
+                        f"{self.ssp.name}: unit {n!r} ({self.units[n].path.name}) has no variable {var!r} to set"
+                    )
 
     def reset(self, parameters: dict | None = None) -> None:
         """Make the same units ready for another run with other parameter overrides.
@@ -214,8 +218,12 @@ class Master:
                 if dst == n:
                     vr = self.units[n].variables[inp].valueReference
                     (early if position[slot_owner[s]] < position[n] else late).append((vr, s))
-            self.ports[n] = _Port([vr for vr, _ in early], np.array([s for _, s in early], dtype=int),
-                                  [vr for vr, _ in late], np.array([s for _, s in late], dtype=int))
+            self.ports[n] = _Port(
+                [vr for vr, _ in early],
+                np.array([s for _, s in early], dtype=int),
+                [vr for vr, _ in late],
+                np.array([s for _, s in late], dtype=int),
+            )
         self.feeds = feeds
 
     def set_record(self, record: list[str] | None) -> None:
@@ -256,7 +264,7 @@ class Master:
                 write(buf[self.ports[n].early_src])
             read, start, count = self._read[n]
             if count:
-                buf[start:start + count] = read()
+                buf[start : start + count] = read()
         for n in self.order:
             write = self._write_late[n]
             if write is not None:
@@ -281,8 +289,15 @@ class Master:
         for u in self.units.values():
             u.exit_initialization()
 
-    def run(self, stop_time: float | None = None, step_size: float = 1e-3, start_time: float = 0.0,
-            progress: bool = False, order: str = "gauss-seidel", sequence: list[str] | None = None) -> np.ndarray:
+    def run(
+        self,
+        stop_time: float | None = None,
+        step_size: float = 1e-3,
+        start_time: float = 0.0,
+        progress: bool = False,
+        order: str = "gauss-seidel",
+        sequence: list[str] | None = None,
+    ) -> np.ndarray:
         """Initialise and run at the fixed step ``step_size`` on the grid start_time + k h.
 
         Parameters
@@ -333,16 +348,23 @@ class Master:
         if progress:
             from tqdm import tqdm
 
-            bar = tqdm(total=n, unit="step", desc=self.description.name, leave=False, disable=None,
-                       mininterval=0.5)  # disable=None: off when stderr is not a terminal
+            bar = tqdm(
+                total=n, unit="step", desc=self.description.name, leave=False, disable=None, mininterval=0.5
+            )  # disable=None: off when stderr is not a terminal
         try:
             self.initialize(start_time, stop)
             steps = ORDERS[order](self, [u.stepper() for u in self.units.values()], sequence)
             steps.start()
             kernel = self._kernel() if steps.uses_kernel else None
             if kernel is not None:  # the same loop in C (cosim/kernel.py)
-                recorded = kernel.run(data, start_time, step_size, n, chunk=1000 if bar is not None else None,
-                                      on_chunk=bar.update if bar is not None else None)
+                recorded = kernel.run(
+                    data,
+                    start_time,
+                    step_size,
+                    n,
+                    chunk=1000 if bar is not None else None,
+                    on_chunk=bar.update if bar is not None else None,
+                )
             for k in range(n + 1 if kernel is None else 0):
                 t = float(data[k, 0])  # a plain float: it appears in every message
                 steps.before_record()

@@ -49,8 +49,12 @@ def library() -> Path:
 
     headers = Path(fmpy.__file__).resolve().parent / "c-code"
     try:
-        return compiled("me_container", SOURCES, ["-std=c99", "-D_GNU_SOURCE", "-O2", "-Wall",
-                                                  "-fvisibility=hidden", f"-I{headers}"], ["-ldl"])
+        return compiled(
+            "me_container",
+            SOURCES,
+            ["-std=c99", "-D_GNU_SOURCE", "-O2", "-Wall", "-fvisibility=hidden", f"-I{headers}"],
+            ["-ldl"],
+        )
     except CompileError as err:
         raise MeContainerError(f"the Model Exchange container: {err}") from None
 
@@ -83,9 +87,11 @@ def link_order(descriptions: dict, connections) -> list:
         if state.get(link) == "done":
             return
         if state.get(link) == "open":
-            loop = path[path.index(link):] + [link]
-            raise MeContainerError("the connections close an algebraic loop through feedthrough: "
-                                   + " -> ".join(f"{x[0]}.{x[1]}" for x in loop))
+            loop = path[path.index(link) :] + [link]
+            raise MeContainerError(
+                "the connections close an algebraic loop through feedthrough: "
+                + " -> ".join(f"{x[0]}.{x[1]}" for x in loop)
+            )
         state[link] = "open"
         a, out = link[0], link[1]
         deps = _depends(descriptions[a], descriptions[a].outputs, out)
@@ -162,13 +168,30 @@ class _Layout:
         self.derivatives = []
         for unit, state, der in self.states:
             self.derivatives.append(len(self.rows))
-            self._add(unit, der, "local", "continuous", initial="calculated", name=f"der({unit}.{state.name})",
-                      derivative=self.index[(unit, state.name)] + 1)
+            self._add(
+                unit,
+                der,
+                "local",
+                "continuous",
+                initial="calculated",
+                name=f"der({unit}.{state.name})",
+                derivative=self.index[(unit, state.name)] + 1,
+            )
 
     def _add(self, unit, v, causality, variability, start=None, initial=None, name=None, derivative=None):
         self.index[(unit, v.name)] = len(self.rows)
-        self.rows.append({"name": name or f"{unit}.{v.name}", "unit": unit, "var": v, "causality": causality,
-                          "variability": variability, "start": start, "initial": initial, "derivative": derivative})
+        self.rows.append(
+            {
+                "name": name or f"{unit}.{v.name}",
+                "unit": unit,
+                "var": v,
+                "causality": causality,
+                "variability": variability,
+                "start": start,
+                "initial": initial,
+                "derivative": derivative,
+            }
+        )
 
     def dependencies(self, unit, unknowns, name) -> set:
         """1-based indices of the container's states and inputs the unit variable depends on."""
@@ -191,32 +214,53 @@ class _Layout:
         pos = {n: k for k, n in enumerate(names)}
         vr = {(u, v.name): v.valueReference for u, md in self.md.items() for v in md.modelVariables}
         lines = ["varload-me-container 1", f"guid {guid}", f"units {len(names)}"]
-        lines += [f"{n} {md.modelExchange.modelIdentifier} {md.guid} {len(md.derivatives)} "
-                  f"{md.numberOfEventIndicators or 0}" for n, md in self.md.items()]
+        lines += [
+            f"{n} {md.modelExchange.modelIdentifier} {md.guid} {len(md.derivatives)} {md.numberOfEventIndicators or 0}"
+            for n, md in self.md.items()
+        ]
         lines.append(f"links {len(order)}")
         lines += [f"{pos[a]} {vr[(a, o)]} {pos[b]} {vr[(b, i)]}" for a, o, b, i in order]
         lines.append(f"vars {len(self.rows)}")
         lines += [f"{_KIND[r['var'].type]} {pos[r['unit']]} {r['var'].valueReference}" for r in self.rows]
         lines.append(f"params {len(self.params)}")
-        lines += [f"{pos[u]} {_KIND[v.type]} {v.valueReference} {_plan_value(v.type, value)}"
-                  for u, v, value in self.params]
+        lines += [
+            f"{pos[u]} {_KIND[v.type]} {v.valueReference} {_plan_value(v.type, value)}" for u, v, value in self.params
+        ]
         return "\n".join(lines) + "\n"
 
 
-def model_description(name: str, layout: _Layout, guid: str, description: str = "",
-                      stop_time: float | None = None) -> bytes:
+def model_description(
+    name: str, layout: _Layout, guid: str, description: str = "", stop_time: float | None = None
+) -> bytes:
     """The container's modelDescription.xml."""
     md = layout.md
     nz = sum(m.numberOfEventIndicators or 0 for m in md.values())
-    root = ET.Element("fmiModelDescription", {
-        "fmiVersion": "2.0", "modelName": name, "guid": guid, "description": description,
-        "generationTool": "varload cosim.me_container", "variableNamingConvention": "structured",
-        "numberOfEventIndicators": str(nz)})
-    ET.SubElement(root, "ModelExchange", {
-        "modelIdentifier": model_identifier(name), "needsExecutionTool": "false",
-        "completedIntegratorStepNotNeeded": "false", "canBeInstantiatedOnlyOncePerProcess": "false",
-        "canNotUseMemoryManagementFunctions": "true", "canGetAndSetFMUstate": "false",
-        "canSerializeFMUstate": "false", "providesDirectionalDerivative": "false"})
+    root = ET.Element(
+        "fmiModelDescription",
+        {
+            "fmiVersion": "2.0",
+            "modelName": name,
+            "guid": guid,
+            "description": description,
+            "generationTool": "varload cosim.me_container",
+            "variableNamingConvention": "structured",
+            "numberOfEventIndicators": str(nz),
+        },
+    )
+    ET.SubElement(
+        root,
+        "ModelExchange",
+        {
+            "modelIdentifier": model_identifier(name),
+            "needsExecutionTool": "false",
+            "completedIntegratorStepNotNeeded": "false",
+            "canBeInstantiatedOnlyOncePerProcess": "false",
+            "canNotUseMemoryManagementFunctions": "true",
+            "canGetAndSetFMUstate": "false",
+            "canSerializeFMUstate": "false",
+            "providesDirectionalDerivative": "false",
+        },
+    )
     used = {r["var"].unit for r in layout.rows if r["var"].type == "Real" and r["var"].unit}
     if used:
         root.append(unit_definitions({d.name: d for m in md.values() for d in m.unitDefinitions}, used))
@@ -226,8 +270,13 @@ def model_description(name: str, layout: _Layout, guid: str, description: str = 
     for vr, r in enumerate(layout.rows):
         v = r["var"]
         text = f"{r['unit']}: {v.description}" if v.description else r["unit"]
-        attrs = {"name": r["name"], "valueReference": str(vr), "description": text,
-                 "causality": r["causality"], "variability": r["variability"]}
+        attrs = {
+            "name": r["name"],
+            "valueReference": str(vr),
+            "description": text,
+            "causality": r["causality"],
+            "variability": r["variability"],
+        }
         if r["initial"]:
             attrs["initial"] = r["initial"]
         node = ET.SubElement(ET.SubElement(variables, "ScalarVariable", attrs), v.type)
@@ -263,8 +312,16 @@ def model_identifier(name: str) -> str:
     return ident if re.match(r"[A-Za-z_]", ident) else f"_{ident}"
 
 
-def write_me_container(name: str, fmus: dict, connections, dest: Path, parameters: dict | None = None, *,
-                       description: str = "", stop_time: float | None = None) -> Path:
+def write_me_container(
+    name: str,
+    fmus: dict,
+    connections,
+    dest: Path,
+    parameters: dict | None = None,
+    *,
+    description: str = "",
+    stop_time: float | None = None,
+) -> Path:
     """Write ``dest`` (an .fmu): the units as one FMI 2.0 Model Exchange FMU.
 
     Parameters
@@ -309,8 +366,10 @@ def write_me_container(name: str, fmus: dict, connections, dest: Path, parameter
     dest = Path(dest)
     dest.parent.mkdir(parents=True, exist_ok=True)
     tmp = dest.with_suffix(".fmu.tmp")
-    with tempfile.TemporaryDirectory(prefix="varload_me_container_") as work, \
-            zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
+    with (
+        tempfile.TemporaryDirectory(prefix="varload_me_container_") as work,
+        zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z,
+    ):
         z.writestr("modelDescription.xml", model_description(name, layout, guid, description, stop_time))
         z.write(library(), f"binaries/linux64/{model_identifier(name)}.so")
         z.writestr(f"resources/{PLAN}", layout.plan(guid, order))
@@ -353,7 +412,12 @@ def build_me_container(ssp: Path, out_dir: Path, values: dict | None = None) -> 
         parameters = {u: dict(v) for u, v in system.parameters.items()}
         for unit, overrides in (values or {}).items():
             parameters.setdefault(unit, {}).update(overrides)
-        return write_me_container(system.name, system.components, system.connections,
-                                  Path(out_dir) / f"{system.name}.fmu", parameters,
-                                  description=f"{system.name} as one Model Exchange FMU",
-                                  stop_time=system.stop_time)
+        return write_me_container(
+            system.name,
+            system.components,
+            system.connections,
+            Path(out_dir) / f"{system.name}.fmu",
+            parameters,
+            description=f"{system.name} as one Model Exchange FMU",
+            stop_time=system.stop_time,
+        )

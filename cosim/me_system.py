@@ -92,8 +92,17 @@ class MeSystem:
             b = min(event, stop) if event is not None else stop
             grid = times[(times >= t) & (times <= b)]
             extra = {"jac": self.jacobian} if jacobian else {}
-            sol = solve_ivp(self.derivative, (t, b), z, method=method, rtol=rtol, atol=atol, t_eval=grid,
-                            dense_output=False, **extra)
+            sol = solve_ivp(
+                self.derivative,
+                (t, b),
+                z,
+                method=method,
+                rtol=rtol,
+                atol=atol,
+                t_eval=grid,
+                dense_output=False,
+                **extra,
+            )
             if not sol.success:
                 raise ArithmeticError(f"Model Exchange system: {sol.message} on [{t}, {b}]")
             for tk, zk in zip(sol.t, sol.y.T):

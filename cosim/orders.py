@@ -81,7 +81,7 @@ class Jacobi(_AllInputs):
             step(t, h)
             read, start, count = m._read[n]
             if count:
-                new[start:start + count] = read()
+                new[start : start + count] = read()
         m.buffer[:] = new
 
 
@@ -101,7 +101,7 @@ class Sequential(_AllInputs):
             step(t, h)
             read, start, count = m._read[n]
             if count:
-                buf[start:start + count] = read()
+                buf[start : start + count] = read()
 
 
 ORDERS = {o.name: o for o in (GaussSeidel, Jacobi, Sequential)}

@@ -15,9 +15,9 @@ import hashlib
 import os
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
 
 from .results import decimate, samples_every, write_csv
 
@@ -106,8 +106,9 @@ def simulate(ssp: str, spec: RunSpec, options: BatchOptions):
     start = time.perf_counter()
     row, result = None, None
     try:
-        result = _reusable_master(ssp, spec.parameters, options.record).run(options.stop, options.step,
-                                                                              order=options.order)
+        result = _reusable_master(ssp, spec.parameters, options.record).run(
+            options.stop, options.step, order=options.order
+        )
     except SimulationError as err:
         partial = err.result is not None and len(err.result) > 0
         row = failed_row(spec, str(err), f"{spec.key}.failed.csv" if partial else "")

@@ -52,10 +52,13 @@ class SystemSpec:
     stop_time: float
     step_size: float = 1e-3
 
-NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
-      "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
-      "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
-      "oms": "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd"}
+
+NS = {
+    "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+    "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
+    "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
+    "oms": "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd",
+}
 for _prefix, _uri in NS.items():
     ET.register_namespace(_prefix, _uri)
 FMU_TYPE = "application/x-fmu-sharedlibrary"
@@ -94,8 +97,9 @@ def _openmodelica(parent: ET.Element, information: dict, master: dict | None = N
     """ssd:Annotations / ssc:Annotation type="org.openmodelica" / oms:Annotations / oms:SimulationInformation."""
     annotations = ET.SubElement(parent, _q("ssd", "Annotations"))
     annotation = ET.SubElement(annotations, _q("ssc", "Annotation"), {"type": "org.openmodelica"})
-    info = ET.SubElement(ET.SubElement(annotation, _q("oms", "Annotations")), _q("oms", "SimulationInformation"),
-                         information)
+    info = ET.SubElement(
+        ET.SubElement(annotation, _q("oms", "Annotations")), _q("oms", "SimulationInformation"), information
+    )
     if master is not None:
         ET.SubElement(info, _q("oms", "FixedStepMaster"), master)
 
@@ -106,25 +110,42 @@ def ssd_xml(spec: SystemSpec) -> bytes:
     system = ET.SubElement(root, _q("ssd", "System"), {"name": spec.name, "description": spec.description})
     elements = ET.SubElement(system, _q("ssd", "Elements"))
     for comp, model in spec.components.items():
-        c = ET.SubElement(elements, _q("ssd", "Component"),
-                          {"name": comp, "type": FMU_TYPE, "source": f"resources/{model}.fmu"})
+        c = ET.SubElement(
+            elements, _q("ssd", "Component"), {"name": comp, "type": FMU_TYPE, "source": f"resources/{model}.fmu"}
+        )
         connectors = ET.SubElement(c, _q("ssd", "Connectors"))
-        for kind, names in (("input", [e[3] for e in spec.connections if e[2] == comp]),
-                            ("output", [e[1] for e in spec.connections if e[0] == comp])):
+        for kind, names in (
+            ("input", [e[3] for e in spec.connections if e[2] == comp]),
+            ("output", [e[1] for e in spec.connections if e[0] == comp]),
+        ):
             for name in dict.fromkeys(names):
                 conn = ET.SubElement(connectors, _q("ssd", "Connector"), {"name": name, "kind": kind})
                 ET.SubElement(conn, _q("ssc", "Real"))
         if spec.parameters.get(comp):
             bindings = ET.SubElement(c, _q("ssd", "ParameterBindings"))
-            ET.SubElement(bindings, _q("ssd", "ParameterBinding"),
-                          {"type": SSV_TYPE, "source": f"resources/{comp}.ssv"})
+            ET.SubElement(
+                bindings, _q("ssd", "ParameterBinding"), {"type": SSV_TYPE, "source": f"resources/{comp}.ssv"}
+            )
     connections = ET.SubElement(system, _q("ssd", "Connections"))
     for src, out, dst, inp in spec.connections:
-        ET.SubElement(connections, _q("ssd", "Connection"),
-                      {"startElement": src, "startConnector": out, "endElement": dst, "endConnector": inp})
-    _openmodelica(system, {}, {"description": "oms-ma", "stepSize": repr(spec.step_size),
-                               "absoluteTolerance": "0.0001", "relativeTolerance": "0.0001"})
-    experiment = ET.SubElement(root, _q("ssd", "DefaultExperiment"), {"startTime": "0.0", "stopTime": repr(spec.stop_time)})
+        ET.SubElement(
+            connections,
+            _q("ssd", "Connection"),
+            {"startElement": src, "startConnector": out, "endElement": dst, "endConnector": inp},
+        )
+    _openmodelica(
+        system,
+        {},
+        {
+            "description": "oms-ma",
+            "stepSize": repr(spec.step_size),
+            "absoluteTolerance": "0.0001",
+            "relativeTolerance": "0.0001",
+        },
+    )
+    experiment = ET.SubElement(
+        root, _q("ssd", "DefaultExperiment"), {"startTime": "0.0", "stopTime": repr(spec.stop_time)}
+    )
     _openmodelica(experiment, {"resultFile": f"{spec.name}_res.csv", "loggingInterval": "0.0", "bufferSize": "1"})
     return _xml(root)
 
@@ -138,7 +159,6 @@ def source_files(spec: SystemSpec) -> dict[str, bytes]:
     return files
 
 
-
 def pack(spec: SystemSpec, fmu_dir: Path, out_dir: Path, sources: Path | None = None) -> Path:
     """``out_dir/<name>.ssp`` with the built FMUs, from the files in ``sources/<name>/`` (e.g. the
     study's committed ``ssp/``) or, with ``sources=None``, generated from ``spec`` in memory."""
@@ -149,8 +169,7 @@ def pack(spec: SystemSpec, fmu_dir: Path, out_dir: Path, sources: Path | None = 
         members = source_files(spec)
     else:
         folder = sources / spec.name
-        members = {p.relative_to(folder).as_posix(): p.read_bytes()
-                   for p in sorted(folder.rglob("*")) if p.is_file()}
+        members = {p.relative_to(folder).as_posix(): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
         if "SystemStructure.ssd" not in members:
             raise FileNotFoundError(f"{folder} has no SystemStructure.ssd")
     with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
@@ -195,8 +214,10 @@ def read_system(ssp: Path, extracted: Path) -> SystemDescription:
     components, parameters = {}, {}
     for element in system.elements:
         if not isinstance(element, Component):
-            raise ValueError(f"{ssp.name}: element {element.name!r} is not an FMU component (nested "
-                             "systems and signal dictionaries are not supported)")
+            raise ValueError(
+                f"{ssp.name}: element {element.name!r} is not an FMU component (nested "
+                "systems and signal dictionaries are not supported)"
+            )
         path = extracted / element.source
         if not path.is_file():
             raise FileNotFoundError(f"{ssp.name}: component {element.name!r} refers to missing {element.source}")
@@ -209,8 +230,10 @@ def read_system(ssp: Path, extracted: Path) -> SystemDescription:
     connections = []
     for c in system.connections:
         if c.startElement is None or c.endElement is None:
-            raise ValueError(f"{ssp.name}: connection {c.startConnector} -> {c.endConnector} touches the "
-                             "system's own connectors, which are not supported")
+            raise ValueError(
+                f"{ssp.name}: connection {c.startConnector} -> {c.endConnector} touches the "
+                "system's own connectors, which are not supported"
+            )
         for unit in (c.startElement, c.endElement):
             if unit not in components:
                 raise ValueError(f"{ssp.name}: connection refers to unknown component {unit!r}")

@@ -84,8 +84,12 @@ class Unit:
         self._callbacks.logger = self._logger
         self._fmu = None
         try:
-            self._fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self._dir,
-                                  modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
+            self._fmu = FMU2Slave(
+                guid=self.md.guid,
+                unzipDirectory=self._dir,
+                modelIdentifier=self.md.coSimulation.modelIdentifier,
+                instanceName=name,
+            )
             self._call("Instantiate", self._fmu.instantiate, callbacks=self._callbacks, loggingOn=logging_on)
         except BaseException:
             self.free()
@@ -200,8 +204,10 @@ class Unit:
         import ctypes
 
         dll = self._fmu.dll
-        return (self._fmu.component, *(ctypes.cast(f, ctypes.c_void_p).value
-                                       for f in (dll.fmi2SetReal, dll.fmi2GetReal, dll.fmi2DoStep)))
+        return (
+            self._fmu.component,
+            *(ctypes.cast(f, ctypes.c_void_p).value for f in (dll.fmi2SetReal, dll.fmi2GetReal, dll.fmi2DoStep)),
+        )
 
     def get_real(self, vrs) -> list[float]:
         return self._call("GetReal", self._fmu.getReal, vrs)

@@ -37,6 +37,7 @@ VERSION = "0.1.0"
 # errors of the model code that a unit reports as fmi2Error instead of crashing
 MODEL_ERRORS = (ArithmeticError, ValueError, np.linalg.LinAlgError)
 
+
 @dataclass
 class Declared:
     """What the modelDescription needs to know about a variable beyond pythonfmu's view."""
@@ -138,8 +139,17 @@ class VarloadSlave(Fmi2Slave):
         self.register_variable(var)
         self.declared[decl.name] = decl
 
-    def parameter(self, name: str, start: float, unit: str | None, description: str, *,
-                  tunable: bool = False, kind: type = Real, bound: Bound | None = FINITE) -> None:
+    def parameter(
+        self,
+        name: str,
+        start: float,
+        unit: str | None,
+        description: str,
+        *,
+        tunable: bool = False,
+        kind: type = Real,
+        bound: Bound | None = FINITE,
+    ) -> None:
         """A scalar parameter stored as attribute ``name``.
 
         Parameters
@@ -162,15 +172,38 @@ class VarloadSlave(Fmi2Slave):
         """
         setattr(self, name, start)
         self._storage.append(name)
-        var = kind(name, causality=Fmi2Causality.parameter,
-                   variability=Fmi2Variability.tunable if tunable else Fmi2Variability.fixed,
-                   description=description, getter=lambda: getattr(self, name),
-                   setter=lambda v: self._set_parameter(name, v, lambda: setattr(self, name, v)))
-        self._register(var, Declared(name, "parameter", unit if kind is Real else None, fixed=not tunable,
-                                     attr=name, kind=kind.__name__, bound=None if kind is Boolean else bound))
+        var = kind(
+            name,
+            causality=Fmi2Causality.parameter,
+            variability=Fmi2Variability.tunable if tunable else Fmi2Variability.fixed,
+            description=description,
+            getter=lambda: getattr(self, name),
+            setter=lambda v: self._set_parameter(name, v, lambda: setattr(self, name, v)),
+        )
+        self._register(
+            var,
+            Declared(
+                name,
+                "parameter",
+                unit if kind is Real else None,
+                fixed=not tunable,
+                attr=name,
+                kind=kind.__name__,
+                bound=None if kind is Boolean else bound,
+            ),
+        )
 
-    def parameter_vector(self, attr: str, start, units, description: str, *, tunable: bool = False,
-                         names=None, bound: Bound | list = FINITE) -> None:
+    def parameter_vector(
+        self,
+        attr: str,
+        start,
+        units,
+        description: str,
+        *,
+        tunable: bool = False,
+        names=None,
+        bound: Bound | list = FINITE,
+    ) -> None:
         """Parameters ``attr[1]``..``attr[n]`` backed by the numpy array ``self.<attr>``.
 
         Parameters
@@ -197,12 +230,17 @@ class VarloadSlave(Fmi2Slave):
         bounds = [bound] * arr.size if isinstance(bound, Bound) else list(bound)
         for k in range(arr.size):
             name = names[k] if names is not None else f"{attr}[{k + 1}]"
-            var = Real(name, causality=Fmi2Causality.parameter,
-                       variability=Fmi2Variability.tunable if tunable else Fmi2Variability.fixed,
-                       description=f"{description} ({k + 1})", getter=self._item_getter(attr, k),
-                       setter=self._item_setter(attr, k, name, parameter=True))
-            self._register(var, Declared(name, "parameter", units[k], fixed=not tunable, attr=attr, index=k,
-                                         bound=bounds[k]))
+            var = Real(
+                name,
+                causality=Fmi2Causality.parameter,
+                variability=Fmi2Variability.tunable if tunable else Fmi2Variability.fixed,
+                description=f"{description} ({k + 1})",
+                getter=self._item_getter(attr, k),
+                setter=self._item_setter(attr, k, name, parameter=True),
+            )
+            self._register(
+                var, Declared(name, "parameter", units[k], fixed=not tunable, attr=attr, index=k, bound=bounds[k])
+            )
 
     def input_vector(self, attr: str, names, units, description: str, start=None, bound=FINITE) -> None:
         """Continuous inputs backed by ``self.<attr>`` (one array, names given per element).
@@ -229,8 +267,13 @@ class VarloadSlave(Fmi2Slave):
         units = [units] * n if isinstance(units, str) or units is None else list(units)
         bounds = [bound] * n if isinstance(bound, Bound) else list(bound)
         for k, name in enumerate(names):
-            var = Real(name, causality=Fmi2Causality.input, description=f"{description}: {name}",
-                       getter=self._item_getter(attr, k), setter=self._item_setter(attr, k, name))
+            var = Real(
+                name,
+                causality=Fmi2Causality.input,
+                description=f"{description}: {name}",
+                getter=self._item_getter(attr, k),
+                setter=self._item_setter(attr, k, name),
+            )
             self._register(var, Declared(name, "input", units[k], attr=attr, index=k, bound=bounds[k]))
 
     def output_vector(self, attr: str, names, units, description: str, depends=()) -> None:
@@ -257,10 +300,13 @@ class VarloadSlave(Fmi2Slave):
         units = [units] * n if isinstance(units, str) or units is None else list(units)
         per_output = depends if depends and isinstance(depends[0], (tuple, list)) else [tuple(depends)] * n
         for k, name in enumerate(names):
-            var = Real(name, causality=Fmi2Causality.output, description=f"{description}: {name}",
-                       getter=self._output_getter(attr, k, names))
-            self._register(var, Declared(name, "output", units[k], depends=tuple(per_output[k]), attr=attr,
-                                         index=k))
+            var = Real(
+                name,
+                causality=Fmi2Causality.output,
+                description=f"{description}: {name}",
+                getter=self._output_getter(attr, k, names),
+            )
+            self._register(var, Declared(name, "output", units[k], depends=tuple(per_output[k]), attr=attr, index=k))
 
     def _item_getter(self, attr, k):
         return lambda: getattr(self, attr)[k]
@@ -274,8 +320,10 @@ class VarloadSlave(Fmi2Slave):
 
         def set_input(v):
             if self.failed is not None:  # the shim refuses first; without it: the same answer
-                self.refuse(f"fmi2SetReal is not allowed in state error (only in instantiated, "
-                            f"initializationMode, stepComplete): refused after an earlier error: {self.failed}")
+                self.refuse(
+                    f"fmi2SetReal is not allowed in state error (only in instantiated, "
+                    f"initializationMode, stepComplete): refused after an earlier error: {self.failed}"
+                )
                 return
             if not math.isfinite(v):
                 self.fail(f"input {name} = {v!r} at t = {self.time!r} s is not finite")
@@ -297,8 +345,10 @@ class VarloadSlave(Fmi2Slave):
 
     def _set_parameter(self, name, value, store):
         if self.initialized and self.declared[name].fixed:  # misuse: refused, nothing latched
-            self.refuse(f"fmi2SetReal: parameter {name} is fixed: cannot set it to {value!r} after "
-                        f"initialisation (state stepComplete)")
+            self.refuse(
+                f"fmi2SetReal: parameter {name} is fixed: cannot set it to {value!r} after "
+                f"initialisation (state stepComplete)"
+            )
             return
         store()
         self._config_stale = True
@@ -412,8 +462,10 @@ class VarloadSlave(Fmi2Slave):
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         if self.failed is not None:  # the shim refuses first; without it: the same answer
-            self.refuse(f"fmi2DoStep is not allowed in state error (only in stepComplete): refused after "
-                        f"an earlier error: {self.failed}")
+            self.refuse(
+                f"fmi2DoStep is not allowed in state error (only in stepComplete): refused after "
+                f"an earlier error: {self.failed}"
+            )
             return False
         if self._bad_step(current_time, step_size):
             return False
@@ -520,8 +572,11 @@ def slave_class(script: str) -> type:
     from pathlib import Path
 
     module = importlib.import_module(f"fmus.{Path(script).stem}")
-    found = [c for _, c in inspect.getmembers(module, inspect.isclass)
-             if issubclass(c, VarloadSlave) and c.__module__ == module.__name__]
+    found = [
+        c
+        for _, c in inspect.getmembers(module, inspect.isclass)
+        if issubclass(c, VarloadSlave) and c.__module__ == module.__name__
+    ]
     if len(found) != 1:
         raise TypeError(f"fmus/{script} must define exactly one VarloadSlave class, found {found}")
     return found[0]

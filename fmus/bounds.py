@@ -37,8 +37,9 @@ class Bound:
             return f"finite and {'>' if self.open_low else '>='} 0"
         if self.low == -math.inf and self.high == math.inf:
             return "finite"
-        return (f"finite and in {'(' if self.open_low else '['}{self.low!r}, {self.high!r}"
-                f"{')' if self.open_high else ']'}")
+        return (
+            f"finite and in {'(' if self.open_low else '['}{self.low!r}, {self.high!r}{')' if self.open_high else ']'}"
+        )
 
     def check(self, name: str, value) -> None:
         """Raise ParameterError "parameter <name> = <value> must be <text>" unless ``value`` is

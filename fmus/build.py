@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import json
 import shutil
-import sys
 import subprocess
+import sys
 import tempfile
 import xml.etree.ElementTree as ET
 import zipfile
@@ -22,13 +22,13 @@ import numpy as np
 import scipy
 from pythonfmu import FmuBuilder
 
-from .base import slave_class
-
 import controllers
 import machines
 import plants
 from controllers.reference import crane_sinusoid
 from machines import MACHINES, SCARA_STEP
+
+from .base import slave_class
 
 HERE = Path(__file__).resolve().parent
 SHIM_SOURCE = HERE / "shim" / "status_shim.c"
@@ -70,19 +70,41 @@ def reference_configs() -> list[UnitSpec]:
     scara_fb, crane_fb = ScaraFeedback(), CraneFeedback()  # kind 3 assumes the feedback's default lambda
     scara, crane = MACHINES["scara"], MACHINES["crane"]
     return [
-        UnitSpec("ScaraReference", "varload_reference.py", {
-            "model_name": "ScaraReference", "system": "SCARA", "order": scara.reference_order,
-            "kind": scara.reference_kind[None], "amplitude": list(SCARA_STEP), "t_step": 1.0,
-            "omega_m": scara.model.omega_m, "xi_m": scara.model.xi_m,
-            "lambda": [[l2, l1] for l1, l2 in zip(scara_fb.lambda1.tolist(), scara_fb.lambda2.tolist())],
-            "units": CHANNEL_UNITS["scara"]}),
-        UnitSpec("CraneReference", "varload_reference.py", {
-            "model_name": "CraneReference", "system": "crane", "order": crane.reference_order,
-            "kind": crane.reference_kind[None], "amplitude": sine.amplitude.tolist(), "offset": sine.offset.tolist(),
-            "omega": sine.omega.tolist(), "phase": sine.phase.tolist(), "t_step": 0.0,
-            "omega_m": crane.model.omega_m, "xi_m": crane.model.xi_m,
-            "lambda": [crane_fb.lambda_x.tolist(), crane_fb.lambda_z.tolist()],
-            "units": CHANNEL_UNITS["crane"]}),
+        UnitSpec(
+            "ScaraReference",
+            "varload_reference.py",
+            {
+                "model_name": "ScaraReference",
+                "system": "SCARA",
+                "order": scara.reference_order,
+                "kind": scara.reference_kind[None],
+                "amplitude": list(SCARA_STEP),
+                "t_step": 1.0,
+                "omega_m": scara.model.omega_m,
+                "xi_m": scara.model.xi_m,
+                "lambda": [[l2, l1] for l1, l2 in zip(scara_fb.lambda1.tolist(), scara_fb.lambda2.tolist())],
+                "units": CHANNEL_UNITS["scara"],
+            },
+        ),
+        UnitSpec(
+            "CraneReference",
+            "varload_reference.py",
+            {
+                "model_name": "CraneReference",
+                "system": "crane",
+                "order": crane.reference_order,
+                "kind": crane.reference_kind[None],
+                "amplitude": sine.amplitude.tolist(),
+                "offset": sine.offset.tolist(),
+                "omega": sine.omega.tolist(),
+                "phase": sine.phase.tolist(),
+                "t_step": 0.0,
+                "omega_m": crane.model.omega_m,
+                "xi_m": crane.model.xi_m,
+                "lambda": [crane_fb.lambda_x.tolist(), crane_fb.lambda_z.tolist()],
+                "units": CHANNEL_UNITS["crane"],
+            },
+        ),
     ]
 
 
@@ -103,22 +125,29 @@ def prefilter_spec(design: dict) -> UnitSpec:
     expected = {"A": (n, n), "B": (n, p), "C": (p, n), "D": (p, p)}
     for key, mat in zip("ABCD", (A, B, C, D)):
         if mat.size and mat.shape != expected[key] or (not mat.size and n and key != "D"):
-            raise ValueError(f"{system} design: K.{key} has shape {mat.shape}, expected {expected[key]} "
-                             f"({p} channels, {n} states)")
+            raise ValueError(
+                f"{system} design: K.{key} has shape {mat.shape}, expected {expected[key]} ({p} channels, {n} states)"
+            )
         if not np.all(np.isfinite(mat)):
             raise ValueError(f"{system} design: K.{key} has non-finite entries")
     name = f"{system.capitalize()}PreFilter"
-    cfg = {"model_name": name, "system": system, "units": CHANNEL_UNITS[system],
-           "additive": bool(design.get("additive", False))}
+    cfg = {
+        "model_name": name,
+        "system": system,
+        "units": CHANNEL_UNITS[system],
+        "additive": bool(design.get("additive", False)),
+    }
     for key, mat in zip("ABCD", (A, B, C, D)):
         cfg[key] = mat.tolist()
     return UnitSpec(name, "varload_prefilter.py", cfg)
 
 
-FIXED_UNITS = [UnitSpec("ScaraPlant", "varload_scara_plant.py"),
-               UnitSpec("ScaraFeedback", "varload_scara_feedback.py"),
-               UnitSpec("CranePlant", "varload_crane_plant.py"),
-               UnitSpec("CraneFeedback", "varload_crane_feedback.py")]
+FIXED_UNITS = [
+    UnitSpec("ScaraPlant", "varload_scara_plant.py"),
+    UnitSpec("ScaraFeedback", "varload_scara_feedback.py"),
+    UnitSpec("CranePlant", "varload_crane_plant.py"),
+    UnitSpec("CraneFeedback", "varload_crane_feedback.py"),
+]
 
 
 class BuildError(RuntimeError):
@@ -131,12 +160,25 @@ def compile_shim(dest: Path) -> Path:
 
     cc = shutil.which("cc") or shutil.which("gcc")
     if cc is None:
-        raise BuildError("no C compiler (cc/gcc) on PATH: it builds the FMUs' status shim "
-                         "(apt-get install -y gcc), or pass --no-shim to ship pythonfmu's binary as it is")
+        raise BuildError(
+            "no C compiler (cc/gcc) on PATH: it builds the FMUs' status shim "
+            "(apt-get install -y gcc), or pass --no-shim to ship pythonfmu's binary as it is"
+        )
     headers = Path(fmpy.__file__).parent / "c-code"
     # the state machine's table: the native runtime's own header (fmus/native/runtime/vl_lifecycle.h)
-    cmd = [cc, "-shared", "-fPIC", "-O2", "-Wall", f"-I{headers}", f"-I{LIFECYCLE_DIR}", "-o", str(dest),
-           str(SHIM_SOURCE), "-ldl"]
+    cmd = [
+        cc,
+        "-shared",
+        "-fPIC",
+        "-O2",
+        "-Wall",
+        f"-I{headers}",
+        f"-I{LIFECYCLE_DIR}",
+        "-o",
+        str(dest),
+        str(SHIM_SOURCE),
+        "-ldl",
+    ]
     done = subprocess.run(cmd, capture_output=True, text=True)
     if done.returncode != 0:
         raise BuildError(f"compiling the status shim failed: {' '.join(cmd)}\n{done.stderr}")
@@ -180,8 +222,9 @@ def build_unit(spec: UnitSpec, out_dir: Path, shim: Path | None = None) -> Path:
             cfg.write_text(json.dumps(spec.config, indent=1))
             extra.append(cfg)
         try:
-            fmu = Path(FmuBuilder.build_FMU(entry, dest=out_dir / f"{spec.model_name}.fmu",
-                                            project_files=[*PACKAGES, *extra]))
+            fmu = Path(
+                FmuBuilder.build_FMU(entry, dest=out_dir / f"{spec.model_name}.fmu", project_files=[*PACKAGES, *extra])
+            )
         finally:  # the builder leaves the entry's folder on sys.path and the module imported
             sys.path[:] = [p for p in sys.path if p != str(entry.parent)]
             sys.modules.pop(entry.stem, None)
@@ -211,9 +254,15 @@ def design_specs(designs) -> list[UnitSpec]:
     return specs
 
 
-def build_all(out_dir: Path, designs: list[Path] = (), *, use_shim: bool = True,
-              native_dir: Path | None = None, fmi3_dir: Path | None = None,
-              prefilters_only: bool = False) -> list[Path]:
+def build_all(
+    out_dir: Path,
+    designs: list[Path] = (),
+    *,
+    use_shim: bool = True,
+    native_dir: Path | None = None,
+    fmi3_dir: Path | None = None,
+    prefilters_only: bool = False,
+) -> list[Path]:
     """Build the fixed units, both references and one PreFilter per design file.
 
     Parameters

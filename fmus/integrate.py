@@ -6,7 +6,6 @@ import math
 
 import numpy as np
 
-
 # a bound on the work of one fmi2DoStep: an absurd h / max_substep would otherwise hang the host
 MAX_SUBSTEPS = 100_000
 
@@ -23,8 +22,10 @@ def substeps(h: float, max_substep: float) -> int:
     """
     ratio = h / max_substep
     if not ratio <= MAX_SUBSTEPS:
-        raise ValueError(f"a communication step of h = {h!r} s needs more than {MAX_SUBSTEPS} RK4 substeps of "
-                         f"max_substep = {max_substep!r} s: take smaller communication steps or raise max_substep")
+        raise ValueError(
+            f"a communication step of h = {h!r} s needs more than {MAX_SUBSTEPS} RK4 substeps of "
+            f"max_substep = {max_substep!r} s: take smaller communication steps or raise max_substep"
+        )
     return max(1, math.ceil(ratio - 1e-9))
 
 

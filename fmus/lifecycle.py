@@ -10,8 +10,7 @@ import sys
 
 # the modelDescription's LogCategories, the same in both kinds (fmus/native/runtime/vl_lifecycle.h)
 LOG_CATEGORIES = {
-    "logEvents": "Life-cycle transitions (initialisation, termination, reset) and restored FMU states, "
-                 "with fmi2OK.",
+    "logEvents": "Life-cycle transitions (initialisation, termination, reset) and restored FMU states, with fmi2OK.",
     "logStatusWarning": "Log messages with fmi2Warning status.",
     "logStatusDiscard": "Log messages with fmi2Discard status (a status kind fmi2GetXXXStatus cannot answer).",
     "logStatusError": "Log messages with fmi2Error status (shown even with logging off).",
@@ -68,8 +67,10 @@ def step_refusal(t: float, h: float, expected: float, stop: float | None) -> str
     if not (math.isfinite(h) and h > 0.0):
         return f"communication step size {h!r} at t = {t!r} s must be > 0"
     if not abs(t - expected) <= step_tolerance(h, expected):
-        return (f"currentCommunicationPoint = {t!r} s does not continue the last step, which ended at "
-                f"t = {expected!r} s (tolerance {step_tolerance(h, expected)!r} s)")
+        return (
+            f"currentCommunicationPoint = {t!r} s does not continue the last step, which ended at "
+            f"t = {expected!r} s (tolerance {step_tolerance(h, expected)!r} s)"
+        )
     if stop is not None and not t + h <= stop + step_tolerance(h, stop):
         return f"the step from t = {t!r} s (h = {h!r} s) ends past stopTime = {stop!r} s"
     return None

@@ -5,7 +5,7 @@ from pythonfmu import Boolean
 
 from controllers.crane import CraneFeedback as FlatFeedback
 from fmus.base import VarloadSlave, feedforward_rows
-from fmus.bounds import NONNEGATIVE, POSITIVE
+from fmus.bounds import POSITIVE
 from fmus.integrate import rk4, substeps
 from fmus.varload_crane_plant import BOUNDS, STATE_BOUNDS
 from machines import CRANE_STATES, DERIVATIVE_SUFFIX
@@ -21,40 +21,66 @@ REF_NAMES = [f"{axis}r{d}" for d in DERIVATIVES for axis in ("x", "z")]
 class CraneFeedback(VarloadSlave):
     """F, T from the crane state, zeta and the reference with derivatives 1..4 (feedthrough)."""
 
-    description = ("Dynamic exact linearisation of the 2-D crane at nominal parameters, states "
-                   "zeta1 = rope tension, zeta2 = its rate (eqs 26-33, blocks A, B, C of Fig. 7), "
-                   "tracking law eq 32; F and T are computed from the current inputs")
+    description = (
+        "Dynamic exact linearisation of the 2-D crane at nominal parameters, states "
+        "zeta1 = rope tension, zeta2 = its rate (eqs 26-33, blocks A, B, C of Fig. 7), "
+        "tracking law eq 32; F and T are computed from the current inputs"
+    )
     hidden_state = ("zeta",)
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         p0 = CraneParams()
-        for name, attr, unit, text in [("m0", "m", "kg", "nominal load mass"), ("M0", "M", "kg", "nominal cart mass"),
-                                       ("J", "J", "kg.m2", "winch inertia"), ("rho", "rho", "m", "winch radius"),
-                                       ("g", "g", "m/s2", "gravitational acceleration")]:
+        for name, attr, unit, text in [
+            ("m0", "m", "kg", "nominal load mass"),
+            ("M0", "M", "kg", "nominal cart mass"),
+            ("J", "J", "kg.m2", "winch inertia"),
+            ("rho", "rho", "m", "winch radius"),
+            ("g", "g", "m/s2", "gravitational acceleration"),
+        ]:
             self.parameter(name, getattr(p0, attr), unit, text, bound=BOUNDS[attr])
         default = FlatFeedback(p0)
         for axis in ("x", "z"):  # > 0: necessary for a Hurwitz eq 31 (configure checks the rest)
-            self.parameter_vector(f"lambda_{axis}", getattr(default, f"lambda_{axis}"),
-                                  ["1/s4", "1/s3", "1/s2", "1/s"], f"eq 31 coefficient lambda_{axis},i",
-                                  names=[f"lambda_{axis}[{i}]" for i in range(4)], bound=POSITIVE)
+            self.parameter_vector(
+                f"lambda_{axis}",
+                getattr(default, f"lambda_{axis}"),
+                ["1/s4", "1/s3", "1/s2", "1/s"],
+                f"eq 31 coefficient lambda_{axis},i",
+                names=[f"lambda_{axis}[{i}]" for i in range(4)],
+                bound=POSITIVE,
+            )
         # > 0: the feedback divides by the rope tension (a slack rope is outside eq 23)
-        self.parameter("zeta1_0", p0.m * p0.g, "N", "initial rope tension zeta1 (m0 g for an idle start)",
-                       bound=POSITIVE)
+        self.parameter(
+            "zeta1_0", p0.m * p0.g, "N", "initial rope tension zeta1 (m0 g for an idle start)", bound=POSITIVE
+        )
         self.parameter("zeta2_0", 0.0, "N/s", "initial rate of the rope tension zeta2")
-        self.parameter("max_substep", 1e-3, "s", "largest RK4 substep for zeta inside a communication step",
-                       bound=POSITIVE)
-        self.parameter("feedforward", True, None, "use the reference derivatives (flat feed-forward, eq 32); "
-                       "false: treat them as 0, the error wiring of eqs 8-11", kind=Boolean)
+        self.parameter(
+            "max_substep", 1e-3, "s", "largest RK4 substep for zeta inside a communication step", bound=POSITIVE
+        )
+        self.parameter(
+            "feedforward",
+            True,
+            None,
+            "use the reference derivatives (flat feed-forward, eq 32); "
+            "false: treat them as 0, the error wiring of eqs 8-11",
+            kind=Boolean,
+        )
         # start values at the idle load (0, 2) m, not zeros: a host may read F, T before it
         # propagates the inputs (libcosim does), and L = 0 is a singular point
         idle = crane.idle_state(0.0, 2.0, p0)
-        self.input_vector("x_in", [n for n, _, _ in STATES], [u for _, u, _ in STATES], "measured crane state",
-                          start=idle, bound=STATE_BOUNDS)
+        self.input_vector(
+            "x_in",
+            [n for n, _, _ in STATES],
+            [u for _, u, _ in STATES],
+            "measured crane state",
+            start=idle,
+            bound=STATE_BOUNDS,
+        )
         ref0 = np.zeros(len(REF_NAMES))
         ref0[1] = idle[1]  # zr
-        self.input_vector("ref", REF_NAMES, [u for u in REF_UNITS for _ in (0, 1)],
-                          "load reference and its derivatives", start=ref0)
+        self.input_vector(
+            "ref", REF_NAMES, [u for u in REF_UNITS for _ in (0, 1)], "load reference and its derivatives", start=ref0
+        )
         inputs = tuple(n for n, _, _ in STATES) + tuple(REF_NAMES)
         self.output_vector("u", ["F", "T"], "N", "input force (F on the cart, T on the rope)", depends=inputs)
         self.output_vector("zeta_out", ["zeta1", "zeta2"], ["N", "N/s"], "feedback state")

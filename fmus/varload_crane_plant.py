@@ -10,8 +10,13 @@ from plants import crane
 from plants.crane import CraneParams
 
 STATES = list(CRANE_STATES)
-PHYSICAL = [("m", "kg", "load mass"), ("M", "kg", "cart mass"), ("J", "kg.m2", "winch inertia"),
-            ("rho", "m", "winch radius"), ("g", "m/s2", "gravitational acceleration")]
+PHYSICAL = [
+    ("m", "kg", "load mass"),
+    ("M", "kg", "cart mass"),
+    ("J", "kg.m2", "winch inertia"),
+    ("rho", "m", "winch radius"),
+    ("g", "m/s2", "gravitational acceleration"),
+]
 BOUNDS = {"m": POSITIVE, "M": POSITIVE, "J": POSITIVE, "rho": POSITIVE, "g": NONNEGATIVE}  # CraneParams.validate
 ANGLE = Bound(-math.pi / 2, math.pi / 2, open_low=True, open_high=True)  # |theta| < pi/2: the rope hangs down
 # the state's bounds: L > 0, |theta| < pi/2 (crane.check_configuration), the rest any finite value
@@ -21,8 +26,10 @@ STATE_BOUNDS = [FINITE, POSITIVE, ANGLE, FINITE, FINITE, FINITE]
 class CranePlant(VarloadSlave):
     """Overhead crane: cart force F and winch pull T in, configuration and load position out."""
 
-    description = ("2-D overhead crane of Wang & Kiss 2019, eq 23 from the Lagrangian (without the "
-                   "printed Rd*thetad*sin(theta) term); load at xm = R + rho + L sin(theta), zm = L cos(theta)")
+    description = (
+        "2-D overhead crane of Wang & Kiss 2019, eq 23 from the Lagrangian (without the "
+        "printed Rd*thetad*sin(theta) term); load at xm = R + rho + L sin(theta), zm = L cos(theta)"
+    )
     hidden_state = ("x",)
 
     def __init__(self, **kwargs):
@@ -32,14 +39,25 @@ class CranePlant(VarloadSlave):
         for name, unit, text in PHYSICAL:
             self.parameter(name, getattr(p, name), unit, text, tunable=name in uncertain, bound=BOUNDS[name])
         idle = crane.idle_state(0.0, 2.0, p)
-        self.parameter_vector("x0", idle, [u for _, u, _ in STATES], "initial state",
-                              names=[f"{n}0" for n, _, _ in STATES], bound=STATE_BOUNDS)
+        self.parameter_vector(
+            "x0",
+            idle,
+            [u for _, u, _ in STATES],
+            "initial state",
+            names=[f"{n}0" for n, _, _ in STATES],
+            bound=STATE_BOUNDS,
+        )
         self.parameter("max_substep", 1e-3, "s", "largest RK4 substep inside a communication step", bound=POSITIVE)
-        self.input_vector("u", ["F", "T"], "N", "input force (F on the cart, T = tau/rho pulling the rope)",
-                          start=[0.0, p.m * p.g])  # T holding the nominal load at rest
+        self.input_vector(
+            "u", ["F", "T"], "N", "input force (F on the cart, T = tau/rho pulling the rope)", start=[0.0, p.m * p.g]
+        )  # T holding the nominal load at rest
         self.output_vector("y_state", [n for n, _, _ in STATES], [u for _, u, _ in STATES], "crane state")
-        self.output_vector("y_load", list(MACHINES["crane"].outputs), list(MACHINES["crane"].output_units),
-                           "load position (flat output, eq 24)")
+        self.output_vector(
+            "y_load",
+            list(MACHINES["crane"].outputs),
+            list(MACHINES["crane"].output_units),
+            "load position (flat output, eq 24)",
+        )
         self.x = idle.copy()
 
     def configure(self):

@@ -37,8 +37,10 @@ class PreFilter(VarloadSlave):
         super().__init__(**kwargs)
         cfg = read_config(self.resources)
         self.modelName = cfg["model_name"]
-        self.description = (f"H-infinity pre-filter K(s) of Wang & Kiss 2019 for the {cfg['system']}, "
-                            f"order {len(cfg['A'])}; u = K (r - y), or r + K (r - y) when additive")
+        self.description = (
+            f"H-infinity pre-filter K(s) of Wang & Kiss 2019 for the {cfg['system']}, "
+            f"order {len(cfg['A'])}; u = K (r - y), or r + K (r - y) when additive"
+        )
         A, B, C, D = (np.atleast_2d(np.array(cfg[k], dtype=float)) for k in "ABCD")
         n, p, m = A.shape[0] if A.size else 0, D.shape[0], D.shape[1]
         if m != p:
@@ -48,19 +50,28 @@ class PreFilter(VarloadSlave):
         unit = cfg.get("units", ["1"] * p)  # per channel, e.g. rad, rad, m, rad for the SCARA
         for name, mat, rows, cols in (("A", A, n, n), ("B", B, n, m), ("C", C, p, n), ("D", D, p, m)):
             mat = mat.reshape(rows, cols)
-            self.parameter_vector(name, mat.reshape(-1), "1/s" if name == "A" else "1",
-                                  f"K(s) state-space matrix {name}, row-major",
-                                  names=[f"{name}[{i + 1},{j + 1}]" for i in range(rows) for j in range(cols)])
+            self.parameter_vector(
+                name,
+                mat.reshape(-1),
+                "1/s" if name == "A" else "1",
+                f"K(s) state-space matrix {name}, row-major",
+                names=[f"{name}[{i + 1},{j + 1}]" for i in range(rows) for j in range(cols)],
+            )
         self.parameter_vector("x0", np.zeros(n), None, "initial state of K(s)")
-        self.parameter("additive", bool(cfg.get("additive", False)), None,
-                       "wiring: true gives u = r + K (r - y), false gives u = K (r - y)", kind=Boolean)
-        self.parameter("enabled", True, None, "false bypasses K(s): u = r (the loop without pre-filter)",
-                       kind=Boolean)
+        self.parameter(
+            "additive",
+            bool(cfg.get("additive", False)),
+            None,
+            "wiring: true gives u = r + K (r - y), false gives u = K (r - y)",
+            kind=Boolean,
+        )
+        self.parameter("enabled", True, None, "false bypasses K(s): u = r (the loop without pre-filter)", kind=Boolean)
         ch = [f"{i + 1}" for i in range(p)]
         self.input_vector("r", [f"r[{c}]" for c in ch], unit, "reference")
         self.input_vector("y", [f"y[{c}]" for c in ch], unit, "measured output")
-        self.output_vector("u", [f"u[{c}]" for c in ch], unit, "modified reference ybar_r",
-                           depends=output_dependencies(D, ch))
+        self.output_vector(
+            "u", [f"u[{c}]" for c in ch], unit, "modified reference ybar_r", depends=output_dependencies(D, ch)
+        )
         self.xK = np.zeros(n)
         self._phi = {}
 
@@ -69,8 +80,14 @@ class PreFilter(VarloadSlave):
         n, p = self.n_states, self.n_channels
         D = self.D.reshape(p, p)
         for i, j in np.argwhere(~self.declared_D_pattern):
-            ops.check("== 0", D[i, j], ParameterError, f"parameter D[{i + 1},{j + 1}] = {{}}: this FMU was built "
-                      "with D[i,j] = 0 there, so its output does not declare that feedthrough", D[i, j])
+            ops.check(
+                "== 0",
+                D[i, j],
+                ParameterError,
+                f"parameter D[{i + 1},{j + 1}] = {{}}: this FMU was built "
+                "with D[i,j] = 0 there, so its output does not declare that feedthrough",
+                D[i, j],
+            )
         self.K = LinearFilter(self.A.reshape(n, n), self.B.reshape(n, p), self.C.reshape(p, n), D)
         self._phi = {}
 

@@ -7,15 +7,14 @@ time within 1e-9 s of t counts as reached, so a step at t = 1 s lands on the gri
 whether the host's time is 1.0 or 0.9999999999999999.
 """
 
-from pythonfmu import Integer
-
 import numpy as np
+from pythonfmu import Integer
 
 from controllers.reference import ModelStep, NominalStart, Sinusoid, Step
 from fmus.base import VarloadSlave
 from fmus.bounds import POSITIVE, Bound
-from machines import DERIVATIVE_SUFFIX, ReferenceKind
 from fmus.config import read_config
+from machines import DERIVATIVE_SUFFIX, ReferenceKind
 from plants import ParameterError, ops
 
 KINDS = {int(k): k.text for k in ReferenceKind}
@@ -33,34 +32,49 @@ class Reference(VarloadSlave):
         cfg = read_config(self.resources)
         self.modelName = cfg["model_name"]
         n, self.order = len(cfg["amplitude"]), int(cfg["order"])
-        self.description = (f"Reference for the {cfg['system']}: {n} channels with derivatives up to "
-                            f"order {self.order}; kind 0 = step, 1 = step through M(s), 2 = sinusoid, "
-                            "3 = sinusoid from rest as the nominal loop follows it")
+        self.description = (
+            f"Reference for the {cfg['system']}: {n} channels with derivatives up to "
+            f"order {self.order}; kind 0 = step, 1 = step through M(s), 2 = sinusoid, "
+            "3 = sinusoid from rest as the nominal loop follows it"
+        )
         units = cfg["units"]  # per channel, position unit; derivatives get /s^k
-        self.parameter("kind", int(cfg["kind"]), None, "; ".join(f"{k} = {v}" for k, v in KINDS.items()),
-                       kind=Integer, bound=Bound(min(KINDS), max(KINDS)))
+        self.parameter(
+            "kind",
+            int(cfg["kind"]),
+            None,
+            "; ".join(f"{k} = {v}" for k, v in KINDS.items()),
+            kind=Integer,
+            bound=Bound(min(KINDS), max(KINDS)),
+        )
         self.parameter_vector("amplitude", cfg["amplitude"], units, "step target or sine amplitude of channel")
         self.parameter_vector("initial", cfg.get("initial", [0.0] * n), units, "value before the step, channel")
         self.parameter("t_step", cfg.get("t_step", 1.0), "s", "time of the step")
         # M(s) of eq 20 is a stable second-order model for omega_m > 0 and xi_m > 0
-        self.parameter("omega_m", cfg.get("omega_m", 2.0), "rad/s", "natural frequency of M(s), eq 20",
-                       bound=POSITIVE)
+        self.parameter("omega_m", cfg.get("omega_m", 2.0), "rad/s", "natural frequency of M(s), eq 20", bound=POSITIVE)
         self.parameter("xi_m", cfg.get("xi_m", 0.8), "1", "damping of M(s), eq 20", bound=POSITIVE)
         self.parameter_vector("offset", cfg.get("offset", [0.0] * n), units, "sine offset of channel")
         self.parameter_vector("omega", cfg.get("omega", [1.0] * n), "rad/s", "sine frequency of channel")
         self.parameter_vector("phase", cfg.get("phase", [0.0] * n), "rad", "sine phase of channel")
         # kind 3: the feedback's error-polynomial coefficients (must equal the feedback's lambda)
         lam = np.asarray(cfg["lambda"], dtype=float)  # (n, order)
-        self.parameter_vector("lam", lam.reshape(-1), None, "tracking-law coefficient lambda[channel, k] of "
-                              "e^(k) that kind 3 assumes (the feedback's)",
-                              names=[f"lambda[{i + 1},{k}]" for i in range(n) for k in range(self.order)],
-                              bound=POSITIVE)  # the feedback's gains: > 0 (Hurwitz)
+        self.parameter_vector(
+            "lam",
+            lam.reshape(-1),
+            None,
+            "tracking-law coefficient lambda[channel, k] of e^(k) that kind 3 assumes (the feedback's)",
+            names=[f"lambda[{i + 1},{k}]" for i in range(n) for k in range(self.order)],
+            bound=POSITIVE,
+        )  # the feedback's gains: > 0 (Hurwitz)
         self._attrs = []
         for k in range(self.order + 1):
             attr = f"out{k}"
             ku = [u if k == 0 else f"{u}/s" if k == 1 else f"{u}/s{k}" for u in units]
-            self.output_vector(attr, [f"y{SUFFIX[k]}[{i + 1}]" for i in range(n)], ku,
-                               "reference" if k == 0 else f"derivative {k} of the reference")
+            self.output_vector(
+                attr,
+                [f"y{SUFFIX[k]}[{i + 1}]" for i in range(n)],
+                ku,
+                "reference" if k == 0 else f"derivative {k} of the reference",
+            )
             self._attrs.append(attr)
 
     def configure(self):
@@ -71,8 +85,13 @@ class Reference(VarloadSlave):
         if kind == 0:
             self.ref = Step(self.amplitude.copy(), t_step=self.t_step, initial=self.initial.copy())
         elif kind == 1:
-            self.ref = ModelStep(self.amplitude.copy(), t_step=self.t_step, omega_m=self.omega_m,
-                                 xi_m=self.xi_m, initial=self.initial.copy())
+            self.ref = ModelStep(
+                self.amplitude.copy(),
+                t_step=self.t_step,
+                omega_m=self.omega_m,
+                xi_m=self.xi_m,
+                initial=self.initial.copy(),
+            )
         elif kind in (2, 3):
             self.ref = Sinusoid(self.offset.copy(), self.amplitude.copy(), self.omega.copy(), self.phase.copy())
             if kind == 3:  # from rest at the sinusoid's start position

@@ -1,18 +1,19 @@
 """ScaraFeedback FMU: computed-torque linearisation + eq 5 of ``controllers.scara``."""
 
 import numpy as np
-
 from pythonfmu import Boolean
 
 from controllers.scara import ScaraFeedback as ComputedTorque
 from fmus.base import VarloadSlave, feedforward_rows
 from fmus.bounds import POSITIVE
-from fmus.units import joint_unit
 from fmus.scara_parameters import JOINTS, Q_UNITS, QD_UNITS, declare_scara_parameters, scara_params
+from fmus.units import joint_unit
 
 SIGNALS = ("q", "qd", "yr", "yr_d", "yr_dd")
-FEEDFORWARD = ("use the reference derivatives (flat feed-forward, eq 5); false: treat them as 0, "
-               "the error wiring of eqs 8-11 where the pre-filter output is the only reference")
+FEEDFORWARD = (
+    "use the reference derivatives (flat feed-forward, eq 5); false: treat them as 0, "
+    "the error wiring of eqs 8-11 where the pre-filter output is the only reference"
+)
 REF_UNITS = {"yr": Q_UNITS, "yr_d": QD_UNITS, "yr_dd": [joint_unit(i, "rad/s2", "m/s2") for i in JOINTS]}
 
 
@@ -26,9 +27,11 @@ def torque_dependencies() -> list[tuple[str, ...]]:
 class ScaraFeedback(VarloadSlave):
     """tau = H0(q) v + C0 qd + B0 + G0 with v of eq 5, at the nominal parameters p0."""
 
-    description = ("Computed-torque exact linearisation of the SCARA at nominal parameters with the "
-                   "tracking law of eq 5 (v = yr_dd + lambda1 (yr_d - qd) + lambda2 (yr - q)); "
-                   "feedthrough: tau is computed from the current inputs")
+    description = (
+        "Computed-torque exact linearisation of the SCARA at nominal parameters with the "
+        "tracking law of eq 5 (v = yr_dd + lambda1 (yr_d - qd) + lambda2 (yr - q)); "
+        "feedthrough: tau is computed from the current inputs"
+    )
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -41,11 +44,19 @@ class ScaraFeedback(VarloadSlave):
         self.input_vector("q_in", [f"q[{i}]" for i in JOINTS], Q_UNITS, "measured joint position")
         self.input_vector("qd_in", [f"qd[{i}]" for i in JOINTS], QD_UNITS, "measured joint velocity")
         for sig in ("yr", "yr_d", "yr_dd"):
-            self.input_vector(sig, [f"{sig}[{i}]" for i in JOINTS], REF_UNITS[sig],
-                              {"yr": "reference", "yr_d": "reference velocity",
-                               "yr_dd": "reference acceleration"}[sig])
-        self.output_vector("tau", [f"tau[{i}]" for i in JOINTS], [joint_unit(i, "N.m", "N") for i in JOINTS],
-                           "actuator torque (force for the slide)", depends=torque_dependencies())
+            self.input_vector(
+                sig,
+                [f"{sig}[{i}]" for i in JOINTS],
+                REF_UNITS[sig],
+                {"yr": "reference", "yr_d": "reference velocity", "yr_dd": "reference acceleration"}[sig],
+            )
+        self.output_vector(
+            "tau",
+            [f"tau[{i}]" for i in JOINTS],
+            [joint_unit(i, "N.m", "N") for i in JOINTS],
+            "actuator torque (force for the slide)",
+            depends=torque_dependencies(),
+        )
 
     def configure(self):
         self.check_parameters()

@@ -10,11 +10,14 @@ from fmus.units import joint_unit
 from machines import MACHINES
 from plants import scara
 
+
 class ScaraPlant(VarloadSlave):
     """Four-DOF SCARA (RRTR): torques in, joint positions and velocities out (no feedthrough)."""
 
-    description = ("SCARA arm of Wang & Kiss 2019, eqs 13-18 (D24, D44 added; Coriolis terms from "
-                   "the Christoffel symbols); joint 3 is the vertical slide, positive downwards")
+    description = (
+        "SCARA arm of Wang & Kiss 2019, eqs 13-18 (D24, D44 added; Coriolis terms from "
+        "the Christoffel symbols); joint 3 is the vertical slide, positive downwards"
+    )
     hidden_state = ("x",)
 
     def __init__(self, **kwargs):
@@ -23,8 +26,12 @@ class ScaraPlant(VarloadSlave):
         self.parameter_vector("q0", np.zeros(4), Q_UNITS, "initial position of joint")
         self.parameter_vector("qd0", np.zeros(4), QD_UNITS, "initial velocity of joint")
         self.parameter("max_substep", 1e-3, "s", "largest RK4 substep inside a communication step", bound=POSITIVE)
-        self.input_vector("tau", [f"tau[{i}]" for i in JOINTS], [joint_unit(i, "N.m", "N") for i in JOINTS],
-                          "actuator torque (force for the slide)")
+        self.input_vector(
+            "tau",
+            [f"tau[{i}]" for i in JOINTS],
+            [joint_unit(i, "N.m", "N") for i in JOINTS],
+            "actuator torque (force for the slide)",
+        )
         self.output_vector("q", list(MACHINES["scara"].outputs), Q_UNITS, "joint position")
         self.output_vector("qd", [f"qd[{i}]" for i in JOINTS], QD_UNITS, "joint velocity")
         self.x = np.zeros(scara.N_STATES)

@@ -16,9 +16,9 @@ the two ways K sits in the loop. Changing omega_m is one edit here.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from enum import IntEnum
-from typing import Callable
 
 import numpy as np
 
@@ -30,9 +30,14 @@ from .grid import Grid, crane_grid, scara_grid
 
 DERIVATIVE_SUFFIX = ("", "_d", "_dd", "_d3", "_d4")  # FMI names y, y_d, ... of a reference's derivatives
 SCARA_STEP = (1.0, 1.0, 0.1, 1.0)  # SCARA step amplitudes at t = 1 s: rad, rad, m, rad (not in the paper)
-CRANE_STATES = (("R", "m", "cart position"), ("L", "m", "rope length"),
-                ("theta", "rad", "rope angle from the vertical"), ("Rd", "m/s", "cart velocity"),
-                ("Ld", "m/s", "rope length rate"), ("thetad", "rad/s", "rope angle rate"))
+CRANE_STATES = (
+    ("R", "m", "cart position"),
+    ("L", "m", "rope length"),
+    ("theta", "rad", "rope angle from the vertical"),
+    ("Rd", "m/s", "cart velocity"),
+    ("Ld", "m/s", "rope length rate"),
+    ("thetad", "rad/s", "rope angle rate"),
+)
 
 
 @dataclass(frozen=True)
@@ -65,8 +70,12 @@ class ReferenceKind(IntEnum):
 
     @property
     def text(self) -> str:
-        return {0: "step", 1: "step through M(s)", 2: "sinusoid",
-                3: "sinusoid as the nominal loop follows it from rest (minus the free error of the lambda dynamics)"}[self]
+        return {
+            0: "step",
+            1: "step through M(s)",
+            2: "sinusoid",
+            3: "sinusoid as the nominal loop follows it from rest (minus the free error of the lambda dynamics)",
+        }[self]
 
 
 @dataclass(frozen=True)
@@ -108,8 +117,10 @@ class Wiring:
 
 # the error wiring is the paper's eqs 8-11; additive is the default of both systems (the nominal
 # loop tracks its reference exactly, so K sees only the parameter mismatch)
-WIRINGS = {"error": Wiring("error", additive=False, feedforward=False),
-           "additive": Wiring("additive", additive=True, feedforward=True)}
+WIRINGS = {
+    "error": Wiring("error", additive=False, feedforward=False),
+    "additive": Wiring("additive", additive=True, feedforward=True),
+}
 DEFAULT_WIRING = "additive"
 
 
@@ -183,51 +194,98 @@ class Machine:
 _SCARA_OUT = tuple(f"q[{i}]" for i in range(1, 5))
 CRANE_OMEGA = 2.0  # rad/s: omega_x = omega_z of eq 36
 # eq 36, starting from the idle load position (0, 2) m
-CRANE_REFERENCE = SineReference(offset=(0.0, 3.0), amplitude=(1.0, 1.0), omega=(CRANE_OMEGA, CRANE_OMEGA),
-                                phase=(0.0, -math.pi / 2.0))
+CRANE_REFERENCE = SineReference(
+    offset=(0.0, 3.0), amplitude=(1.0, 1.0), omega=(CRANE_OMEGA, CRANE_OMEGA), phase=(0.0, -math.pi / 2.0)
+)
 MACHINES = {
-    "scara": Machine("scara", ScaraParams, scara.UNCERTAIN, scara_grid, _SCARA_OUT, ("rad", "rad", "m", "rad"), 2,
-                     ReferenceModel(2.0), StepReference(SCARA_STEP, 1.0), ("plant",),
-                     settle=3.0, stop_time=10.0, quick_stop_time=4.0,
-                     reference_kind={None: ReferenceKind.STEP, "error": ReferenceKind.STEP,
-                                     "additive": ReferenceKind.MODEL_STEP},
-                     operating_point={"error": (0.0, math.pi / 2, 0.1, 0.0), "additive": (0.0, math.pi / 2, 0.1, 0.0)},
-                     # error wiring: the printed W1, W2 of eq 19 cover our grid (cover index 0.988)
-                     paper_cover={"error": True, "additive": False}, paper_rs_index=0.5025,
-                     record=tuple(f"reference.y[{i}]" for i in range(1, 5)),
-                     axes=("m4", "Fv1"), same_bound=("Fv1", "Fv2", "Fv3", "Fv4"),
-                     paper_figures=(("fig4_5_scara", tuple((f"plant.q[{j}]", f"q{j} ({u})")
-                                                           for j, u in zip(range(1, 5), ("rad", "rad", "m", "rad")))),),
-                     vertex_figures=(("scara_joints", "SCARA joint trajectories at every vertex (paper Figs. 4 and 5)",
-                                      tuple((f"plant.q[{j}]", f"q{j} ({u})", None)
-                                            for j, u in zip(range(1, 5), ("rad", "rad", "m", "rad")))),),
-                     stem="Scara"),
+    "scara": Machine(
+        "scara",
+        ScaraParams,
+        scara.UNCERTAIN,
+        scara_grid,
+        _SCARA_OUT,
+        ("rad", "rad", "m", "rad"),
+        2,
+        ReferenceModel(2.0),
+        StepReference(SCARA_STEP, 1.0),
+        ("plant",),
+        settle=3.0,
+        stop_time=10.0,
+        quick_stop_time=4.0,
+        reference_kind={None: ReferenceKind.STEP, "error": ReferenceKind.STEP, "additive": ReferenceKind.MODEL_STEP},
+        operating_point={"error": (0.0, math.pi / 2, 0.1, 0.0), "additive": (0.0, math.pi / 2, 0.1, 0.0)},
+        # error wiring: the printed W1, W2 of eq 19 cover our grid (cover index 0.988)
+        paper_cover={"error": True, "additive": False},
+        paper_rs_index=0.5025,
+        record=tuple(f"reference.y[{i}]" for i in range(1, 5)),
+        axes=("m4", "Fv1"),
+        same_bound=("Fv1", "Fv2", "Fv3", "Fv4"),
+        paper_figures=(
+            (
+                "fig4_5_scara",
+                tuple((f"plant.q[{j}]", f"q{j} ({u})") for j, u in zip(range(1, 5), ("rad", "rad", "m", "rad"))),
+            ),
+        ),
+        vertex_figures=(
+            (
+                "scara_joints",
+                "SCARA joint trajectories at every vertex (paper Figs. 4 and 5)",
+                tuple((f"plant.q[{j}]", f"q{j} ({u})", None) for j, u in zip(range(1, 5), ("rad", "rad", "m", "rad"))),
+            ),
+        ),
+        stem="Scara",
+    ),
     # the crane's additive design at the mean position of eq 36's load path (0, 3) m, where K
     # works; the paper's (error wiring) at the idle load (0, 2) m
-    "crane": Machine("crane", CraneParams, crane.UNCERTAIN, crane_grid, ("xm", "zm"), ("m", "m"), 4,
-                     ReferenceModel(0.5), CRANE_REFERENCE, ("plant", "feedback"),
-                     settle=5.0, stop_time=20.0, quick_stop_time=8.0,
-                     reference_kind={None: ReferenceKind.SINUSOID, "error": ReferenceKind.SINUSOID,
-                                     "additive": ReferenceKind.NOMINAL_START},
-                     operating_point={"error": (0.0, 2.0), "additive": (0.0, 3.0)},
-                     # the crane's printed eq 34 does not cover our grid (index 20): fitted in both wirings
-                     paper_cover={"error": False, "additive": False}, paper_rs_index=0.2021,
-                     record=("plant.theta", "feedback.F", "feedback.T", "reference.y[1]", "reference.y[2]"),
-                     axes=("m", "M"),
-                     paper_figures=(("fig8_crane_zm", (("plant.zm", "zm (m)"),)),
-                                    ("fig9_crane_xm", (("plant.xm", "xm (m)"),)),
-                                    ("fig10_crane_theta", (("plant.theta", "theta (rad)"),)),
-                                    ("fig11_crane_T", (("feedback.T", "T (N)"),)),
-                                    ("fig12_crane_F", (("feedback.F", "F (N)"),))),
-                     vertex_figures=tuple((f"crane_{short}", f"Crane {label.split(' (')[0]} at every vertex (paper Figs. 8-12)",
-                                           ((column, label, ref),))
-                                          for short, column, label, ref in (
-                                              ("zm", "plant.zm", "vertical load position zm (m)", "reference.y[2]"),
-                                              ("xm", "plant.xm", "horizontal load position xm (m)", "reference.y[1]"),
-                                              ("theta", "plant.theta", "rope angle theta (rad)", None),
-                                              ("F", "feedback.F", "cart force F (N)", None),
-                                              ("T", "feedback.T", "winch force T (N)", None))),
-                     colormap="plasma", stem="Crane"),
+    "crane": Machine(
+        "crane",
+        CraneParams,
+        crane.UNCERTAIN,
+        crane_grid,
+        ("xm", "zm"),
+        ("m", "m"),
+        4,
+        ReferenceModel(0.5),
+        CRANE_REFERENCE,
+        ("plant", "feedback"),
+        settle=5.0,
+        stop_time=20.0,
+        quick_stop_time=8.0,
+        reference_kind={
+            None: ReferenceKind.SINUSOID,
+            "error": ReferenceKind.SINUSOID,
+            "additive": ReferenceKind.NOMINAL_START,
+        },
+        operating_point={"error": (0.0, 2.0), "additive": (0.0, 3.0)},
+        # the crane's printed eq 34 does not cover our grid (index 20): fitted in both wirings
+        paper_cover={"error": False, "additive": False},
+        paper_rs_index=0.2021,
+        record=("plant.theta", "feedback.F", "feedback.T", "reference.y[1]", "reference.y[2]"),
+        axes=("m", "M"),
+        paper_figures=(
+            ("fig8_crane_zm", (("plant.zm", "zm (m)"),)),
+            ("fig9_crane_xm", (("plant.xm", "xm (m)"),)),
+            ("fig10_crane_theta", (("plant.theta", "theta (rad)"),)),
+            ("fig11_crane_T", (("feedback.T", "T (N)"),)),
+            ("fig12_crane_F", (("feedback.F", "F (N)"),)),
+        ),
+        vertex_figures=tuple(
+            (
+                f"crane_{short}",
+                f"Crane {label.split(' (')[0]} at every vertex (paper Figs. 8-12)",
+                ((column, label, ref),),
+            )
+            for short, column, label, ref in (
+                ("zm", "plant.zm", "vertical load position zm (m)", "reference.y[2]"),
+                ("xm", "plant.xm", "horizontal load position xm (m)", "reference.y[1]"),
+                ("theta", "plant.theta", "rope angle theta (rad)", None),
+                ("F", "feedback.F", "cart force F (N)", None),
+                ("T", "feedback.T", "winch force T (N)", None),
+            )
+        ),
+        colormap="plasma",
+        stem="Crane",
+    ),
 }
 
 

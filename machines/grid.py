@@ -61,4 +61,3 @@ def crane_grid(n_m: int = 10, n_M: int = 5) -> Grid:
             idx.append(k)
     values = np.vstack([values[idx], np.delete(values, idx, axis=0)])
     return Grid(("m", "M"), values, f"{n_m} x {n_M} lattice (nominal, corners first)", None)
-

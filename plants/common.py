@@ -31,19 +31,20 @@ class UncertainParameter:
 
     def __post_init__(self):
         if not self.low <= self.nominal <= self.high:
-            raise ParameterError(
-                f"{self.name}: nominal {self.nominal} outside [{self.low}, {self.high}]"
-            )
+            raise ParameterError(f"{self.name}: nominal {self.nominal} outside [{self.low}, {self.high}]")
 
 
 def require_positive(owner: str, **values) -> None:
     """Raise ParameterError naming the first value that is not a finite number > 0."""
     for name, value in values.items():
-        ops.check("finite > 0", value, ParameterError, f"{owner}: parameter {name} = {{}} must be finite and > 0", value)
+        ops.check(
+            "finite > 0", value, ParameterError, f"{owner}: parameter {name} = {{}} must be finite and > 0", value
+        )
 
 
 def require_nonnegative(owner: str, **values) -> None:
     """Raise ParameterError naming the first value that is not a finite number >= 0."""
     for name, value in values.items():
-        ops.check("finite >= 0", value, ParameterError, f"{owner}: parameter {name} = {{}} must be finite and >= 0",
-                  value)
+        ops.check(
+            "finite >= 0", value, ParameterError, f"{owner}: parameter {name} = {{}} must be finite and >= 0", value
+        )

@@ -55,7 +55,7 @@ class CraneParams:
         require_positive("CraneParams", m=self.m, M=self.M, J=self.J, rho=self.rho)
         require_nonnegative("CraneParams", g=self.g)
 
-    def with_values(self, **values: float) -> "CraneParams":
+    def with_values(self, **values: float) -> CraneParams:
         """A copy with some parameters replaced (validated again)."""
         return replace(self, **values)
 
@@ -68,8 +68,13 @@ class CraneParams:
 def check_configuration(L, theta) -> None:
     """Raise SingularityError outside the model's domain: L > 0 and |theta| < pi/2."""
     ops.check("finite > 0", L, SingularityError, "crane rope length L = {} must be > 0", L)
-    ops.check("finite > 0", math.pi / 2 - abs(theta), SingularityError,
-              "crane rope angle theta = {} reached |theta| >= pi/2", theta)
+    ops.check(
+        "finite > 0",
+        math.pi / 2 - abs(theta),
+        SingularityError,
+        "crane rope angle theta = {} reached |theta| >= pi/2",
+        theta,
+    )
 
 
 def mass_matrix(x, p: CraneParams) -> np.ndarray:
@@ -77,11 +82,13 @@ def mass_matrix(x, p: CraneParams) -> np.ndarray:
     L, th = x[1], x[2]
     s, c = ops.sin(th), ops.cos(th)
     m = p.m
-    return np.array([
-        [p.M + m, m * s, m * L * c],
-        [m * s, m + p.Jw, 0.0],
-        [m * L * c, 0.0, m * L * L],
-    ])
+    return np.array(
+        [
+            [p.M + m, m * s, m * L * c],
+            [m * s, m + p.Jw, 0.0],
+            [m * L * c, 0.0, m * L * L],
+        ]
+    )
 
 
 def bias_forces(x, p: CraneParams) -> tuple:
@@ -89,9 +96,11 @@ def bias_forces(x, p: CraneParams) -> tuple:
     L, th, Ld, thd = x[1], x[2], x[4], x[5]
     s, c = ops.sin(th), ops.cos(th)
     m = p.m
-    return (2.0 * m * Ld * thd * c - m * L * thd**2 * s,
-            -m * L * thd**2 - p.g * m * c,
-            m * L * (2.0 * Ld * thd + p.g * s))
+    return (
+        2.0 * m * Ld * thd * c - m * L * thd**2 * s,
+        -m * L * thd**2 - p.g * m * c,
+        m * L * (2.0 * Ld * thd + p.g * s),
+    )
 
 
 def forward_dynamics(x, u, p: CraneParams) -> tuple:
@@ -139,8 +148,12 @@ def check_taut(x, u, p: CraneParams):
     """The rope tension, or SingularityError when it is <= 0: eq 23 models a rigid rope,
     which a slack rope is not (the load would fall freely, the rope could push)."""
     tension = rope_tension(x, u, p)
-    ops.positive(tension, SingularityError, "slack rope: tension T_L = {} N must stay > 0 "
-                 "(the rigid-rope model of eq 23 no longer holds)", tension)
+    ops.positive(
+        tension,
+        SingularityError,
+        "slack rope: tension T_L = {} N must stay > 0 (the rigid-rope model of eq 23 no longer holds)",
+        tension,
+    )
     return tension
 
 

@@ -70,14 +70,18 @@ class ScaraParams:
     def validate(self) -> None:
         """Raise ParameterError naming the first meaningless value."""
         require_positive(
-            "ScaraParams", m1=self.m1, m2=self.m2, m3=self.m3, m4=self.m4,
-            l1=self.l1, l2=self.l2, r=self.r,
+            "ScaraParams",
+            m1=self.m1,
+            m2=self.m2,
+            m3=self.m3,
+            m4=self.m4,
+            l1=self.l1,
+            l2=self.l2,
+            r=self.r,
         )
-        require_nonnegative(
-            "ScaraParams", Fv1=self.Fv1, Fv2=self.Fv2, Fv3=self.Fv3, Fv4=self.Fv4, g=self.g
-        )
+        require_nonnegative("ScaraParams", Fv1=self.Fv1, Fv2=self.Fv2, Fv3=self.Fv3, Fv4=self.Fv4, g=self.g)
 
-    def with_values(self, **values: float) -> "ScaraParams":
+    def with_values(self, **values: float) -> ScaraParams:
         """A copy with some parameters replaced (validated again)."""
         return replace(self, **values)
 
@@ -94,8 +98,12 @@ def inertia_terms(q2, p: ScaraParams) -> tuple:
     l1, l2 = p.l1, p.l2
     disc = p.m4 * p.r * p.r / 2.0
     l1l2c2 = l1 * l2 * c2
-    d11 = (p.m1 * l1 * l1 / 3.0 + p.m2 * (l2 * l2 / 3.0 + l1 * l1 + l1l2c2) + disc
-           + m34 * (l1 * l1 + l2 * l2 + 2.0 * l1l2c2))
+    d11 = (
+        p.m1 * l1 * l1 / 3.0
+        + p.m2 * (l2 * l2 / 3.0 + l1 * l1 + l1l2c2)
+        + disc
+        + m34 * (l1 * l1 + l2 * l2 + 2.0 * l1l2c2)
+    )
     d12 = p.m2 * (l2 * l2 / 3.0 + l1l2c2 / 2.0) + m34 * (l2 * l2 + l1l2c2) + disc
     d22 = p.m2 * l2 * l2 / 3.0 + p.m3 * l2 * l2 + p.m4 * (l2 * l2 + p.r * p.r / 2.0)
     return d11, d12, d22, m34, disc
@@ -123,8 +131,12 @@ def inverse_dynamics(q, qd, qdd, p: ScaraParams) -> tuple:
     """tau = H(q) qdd + C(q, qd) qd + B(qd) + G (eq 13): what the computed-torque feedback applies."""
     d11, d12, d22, d33, disc = inertia_terms(q[1], p)
     a1, a2, a3, a4 = qdd
-    Ha = (d11 * a1 + d12 * a2 - disc * a4, d12 * a1 + d22 * a2 - disc * a4, d33 * a3,
-          -disc * a1 - disc * a2 + disc * a4)
+    Ha = (
+        d11 * a1 + d12 * a2 - disc * a4,
+        d12 * a1 + d22 * a2 - disc * a4,
+        d33 * a3,
+        -disc * a1 - disc * a2 + disc * a4,
+    )
     c, f, g = coriolis_terms(q[1], qd, p), friction_terms(qd, p), gravity_terms(p)
     return tuple(Ha[k] + c[k] + f[k] + g[k] for k in range(4))
 

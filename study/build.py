@@ -55,9 +55,18 @@ def prepare_build(build: Path, fmus: str = "native", ready=None, pool=None) -> t
     from fmus.build import build_all
 
     designs, ssp_dirs = {}, {None: build / "ssp", "additive": build / "ssp", "error": build / "error" / "ssp"}
-    files = {(system, wiring): build / "designs" / (f"{system}.json" if wiring == "additive" else  # the default
-                                                    f"{system}_{wiring}.json")            # wiring keeps <system>.json
-             for wiring in WIRING_ORDER for system in MACHINES}
+    files = {
+        (system, wiring): build
+        / "designs"
+        / (
+            f"{system}.json"
+            if wiring == "additive"
+            # the default
+            else f"{system}_{wiring}.json"
+        )  # wiring keeps <system>.json
+        for wiring in WIRING_ORDER
+        for system in MACHINES
+    }
     # the four designs in the pool while the units without K are built here, or one by one below
     designed = {key: later(pool, design_into, *key, path) for key, path in files.items()} if pool else {}
     native = build / "native" if fmus == "native" else None
@@ -77,8 +86,7 @@ def prepare_build(build: Path, fmus: str = "native", ready=None, pool=None) -> t
                 for fmu in (build / kind).glob("*.fmu"):
                     if not fmu.stem.endswith("PreFilter"):
                         shutil.copy2(fmu, root / kind / fmu.name)
-        build_all(root / "fmus", [files[s, wiring] for s in MACHINES], native_dir=native,
-                  prefilters_only=True)
+        build_all(root / "fmus", [files[s, wiring] for s in MACHINES], native_dir=native, prefilters_only=True)
         pack_systems(native or root / "fmus", ssp_dirs[wiring], lambda spec: spec.name.endswith("_prefilter"))
         if ready is not None:
             ready(wiring, ssp_dirs)
@@ -98,7 +106,8 @@ def later(pool, fn, *args):
         try:
             return pending.get(LATER_TIMEOUT)
         except multiprocessing.TimeoutError:
-            raise RuntimeError(f"{fn.__name__} gave no result in {LATER_TIMEOUT:g} s (did its worker process "
-                               "die?)") from None
+            raise RuntimeError(
+                f"{fn.__name__} gave no result in {LATER_TIMEOUT:g} s (did its worker process die?)"
+            ) from None
 
     return get

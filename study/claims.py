@@ -25,8 +25,15 @@ TRANSPARENT = (1.1, 1e-3)  # with K <= max(1.1 x, x + 1e-3) at p = p0
 
 
 def _row(system, output, claim, value, limit, passed, where=""):
-    return {"system": system, "output": output, "claim": claim, "value": f"{value:.6g}", "limit": limit,
-            "pass": bool(passed), "where": where}
+    return {
+        "system": system,
+        "output": output,
+        "claim": claim,
+        "value": f"{value:.6g}",
+        "limit": limit,
+        "pass": bool(passed),
+        "where": where,
+    }
 
 
 def check(system: str, without: dict, with_k: dict, *, where: str) -> list[dict]:
@@ -40,23 +47,75 @@ def check(system: str, without: dict, with_k: dict, *, where: str) -> list[dict]
         if where == "design grid":
             x, y = a["worst"][0], b["worst"][0]
             lim = max(TRANSPARENT[0] * x, x + TRANSPARENT[1])
-            rows.append(_row(system, out, "nominal worst error with K (transparent)", y,
-                             f"<= {lim:.4g} (without K {x:.4g})", y <= lim, where))
-        rows.append(_row(system, out, "worst error over the vertices with K", b["worst"].max(),
-                         f"< {a['worst'].max():.4g} (without K)", b["worst"].max() < a["worst"].max(), where))
-        rows.append(_row(system, out, "spread over the vertices with K", b["spread"],
-                         f"< {a['spread']:.4g} (without K)", b["spread"] < a["spread"], where))
+            rows.append(
+                _row(
+                    system,
+                    out,
+                    "nominal worst error with K (transparent)",
+                    y,
+                    f"<= {lim:.4g} (without K {x:.4g})",
+                    y <= lim,
+                    where,
+                )
+            )
+        rows.append(
+            _row(
+                system,
+                out,
+                "worst error over the vertices with K",
+                b["worst"].max(),
+                f"< {a['worst'].max():.4g} (without K)",
+                b["worst"].max() < a["worst"].max(),
+                where,
+            )
+        )
+        rows.append(
+            _row(
+                system,
+                out,
+                "spread over the vertices with K",
+                b["spread"],
+                f"< {a['spread']:.4g} (without K)",
+                b["spread"] < a["spread"],
+                where,
+            )
+        )
         share = float(np.mean(b["worst"] < a["worst"]))
-        rows.append(_row(system, out, "share of vertices whose worst error K lowers", share,
-                         f">= {IMPROVED_SHARE}", share >= IMPROVED_SHARE, where))
+        rows.append(
+            _row(
+                system,
+                out,
+                "share of vertices whose worst error K lowers",
+                share,
+                f">= {IMPROVED_SHARE}",
+                share >= IMPROVED_SHARE,
+                where,
+            )
+        )
     return rows
 
 
 def design_rows(system: str, label: str, checks: dict) -> list[dict]:
-    return [_row(system, "all", f"K stable ({label} design)", float(checks["K_max_pole_real"]), "< 0 (largest pole real part)",
-                 checks["K_stable"], label),
-            _row(system, "all", f"RS index ||W2 G0 K So W1|| ({label} design)", checks["rs_index"], "< 1",
-                 checks["rs_index"] < 1, label)]
+    return [
+        _row(
+            system,
+            "all",
+            f"K stable ({label} design)",
+            float(checks["K_max_pole_real"]),
+            "< 0 (largest pole real part)",
+            checks["K_stable"],
+            label,
+        ),
+        _row(
+            system,
+            "all",
+            f"RS index ||W2 G0 K So W1|| ({label} design)",
+            checks["rs_index"],
+            "< 1",
+            checks["rs_index"] < 1,
+            label,
+        ),
+    ]
 
 
 def offset_rows(system: str, label: str, data: dict, horizon: float) -> list[dict]:
@@ -64,8 +123,17 @@ def offset_rows(system: str, label: str, data: dict, horizon: float) -> list[dic
     for out in OUTPUTS[system]:
         if out in data:
             v = float(data[out]["end"].max())
-            rows.append(_row(system, out, f"own offset |q(end) - step| with K at {horizon:g} s", v,
-                             f"<= {OFFSET_LIMIT}", v <= OFFSET_LIMIT, label))
+            rows.append(
+                _row(
+                    system,
+                    out,
+                    f"own offset |q(end) - step| with K at {horizon:g} s",
+                    v,
+                    f"<= {OFFSET_LIMIT}",
+                    v <= OFFSET_LIMIT,
+                    label,
+                )
+            )
     return rows
 
 
@@ -81,13 +149,23 @@ def markdown(rows: list[dict], verdicts=("pass", "**FAIL**")) -> list[str]:
     """The rows as a markdown table; ``verdicts``: the words for a met and an unmet limit."""
     lines = ["| system | output | claim | where | measured | limit | pass |", "|---|---|---|---|---|---|---|"]
     for r in rows:
-        lines.append(f"| {r['system']} | {r['output']} | {r['claim']} | {r['where']} | {r['value']} | {r['limit']} | "
-                     f"{verdicts[0] if r['pass'] else verdicts[1]} |")
+        lines.append(
+            f"| {r['system']} | {r['output']} | {r['claim']} | {r['where']} | {r['value']} | {r['limit']} | "
+            f"{verdicts[0] if r['pass'] else verdicts[1]} |"
+        )
     return lines
 
 
-def continuous_response(system: str, design_file: Path | None, stop: float, dt: float, *,
-                        method: str = "LSODA", rtol: float = 1e-11, atol: float = 1e-12) -> np.ndarray:
+def continuous_response(
+    system: str,
+    design_file: Path | None,
+    stop: float,
+    dt: float,
+    *,
+    method: str = "LSODA",
+    rtol: float = 1e-11,
+    atol: float = 1e-12,
+) -> np.ndarray:
     """The continuous closed loop's outputs at the nominal vertex, sampled at k dt up to ``stop``
     (shape (samples, outputs)): the monolithic loop (controllers.closed_loop) with K of
     ``design_file`` in the additive wiring (None: without K). Its distance to the co-simulation

@@ -20,10 +20,20 @@ def _reproduce(args) -> int:
     n = args.vertices if args.vertices is not None else (5 if quick else 50)
     step = args.step if args.step is not None else 1e-2
     horizons = {name: m.quick_stop_time for name, m in MACHINES.items()} if quick else None
-    summary = run_study(Path(args.out), n_vertices=n, n_unseen=3 if quick else 20, long_runs=not quick,
-                        step=step, horizons=horizons, workers=args.workers,
-                        scheduler=args.scheduler, progress=not args.no_progress, resume=args.resume,
-                        fmus=args.fmus, interval=args.output_interval)
+    summary = run_study(
+        Path(args.out),
+        n_vertices=n,
+        n_unseen=3 if quick else 20,
+        long_runs=not quick,
+        step=step,
+        horizons=horizons,
+        workers=args.workers,
+        scheduler=args.scheduler,
+        progress=not args.no_progress,
+        resume=args.resume,
+        fmus=args.fmus,
+        interval=args.output_interval,
+    )
     print((Path(args.out) / "report.md").read_text())
     print(f"written: {args.out}/report.md, metrics.json, figures; {summary['wall_time_s']:.0f} s")
     return 0
@@ -38,8 +48,11 @@ def _build(args) -> int:
 
         parse(args.platforms)
     # default: the fitted designs varload design writes (scara.json, crane.json), not *_paper.json
-    designs = ([Path(d) for d in args.design] if args.design else
-               [p for p in (out / "designs" / "scara.json", out / "designs" / "crane.json") if p.is_file()])
+    designs = (
+        [Path(d) for d in args.design]
+        if args.design
+        else [p for p in (out / "designs" / "scara.json", out / "designs" / "crane.json") if p.is_file()]
+    )
     for d in designs:
         if not d.is_file():
             raise OSError(f"design file {d} does not exist")
@@ -48,8 +61,9 @@ def _build(args) -> int:
     native = out / "native" if args.fmus == "native" else None
     if args.platforms and native is None:
         print("note: --platforms is for the native units; --fmus python builds pythonfmu's own binaries only")
-    paths = build_all(out / "fmus", designs, use_shim=not args.no_shim, native_dir=native,
-                      fmi3_dir=out / "fmi3" if native else None)
+    paths = build_all(
+        out / "fmus", designs, use_shim=not args.no_shim, native_dir=native, fmi3_dir=out / "fmi3" if native else None
+    )
     status = _cross_build(args, [p for p in paths if p.parent in (native, out / "fmi3")]) if native else 0
     built = {p.stem for p in paths}
     for ssp in pack_systems(native or out / "fmus", out / "ssp", lambda spec: set(spec.components.values()) <= built):
@@ -61,8 +75,10 @@ def _build(args) -> int:
     for p in paths:
         print(f"  {p}  ({p.stat().st_size // 1024} KiB)")
     if not designs:
-        print(f"note: no pre-filter design in {out / 'designs'}: the PreFilter FMUs and the *_prefilter "
-              "systems were not built (give --design FILE, e.g. from `varload design scara`)")
+        print(
+            f"note: no pre-filter design in {out / 'designs'}: the PreFilter FMUs and the *_prefilter "
+            "systems were not built (give --design FILE, e.g. from `varload design scara`)"
+        )
     return status
 
 
@@ -125,6 +141,7 @@ def _run(args) -> int:
     from fmpy.util import write_csv
 
     from cosim.master import Master, SimulationError
+
     from .systems import WIRINGS
 
     ssp = Path(args.ssp)
@@ -196,17 +213,25 @@ def _design(args) -> int:
     print(f"{args.system} pre-filter ({c['weights']}), {c['vertices']} vertices, {c['wall_time_s']:.2f} s")
     print(f"  {'channel':>8s} {'gamma_lb':>10s} {'gamma_opt':>10s} {'gamma':>10s} {'RS index':>9s}")
     for k in range(len(c["gamma_per_channel"])):
-        print(f"  {k + 1:8d} {c['gamma_lower_bound_per_channel'][k]:10.1f} {c['gamma_opt_per_channel'][k]:10.1f} "
-              f"{c['gamma_per_channel'][k]:10.1f} {c['rs_index_per_channel'][k]:9.4f}")
-    print(f"  gamma = {c['gamma']:.1f}, RS index ||W2 G0 K So W1|| = {c['rs_index']:.4f} "
-          f"(paper: {MACHINES[args.system].paper_rs_index}), K order {c['K_order']}, "
-          f"K stable: {c['K_stable']}")
-    print(f"  cover index max {c['cover_index_max']:.4f} (all vertices covered: {c['all_vertices_covered']}), "
-          f"every vertex loop with K stable: {c['vertex_loops_stable']}")
+        print(
+            f"  {k + 1:8d} {c['gamma_lower_bound_per_channel'][k]:10.1f} {c['gamma_opt_per_channel'][k]:10.1f} "
+            f"{c['gamma_per_channel'][k]:10.1f} {c['rs_index_per_channel'][k]:9.4f}"
+        )
+    print(
+        f"  gamma = {c['gamma']:.1f}, RS index ||W2 G0 K So W1|| = {c['rs_index']:.4f} "
+        f"(paper: {MACHINES[args.system].paper_rs_index}), K order {c['K_order']}, "
+        f"K stable: {c['K_stable']}"
+    )
+    print(
+        f"  cover index max {c['cover_index_max']:.4f} (all vertices covered: {c['all_vertices_covered']}), "
+        f"every vertex loop with K stable: {c['vertex_loops_stable']}"
+    )
     if "reduced" in c:
         r = c["reduced"]
-        print(f"  reduced to order {r['order']}: RS index {r['rs_index']:.4f}, vertex loops stable: "
-              f"{r['vertex_loops_stable']}, largest change of K(jw) {r['max_response_change']:.3g}")
+        print(
+            f"  reduced to order {r['order']}: RS index {r['rs_index']:.4f}, vertex loops stable: "
+            f"{r['vertex_loops_stable']}, largest change of K(jw) {r['max_response_change']:.3g}"
+        )
     print(f"written: {path}")
     if not args.no_plots:
         for p in plot_design(d, Path(args.out)):
@@ -220,12 +245,26 @@ def _robustness(args) -> int:
     step = args.step if args.step is not None else 1e-2
     if not step > 0:
         raise ValueError(f"--step {step}: must be > 0")
-    s = run_map(args.system, Path(args.out), n=args.vertices, method=args.method, seed=args.seed, wiring=args.wiring,
-                step=step, build=Path(args.build) if args.build else None, workers=args.workers,
-                scheduler=args.scheduler, progress=not args.no_progress, resume=args.resume, fmus=args.fmus)
+    s = run_map(
+        args.system,
+        Path(args.out),
+        n=args.vertices,
+        method=args.method,
+        seed=args.seed,
+        wiring=args.wiring,
+        step=step,
+        build=Path(args.build) if args.build else None,
+        workers=args.workers,
+        scheduler=args.scheduler,
+        progress=not args.no_progress,
+        resume=args.resume,
+        fmus=args.fmus,
+    )
     print((Path(args.out) / "summary.md").read_text())
-    print(f"written: {args.out}/robustness.csv, summary.json, summary.md, robustness_map.png, robustness_cdf.png; "
-          f"{s['settings']['wall_time_s']:.0f} s")
+    print(
+        f"written: {args.out}/robustness.csv, summary.json, summary.md, robustness_map.png, robustness_cdf.png; "
+        f"{s['settings']['wall_time_s']:.0f} s"
+    )
     return 0
 
 
@@ -237,16 +276,24 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--out", default="out", help="output folder (default: out)")
     rep.add_argument("--vertices", type=int, help="vertices per system (default 50; --quick: 5)")
     rep.add_argument("--step", type=float, help="communication step in s (default 1e-2)")
-    rep.add_argument("--output-interval", type=float, metavar="S",
-                     help="seconds between the samples saved per vertex, a multiple of --step (default: the "
-                          "largest multiple not above 10 ms; the metrics use every step)")
+    rep.add_argument(
+        "--output-interval",
+        type=float,
+        metavar="S",
+        help="seconds between the samples saved per vertex, a multiple of --step (default: the "
+        "largest multiple not above 10 ms; the metrics use every step)",
+    )
     rep.add_argument("--quick", action="store_true", help="nominal + 4 corners, short horizons (4 s, 8 s)")
     rep.add_argument("--workers", type=int, default=2, help="local worker processes (default 2)")
     rep.add_argument("--scheduler", metavar="ADDRESS", help="dask.distributed scheduler instead of local workers")
     rep.add_argument("--no-progress", action="store_true")
     rep.add_argument("--resume", action="store_true", help="keep the runs OUT already has, do the missing ones")
-    rep.add_argument("--fmus", choices=FMU_KINDS, default="native",
-                     help="the units the systems hold: native (generated C, default) or python (pythonfmu)")
+    rep.add_argument(
+        "--fmus",
+        choices=FMU_KINDS,
+        default="native",
+        help="the units the systems hold: native (generated C, default) or python (pythonfmu)",
+    )
     rep.set_defaults(func=_reproduce)
     rob = sub.add_parser("robustness", help="K over many unseen vertices of the uncertainty box (a robustness map)")
     rob.add_argument("system", choices=list(MACHINES))
@@ -256,51 +303,90 @@ def build_parser() -> argparse.ArgumentParser:
     rob.add_argument("--wiring", choices=list(WIRINGS), default=DEFAULT_WIRING, help="wiring with K (default additive)")
     rob.add_argument("--step", type=float, help="communication step in s (default 1e-2)")
     rob.add_argument("--out", default="out/robustness", help="output folder (default out/robustness)")
-    rob.add_argument("--build", metavar="DIR", help="folder with ssp/ (and error/ssp/) from varload reproduce; "
-                                                    "default OUT/build, made when missing")
+    rob.add_argument(
+        "--build",
+        metavar="DIR",
+        help="folder with ssp/ (and error/ssp/) from varload reproduce; default OUT/build, made when missing",
+    )
     rob.add_argument("--workers", type=int, default=2, help="local worker processes (default 2)")
     rob.add_argument("--scheduler", metavar="ADDRESS", help="dask.distributed scheduler instead of local workers")
     rob.add_argument("--no-progress", action="store_true")
     rob.add_argument("--resume", action="store_true", help="keep the runs OUT already has, do the missing ones")
-    rob.add_argument("--fmus", choices=FMU_KINDS, default="native",
-                     help="units of the build made when --build has none: native (default) or python")
+    rob.add_argument(
+        "--fmus",
+        choices=FMU_KINDS,
+        default="native",
+        help="units of the build made when --build has none: native (default) or python",
+    )
     rob.set_defaults(func=_robustness)
-    bld = sub.add_parser("build", help="build the FMUs into OUT/fmus and OUT/native, the systems into OUT/ssp "
-                                       "and OUT/systems")
+    bld = sub.add_parser(
+        "build", help="build the FMUs into OUT/fmus and OUT/native, the systems into OUT/ssp and OUT/systems"
+    )
     bld.add_argument("--out", default="build", help="build folder (default: build)")
-    bld.add_argument("--design", action="append", metavar="FILE",
-                     help="pre-filter design JSON (repeatable; default: OUT/designs/*.json)")
-    bld.add_argument("--no-shim", action="store_true",
-                     help="ship pythonfmu's binary unchanged (no C compiler needed; errors become "
-                          "fmi2Fatal/fmi2Discard and are silent with logging off)")
-    bld.add_argument("--platforms", metavar="LIST",
-                     help="native binaries to build, comma-separated: x86_64-linux, aarch64-linux, x86_64-windows, "
-                          "x86_64-darwin, aarch64-darwin (or win64, linux64, darwin64, all); default: every platform "
-                          "whose toolchain is present, the others skipped with a line saying what to install")
-    bld.add_argument("--no-containers", action="store_true",
-                     help="skip OUT/systems/<system>.fmu (each closed loop as one container FMU)")
-    bld.add_argument("--fmus", choices=FMU_KINDS, default="native",
-                     help="the units OUT/ssp and OUT/systems hold: native (OUT/native/*.fmu, generated C, "
-                          "and their FMI 3.0 twins in OUT/fmi3; default) or python (OUT/fmus/*.fmu, "
-                          "pythonfmu; built either way)")
+    bld.add_argument(
+        "--design",
+        action="append",
+        metavar="FILE",
+        help="pre-filter design JSON (repeatable; default: OUT/designs/*.json)",
+    )
+    bld.add_argument(
+        "--no-shim",
+        action="store_true",
+        help="ship pythonfmu's binary unchanged (no C compiler needed; errors become "
+        "fmi2Fatal/fmi2Discard and are silent with logging off)",
+    )
+    bld.add_argument(
+        "--platforms",
+        metavar="LIST",
+        help="native binaries to build, comma-separated: x86_64-linux, aarch64-linux, x86_64-windows, "
+        "x86_64-darwin, aarch64-darwin (or win64, linux64, darwin64, all); default: every platform "
+        "whose toolchain is present, the others skipped with a line saying what to install",
+    )
+    bld.add_argument(
+        "--no-containers",
+        action="store_true",
+        help="skip OUT/systems/<system>.fmu (each closed loop as one container FMU)",
+    )
+    bld.add_argument(
+        "--fmus",
+        choices=FMU_KINDS,
+        default="native",
+        help="the units OUT/ssp and OUT/systems hold: native (OUT/native/*.fmu, generated C, "
+        "and their FMI 3.0 twins in OUT/fmi3; default) or python (OUT/fmus/*.fmu, "
+        "pythonfmu; built either way)",
+    )
     bld.set_defaults(func=_build)
     des = sub.add_parser("design", help="design the H-infinity pre-filter (writes OUT/<system>.json)")
     des.add_argument("system", choices=list(MACHINES))
-    des.add_argument("--wiring", choices=list(WIRINGS), default=DEFAULT_WIRING,
-                     help="the wiring K is designed for (default additive; error: the paper's eqs 8-11)")
-    des.add_argument("--paper-weights", action="store_true", default=None,
-                     help="use the printed W1, W2 (eqs 19, 34; default: only for the SCARA's error wiring)")
+    des.add_argument(
+        "--wiring",
+        choices=list(WIRINGS),
+        default=DEFAULT_WIRING,
+        help="the wiring K is designed for (default additive; error: the paper's eqs 8-11)",
+    )
+    des.add_argument(
+        "--paper-weights",
+        action="store_true",
+        default=None,
+        help="use the printed W1, W2 (eqs 19, 34; default: only for the SCARA's error wiring)",
+    )
     des.add_argument("--reduce", type=int, metavar="ORDER", help="also report balanced truncation per channel")
     des.add_argument("--out", default="build/designs", help="folder (default build/designs)")
     des.add_argument("--no-plots", action="store_true")
     des.set_defaults(func=_design)
     cc = sub.add_parser("export-crosscheck", help="the FMUs in the FMI Cross-Check layout under DIR")
-    cc.add_argument("dir", help="output folder (gets fmus/2.0/cs/linux64/varload/<version>/<Model>/ and, with "
-                                "the FMI 3.0 units of a native build, fmus/3.0/cs/x86_64-linux/...)")
+    cc.add_argument(
+        "dir",
+        help="output folder (gets fmus/2.0/cs/linux64/varload/<version>/<Model>/ and, with "
+        "the FMI 3.0 units of a native build, fmus/3.0/cs/x86_64-linux/...)",
+    )
     cc.add_argument("--build", default="build", help="folder of `varload build` (its fmus/ and ssp/; default build)")
     cc.set_defaults(func=_export_crosscheck)
-    lin = sub.add_parser("linearise", help="the design's set-point linearisation from the native units' exact "
-                         "Jacobians (Model Exchange), against the central differences the design uses")
+    lin = sub.add_parser(
+        "linearise",
+        help="the design's set-point linearisation from the native units' exact "
+        "Jacobians (Model Exchange), against the central differences the design uses",
+    )
     lin.add_argument("machine", choices=list(MACHINES))
     lin.add_argument("--native", default="build/native", help="folder of the native FMUs (default: build/native)")
     lin.add_argument("--vertices", type=int, default=50, help="first N vertices of the design grid (default: 50)")
@@ -325,14 +411,18 @@ def _linearise(args) -> int:
 
     native = Path(args.native)
     if not (native / f"{MACHINES[args.machine].stem}Plant.fmu").is_file():
-        raise OSError(f"{native}: no {MACHINES[args.machine].stem}Plant.fmu (varload build --out DIR writes DIR/native)")
+        raise OSError(
+            f"{native}: no {MACHINES[args.machine].stem}Plant.fmu (varload build --out DIR writes DIR/native)"
+        )
     machine = MACHINES[args.machine]
     vertices = list(machine.grid().params(machine.base()))[: args.vertices]
     worst = 0.0
     for wiring, y_star in MACHINES[args.machine].operating_point.items():
         d = compare(args.machine, native, vertices, y_star)
-        print(f"{args.machine} {wiring} y* = {list(y_star)}: {len(vertices)} vertices, largest |A, B, C from the "
-              f"FMUs' directional derivatives - central differences| / max(1, |entry|) = {d:.2e}")
+        print(
+            f"{args.machine} {wiring} y* = {list(y_star)}: {len(vertices)} vertices, largest |A, B, C from the "
+            f"FMUs' directional derivatives - central differences| / max(1, |entry|) = {d:.2e}"
+        )
         worst = max(worst, d)
     return 0 if worst <= args.tolerance else 1
 

@@ -10,13 +10,19 @@ _SCARA_PLANT = ["m4", "Fv[1]", "Fv[2]", "Fv[3]", "Fv[4]"]
 EXPOSED = {  # (unit, variable) pairs; the container names them "unit.variable"
     "scara": {
         "parameters": [("plant", v) for v in _SCARA_PLANT] + [("feedback", v) for v in _SCARA_PLANT],
-        "outputs": ([("plant", f"q[{i}]") for i in range(1, 5)] + [("feedback", f"tau[{i}]") for i in range(1, 5)]
-                    + [("reference", f"y[{i}]") for i in range(1, 5)]),
+        "outputs": (
+            [("plant", f"q[{i}]") for i in range(1, 5)]
+            + [("feedback", f"tau[{i}]") for i in range(1, 5)]
+            + [("reference", f"y[{i}]") for i in range(1, 5)]
+        ),
     },
     "crane": {
         "parameters": [("plant", "m"), ("plant", "M"), ("feedback", "m0"), ("feedback", "M0")],
-        "outputs": ([("plant", v) for v in ("xm", "zm", "theta", "L", "R")] + [("feedback", v) for v in ("F", "T")]
-                    + [("reference", "y[1]"), ("reference", "y[2]")]),
+        "outputs": (
+            [("plant", v) for v in ("xm", "zm", "theta", "L", "R")]
+            + [("feedback", v) for v in ("F", "T")]
+            + [("reference", "y[1]"), ("reference", "y[2]")]
+        ),
     },
 }
 PREFILTER_EXPOSED = {"parameters": [("prefilter", "enabled")], "outputs": []}
@@ -31,7 +37,6 @@ def exposed(system: str, units) -> dict[str, list[tuple[str, str]]]:
         out["parameters"] += PREFILTER_EXPOSED["parameters"]
         out["outputs"] += [("prefilter", f"u[{i}]") for i in range(1, n + 1)]
     return out
-
 
 
 def build(ssp: Path, out_dir: Path, step_size: float = STEP_SIZE) -> Path:

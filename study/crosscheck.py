@@ -18,10 +18,9 @@ import numpy as np
 from fmpy import read_model_description
 from fmpy.util import write_csv
 
-from fmus.base import VERSION
-
 from cosim.master import Master
 from cosim.unit import Unit
+from fmus.base import VERSION
 
 MAX_REF_VARIABLES = 10  # the cross-check rules' limit on _ref.csv columns besides time
 
@@ -97,15 +96,25 @@ linearisation-based tracking of variable-load systems), {made}.
 {needs} Regenerate with `varload export-crosscheck DIR`.
 """
 
-MADE = {"python": ("exported with pythonfmu 0.7 and the varload status shim (linux64)",
-                   "The importing process must be able to load CPython 3.11 with numpy and scipy "
-                   "(`resources/requirements.txt`); a non-Python host preloads libpython (LD_PRELOAD) and "
-                   "sets PYTHONPATH."),
-        "native": ("C generated from varload's model code (fmus/native), sources in sources/",
-                   "The importing process needs nothing but libc and libm.")}
-HOW = {"cs": ("read at every communication point after that point's inputs are set", "a fixed communication step"),
-       "me": ("integrated by fmpy's CVode (rtol 1e-6), the input held between its rows (each change an input event)",
-              "an output interval")}
+MADE = {
+    "python": (
+        "exported with pythonfmu 0.7 and the varload status shim (linux64)",
+        "The importing process must be able to load CPython 3.11 with numpy and scipy "
+        "(`resources/requirements.txt`); a non-Python host preloads libpython (LD_PRELOAD) and "
+        "sets PYTHONPATH.",
+    ),
+    "native": (
+        "C generated from varload's model code (fmus/native), sources in sources/",
+        "The importing process needs nothing but libc and libm.",
+    ),
+}
+HOW = {
+    "cs": ("read at every communication point after that point's inputs are set", "a fixed communication step"),
+    "me": (
+        "integrated by fmpy's CVode (rtol 1e-6), the input held between its rows (each change an input event)",
+        "an output interval",
+    ),
+}
 TREES = {"2.0": "linux64", "3.0": "x86_64-linux"}  # the cross-check platform folder of each FMI version
 
 
@@ -142,9 +151,15 @@ def unit_alone_me(fmu: Path, inputs: list[str], table: np.ndarray, source: Sourc
     reads an _in.csv (``held``: piecewise constant), outputs every communication step."""
     from fmpy import simulate_fmu
 
-    res = simulate_fmu(str(fmu), fmi_type="ModelExchange", stop_time=source.stop_time, relative_tolerance=1e-6,
-                       output_interval=source.step_size, output=outputs,
-                       input=_structured(["time", *inputs], table) if inputs else None)
+    res = simulate_fmu(
+        str(fmu),
+        fmi_type="ModelExchange",
+        stop_time=source.stop_time,
+        relative_tolerance=1e-6,
+        output_interval=source.step_size,
+        output=outputs,
+        input=_structured(["time", *inputs], table) if inputs else None,
+    )
     times = source.step_size * np.arange(int(round(source.stop_time / source.step_size)) + 1)
     at = {round(t, 9): i for i, t in enumerate(res["time"])}  # an event time may repeat: the last row counts
     rows = [at[round(t, 9)] for t in times]
@@ -169,19 +184,36 @@ def _export(model: str, fmu: Path, ssp: Path, root: Path, fmi: str, reference_fm
     if inputs:
         write_csv(str(folder / f"{model}_in.csv"), _structured(["time", *inputs], table))
     (folder / f"{model}_ref.opt").write_text(
-        f"StartTime, 0.0\nStopTime, {source.stop_time!r}\nStepSize, {source.step_size!r}\nRelTol, 0.0001\n")
-    what = (f"the unit's inputs inside the `{source.system}` closed loop (`{source.instance}` there), "
-            "recorded by the varload master" if inputs else "none (the unit has no inputs)")
+        f"StartTime, 0.0\nStopTime, {source.stop_time!r}\nStepSize, {source.step_size!r}\nRelTol, 0.0001\n"
+    )
+    what = (
+        f"the unit's inputs inside the `{source.system}` closed loop (`{source.instance}` there), "
+        "recorded by the varload master"
+        if inputs
+        else "none (the unit has no inputs)"
+    )
     made, needs = MADE["native" if fmi == "3.0" else _kind(fmu)]
-    (folder / "README.md").write_text(README.format(model=model, version=VERSION, inputs=what, fmi=fmi, made=made,
-                                                    interface={"cs": "co-simulation", "me": "Model Exchange"}[interface],
-                                                    how=HOW[interface][0], opt=HOW[interface][1],
-                                                    needs=needs, step=source.step_size, stop=source.stop_time))
+    (folder / "README.md").write_text(
+        README.format(
+            model=model,
+            version=VERSION,
+            inputs=what,
+            fmi=fmi,
+            made=made,
+            interface={"cs": "co-simulation", "me": "Model Exchange"}[interface],
+            how=HOW[interface][0],
+            opt=HOW[interface][1],
+            needs=needs,
+            step=source.step_size,
+            stop=source.stop_time,
+        )
+    )
     return folder
 
 
-def export_crosscheck(fmu_dir: Path, ssp_dir: Path, out_dir: Path,
-                      fmi3_dir: Path | None = None) -> tuple[list[Path], list[str]]:
+def export_crosscheck(
+    fmu_dir: Path, ssp_dir: Path, out_dir: Path, fmi3_dir: Path | None = None
+) -> tuple[list[Path], list[str]]:
     """Export every model of ``SOURCES`` whose FMU and source system exist; returns the model
     folders and a note per model left out.
 

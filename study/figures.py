@@ -12,8 +12,12 @@ from machines import MACHINES
 from .metrics import load_runs
 
 # the grid studies by their label's wiring part (<machine>_<wiring>)
-TITLES = {"nominal": "without pre-filter", "error": "with K, error wiring (eqs 8-11)",
-          "additive": "with K, additive wiring", "additive_noK": "r = M y_r, feed-forward, K disabled"}
+TITLES = {
+    "nominal": "without pre-filter",
+    "error": "with K, error wiring (eqs 8-11)",
+    "additive": "with K, additive wiring",
+    "additive_noK": "r = M y_r, feed-forward, K disabled",
+}
 
 
 def _mpl():
@@ -53,25 +57,33 @@ def study_figures(out: Path, labels: list[str], loaded: dict | None = None) -> l
         norm, cmap = matplotlib.colors.Normalize(colour.low, colour.high), plt.get_cmap(machine.colormap)
         for stem, title, quantities in machine.vertex_figures if studies else ():
             cols = len(quantities)
-            fig, axes = plt.subplots(len(studies), cols, figsize=(3.75 * cols if cols > 1 else 9,
-                                                                  (3.2 if cols > 1 else 2.8) * len(studies)),
-                                     sharex=True, squeeze=False)
+            fig, axes = plt.subplots(
+                len(studies),
+                cols,
+                figsize=(3.75 * cols if cols > 1 else 9, (3.2 if cols > 1 else 2.8) * len(studies)),
+                sharex=True,
+                squeeze=False,
+            )
             for r, label in enumerate(studies):
                 runs = [(row, res) for row, res in _runs(out, label, loaded) if res is not None]
                 for c, (column, ylabel, ref) in enumerate(quantities):
                     ax = axes[r, c]
-                    _lines(ax, [(res["time"], res[column]) for _, res in runs],
-                           [cmap(norm(float(row[colour.name]))) for row, _ in runs])
+                    _lines(
+                        ax,
+                        [(res["time"], res[column]) for _, res in runs],
+                        [cmap(norm(float(row[colour.name]))) for row, _ in runs],
+                    )
                     if ref and runs:
                         ax.plot(runs[0][1]["time"], runs[0][1][ref], "k--", lw=1, label="reference")
                         ax.legend(loc="upper right", fontsize=7)
-                    ax.set_title(f"{ylabel.split(' (')[0]}, {TITLES[label[len(system) + 1:]]}", fontsize=8)
+                    ax.set_title(f"{ylabel.split(' (')[0]}, {TITLES[label[len(system) + 1 :]]}", fontsize=8)
                     ax.set_ylabel(ylabel)
                     ax.grid(True, alpha=0.3)
             for c in range(cols):
                 axes[-1, c].set_xlabel("time (s)")
-            fig.colorbar(matplotlib.cm.ScalarMappable(norm=norm, cmap=cmap), ax=axes,
-                         label=f"{colour.name} ({colour.unit})")
+            fig.colorbar(
+                matplotlib.cm.ScalarMappable(norm=norm, cmap=cmap), ax=axes, label=f"{colour.name} ({colour.unit})"
+            )
             fig.suptitle(title)
             written.append(out / f"{stem}.png")
             fig.savefig(written[-1], dpi=90)
@@ -113,19 +125,21 @@ def representative_figures(out: Path, loaded: dict | None = None) -> list[Path]:
         names = list(machine.axes)
         figs = machine.paper_figures
         for fname, qs in figs:
-            fig, axes = plt.subplots(2, len(qs), figsize=(4.2 * len(qs) + 1, 6), sharex=True, sharey="col",
-                                     squeeze=False)
+            fig, axes = plt.subplots(
+                2, len(qs), figsize=(4.2 * len(qs) + 1, 6), sharex=True, sharey="col", squeeze=False
+            )
             for r, runs in enumerate(pair):
                 for i in picks:
                     row, res = runs[i]
                     if res is None:
                         continue
                     label = ", ".join(f"{n} = {float(row[n]):.3g}" for n in names)
-                    for c, (col, ylabel) in enumerate(qs):
+                    for c, (col, _ylabel) in enumerate(qs):
                         axes[r, c].plot(res["time"], res[col], lw=0.9, label=label)
-                for c, (col, ylabel) in enumerate(qs):
-                    axes[r, c].set_title(("without K" if r == 0 else "with K (additive wiring)") + f": {ylabel}",
-                                         fontsize=9)
+                for c, (_col, ylabel) in enumerate(qs):
+                    axes[r, c].set_title(
+                        ("without K" if r == 0 else "with K (additive wiring)") + f": {ylabel}", fontsize=9
+                    )
                     axes[r, c].set_ylabel(ylabel)
                     axes[r, c].grid(True, alpha=0.3)
             for c in range(len(qs)):

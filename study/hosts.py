@@ -27,10 +27,14 @@ WINE_ENV = {"WINEDEBUG": "-all", "WINEDLLOVERRIDES": "mscoree,mshtml="}  # no Mo
 
 def _wine() -> tuple[str | None, str | None]:
     """(wine64, wineserver) paths: PATH first, then where Debian's wine64 puts them."""
-    wine = shutil.which("wine64") or shutil.which("wine") or (
-        "/usr/lib/wine/wine64" if Path("/usr/lib/wine/wine64").is_file() else None)
+    wine = (
+        shutil.which("wine64")
+        or shutil.which("wine")
+        or ("/usr/lib/wine/wine64" if Path("/usr/lib/wine/wine64").is_file() else None)
+    )
     server = shutil.which("wineserver") or (
-        "/usr/lib/wine/wineserver" if Path("/usr/lib/wine/wineserver").is_file() else None)
+        "/usr/lib/wine/wineserver" if Path("/usr/lib/wine/wineserver").is_file() else None
+    )
     return wine, server
 
 
@@ -83,8 +87,9 @@ def compile_host(tuple_: str, fallback: Path, cache="default") -> Path:
         return exe
     with tempfile.TemporaryDirectory(prefix="varload_host_") as tmp:  # zig leaves a .pdb / .lib beside it
         out = Path(tmp) / name
-        done = subprocess.run([*pl.compiler(tuple_), *flags, "-o", str(out), str(SOURCE), *libs],
-                              capture_output=True, text=True)
+        done = subprocess.run(
+            [*pl.compiler(tuple_), *flags, "-o", str(out), str(SOURCE), *libs], capture_output=True, text=True
+        )
         if done.returncode != 0 or not out.is_file():
             raise RuntimeError(f"compiling the {tuple_} host failed:\n{done.stderr[-3000:]}")
         pl.store(exe, out.read_bytes())
@@ -113,8 +118,20 @@ def wine_session(prefix: Path):
             subprocess.run([server, "-k"], env=env, **quiet)
 
 
-def run_system(ssp: Path, tuple_: str, work: Path, *, stop: float, step: float, parameters=None,
-               record=None, fmi: str = "2", fmi3_dir: Path | None = None, env=None, timeout: float = 600):
+def run_system(
+    ssp: Path,
+    tuple_: str,
+    work: Path,
+    *,
+    stop: float,
+    step: float,
+    parameters=None,
+    record=None,
+    fmi: str = "2",
+    fmi3_dir: Path | None = None,
+    env=None,
+    timeout: float = 600,
+):
     """Co-simulate ``ssp`` with the ``tuple_`` binaries of its units through the C host.
 
     Parameters
@@ -168,10 +185,15 @@ def run_system(ssp: Path, tuple_: str, work: Path, *, stop: float, step: float, 
                 folder, token = Path(unit._dir), unit.md.guid
             library = folder / "binaries" / p.folder(fmi + ".0") / f"{identifier}{p.suffix}"
             if not library.is_file():
-                raise RuntimeError(f"{name}: {identifier} has no {tuple_} binary "
-                                   f"({library.relative_to(folder)}): build it with varload build --platforms {tuple_}")
-            resources = (host_path(tuple_, folder / "resources") + ("\\" if tuple_.endswith("windows") else "/")
-                         if fmi == "3" else host_uri(tuple_, folder / "resources"))  # FMI 3: a path, FMI 2: a URI
+                raise RuntimeError(
+                    f"{name}: {identifier} has no {tuple_} binary "
+                    f"({library.relative_to(folder)}): build it with varload build --platforms {tuple_}"
+                )
+            resources = (
+                host_path(tuple_, folder / "resources") + ("\\" if tuple_.endswith("windows") else "/")
+                if fmi == "3"
+                else host_uri(tuple_, folder / "resources")
+            )  # FMI 3: a path, FMI 2: a URI
             libraries[name] = (host_path(tuple_, library), token, resources)
         text = plan(master, stop=stop, step=step, libraries=libraries, fmi=fmi)
         (work / "plan.txt").write_text(text)
@@ -179,9 +201,15 @@ def run_system(ssp: Path, tuple_: str, work: Path, *, stop: float, step: float, 
         out.unlink(missing_ok=True)
         # files, not pipes: Wine's background processes inherit them and would hold a pipe open
         with open(work / "stdout.txt", "w") as so, open(work / "stderr.txt", "w") as se:
-            done = subprocess.run([*prefix, host_path(tuple_, exe), host_path(tuple_, work / "plan.txt"),
-                                   host_path(tuple_, out)], stdin=subprocess.DEVNULL, stdout=so, stderr=se,
-                                  env=env, timeout=timeout, cwd=work)
+            done = subprocess.run(
+                [*prefix, host_path(tuple_, exe), host_path(tuple_, work / "plan.txt"), host_path(tuple_, out)],
+                stdin=subprocess.DEVNULL,
+                stdout=so,
+                stderr=se,
+                env=env,
+                timeout=timeout,
+                cwd=work,
+            )
     result = read_csv(out) if out.is_file() and out.stat().st_size else None
     return done.returncode, result, (work / "stderr.txt").read_text(errors="replace")
 

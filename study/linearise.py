@@ -27,13 +27,18 @@ def fmu_linearisation(machine: str, native_dir: Path, p, operating_point) -> tup
     control = CONTROLS[machine]
     model = control.model_loop(p, control.feedback(), operating_point)
     python = linearize(model, operating_point)
-    plant = MeInstance(Path(native_dir) / f"{system.components['plant']}.fmu", vertex_parameters(system.name, p)["plant"])
+    plant = MeInstance(
+        Path(native_dir) / f"{system.components['plant']}.fmu", vertex_parameters(system.name, p)["plant"]
+    )
     feedback = MeInstance(Path(native_dir) / f"{system.components['feedback']}.fmu", {})
     try:
         links = [c for c in system.connections if c[0] != "reference" and c[2] != "reference"]
         from_reference = [b_in for a, _, b, b_in in system.connections if a == "reference" and b == "feedback"]
-        position = [("feedback", b_in) for a, a_out, b, b_in in system.connections
-                    if a == "reference" and a_out.startswith("y[")]
+        position = [
+            ("feedback", b_in)
+            for a, a_out, b, b_in in system.connections
+            if a == "reference" and a_out.startswith("y[")
+        ]
         nx = len(plant.states)
         plant.set(dict(zip(plant.states, python.z_eq[:nx])))
         if feedback.states:

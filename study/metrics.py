@@ -30,6 +30,7 @@ def target(system: str, t: np.ndarray) -> np.ndarray:
     """The paper's reference of ``system`` at the sample times, shape (len(t), outputs)."""
     return MACHINES[system].target(t)
 
+
 METRICS = ("worst", "ms", "bias", "end", "worst_M", "ms_M")  # per output, in each run's index row
 
 
@@ -87,8 +88,14 @@ def vertex_metrics(system: str, result) -> dict:
     for k, name in enumerate(OUTPUTS[system]):
         y = np.asarray(result[name])
         e, e_m = (y - ref[:, k]), y - m_resp[:, k]
-        values = (np.abs(e[keep]).max(), np.mean(e[keep] ** 2), e[keep].mean(), abs(e[-1]),
-                  np.abs(e_m).max(), np.mean(e_m**2))
+        values = (
+            np.abs(e[keep]).max(),
+            np.mean(e[keep] ** 2),
+            e[keep].mean(),
+            abs(e[-1]),
+            np.abs(e_m).max(),
+            np.mean(e_m**2),
+        )
         out.update({column(m, name): float(v) for m, v in zip(METRICS, values)})
     return out
 
@@ -110,8 +117,10 @@ def value(row: dict, metric: str, output: str) -> float:
     try:
         return float(row[column(metric, output)])
     except (KeyError, ValueError):  # no such column, or '' in a row written before it existed
-        raise ValueError(f"run {row.get('key')}: its index row has no {column(metric, output)} (written by an "
-                         "older varload?): run the study again without --resume") from None
+        raise ValueError(
+            f"run {row.get('key')}: its index row has no {column(metric, output)} (written by an "
+            "older varload?): run the study again without --resume"
+        ) from None
 
 
 def per_run(rows: list[dict], system: str, metric: str) -> dict[str, np.ndarray]:
@@ -142,11 +151,13 @@ def summary(system: str, runs) -> dict:
     spreads, at_settle = spread(runs, system), spread(runs, system, at=machine.settle) if machine.steps else {}
     for name in OUTPUTS[system]:
         get = {m: np.array([value(r, m, name) for r in rows]) for m in METRICS}
-        entry = {"worst_to_reference": float(get["worst"].max()),
-                 "rms_to_reference": float(np.sqrt(get["ms"].mean())),  # equal lengths: the RMS of all samples
-                 "worst_to_M": float(get["worst_M"].max()),
-                 "rms_to_M": float(np.sqrt(get["ms_M"].mean())),
-                 "spread": spreads[name]}
+        entry = {
+            "worst_to_reference": float(get["worst"].max()),
+            "rms_to_reference": float(np.sqrt(get["ms"].mean())),  # equal lengths: the RMS of all samples
+            "worst_to_M": float(get["worst_M"].max()),
+            "rms_to_M": float(np.sqrt(get["ms_M"].mean())),
+            "spread": spreads[name],
+        }
         if machine.steps:
             entry[f"spread_at_{machine.settle:g}s"] = at_settle[name]
             entry["offset_at_end"] = float(get["end"].max())

@@ -38,23 +38,32 @@ def _q(prefix: str, tag: str) -> str:
     return f"{{{NS[prefix]}}}{tag}"
 
 
-def me_ssd(data: bytes, *, rtol: float, max_step: float, initial_step: float = 1e-6,
-           min_step: float = 1e-12) -> bytes:
+def me_ssd(data: bytes, *, rtol: float, max_step: float, initial_step: float = 1e-6, min_step: float = 1e-12) -> bytes:
     """SystemStructure.ssd ``data`` with its system strongly coupled (CVODE) and its FMUs
     declared Model Exchange."""
     root = ET.fromstring(data)
     system = root.find(_q("ssd", "System"))
-    info = system.find(f"{_q('ssd', 'Annotations')}/{_q('ssc', 'Annotation')}/{_q('oms', 'Annotations')}/"
-                       f"{_q('oms', 'SimulationInformation')}")
+    info = system.find(
+        f"{_q('ssd', 'Annotations')}/{_q('ssc', 'Annotation')}/{_q('oms', 'Annotations')}/"
+        f"{_q('oms', 'SimulationInformation')}"
+    )
     if info is None:
         raise ValueError("the system has no org.openmodelica SimulationInformation annotation")
     for child in list(info):  # the FixedStepMaster: a weakly coupled (co-simulation) system
         info.remove(child)
     info.attrib.clear()
     info.attrib.update({"name": SOLVER, "method": SOLVER, "tolerance": repr(rtol)})
-    ET.SubElement(info, _q("oms", "VariableStepSolver"), {
-        "description": SOLVER, "relativeTolerance": repr(rtol), "minimumStepSize": repr(min_step),
-        "maximumStepSize": repr(max_step), "initialStepSize": repr(initial_step)})
+    ET.SubElement(
+        info,
+        _q("oms", "VariableStepSolver"),
+        {
+            "description": SOLVER,
+            "relativeTolerance": repr(rtol),
+            "minimumStepSize": repr(min_step),
+            "maximumStepSize": repr(max_step),
+            "initialStepSize": repr(initial_step),
+        },
+    )
     for component in system.iterfind(f"{_q('ssd', 'Elements')}/{_q('ssd', 'Component')}"):
         component.set("implementation", "ModelExchange")
     return ET.tostring(root, xml_declaration=True, encoding="UTF-8")

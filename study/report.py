@@ -19,58 +19,82 @@ def wiring_sentence(system: str, studies: dict) -> str:
     ra = sum(a[o]["rms_to_reference"] for o in outputs)
     re_ = sum(e[o]["rms_to_reference"] for o in outputs)
     better, worse, rb, rw = ("additive", "error", ra, re_) if ra <= re_ else ("error", "additive", re_, ra)
-    return (f"{system.capitalize()}: the **{better}** wiring tracks the {machine.reference_omega:g} rad/s sinusoid "
-            f"of eq 36 (RMS error in {' plus '.join(o.split('.')[-1] for o in outputs)} {rb:.3g} m from "
-            f"t = {machine.settle:g} s, against {rw:.3g} m with the {worse} wiring; the RMS of the sinusoid "
-            "itself is 0.71 m per axis). In the additive wiring the feedback keeps r's derivatives (the flat "
-            "feed-forward of eq 32), so the nominal loop tracks exactly and K only corrects the mismatch; in the "
-            "error wiring of eqs 8-11 the feedback sees only ybar_r = K (r - y), the loop follows M(s), and M's "
-            f"{machine.model.omega_m:g} rad/s bandwidth cannot follow {machine.reference_omega:g} rad/s.")
+    return (
+        f"{system.capitalize()}: the **{better}** wiring tracks the {machine.reference_omega:g} rad/s sinusoid "
+        f"of eq 36 (RMS error in {' plus '.join(o.split('.')[-1] for o in outputs)} {rb:.3g} m from "
+        f"t = {machine.settle:g} s, against {rw:.3g} m with the {worse} wiring; the RMS of the sinusoid "
+        "itself is 0.71 m per axis). In the additive wiring the feedback keeps r's derivatives (the flat "
+        "feed-forward of eq 32), so the nominal loop tracks exactly and K only corrects the mismatch; in the "
+        "error wiring of eqs 8-11 the feedback sees only ybar_r = K (r - y), the loop follows M(s), and M's "
+        f"{machine.model.omega_m:g} rad/s bandwidth cannot follow {machine.reference_omega:g} rad/s."
+    )
 
 
-UNIT_KINDS = {"native": "native FMUs (C generated from plants/ and controllers/, build/native)",
-              "python": "pythonfmu FMUs (build/fmus)"}
+UNIT_KINDS = {
+    "native": "native FMUs (C generated from plants/ and controllers/, build/native)",
+    "python": "pythonfmu FMUs (build/fmus)",
+}
 
 
 def write_report(out: Path, summary: dict, claim_lines=()) -> Path:
     """``out/report.md``: the claims, the designs, the tracking table and the wirings' reading."""
     windows = "t = " + " / ".join(f"{m.settle:g} s ({name})" for name, m in MACHINES.items())
-    lines = ["# varload: reproduction of Wang & Kiss (2019)", "",
-             f"Vertices: {summary['settings']['vertices']}, communication step {summary['settings']['step']} s, "
-             f"units: {UNIT_KINDS[summary['settings'].get('fmus', 'python')]}, horizons {summary['settings']['horizons']}; wall time {summary['wall_time_s']:.0f} s. "
-             "Numbers: `metrics.json`; runs: one folder per study with `index.csv` (each run's metrics, "
-             "from every step) and a CSV per vertex (a sample every "
-             f"{summary['settings'].get('output_interval', summary['settings']['step']):g} s).", "",
-             f"Communication step h = {summary['settings']['step']} s; max deviation of the nominal vertex from the "
-             "continuous loop (monolithic solve, LSODA rtol 1e-11, at the saved samples) at this step: "
-             + ", ".join(f"{k} {v:.3g}" for k, v in summary.get("continuous_deviation", {}).items()) + ".", "",
-             "## The paper's claims, measured", "",
-             "Default wiring of both systems: additive (ybar_r = r + K (r - y) with the flat feed-forward; "
-             "SCARA r = M y_r, crane r = eq 36 as the nominal loop follows it from rest), against the loop "
-             "without K (the paper's Figs. 4 and 8-12, top). Errors to the paper's reference (the steps, eq 36) "
-             f"from {windows}. `claims.csv` holds the same rows.", "", *claim_lines, "",
-             "## Pre-filter designs", "",
-             "| design | weights | gamma | RS index (paper) | K order | K stable (max pole) | grid covered | vertex loops stable |",
-             "|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "# varload: reproduction of Wang & Kiss (2019)",
+        "",
+        f"Vertices: {summary['settings']['vertices']}, communication step {summary['settings']['step']} s, "
+        f"units: {UNIT_KINDS[summary['settings'].get('fmus', 'python')]}, horizons {summary['settings']['horizons']}; wall time {summary['wall_time_s']:.0f} s. "
+        "Numbers: `metrics.json`; runs: one folder per study with `index.csv` (each run's metrics, "
+        "from every step) and a CSV per vertex (a sample every "
+        f"{summary['settings'].get('output_interval', summary['settings']['step']):g} s).",
+        "",
+        f"Communication step h = {summary['settings']['step']} s; max deviation of the nominal vertex from the "
+        "continuous loop (monolithic solve, LSODA rtol 1e-11, at the saved samples) at this step: "
+        + ", ".join(f"{k} {v:.3g}" for k, v in summary.get("continuous_deviation", {}).items())
+        + ".",
+        "",
+        "## The paper's claims, measured",
+        "",
+        "Default wiring of both systems: additive (ybar_r = r + K (r - y) with the flat feed-forward; "
+        "SCARA r = M y_r, crane r = eq 36 as the nominal loop follows it from rest), against the loop "
+        "without K (the paper's Figs. 4 and 8-12, top). Errors to the paper's reference (the steps, eq 36) "
+        f"from {windows}. `claims.csv` holds the same rows.",
+        "",
+        *claim_lines,
+        "",
+        "## Pre-filter designs",
+        "",
+        "| design | weights | gamma | RS index (paper) | K order | K stable (max pole) | grid covered | vertex loops stable |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for s, c in summary["designs"].items():
-        lines.append(f"| {s} | {c['weights']} | {c['gamma']:.0f} | {c['rs_index']:.4f} ({MACHINES[s.split('_')[0]].paper_rs_index}) | "
-                     f"{c['K_order']} | {c['K_stable']} ({c['K_max_pole_real']:.2g}) | {c['all_vertices_covered']} | "
-                     f"{c['vertex_loops_stable']} |")
-    lines += ["", "## Tracking over the vertices", "",
-              "Errors in rad (SCARA joints 1, 2, 4), m (SCARA joint 3, crane). 'to ref' and 'spread' from "
-              f"{windows}; 'to M' over the whole run, M(s) of eq 20 driven "
-              "by the reference; offset: |r - y| at the end (a step); bias: the mean error after the window "
-              "(a sinusoid).", "",
-              "| study | output | worst to ref | RMS to ref | worst to M | RMS to M | spread | offset / bias | ok |",
-              "|---|---|---|---|---|---|---|---|---|"]
+        lines.append(
+            f"| {s} | {c['weights']} | {c['gamma']:.0f} | {c['rs_index']:.4f} ({MACHINES[s.split('_')[0]].paper_rs_index}) | "
+            f"{c['K_order']} | {c['K_stable']} ({c['K_max_pole_real']:.2g}) | {c['all_vertices_covered']} | "
+            f"{c['vertex_loops_stable']} |"
+        )
+    lines += [
+        "",
+        "## Tracking over the vertices",
+        "",
+        "Errors in rad (SCARA joints 1, 2, 4), m (SCARA joint 3, crane). 'to ref' and 'spread' from "
+        f"{windows}; 'to M' over the whole run, M(s) of eq 20 driven "
+        "by the reference; offset: |r - y| at the end (a step); bias: the mean error after the window "
+        "(a sinusoid).",
+        "",
+        "| study | output | worst to ref | RMS to ref | worst to M | RMS to M | spread | offset / bias | ok |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for label, m in summary["studies"].items():
         for out_name, e in m.items():
             if not isinstance(e, dict):
                 continue
             extra = e.get("offset_at_end", e.get("bias"))
-            lines.append(f"| {label} | {out_name} | {e['worst_to_reference']:.4g} | {e['rms_to_reference']:.4g} | "
-                         f"{e['worst_to_M']:.4g} | {e['rms_to_M']:.4g} | {e['spread']:.4g} | {extra:.4g} | "
-                         f"{m['vertices_ok']} |")
+            lines.append(
+                f"| {label} | {out_name} | {e['worst_to_reference']:.4g} | {e['rms_to_reference']:.4g} | "
+                f"{e['worst_to_M']:.4g} | {e['rms_to_M']:.4g} | {e['spread']:.4g} | {extra:.4g} | "
+                f"{m['vertices_ok']} |"
+            )
         for f in m.get("failed", []):
             vertex = ", ".join(f"{k}={v}" for k, v in f.get("vertex", {}).items())
             lines.append(f"| {label} | **failed {f['key']}** ({vertex}) | {f['message'][:160]} | | | | | | |")
@@ -83,16 +107,23 @@ def write_report(out: Path, summary: dict, claim_lines=()) -> Path:
         e, a = so[f"{name}_error"], so[f"{name}_additive"]
         model = MACHINES[name].model
         one_minus_m = abs(1 - response(model.transfer_function(), [e["omega"]])[0])
-        lines += [f"Why the crane's default is the additive wiring (a bound, from the linearised loops of the 50 "
-                  f"vertices): in the error wiring the tracking error is So r, and the paper's model-matching "
-                  f"objective T ~ M (omega_m = {model.omega_m:g} rad/s, |1 - M(2j)| = {one_minus_m:.3f}) keeps |So(2j)| between {e['min']:.3f} "
-                  f"and {e['max']:.3f} at the vertices, so the 1 m sinusoid of eq 36 leaves an error of about 1 m "
-                  f"whatever K meets that objective -- more than the loop without K. In the additive wiring "
-                  f"the error is So e_0 with |So(2j)| between {a['min']:.3f} and {a['max']:.3f}.", ""]
+        lines += [
+            f"Why the crane's default is the additive wiring (a bound, from the linearised loops of the 50 "
+            f"vertices): in the error wiring the tracking error is So r, and the paper's model-matching "
+            f"objective T ~ M (omega_m = {model.omega_m:g} rad/s, |1 - M(2j)| = {one_minus_m:.3f}) keeps |So(2j)| between {e['min']:.3f} "
+            f"and {e['max']:.3f} at the vertices, so the 1 m sinusoid of eq 36 leaves an error of about 1 m "
+            f"whatever K meets that objective -- more than the loop without K. In the additive wiring "
+            f"the error is So e_0 with |So(2j)| between {a['min']:.3f} and {a['max']:.3f}.",
+            "",
+        ]
     figures = ", ".join(f"`{stem}.png`" for m in MACHINES.values() for stem, _ in m.paper_figures)
-    lines += ["", f"The paper's figures, at five representative vertices: {figures} (SCARA Figs. 4-5, crane "
-              "Figs. 8-12; top without K, bottom with K). Every vertex: `scara_joints.png`, `crane_*.png`. The "
-              "paper gives no tracking numbers, only the RS indices above.", ""]
+    lines += [
+        "",
+        f"The paper's figures, at five representative vertices: {figures} (SCARA Figs. 4-5, crane "
+        "Figs. 8-12; top without K, bottom with K). Every vertex: `scara_joints.png`, `crane_*.png`. The "
+        "paper gives no tracking numbers, only the RS indices above.",
+        "",
+    ]
     path = out / "report.md"
     path.write_text("\n".join(lines))
     return path

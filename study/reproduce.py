@@ -26,7 +26,8 @@ from machines import MACHINES, ReferenceKind
 from . import claims
 from .build import later, prepare_build
 from .figures import representative_figures, study_figures
-from .metrics import RECORD, load_runs, per_vertex, summary as metrics_summary, vertex_metrics
+from .metrics import RECORD, load_runs, per_vertex, vertex_metrics
+from .metrics import summary as metrics_summary
 from .report import write_report
 from .systems import WIRINGS
 from .vertices import run_specs, study_vertices
@@ -48,6 +49,7 @@ def _studies() -> list[Study]:
     """Per machine, on the design grid: without K, K in each wiring (and, where the additive
     wiring shapes the reference by M(s), the same loop with K disabled: K's own share); then on
     unseen vertices without and with K; then the long nominal runs of the step references."""
+
     def ssp(name, wiring):
         return f"{name}_prefilter" if wiring else f"{name}_nominal"
 
@@ -56,10 +58,18 @@ def _studies() -> list[Study]:
         for w in (None, "additive", "error"):
             grid.append(Study(f"{name}_{w or 'nominal'}", name, ssp(name, w), w))
             if w == "additive" and m.reference_kind[w] == ReferenceKind.MODEL_STEP:
-                grid.append(Study(f"{name}_additive_noK", name, ssp(name, w), w, extra=(("prefilter", "enabled", False),)))
-        unseen += [Study(f"{name}_unseen_{w or 'nominal'}", name, ssp(name, w), w, "unseen") for w in (None, "additive")]
-    long = [Study(f"{name}_{w}_60s", name, ssp(name, w), w, "nominal")
-            for name, m in MACHINES.items() if m.steps for w in ("additive", "error")]
+                grid.append(
+                    Study(f"{name}_additive_noK", name, ssp(name, w), w, extra=(("prefilter", "enabled", False),))
+                )
+        unseen += [
+            Study(f"{name}_unseen_{w or 'nominal'}", name, ssp(name, w), w, "unseen") for w in (None, "additive")
+        ]
+    long = [
+        Study(f"{name}_{w}_60s", name, ssp(name, w), w, "nominal")
+        for name, m in MACHINES.items()
+        if m.steps
+        for w in ("additive", "error")
+    ]
     return grid + unseen + long
 
 
@@ -82,6 +92,7 @@ def output_interval(step: float, horizons, interval: float | None = None) -> flo
     >>> output_interval(1e-3, [10.0, 20.0, 60.0]), output_interval(8e-4, [10.0, 20.0, 60.0])
     (0.01, 0.008)
     """
+
     def divides(k: int) -> bool:
         return all(abs(h / (k * step) - round(h / (k * step))) <= 1e-9 * h / (k * step) for h in horizons)
 
@@ -127,18 +138,42 @@ def run_one_study(st: Study, ssp_dirs: dict, out: Path, s: Settings, pool=None, 
     if count == 0 or (cancel is not None and cancel.is_set()):
         return None
     names, specs = _study_specs(st, count, s.step, s.interval)
-    rows = run_batch(ssp_dirs[st.wiring] / f"{st.ssp}.ssp", specs, out / st.label, stop=s.stop(st), step=s.step,
-                     record=RECORD[st.system], workers=s.workers, scheduler=s.scheduler, progress=s.progress,
-                     resume=s.resume, reduce=functools.partial(vertex_metrics, st.system),
-                     output_interval=s.interval, pool=pool, cancel=cancel)
+    rows = run_batch(
+        ssp_dirs[st.wiring] / f"{st.ssp}.ssp",
+        specs,
+        out / st.label,
+        stop=s.stop(st),
+        step=s.step,
+        record=RECORD[st.system],
+        workers=s.workers,
+        scheduler=s.scheduler,
+        progress=s.progress,
+        resume=s.resume,
+        reduce=functools.partial(vertex_metrics, st.system),
+        output_interval=s.interval,
+        pool=pool,
+        cancel=cancel,
+    )
     if cancel is not None and cancel.is_set():
         return None
     return names, rows, load_runs(out / st.label)
 
 
-def run_study(out: Path, *, n_vertices: int = 50, n_unseen: int = 20, step: float = 1e-2, horizons=None,
-              long_runs: bool = True, workers: int = 2, scheduler: str | None = None, progress: bool = True,
-              resume: bool = False, fmus: str = "native", interval: float | None = None) -> dict:
+def run_study(
+    out: Path,
+    *,
+    n_vertices: int = 50,
+    n_unseen: int = 20,
+    step: float = 1e-2,
+    horizons=None,
+    long_runs: bool = True,
+    workers: int = 2,
+    scheduler: str | None = None,
+    progress: bool = True,
+    resume: bool = False,
+    fmus: str = "native",
+    interval: float | None = None,
+) -> dict:
     """The whole study into ``out``; returns the summary written to ``out/metrics.json``.
 
     ``interval``: seconds between the samples saved per vertex (default ``output_interval``);
@@ -153,23 +188,29 @@ def run_study(out: Path, *, n_vertices: int = 50, n_unseen: int = 20, step: floa
     s = Settings(n_vertices, n_unseen, step, horizons, long_runs, interval, workers, scheduler, progress, resume, fmus)
     build = out / "build"
     stopping = threading.Event()  # set when the main thread fails: the studies' batches stop waiting
-    with (worker_pool(workers) if scheduler is None and workers > 1 else contextlib.nullcontext()) as pool:
+    with worker_pool(workers) if scheduler is None and workers > 1 else contextlib.nullcontext() as pool:
         # one thread per study, each mostly waiting: the pool's queue never runs dry between batches
         runner = concurrent.futures.ThreadPoolExecutor(len(STUDIES))
         studies: dict[str, object] = {}  # label -> future of run_one_study (or its value, run here)
         deferred = []  # dask or one worker: (study, ssp_dirs) run after the build, in this thread
         # the continuous loops at the nominal vertex (what the step costs): without K at once, with K per design
-        continuous = {f"{m}_nominal": later(pool, claims.continuous_response, m, None, horizons[m], interval)
-                      for m in MACHINES}
+        continuous = {
+            f"{m}_nominal": later(pool, claims.continuous_response, m, None, horizons[m], interval) for m in MACHINES
+        }
 
         def ready(wiring, ssp_dirs):  # prepare_build: the systems of ``wiring`` are packed
             for job in studies.values():  # a study that failed stops the build as well
                 if job.done():
                     job.result()
             if wiring == "additive":
-                continuous.update({f"{m}_additive": later(pool, claims.continuous_response, m,
-                                                          build / "designs" / f"{m}.json", horizons[m], interval)
-                                   for m in MACHINES})
+                continuous.update(
+                    {
+                        f"{m}_additive": later(
+                            pool, claims.continuous_response, m, build / "designs" / f"{m}.json", horizons[m], interval
+                        )
+                        for m in MACHINES
+                    }
+                )
             for st in (st for st in STUDIES if st.wiring == wiring):
                 if pool is not None:  # local workers: the runs go on while the main thread designs and builds
                     studies[st.label] = runner.submit(run_one_study, st, dict(ssp_dirs), out, s, pool, stopping)
@@ -181,7 +222,7 @@ def run_study(out: Path, *, n_vertices: int = 50, n_unseen: int = 20, step: floa
             results = {st.label: run_one_study(st, dirs, out, s, pool, stopping) for st, dirs in deferred}
             results.update({label: job.result() for label, job in studies.items()})  # an error surfaces here
         except BaseException:  # a failed design, build or study, Ctrl-C: every batch stops (its finished runs
-            stopping.set()      # are in its index.csv), then the pool's workers are ended
+            stopping.set()  # are in its index.csv), then the pool's workers are ended
             runner.shutdown(wait=True, cancel_futures=True)
             raise
         finally:
@@ -193,13 +234,28 @@ def run_study(out: Path, *, n_vertices: int = 50, n_unseen: int = 20, step: floa
         summary["claims"] = {"total": len(rows), "failed": [r for r in rows if not r["pass"]]}
         summary["wall_time_s"] = time.perf_counter() - t_start
         (out / "metrics.json").write_text(json.dumps(summary, indent=1) + "\n")
-        write_report(out, summary, claims.markdown(rows) + (
-            ["", "How much of the SCARA's gain is K's own, not M's reference shaping (the same additive "
-             "loop with K disabled as the baseline; information, not a claim of the paper):", ""]
-            + claims.markdown(info, verdicts=("met", "not met")) if info else []))
+        write_report(
+            out,
+            summary,
+            claims.markdown(rows)
+            + (
+                [
+                    "",
+                    "How much of the SCARA's gain is K's own, not M's reference shaping (the same additive "
+                    "loop with K disabled as the baseline; information, not a claim of the paper):",
+                    "",
+                ]
+                + claims.markdown(info, verdicts=("met", "not met"))
+                if info
+                else []
+            ),
+        )
         # the figures: the paper's five vertices in a worker (from the saved files), every vertex here
-        pictures = (later(pool, representative_figures, out) if pool is not None
-                    else functools.partial(representative_figures, out, loaded))
+        pictures = (
+            later(pool, representative_figures, out)
+            if pool is not None
+            else functools.partial(representative_figures, out, loaded)
+        )
         study_figures(out, [st.label for st in STUDIES if st.vertices == "grid" and st.label in loaded], loaded)
         pictures()
     return summary
@@ -210,14 +266,25 @@ def _summarise(s: Settings, designs: dict, results: dict, continuous: dict) -> t
     saved runs), the studies in ``STUDIES``' order whichever finished first."""
     system_of = {st.label: st.system for st in STUDIES}
     # what the communication step costs, at the nominal vertex
-    deviation = {label: claims.deviation(system_of[label], results[label][2][0][1], job())
-                 for label, job in continuous.items()
-                 if label in results and results[label][2][0][1] is not None}
-    summary = {"settings": {"vertices": s.n_vertices, "unseen": s.n_unseen, "step": s.step,
-                            "output_interval": s.interval, "horizons": s.horizons, "workers": s.workers,
-                            "fmus": s.fmus},
-               "designs": {f"{m}_{w}": _design_summary(c) for (m, w), c in designs.items()}, "studies": {},
-               "continuous_deviation": deviation}
+    deviation = {
+        label: claims.deviation(system_of[label], results[label][2][0][1], job())
+        for label, job in continuous.items()
+        if label in results and results[label][2][0][1] is not None
+    }
+    summary = {
+        "settings": {
+            "vertices": s.n_vertices,
+            "unseen": s.n_unseen,
+            "step": s.step,
+            "output_interval": s.interval,
+            "horizons": s.horizons,
+            "workers": s.workers,
+            "fmus": s.fmus,
+        },
+        "designs": {f"{m}_{w}": _design_summary(c) for (m, w), c in designs.items()},
+        "studies": {},
+        "continuous_deviation": deviation,
+    }
     data, loaded = {}, {}
     for st in STUDIES:
         if st.label not in results:
@@ -226,15 +293,27 @@ def _summarise(s: Settings, designs: dict, results: dict, continuous: dict) -> t
         loaded[st.label] = runs
         data[st.label] = per_vertex(runs, st.system)
         summary["studies"][st.label] = metrics_summary(st.system, runs)
-        summary["studies"][st.label]["failed"] = [{"key": r["key"], "message": r["message"],
-                                                   "vertex": {n: r.get(n) for n in names}}
-                                                  for r in rows if r["status"] != "ok"]
+        summary["studies"][st.label]["failed"] = [
+            {"key": r["key"], "message": r["message"], "vertex": {n: r.get(n) for n in names}}
+            for r in rows
+            if r["status"] != "ok"
+        ]
     return summary, data, loaded
 
 
 def _design_summary(c: dict) -> dict:
-    keys = ("wiring", "gamma", "rs_index", "K_order", "K_stable", "K_max_pole_real", "all_vertices_covered",
-            "vertex_loops_stable", "weights", "So_at_reference_frequency")
+    keys = (
+        "wiring",
+        "gamma",
+        "rs_index",
+        "K_order",
+        "K_stable",
+        "K_max_pole_real",
+        "all_vertices_covered",
+        "vertex_loops_stable",
+        "weights",
+        "So_at_reference_frequency",
+    )
     return {k: c[k] for k in keys if k in c}
 
 
@@ -243,9 +322,14 @@ def _study_specs(st: Study, count: int, step: float, interval: float) -> tuple[l
     names, params = study_vertices(st.system, count, st.vertices)
     wiring = WIRINGS[st.ssp][st.wiring] if st.wiring else {}
     # the step and the files' interval in the metadata too: --resume redoes a run made with others
-    return names, run_specs(st.ssp, params, step=step, wiring=wiring, extra=st.extra,
-                            meta=lambda p: {**{n: getattr(p, n) for n in names}, "step": step,
-                                            "output_interval": interval})
+    return names, run_specs(
+        st.ssp,
+        params,
+        step=step,
+        wiring=wiring,
+        extra=st.extra,
+        meta=lambda p: {**{n: getattr(p, n) for n in names}, "step": step, "output_interval": interval},
+    )
 
 
 def _claim_rows(designs: dict, data: dict, horizons: dict) -> tuple[list[dict], list[dict]]:
@@ -261,13 +345,16 @@ def _claim_rows(designs: dict, data: dict, horizons: dict) -> tuple[list[dict], 
                     rows += claims.offset_rows(system, label, data[label], h)
         rows += claims.check(system, data[f"{system}_nominal"], data[f"{system}_additive"], where="design grid")
         if f"{system}_unseen_additive" in data:
-            rows += claims.check(system, data[f"{system}_unseen_nominal"], data[f"{system}_unseen_additive"],
-                                 where="unseen vertices")
+            rows += claims.check(
+                system, data[f"{system}_unseen_nominal"], data[f"{system}_unseen_additive"], where="unseen vertices"
+            )
     info = []  # K's own share: the same M-filtered reference and wiring, K disabled
     for system in MACHINES:
         if f"{system}_additive_noK" in data:
-            info += claims.check(system, data[f"{system}_additive_noK"], data[f"{system}_additive"],
-                                 where="K alone: vs r = M y_r with K disabled (information)")
+            info += claims.check(
+                system,
+                data[f"{system}_additive_noK"],
+                data[f"{system}_additive"],
+                where="K alone: vs r = M y_r with K disabled (information)",
+            )
     return rows, info
-
-

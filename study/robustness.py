@@ -49,16 +49,36 @@ def vertex_metrics(system: str, nominal: dict, result) -> dict:
 
 def _specs(system: str, ssp: str, names, values, wiring: dict, step: float) -> list[RunSpec]:
     machine = MACHINES[system]
-    return run_specs(ssp, [machine.at(names, row) for row in values], step=step, wiring=wiring,
-                     meta=lambda p: {n: float(getattr(p, n)) for n in names}, key="v{:05d}")
+    return run_specs(
+        ssp,
+        [machine.at(names, row) for row in values],
+        step=step,
+        wiring=wiring,
+        meta=lambda p: {n: float(getattr(p, n)) for n in names},
+        key="v{:05d}",
+    )
 
 
-def run_map(system: str, out: Path, *, n: int = 2000, method: str = "sobol", seed: int = 0, wiring: str = "additive",
-            step: float = 1e-2, build: Path | None = None, workers: int = 2, scheduler=None, progress: bool = True,
-            resume: bool = False, fmus: str = "native") -> dict:
+def run_map(
+    system: str,
+    out: Path,
+    *,
+    n: int = 2000,
+    method: str = "sobol",
+    seed: int = 0,
+    wiring: str = "additive",
+    step: float = 1e-2,
+    build: Path | None = None,
+    workers: int = 2,
+    scheduler=None,
+    progress: bool = True,
+    resume: bool = False,
+    fmus: str = "native",
+) -> dict:
     """Run the map into ``out``; returns the summary (also ``out/summary.json``). ``fmus``: the
     kind of unit a build made here holds (a given ``build`` keeps what it has)."""
     from cosim.master import Master
+
     from .build import prepare_build
 
     if system not in OUTPUTS:
@@ -68,14 +88,19 @@ def run_map(system: str, out: Path, *, n: int = 2000, method: str = "sobol", see
     start = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
     build = Path(build) if build is not None else out / "build"
-    ssp = {"without": build / "ssp" / f"{system}_nominal.ssp",
-           "with": build / ("ssp" if wiring == "additive" else "error/ssp") / f"{system}_prefilter.ssp"}
+    ssp = {
+        "without": build / "ssp" / f"{system}_nominal.ssp",
+        "with": build / ("ssp" if wiring == "additive" else "error/ssp") / f"{system}_prefilter.ssp",
+    }
     if not all(p.is_file() for p in ssp.values()):
         prepare_build(build, fmus)
     names, values = sample(system, n, method, seed)
     horizon = SYSTEMS[f"{system}_nominal"].stop_time
     record = [r for r in RECORD[system] if r.startswith("plant.")]
-    batches = {"without": (f"{system}_nominal", {}), "with": (f"{system}_prefilter", WIRINGS[f"{system}_prefilter"][wiring])}
+    batches = {
+        "without": (f"{system}_nominal", {}),
+        "with": (f"{system}_prefilter", WIRINGS[f"{system}_prefilter"][wiring]),
+    }
     rows = {}
     for kind, (name, wire) in batches.items():
         specs = _specs(system, name, names, values, wire, step)
@@ -84,14 +109,33 @@ def run_map(system: str, out: Path, *, n: int = 2000, method: str = "sobol", see
             nom = m.run(horizon, step)
         nominal = {r: np.asarray(nom[r]) for r in record}
         reduce = functools.partial(vertex_metrics, system, nominal)
-        rows[kind] = run_batch(ssp[kind], specs, out / kind, stop=horizon, step=step, record=record, workers=workers,
-                               scheduler=scheduler, progress=progress, resume=resume, reduce=reduce,
-                               save=False)
+        rows[kind] = run_batch(
+            ssp[kind],
+            specs,
+            out / kind,
+            stop=horizon,
+            step=step,
+            record=record,
+            workers=workers,
+            scheduler=scheduler,
+            progress=progress,
+            resume=resume,
+            reduce=reduce,
+            save=False,
+        )
     table = merge(system, names, rows["without"], rows["with"])
     write_table(table, out / "robustness.csv")
     summary = summarise(system, names, table)
-    summary["settings"] = {"system": system, "vertices": n, "method": method, "seed": seed, "wiring": wiring,
-                           "step": step, "horizon": horizon, "wall_time_s": time.perf_counter() - start}
+    summary["settings"] = {
+        "system": system,
+        "vertices": n,
+        "method": method,
+        "seed": seed,
+        "wiring": wiring,
+        "step": step,
+        "horizon": horizon,
+        "wall_time_s": time.perf_counter() - start,
+    }
     (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
     (out / "summary.md").write_text(markdown(summary))
     figures(system, names, table, out)
@@ -108,8 +152,13 @@ def merge(system: str, names, without: list[dict], with_k: list[dict]) -> list[d
     table = []
     for a in without:
         b = by.get(a["key"], {"status": "missing", "message": "no run with K"})
-        row = {"key": a["key"], **{n: a.get(n) for n in names}, "status_without": a["status"], "status_with": b["status"],
-               "message": "; ".join(m for m in (a.get("message"), b.get("message")) if m)}
+        row = {
+            "key": a["key"],
+            **{n: a.get(n) for n in names},
+            "status_without": a["status"],
+            "status_with": b["status"],
+            "message": "; ".join(m for m in (a.get("message"), b.get("message")) if m),
+        }
         for out in OUTPUTS[system]:
             short = out.split(".")[-1]
             for metric in ("worst", "bias", "dev"):
@@ -127,9 +176,14 @@ def read_table(path: Path) -> list[dict]:
 
 def summarise(system: str, names, table: list[dict]) -> dict:
     ok = [r for r in table if r["status_without"] == "ok" and r["status_with"] == "ok"]
-    res = {"vertices": len(table), "finished": len(ok),
-           "failed": [{"key": r["key"], "vertex": {n: r[n] for n in names}, "message": r["message"]}
-                      for r in table if r not in ok], "outputs": {}}
+    res = {
+        "vertices": len(table),
+        "finished": len(ok),
+        "failed": [
+            {"key": r["key"], "vertex": {n: r[n] for n in names}, "message": r["message"]} for r in table if r not in ok
+        ],
+        "outputs": {},
+    }
     for out in OUTPUTS[system]:
         short = out.split(".")[-1]
         a = np.array([float(r[f"worst_{short}_without"]) for r in ok])
@@ -141,28 +195,41 @@ def summarise(system: str, names, table: list[dict]) -> dict:
             "worst_without": {f"p{q}": float(np.percentile(a, q)) for q in PERCENTILES},
             "worst_with": {f"p{q}": float(np.percentile(b, q)) for q in PERCENTILES},
             "share_improved": float(np.mean(b < a)),
-            "worst_vertex_with_K": {"key": worst["key"], **{n: float(worst[n]) for n in names},
-                                    "worst_with": float(worst[f"worst_{short}_with"]),
-                                    "worst_without": float(worst[f"worst_{short}_without"])},
+            "worst_vertex_with_K": {
+                "key": worst["key"],
+                **{n: float(worst[n]) for n in names},
+                "worst_with": float(worst[f"worst_{short}_with"]),
+                "worst_without": float(worst[f"worst_{short}_without"]),
+            },
         }
     return res
 
 
 def markdown(summary: dict) -> str:
     s = summary.get("settings", {})
-    lines = [f"# Robustness map: {s.get('system')}, {summary['vertices']} vertices ({s.get('method')}, seed "
-             f"{s.get('seed')}), {s.get('wiring')} wiring, h = {s.get('step')} s", "",
-             f"Finished {summary['finished']} of {summary['vertices']}; worst |error| to the paper's reference "
-             "after the settling window, percentiles over the vertices.", "",
-             "| output | | p50 | p90 | p99 | max | share K improves | worst vertex with K |", "|---|---|---|---|---|---|---|---|"]
+    lines = [
+        f"# Robustness map: {s.get('system')}, {summary['vertices']} vertices ({s.get('method')}, seed "
+        f"{s.get('seed')}), {s.get('wiring')} wiring, h = {s.get('step')} s",
+        "",
+        f"Finished {summary['finished']} of {summary['vertices']}; worst |error| to the paper's reference "
+        "after the settling window, percentiles over the vertices.",
+        "",
+        "| output | | p50 | p90 | p99 | max | share K improves | worst vertex with K |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for out, o in summary["outputs"].items():
         wv = o["worst_vertex_with_K"]
         where = ", ".join(f"{k} = {v:.4g}" for k, v in wv.items() if k not in ("key", "worst_with", "worst_without"))
         for label in ("without", "with"):
             p = o[f"worst_{label}"]
-            lines.append(f"| {out} | {label} K | {p['p50']:.4g} | {p['p90']:.4g} | {p['p99']:.4g} | {p['p100']:.4g} | "
-                         + (f"{o['share_improved']:.3f} | {wv['key']} ({where}): {wv['worst_with']:.4g} |"
-                            if label == "with" else " | |"))
+            lines.append(
+                f"| {out} | {label} K | {p['p50']:.4g} | {p['p90']:.4g} | {p['p99']:.4g} | {p['p100']:.4g} | "
+                + (
+                    f"{o['share_improved']:.3f} | {wv['key']} ({where}): {wv['worst_with']:.4g} |"
+                    if label == "with"
+                    else " | |"
+                )
+            )
     for f in summary["failed"]:
         lines.append(f"\nfailed {f['key']} ({f['vertex']}): {f['message'][:200]}")
     return "\n".join(lines) + "\n"
@@ -182,8 +249,14 @@ def influential(system: str, names, table: list[dict]) -> tuple[str, str]:
     score = {}
     for n in rest:
         x = np.array([float(r[n]) for r in ok])
-        score[n] = sum(abs(spearmanr(x, [float(r[f"worst_{o.split('.')[-1]}_without"]) for r in ok])[0] or 0.0)
-                       for o in OUTPUTS[system]) if len(ok) > 2 else 0.0
+        score[n] = (
+            sum(
+                abs(spearmanr(x, [float(r[f"worst_{o.split('.')[-1]}_without"]) for r in ok])[0] or 0.0)
+                for o in OUTPUTS[system]
+            )
+            if len(ok) > 2
+            else 0.0
+        )
     return first, max(score, key=lambda k: (np.nan_to_num(score[k]), k))
 
 

@@ -26,14 +26,20 @@ def _scara_connections(prefilter: bool):
     c = []
     for i in JOINTS:
         if prefilter:
-            c += [("reference", f"y[{i}]", "prefilter", f"r[{i}]"), ("plant", f"q[{i}]", "prefilter", f"y[{i}]"),
-                  ("prefilter", f"u[{i}]", "feedback", f"yr[{i}]")]
+            c += [
+                ("reference", f"y[{i}]", "prefilter", f"r[{i}]"),
+                ("plant", f"q[{i}]", "prefilter", f"y[{i}]"),
+                ("prefilter", f"u[{i}]", "feedback", f"yr[{i}]"),
+            ]
         else:
             c.append(("reference", f"y[{i}]", "feedback", f"yr[{i}]"))
-        c += [("reference", f"y_d[{i}]", "feedback", f"yr_d[{i}]"),
-              ("reference", f"y_dd[{i}]", "feedback", f"yr_dd[{i}]"),
-              ("plant", f"q[{i}]", "feedback", f"q[{i}]"), ("plant", f"qd[{i}]", "feedback", f"qd[{i}]"),
-              ("feedback", f"tau[{i}]", "plant", f"tau[{i}]")]
+        c += [
+            ("reference", f"y_d[{i}]", "feedback", f"yr_d[{i}]"),
+            ("reference", f"y_dd[{i}]", "feedback", f"yr_dd[{i}]"),
+            ("plant", f"q[{i}]", "feedback", f"q[{i}]"),
+            ("plant", f"qd[{i}]", "feedback", f"qd[{i}]"),
+            ("feedback", f"tau[{i}]", "plant", f"tau[{i}]"),
+        ]
     return tuple(c)
 
 
@@ -41,8 +47,11 @@ def _crane_connections(prefilter: bool):
     c = []
     for i, axis in enumerate(("x", "z"), start=1):
         if prefilter:
-            c += [("reference", f"y[{i}]", "prefilter", f"r[{i}]"), ("plant", f"{axis}m", "prefilter", f"y[{i}]"),
-                  ("prefilter", f"u[{i}]", "feedback", f"{axis}r")]
+            c += [
+                ("reference", f"y[{i}]", "prefilter", f"r[{i}]"),
+                ("plant", f"{axis}m", "prefilter", f"y[{i}]"),
+                ("prefilter", f"u[{i}]", "feedback", f"{axis}r"),
+            ]
         else:
             c.append(("reference", f"y[{i}]", "feedback", f"{axis}r"))
         c += [("reference", f"y{d}[{i}]", "feedback", f"{axis}r{d}") for d in CRANE_REF_SUFFIX[1:]]
@@ -62,8 +71,9 @@ def machine_of(system: str) -> str:
     """The machine of ``machines.MACHINES`` an SSP system name (``<machine>_<loop>``) belongs to."""
     machine = system.split("_")[0]
     if machine not in MACHINES:
-        raise ValueError(f"system {system!r}: expected <machine>_nominal or <machine>_prefilter, machine one of "
-                         f"{sorted(MACHINES)}")
+        raise ValueError(
+            f"system {system!r}: expected <machine>_nominal or <machine>_prefilter, machine one of {sorted(MACHINES)}"
+        )
     return machine
 
 
@@ -76,12 +86,16 @@ def substep_overrides(system: str, h: float) -> dict[str, dict[str, float]]:
 UNCERTAIN = {name: _nominal_uncertain(m.uncertain, _fv) for name, m in MACHINES.items()}  # FMI name -> nominal
 SCARA_UNCERTAIN, CRANE_UNCERTAIN = UNCERTAIN["scara"], UNCERTAIN["crane"]
 
+
 def wiring_parameters(machine: str, wiring: str) -> dict[str, dict]:
     """What a pre-filter loop of ``machine`` sets for ``wiring`` (machines.WIRINGS): the
     PreFilter's ``additive``, the feedback's ``feedforward`` and the Reference's kind."""
     w = MACHINE_WIRINGS[wiring]
-    return {"prefilter": {"additive": w.additive}, "feedback": {"feedforward": w.feedforward},
-            "reference": {"kind": MACHINES[machine].reference_kind[wiring]}}
+    return {
+        "prefilter": {"additive": w.additive},
+        "feedback": {"feedforward": w.feedforward},
+        "reference": {"kind": MACHINES[machine].reference_kind[wiring]},
+    }
 
 
 # Per wiring, what the pre-filter loops set (docs/design.md): K on the error with the feedback
@@ -102,12 +116,18 @@ def _with_wiring(name: str, params: dict) -> dict:
 # per machine: the feedback's nominal parameters, the connections
 # and the description (without K, and what K adds)
 _LOOPS = {
-    "scara": (lambda: dict(SCARA_UNCERTAIN), _scara_connections,
-              "SCARA: steps at t = 1 s through the computed-torque feedback (nominal p0) to the arm",
-              ", with the H-infinity pre-filter K(s) between reference and feedback"),
-    "crane": (lambda: {"m0": CRANE_UNCERTAIN["m"], "M0": CRANE_UNCERTAIN["M"]}, _crane_connections,
-              "2-D crane: the sinusoid of eq 36 through the dynamic flatness-based feedback (nominal p0)",
-              ", with the H-infinity pre-filter K(s)"),
+    "scara": (
+        lambda: dict(SCARA_UNCERTAIN),
+        _scara_connections,
+        "SCARA: steps at t = 1 s through the computed-torque feedback (nominal p0) to the arm",
+        ", with the H-infinity pre-filter K(s) between reference and feedback",
+    ),
+    "crane": (
+        lambda: {"m0": CRANE_UNCERTAIN["m"], "M0": CRANE_UNCERTAIN["M"]},
+        _crane_connections,
+        "2-D crane: the sinusoid of eq 36 through the dynamic flatness-based feedback (nominal p0)",
+        ", with the H-infinity pre-filter K(s)",
+    ),
 }
 
 
@@ -117,13 +137,22 @@ def _system(machine: str, prefilter: bool) -> SystemSpec:
     name = f"{machine}_prefilter" if prefilter else f"{machine}_nominal"
     components = {"reference": f"{stem}Reference", "feedback": f"{stem}Feedback", "plant": f"{stem}Plant"}
     uncertain = UNCERTAIN[machine]
-    params = {"reference": {"kind": MACHINES[machine].reference_kind[None]},
-              "feedback": {**nominal(), "feedforward": True}, "plant": dict(uncertain)}
+    params = {
+        "reference": {"kind": MACHINES[machine].reference_kind[None]},
+        "feedback": {**nominal(), "feedforward": True},
+        "plant": dict(uncertain),
+    }
     if prefilter:
         components["prefilter"] = f"{stem}PreFilter"
         params = _with_wiring(name, params)
-    return SystemSpec(name, text + (with_k if prefilter else ""), components, connections(prefilter), params,
-                      stop_time=MACHINES[machine].stop_time)
+    return SystemSpec(
+        name,
+        text + (with_k if prefilter else ""),
+        components,
+        connections(prefilter),
+        params,
+        stop_time=MACHINES[machine].stop_time,
+    )
 
 
 SYSTEMS = {s.name: s for s in (_system(m, k) for m in MACHINES for k in (False, True))}

@@ -8,7 +8,7 @@ overrides, and records the vertex's values (and whatever the caller adds) as its
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
@@ -62,8 +62,16 @@ def study_vertices(system: str, n: int, which: str = "grid"):
     return grid.names, [machine.at(grid.names, row) for row in values]
 
 
-def run_specs(ssp: str, vertices, *, step: float, wiring: dict | None = None, extra=(),
-              meta: Callable[[object], dict] = lambda p: {}, key: str = "v{:03d}") -> list[RunSpec]:
+def run_specs(
+    ssp: str,
+    vertices,
+    *,
+    step: float,
+    wiring: dict | None = None,
+    extra=(),
+    meta: Callable[[object], dict] = lambda p: {},
+    key: str = "v{:03d}",
+) -> list[RunSpec]:
     """One ``RunSpec`` per vertex (a parameters object) of the SSP system ``ssp``.
 
     Parameters

@@ -76,8 +76,9 @@ def make_designs(folder):
         C[0, -1] = 0.01
         D = d * np.eye(n)
         path = folder / f"{system}.json"
-        path.write_text(json.dumps({"system": system, "K": {"A": A.tolist(), "B": B.tolist(),
-                                                            "C": C.tolist(), "D": D.tolist()}}))
+        path.write_text(
+            json.dumps({"system": system, "K": {"A": A.tolist(), "B": B.tolist(), "C": C.tolist(), "D": D.tolist()}})
+        )
         designs.append(path)
     return designs
 
@@ -196,11 +197,14 @@ def comma_locale(tmp_path_factory):
         if shutil.which("locale") and present():
             return COMMA_LOCALE
         if shutil.which("localedef") is None:
-            skip(f"SKIPPED LOUDLY: no {COMMA_LOCALE} and no localedef to generate it "
-                 "(apt-get install -y locales): the comma-decimal locale checks did not run")
-        done = subprocess.run(["localedef", "-i", "de_DE", "-f", "UTF-8", COMMA_LOCALE], capture_output=True,
-                              text=True)
+            skip(
+                f"SKIPPED LOUDLY: no {COMMA_LOCALE} and no localedef to generate it "
+                "(apt-get install -y locales): the comma-decimal locale checks did not run"
+            )
+        done = subprocess.run(["localedef", "-i", "de_DE", "-f", "UTF-8", COMMA_LOCALE], capture_output=True, text=True)
         if done.returncode != 0 or not present():
-            skip(f"SKIPPED LOUDLY: localedef could not generate {COMMA_LOCALE} ({done.stderr.strip()[-300:]}): "
-                 "the comma-decimal locale checks did not run")
+            skip(
+                f"SKIPPED LOUDLY: localedef could not generate {COMMA_LOCALE} ({done.stderr.strip()[-300:]}): "
+                "the comma-decimal locale checks did not run"
+            )
     return COMMA_LOCALE

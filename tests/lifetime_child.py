@@ -37,9 +37,16 @@ def main(path: str, n: int) -> dict:
             unit.step(0.0, 1e-3)
         if k + 1 == warm:
             rss_warm = rss_mib()
-    return {"rss_warm": rss_warm, "rss_end": rss_mib(), "warm": warm, "n": n,
-            "sys_path_before": path_before, "sys_path_after": len(sys.path),
-            "leftover": sorted(os.listdir(tempfile.gettempdir())), "mapped_copies": mapped_copies()}
+    return {
+        "rss_warm": rss_warm,
+        "rss_end": rss_mib(),
+        "warm": warm,
+        "n": n,
+        "sys_path_before": path_before,
+        "sys_path_after": len(sys.path),
+        "leftover": sorted(os.listdir(tempfile.gettempdir())),
+        "mapped_copies": mapped_copies(),
+    }
 
 
 if __name__ == "__main__":

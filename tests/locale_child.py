@@ -66,9 +66,9 @@ def me_errors(ssp_dir: Path) -> dict:
     """A NaN continuous state given at t = 0.25 s, and a slack rope that fmpy's ME loop (CVode's
     root finding) runs into: the messages the host's logger gets from the containers."""
     from fmpy import simulate_fmu
+    from me_host import MeUnit
 
     from cosim.me_container import build_me_container
-    from me_host import MeUnit
 
     out = {}
     with tempfile.TemporaryDirectory(prefix="varload_locale_me_") as tmp:
@@ -86,10 +86,14 @@ def me_errors(ssp_dir: Path) -> dict:
         unit.free()
         logged = []
         try:
-            simulate_fmu(str(build_me_container(ssp_dir / "crane_nominal.ssp", work)), fmi_type="ModelExchange",
-                         relative_tolerance=1e-8, stop_time=2.0, logger=lambda *a: logged.append(a[-1].decode()),
-                         start_values={"reference.amplitude[2]": 0.3, "reference.omega[2]": 7.0,
-                                       "reference.phase[2]": 0.0})
+            simulate_fmu(
+                str(build_me_container(ssp_dir / "crane_nominal.ssp", work)),
+                fmi_type="ModelExchange",
+                relative_tolerance=1e-8,
+                stop_time=2.0,
+                logger=lambda *a: logged.append(a[-1].decode()),
+                start_values={"reference.amplitude[2]": 0.3, "reference.omega[2]": 7.0, "reference.phase[2]": 0.0},
+            )
         except Exception as err:
             out["slack_rope"] = {"call": str(err), "messages": logged}
     return out

@@ -26,21 +26,31 @@ class MeUnit:
         directory = str(fmu) if Path(fmu).is_dir() else extract(str(fmu), str(tmp))  # a folder: unzipped already
         cls = FMU3Model if self.fmi3 else FMU2Model
         token = {"guid": self.md.instantiationToken if self.fmi3 else self.md.guid}
-        self.fmu = cls(unzipDirectory=directory, modelIdentifier=self.md.modelExchange.modelIdentifier,
-                       instanceName=name, **token)
+        self.fmu = cls(
+            unzipDirectory=directory, modelIdentifier=self.md.modelExchange.modelIdentifier, instanceName=name, **token
+        )
         if self.fmi3:
+
             def log3(env, status, category, message):
                 self.messages.append(message.decode())
                 self.log.append((status, message.decode()))
+
             self._log3 = log3
             self.fmu.instantiate(logMessage=log3)
         else:
-            from fmpy.fmi2 import fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2CallbackAllocateMemoryTYPE, \
-                fmi2CallbackFreeMemoryTYPE, calloc, free
+            from fmpy.fmi2 import (
+                calloc,
+                fmi2CallbackAllocateMemoryTYPE,
+                fmi2CallbackFreeMemoryTYPE,
+                fmi2CallbackFunctions,
+                fmi2CallbackLoggerTYPE,
+                free,
+            )
 
             def log(env, instance, status, category, message):
                 self.messages.append(message.decode())
                 self.log.append((status, message.decode()))
+
             self._callbacks = fmi2CallbackFunctions()
             self._callbacks.logger = fmi2CallbackLoggerTYPE(log)
             self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
@@ -48,8 +58,11 @@ class MeUnit:
             self.fmu.instantiate(callbacks=self._callbacks)
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
         self.variables = {v.name: v for v in self.md.modelVariables}
-        self.states = [v.name for v in self.md.modelVariables
-                       if v.causality == "local" and self.variables.get(f"der({v.name})") is not None]
+        self.states = [
+            v.name
+            for v in self.md.modelVariables
+            if v.causality == "local" and self.variables.get(f"der({v.name})") is not None
+        ]
         self.derivatives = [f"der({s})" for s in self.states]
         self.inputs = [v.name for v in self.md.modelVariables if v.causality == "input"]
         self.outputs = [v.name for v in self.md.modelVariables if v.causality == "output"]
@@ -105,7 +118,8 @@ class MeUnit:
     def get_derivatives(self) -> np.ndarray:
         dx = np.zeros(self.nx)
         (self.fmu.getContinuousStateDerivatives if self.fmi3 else self.fmu.getDerivatives)(
-            dx.ctypes.data_as(DOUBLES), self.nx)
+            dx.ctypes.data_as(DOUBLES), self.nx
+        )
         return dx
 
     def get_indicators(self) -> np.ndarray:
@@ -119,8 +133,11 @@ class MeUnit:
 
     def jacobian(self, unknowns, knowns) -> np.ndarray:
         """d unknowns / d knowns, one directional derivative per known (a unit seed)."""
-        return np.column_stack([self.directional(unknowns, [k], [1.0]) for k in knowns]) if knowns else \
-            np.zeros((len(unknowns), 0))
+        return (
+            np.column_stack([self.directional(unknowns, [k], [1.0]) for k in knowns])
+            if knowns
+            else np.zeros((len(unknowns), 0))
+        )
 
     def renew(self):
         """Free the instance and instantiate a new one from the same loaded library (fmpy's

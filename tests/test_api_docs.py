@@ -14,15 +14,23 @@ from cosim.unit import Unit
 from fmus.base import VarloadSlave
 
 # (object, its documentation holder, sections required besides Parameters)
-API = [(Master.__init__, Master, ("Raises",)), (Master.run, Master.run, ("Returns", "Raises")),
-       (Master.reset, Master.reset, ("Raises",)), (Unit.__init__, Unit, ("Raises",)),
-       (Unit.initialize, Unit.initialize, ("Raises",)), (Unit.set, Unit.set, ("Raises",)),
-       (Unit.get, Unit.get, ("Returns", "Raises")), (Unit.step, Unit.step, ("Raises",)),
-       (run_batch, run_batch, ("Returns",)), (design, design, ("Returns", "Raises")),
-       (VarloadSlave.__init__, VarloadSlave, ()), (VarloadSlave.parameter, VarloadSlave.parameter, ()),
-       (VarloadSlave.parameter_vector, VarloadSlave.parameter_vector, ()),
-       (VarloadSlave.input_vector, VarloadSlave.input_vector, ()),
-       (VarloadSlave.output_vector, VarloadSlave.output_vector, ())]
+API = [
+    (Master.__init__, Master, ("Raises",)),
+    (Master.run, Master.run, ("Returns", "Raises")),
+    (Master.reset, Master.reset, ("Raises",)),
+    (Unit.__init__, Unit, ("Raises",)),
+    (Unit.initialize, Unit.initialize, ("Raises",)),
+    (Unit.set, Unit.set, ("Raises",)),
+    (Unit.get, Unit.get, ("Returns", "Raises")),
+    (Unit.step, Unit.step, ("Raises",)),
+    (run_batch, run_batch, ("Returns",)),
+    (design, design, ("Returns", "Raises")),
+    (VarloadSlave.__init__, VarloadSlave, ()),
+    (VarloadSlave.parameter, VarloadSlave.parameter, ()),
+    (VarloadSlave.parameter_vector, VarloadSlave.parameter_vector, ()),
+    (VarloadSlave.input_vector, VarloadSlave.input_vector, ()),
+    (VarloadSlave.output_vector, VarloadSlave.output_vector, ()),
+]
 
 
 def sections(doc: str) -> dict[str, str]:
@@ -63,4 +71,5 @@ def test_the_checker_catches_an_undocumented_parameter():
         a : int
             The a.
         """
+
     assert documented(sections(f.__doc__)["Parameters"]) == {"a"}

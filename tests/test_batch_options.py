@@ -25,8 +25,21 @@ def test_output_interval_saves_every_kth_sample_and_reduce_sees_every_step(any_s
         seen[len(result)] = float(result["time"][-1])
         return {"samples": len(result), "worst_q1": float(np.abs(result["plant.q[1]"]).max())}
 
-    rows = {r["key"]: r for r in run_batch(ssp, SPECS, tmp_path, stop=1.0, step=0.01, record=RECORD, workers=1,
-                                           progress=False, reduce=reduce, output_interval=0.05)}
+    rows = {
+        r["key"]: r
+        for r in run_batch(
+            ssp,
+            SPECS,
+            tmp_path,
+            stop=1.0,
+            step=0.01,
+            record=RECORD,
+            workers=1,
+            progress=False,
+            reduce=reduce,
+            output_interval=0.05,
+        )
+    }
     assert seen == {101: 1.0}  # every step of the 1 s run reached reduce
     for spec in SPECS:
         full = full_run(ssp, spec.parameters)
@@ -41,16 +54,33 @@ def test_output_interval_saves_every_kth_sample_and_reduce_sees_every_step(any_s
 
 
 def test_save_false_keeps_the_index_only(any_ssp_dir, tmp_path):
-    rows = run_batch(any_ssp_dir / "scara_nominal.ssp", SPECS, tmp_path, stop=0.5, step=0.01, record=RECORD,
-                     workers=1, progress=False, save=False)
+    rows = run_batch(
+        any_ssp_dir / "scara_nominal.ssp",
+        SPECS,
+        tmp_path,
+        stop=0.5,
+        step=0.01,
+        record=RECORD,
+        workers=1,
+        progress=False,
+        save=False,
+    )
     assert [r["status"] for r in rows] == ["ok", "ok"] and all(r["file"] == "" for r in rows)
     assert sorted(p.name for p in tmp_path.glob("*.csv")) == ["index.csv"]
 
 
 def test_an_output_interval_off_the_step_grid_fails_before_any_run(any_ssp_dir, tmp_path):
     with pytest.raises(ValueError, match="output interval 0.015 s is not a positive multiple of the step 0.01 s"):
-        run_batch(any_ssp_dir / "scara_nominal.ssp", SPECS, tmp_path / "b", stop=0.5, step=0.01, workers=1,
-                  progress=False, output_interval=0.015)
+        run_batch(
+            any_ssp_dir / "scara_nominal.ssp",
+            SPECS,
+            tmp_path / "b",
+            stop=0.5,
+            step=0.01,
+            workers=1,
+            progress=False,
+            output_interval=0.015,
+        )
     assert not (tmp_path / "b").exists()
 
 
@@ -60,8 +90,9 @@ def test_one_pool_serves_several_batches_and_other_work(native_ssp_dir, tmp_path
         out = {}
         for name in ("scara_nominal", "scara_prefilter"):
             ssp = native_ssp_dir / f"{name}.ssp"
-            out[name] = run_batch(ssp, SPECS, tmp_path / name, stop=1.0, step=0.01, record=RECORD, progress=False,
-                                  pool=pool)
+            out[name] = run_batch(
+                ssp, SPECS, tmp_path / name, stop=1.0, step=0.01, record=RECORD, progress=False, pool=pool
+            )
             assert [r["status"] for r in out[name]] == ["ok", "ok"]
             for spec in SPECS:
                 saved, full = read_csv(tmp_path / name / f"{spec.key}.csv"), full_run(ssp, spec.parameters)
@@ -80,9 +111,21 @@ def test_the_study_way_pool_reduce_and_interval_equal_a_plain_run(native_ssp_dir
 
     ssp = native_ssp_dir / "scara_nominal.ssp"
     with worker_pool(2) as pool:
-        rows = {r["key"]: r for r in run_batch(ssp, SPECS, tmp_path, stop=4.0, step=0.01, record=RECORD,
-                                               progress=False, pool=pool, output_interval=0.05,
-                                               reduce=functools.partial(vertex_metrics, "scara"))}
+        rows = {
+            r["key"]: r
+            for r in run_batch(
+                ssp,
+                SPECS,
+                tmp_path,
+                stop=4.0,
+                step=0.01,
+                record=RECORD,
+                progress=False,
+                pool=pool,
+                output_interval=0.05,
+                reduce=functools.partial(vertex_metrics, "scara"),
+            )
+        }
     for spec in SPECS:
         full = full_run(ssp, spec.parameters, stop=4.0)
         expected = vertex_metrics("scara", full)
@@ -94,14 +137,15 @@ def test_the_study_way_pool_reduce_and_interval_equal_a_plain_run(native_ssp_dir
 def test_a_failed_runs_points_are_decimated_up_to_the_failure(any_ssp_dir, tmp_path):
     ssp = any_ssp_dir / "crane_prefilter.ssp"
     slack = RunSpec("slack", {"reference": {"amplitude[2]": 0.3, "omega[2]": 7.0, "phase[2]": 0.0}})  # fails at 0.49 s
-    (row,) = run_batch(ssp, [slack], tmp_path, stop=2.0, step=0.01, record=["plant.zm"], workers=1,
-                       progress=False, output_interval=0.1)
+    (row,) = run_batch(
+        ssp, [slack], tmp_path, stop=2.0, step=0.01, record=["plant.zm"], workers=1, progress=False, output_interval=0.1
+    )
     assert row["status"] == "failed" and row["file"] == "slack.failed.csv"
     saved = read_csv(tmp_path / row["file"])
     with pytest.raises(SimulationError) as failure, Master(ssp, slack.parameters, ["plant.zm"]) as m:
         m.run(2.0, 0.01)
     points = failure.value.result
-    assert saved["time"][:-1].tolist() == pytest.approx(points["time"][::10].tolist()[:len(saved) - 1], abs=1e-12)
+    assert saved["time"][:-1].tolist() == pytest.approx(points["time"][::10].tolist()[: len(saved) - 1], abs=1e-12)
     assert saved["time"][-1] == points["time"][-1]  # the moment it stopped is kept
 
 
@@ -109,8 +153,17 @@ def test_a_failing_reduce_keeps_the_points_under_the_failed_name(any_ssp_dir, tm
     def reduce(result):
         raise ZeroDivisionError("no metric")
 
-    (row,) = run_batch(any_ssp_dir / "scara_nominal.ssp", SPECS[:1], tmp_path, stop=0.5, step=0.01, record=RECORD,
-                       workers=1, progress=False, reduce=reduce)
+    (row,) = run_batch(
+        any_ssp_dir / "scara_nominal.ssp",
+        SPECS[:1],
+        tmp_path,
+        stop=0.5,
+        step=0.01,
+        record=RECORD,
+        workers=1,
+        progress=False,
+        reduce=reduce,
+    )
     assert row["status"] == "failed" and row["message"] == "reduce: ZeroDivisionError: no metric"
     assert row["file"] == "light.failed.csv" and len(read_csv(tmp_path / row["file"])) == 51
 
@@ -142,8 +195,16 @@ def test_a_cancelled_batch_stops_waiting_and_says_so(native_ssp_dir, tmp_path):
     cancel.set()
     specs = [RunSpec(f"v{i}", {"plant": {"m4": 2.0 + i / 10}}, {"m4": 2.0 + i / 10}) for i in range(6)]
     with worker_pool(1) as pool:
-        rows = run_batch(native_ssp_dir / "scara_nominal.ssp", specs, tmp_path, stop=1.0, step=0.01, progress=False,
-                         pool=pool, cancel=cancel)
+        rows = run_batch(
+            native_ssp_dir / "scara_nominal.ssp",
+            specs,
+            tmp_path,
+            stop=1.0,
+            step=0.01,
+            progress=False,
+            pool=pool,
+            cancel=cancel,
+        )
         pool.terminate()  # what the main job does next: the handed-over runs end with it
     assert [r["status"] for r in rows] == ["failed"] * 6 and {r["message"] for r in rows} == {"cancelled"}
     assert [r["key"] for r in read_index(tmp_path)] == [s.key for s in specs]  # the index says what happened

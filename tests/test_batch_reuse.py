@@ -12,14 +12,21 @@ from cosim.master import Master
 def test_reused_units_give_the_fresh_answer_after_other_and_failed_runs(ssp_dir, tmp_path):
     ssp = ssp_dir / "crane_prefilter.ssp"
     slack = {"reference": {"amplitude[2]": 0.3, "omega[2]": 7.0, "phase[2]": 0.0}}
-    specs = [RunSpec("a", {"plant": {"m": 1.4}}),
-             RunSpec("heavy", {"plant": {"m": 1.6, "M": 0.6}}),
-             RunSpec("slack", slack),                      # fails at t = 0.49 s
-             RunSpec("typo", {"plant": {"mm": 1.0}}),      # refused before it runs
-             RunSpec("a_again", {"plant": {"m": 1.4}})]
+    specs = [
+        RunSpec("a", {"plant": {"m": 1.4}}),
+        RunSpec("heavy", {"plant": {"m": 1.6, "M": 0.6}}),
+        RunSpec("slack", slack),  # fails at t = 0.49 s
+        RunSpec("typo", {"plant": {"mm": 1.0}}),  # refused before it runs
+        RunSpec("a_again", {"plant": {"m": 1.4}}),
+    ]
     rows = {r["key"]: r for r in run_batch(ssp, specs, tmp_path, stop=2.0, step=1e-2, workers=1, progress=False)}
-    assert [rows[k]["status"] for k in ("a", "heavy", "slack", "typo", "a_again")] == \
-        ["ok", "ok", "failed", "failed", "ok"]
+    assert [rows[k]["status"] for k in ("a", "heavy", "slack", "typo", "a_again")] == [
+        "ok",
+        "ok",
+        "failed",
+        "failed",
+        "ok",
+    ]
     assert batch._MASTERS == {}  # an in-process batch frees what it kept
     first, again = read_csv(tmp_path / "a.csv"), read_csv(tmp_path / "a_again.csv")
     with Master(ssp, {"plant": {"m": 1.4}}) as m:

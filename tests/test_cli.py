@@ -4,30 +4,50 @@ import numpy as np
 import pytest
 from fmpy.util import read_csv
 
-from study.cli import main, parse_assignment
 from cosim.master import simulate
+from study.cli import main, parse_assignment
 
 
 def test_run_writes_the_masters_result_as_csv(ssp_dir, tmp_path, capsys):
     out = tmp_path / "run.csv"
-    rc = main(["run", str(ssp_dir / "scara_nominal.ssp"), "--stop", "2", "--step", "0.01", "--set", "plant.m4=4",
-               "--record", "plant.q[3]", "feedback.tau[3]", "--out", str(out), "--no-progress"])
+    rc = main(
+        [
+            "run",
+            str(ssp_dir / "scara_nominal.ssp"),
+            "--stop",
+            "2",
+            "--step",
+            "0.01",
+            "--set",
+            "plant.m4=4",
+            "--record",
+            "plant.q[3]",
+            "feedback.tau[3]",
+            "--out",
+            str(out),
+            "--no-progress",
+        ]
+    )
     assert rc == 0
     csv = read_csv(out)
-    direct = simulate(ssp_dir / "scara_nominal.ssp", 2.0, 0.01, {"plant": {"m4": 4.0}},
-                      ["plant.q[3]", "feedback.tau[3]"])
+    direct = simulate(
+        ssp_dir / "scara_nominal.ssp", 2.0, 0.01, {"plant": {"m4": 4.0}}, ["plant.q[3]", "feedback.tau[3]"]
+    )
     assert len(csv) == 201
     for name in ("time", "plant.q[3]", "feedback.tau[3]"):
         np.testing.assert_array_equal(csv[name], direct[name])
     assert "plant.q[3]" in capsys.readouterr().out
 
 
-@pytest.mark.parametrize("args, message", [
-    (["--set", "plant.m4"], "expected UNIT.VARIABLE=VALUE"),
-    (["--set", "plant.m4=heavy"], "not a number"),
-    (["--set", "plant.nope=1"], "has no variable 'nope'"),
-    (["--wiring", "error"], "--wiring applies to"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--set", "plant.m4"], "expected UNIT.VARIABLE=VALUE"),
+        (["--set", "plant.m4=heavy"], "not a number"),
+        (["--set", "plant.nope=1"], "has no variable 'nope'"),
+        (["--wiring", "error"], "--wiring applies to"),
+    ],
+)
 def test_bad_arguments_exit_2_with_one_line(ssp_dir, capsys, args, message):
     rc = main(["run", str(ssp_dir / "scara_nominal.ssp"), "--stop", "0.1", "--step", "0.01", *args])
     err = capsys.readouterr().err
@@ -36,9 +56,25 @@ def test_bad_arguments_exit_2_with_one_line(ssp_dir, capsys, args, message):
 
 def test_failed_run_keeps_what_ran(ssp_dir, tmp_path, capsys):
     out = tmp_path / "fail.csv"
-    rc = main(["run", str(ssp_dir / "crane_nominal.ssp"), "--stop", "2", "--step", "0.01", "--no-progress",
-               "--set", "reference.omega[2]=10", "--set", "reference.amplitude[2]=0.5",
-               "--set", "reference.phase[2]=0", "--out", str(out)])
+    rc = main(
+        [
+            "run",
+            str(ssp_dir / "crane_nominal.ssp"),
+            "--stop",
+            "2",
+            "--step",
+            "0.01",
+            "--no-progress",
+            "--set",
+            "reference.omega[2]=10",
+            "--set",
+            "reference.amplitude[2]=0.5",
+            "--set",
+            "reference.phase[2]=0",
+            "--out",
+            str(out),
+        ]
+    )
     assert rc == 1  # a unit failed (2 is for bad input)
     assert "unit 'feedback'" in capsys.readouterr().err
     assert 1 < len(read_csv(out)) < 201

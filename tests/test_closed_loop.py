@@ -33,8 +33,12 @@ def error_ode_solution(coeffs, e0, t):
 
 def test_scara_exact_at_nominal_parameters():
     p = ScaraParams(m4=2.6, Fv1=0.3, Fv2=0.7, Fv3=0.03, Fv4=0.07)  # any p, as long as p0 = p
-    ref = Sinusoid(offset=[0.2, -0.3, 0.05, 0.1], amplitude=[0.5, 0.4, 0.05, 0.8],
-                   omega=[1.0, 1.5, 2.0, 0.7], phase=[0.3, 0.0, 1.0, 0.5])
+    ref = Sinusoid(
+        offset=[0.2, -0.3, 0.05, 0.1],
+        amplitude=[0.5, 0.4, 0.05, 0.8],
+        omega=[1.0, 1.5, 2.0, 0.7],
+        phase=[0.3, 0.0, 1.0, 0.5],
+    )
     fb = ScaraFeedback(p, lambda1=[4.0, 3.0, 5.0, 2.0], lambda2=[4.0, 2.0, 6.0, 1.0])
     loop = scara_loop(p, reference=ref, feedback=fb)
     res = loop.simulate(10.0, 0.01, rtol=1e-12, atol=1e-12)
@@ -57,8 +61,9 @@ def test_crane_exact_at_nominal_parameters():
     because theta = thd = 0 and T_L'(0) = zeta2(0) = 0.
     """
     p = CraneParams(m=1.3, M=0.45)
-    fb = CraneFeedback(p, lambda_x=[16.0, 32.0, 24.0, 8.0],
-                       lambda_z=coefficients_from_poles([-1.0, -1.5, -2.0, -3.0])[::-1])
+    fb = CraneFeedback(
+        p, lambda_x=[16.0, 32.0, 24.0, 8.0], lambda_z=coefficients_from_poles([-1.0, -1.5, -2.0, -3.0])[::-1]
+    )
     loop = crane_loop(p, reference=crane_sinusoid(), feedback=fb, xm0=0.3, zm0=1.8)
     res = loop.simulate(10.0, 0.01, rtol=1e-12, atol=1e-12)
     x0, u0 = res.x[0], res.u[0]
@@ -117,7 +122,8 @@ def test_prefilter_wirings_equal_linear_closed_loop_at_nominal(wiring):
     K = LinearFilter.from_statespace(diag_ss(K1, 4))
     amp = np.array([1.0, -0.5, 0.1, 0.7])
     res = scara_loop(reference=Step(amp, t_step=1.0), prefilter=K, wiring=wiring).simulate(
-        8.0, 0.01, rtol=1e-11, atol=1e-11)
+        8.0, 0.01, rtol=1e-11, atol=1e-11
+    )
     num = G01 * K1 if wiring == "error" else G01 * (1 + K1)
     T1 = ct.minreal(num / (1 + G01 * K1), verbose=False)
     after = res.t >= 1.0
@@ -129,8 +135,12 @@ def test_prefilter_wirings_equal_linear_closed_loop_at_nominal(wiring):
 
 def test_additive_wiring_tracks_exactly_at_nominal():
     """With r's derivatives fed forward and a start on the reference, K sees zero error: y = r."""
-    ref = Sinusoid(offset=[0.2, -0.3, 0.05, 0.1], amplitude=[0.5, 0.4, 0.05, 0.8],
-                   omega=[1.0, 1.5, 2.0, 0.7], phase=[0.3, 0.0, 1.0, 0.5])
+    ref = Sinusoid(
+        offset=[0.2, -0.3, 0.05, 0.1],
+        amplitude=[0.5, 0.4, 0.05, 0.8],
+        omega=[1.0, 1.5, 2.0, 0.7],
+        phase=[0.3, 0.0, 1.0, 0.5],
+    )
     K = LinearFilter.from_statespace(diag_ss(ct.tf([2.0, 1.0], [1.0, 3.0]), 4))
     loop = scara_loop(reference=ref, prefilter=K, wiring="additive")
     r0 = ref.evaluate(0.0, 1)

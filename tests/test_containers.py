@@ -12,15 +12,19 @@ from fmpy.validation import validate_fmu
 
 from cosim.batch import RunSpec, run_batch
 from cosim.container import STEP_SIZE
-from study.containers import exposed
 from cosim.master import Master
+from study.containers import exposed
 from study.systems import SYSTEMS
 
-pytestmark = [pytest.mark.slow,  # container FMUs built and run in three hosts
-              pytest.mark.xdist_group("containers")]  # one xdist worker builds the containers (conftest)
+pytestmark = [
+    pytest.mark.slow,  # container FMUs built and run in three hosts
+    pytest.mark.xdist_group("containers"),
+]  # one xdist worker builds the containers (conftest)
 
-CORNER = {"scara": {"plant.m4": 2.0, "plant.Fv[1]": 0.8, "plant.Fv[2]": 0.2, "plant.Fv[3]": 0.08, "plant.Fv[4]": 0.02},
-          "crane": {"plant.m": 1.6, "plant.M": 0.6}}
+CORNER = {
+    "scara": {"plant.m4": 2.0, "plant.Fv[1]": 0.8, "plant.Fv[2]": 0.2, "plant.Fv[3]": 0.08, "plant.Fv[4]": 0.02},
+    "crane": {"plant.m": 1.6, "plant.M": 0.6},
+}
 STOP = {"scara": 4.0, "crane": 6.0}
 
 
@@ -58,8 +62,14 @@ def test_container_equals_master_in_sequential_order(container_dir, ssp_dir, nam
     values = {} if vertex == "nominal" else CORNER[kind(name)]
     cols = outputs(name)
     stop = STOP[kind(name)]
-    res = fmpy.simulate_fmu(str(container_dir / f"{name}.fmu"), stop_time=stop, step_size=STEP_SIZE,
-                            output_interval=STEP_SIZE, start_values=values, output=cols)
+    res = fmpy.simulate_fmu(
+        str(container_dir / f"{name}.fmu"),
+        stop_time=stop,
+        step_size=STEP_SIZE,
+        output_interval=STEP_SIZE,
+        start_values=values,
+        output=cols,
+    )
     with Master(ssp_dir / f"{name}.ssp", as_overrides(values), record=cols) as m:
         ours = m.run(stop, STEP_SIZE, order="sequential")
     assert len(res) == len(ours) == int(round(stop / STEP_SIZE)) + 1
@@ -74,8 +84,9 @@ def test_native_container_equals_master_in_sequential_order(native_container_dir
     stop = STOP[kind(name)]
     fmu = native_container_dir / f"{name}.fmu"
     assert validate_fmu(str(fmu)) == []
-    res = fmpy.simulate_fmu(str(fmu), stop_time=stop, step_size=STEP_SIZE, output_interval=STEP_SIZE,
-                            start_values=values, output=cols)
+    res = fmpy.simulate_fmu(
+        str(fmu), stop_time=stop, step_size=STEP_SIZE, output_interval=STEP_SIZE, start_values=values, output=cols
+    )
     with Master(native_ssp_dir / f"{name}.ssp", as_overrides(values), record=cols) as m:
         ours = m.run(stop, STEP_SIZE, order="sequential")
     assert max(np.abs(res[c] - ours[c]).max() for c in cols) < 1e-9
@@ -83,8 +94,14 @@ def test_native_container_equals_master_in_sequential_order(native_container_dir
 
 def _fmpy_run(args):
     path, m4, stop = args
-    res = fmpy.simulate_fmu(path, stop_time=stop, step_size=STEP_SIZE, output_interval=STEP_SIZE,
-                            start_values={"plant.m4": m4}, output=["plant.q[1]", "plant.q[3]", "feedback.tau[3]"])
+    res = fmpy.simulate_fmu(
+        path,
+        stop_time=stop,
+        step_size=STEP_SIZE,
+        output_interval=STEP_SIZE,
+        start_values={"plant.m4": m4},
+        output=["plant.q[1]", "plant.q[3]", "feedback.tau[3]"],
+    )
     return m4, res
 
 
@@ -92,10 +109,21 @@ def test_a_plain_fmpy_sweep_in_worker_processes_equals_our_batch_runner(containe
     loads = np.linspace(2.0, 4.0, 10)
     stop = 2.0
     with ProcessPoolExecutor(max_workers=2, mp_context=multiprocessing.get_context("spawn")) as pool:
-        theirs = dict(pool.map(_fmpy_run, [(str(container_dir / "scara_nominal.fmu"), float(m4), stop) for m4 in loads]))
+        theirs = dict(
+            pool.map(_fmpy_run, [(str(container_dir / "scara_nominal.fmu"), float(m4), stop) for m4 in loads])
+        )
     specs = [RunSpec(f"m4_{i}", {"plant": {"m4": float(m4)}}, {"m4": float(m4)}) for i, m4 in enumerate(loads)]
-    rows = run_batch(ssp_dir / "scara_nominal.ssp", specs, tmp_path, stop=stop, step=STEP_SIZE, workers=2,
-                     progress=False, order="sequential", record=["plant.q[1]", "plant.q[3]", "feedback.tau[3]"])
+    rows = run_batch(
+        ssp_dir / "scara_nominal.ssp",
+        specs,
+        tmp_path,
+        stop=stop,
+        step=STEP_SIZE,
+        workers=2,
+        progress=False,
+        order="sequential",
+        record=["plant.q[1]", "plant.q[3]", "feedback.tau[3]"],
+    )
     assert [r["status"] for r in rows] == ["ok"] * len(loads)
     for spec in specs:
         ours = read_csv(tmp_path / f"{spec.key}.csv")
@@ -128,8 +156,9 @@ def test_container_runs_in_libcosim_to_the_same_answer(container_dir):
         obs.start_time_series(idx, refs[c], CosimVariableType.REAL)
     assert ex.simulate_until(n * int(round(STEP_SIZE * 1e9)))
     theirs = np.column_stack([np.array(obs.time_series_real_samples(idx, refs[c], 0, n + 1)[2]) for c in cols])
-    res = fmpy.simulate_fmu(path, stop_time=stop, step_size=STEP_SIZE, output_interval=STEP_SIZE,
-                            start_values={"plant.m": 1.6}, output=cols)
+    res = fmpy.simulate_fmu(
+        path, stop_time=stop, step_size=STEP_SIZE, output_interval=STEP_SIZE, start_values={"plant.m": 1.6}, output=cols
+    )
     ours = np.column_stack([res[c] for c in cols])
     k = min(len(theirs), len(ours))
     assert k >= n

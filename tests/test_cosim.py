@@ -6,18 +6,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import design_filter
 from lxml import etree
 
-from conftest import design_filter
 from controllers.closed_loop import crane_loop, scara_loop
 from cosim.master import AlgebraicLoopError, Master, SimulationError
 from cosim.ssp import pack, source_files
-from study.systems import SOURCE_DIR
-from study.systems import DEFAULT_WIRING, SYSTEMS, WIRINGS, SystemSpec, vertex_parameters
 from cosim.unit import Unit
 from plants import crane, scara
 from plants.crane import CraneParams
 from plants.scara import ScaraParams
+from study.systems import DEFAULT_WIRING, SOURCE_DIR, SYSTEMS, WIRINGS, SystemSpec, vertex_parameters
 
 SCHEMA = Path(__import__("fmpy.ssp", fromlist=["x"]).__file__).parent / "schema"
 
@@ -26,10 +25,16 @@ def corner(params_type, uncertain, pick):
     return params_type(**{u.name: (u.low, u.high)[b] for u, b in zip(uncertain, pick)})
 
 
-SCARA_POINTS = [ScaraParams(), corner(ScaraParams, scara.UNCERTAIN, (0, 1, 0, 1, 0)),
-                corner(ScaraParams, scara.UNCERTAIN, (1, 0, 1, 0, 1))]
-CRANE_POINTS = [CraneParams(), corner(CraneParams, crane.UNCERTAIN, (1, 0)),
-                corner(CraneParams, crane.UNCERTAIN, (1, 1))]
+SCARA_POINTS = [
+    ScaraParams(),
+    corner(ScaraParams, scara.UNCERTAIN, (0, 1, 0, 1, 0)),
+    corner(ScaraParams, scara.UNCERTAIN, (1, 0, 1, 0, 1)),
+]
+CRANE_POINTS = [
+    CraneParams(),
+    corner(CraneParams, crane.UNCERTAIN, (1, 0)),
+    corner(CraneParams, crane.UNCERTAIN, (1, 1)),
+]
 
 
 @pytest.mark.parametrize("name", sorted(SYSTEMS))
@@ -70,19 +75,25 @@ def monolithic(system, p, fmu_dir, h, t_final, wiring):
         names = [f"plant.q[{i}]" for i in range(1, 5)]
     else:
         fb = CraneFeedback()
-        ref = (NominalStart(crane_sinusoid(), [fb.lambda_x, fb.lambda_z], [[0.0, 2.0], [0, 0], [0, 0], [0, 0]])
-               if pre and wiring == "additive" else None)
+        ref = (
+            NominalStart(crane_sinusoid(), [fb.lambda_x, fb.lambda_z], [[0.0, 2.0], [0, 0], [0, 0], [0, 0]])
+            if pre and wiring == "additive"
+            else None
+        )
         loop = crane_loop(p, prefilter=design_filter(fmu_dir, "crane") if pre else None, wiring=wiring, reference=ref)
         names = ["plant.xm", "plant.zm"]
     return names, loop.simulate_sampled(t_final, h)
 
 
 # every system at three Table points in its default wiring, the pre-filter loops also in the other one
-CASES = ([(s, i, DEFAULT_WIRING.get(s, "additive")) for s in sorted(SYSTEMS) for i in range(3)]
-         + [(s, 1, "error") for s in sorted(WIRINGS)])
+CASES = [(s, i, DEFAULT_WIRING.get(s, "additive")) for s in sorted(SYSTEMS) for i in range(3)] + [
+    (s, 1, "error") for s in sorted(WIRINGS)
+]
 # the fast loop takes the first point of each system in its default wiring; the rest is slow (2-12 s each)
-CASES = [pytest.param(*c, marks=() if c[1] == 0 and c[2] == DEFAULT_WIRING.get(c[0], "additive") else pytest.mark.slow)
-         for c in CASES]
+CASES = [
+    pytest.param(*c, marks=() if c[1] == 0 and c[2] == DEFAULT_WIRING.get(c[0], "additive") else pytest.mark.slow)
+    for c in CASES
+]
 
 
 @pytest.mark.parametrize("system, vertex, wiring", CASES)
@@ -112,8 +123,11 @@ def test_master_equals_hand_ordered_loop(ssp_dir, fmu_dir):
     fb_in = [f"{s}[{i}]" for s in ("q", "qd", "yr", "yr_d", "yr_dd") for i in range(1, 5)]
     q_names = [f"{s}[{i}]" for s in ("q", "qd") for i in range(1, 5)]
     tau = [f"tau[{i}]" for i in range(1, 5)]
-    with Unit(fmu_dir / "ScaraReference.fmu", "r") as r, Unit(fmu_dir / "ScaraPlant.fmu", "p") as p, \
-            Unit(fmu_dir / "ScaraFeedback.fmu", "f") as f:
+    with (
+        Unit(fmu_dir / "ScaraReference.fmu", "r") as r,
+        Unit(fmu_dir / "ScaraPlant.fmu", "p") as p,
+        Unit(fmu_dir / "ScaraFeedback.fmu", "f") as f,
+    ):
         r.initialize()
         p.initialize({"m4": 2.5})
         f.initialize()
@@ -134,8 +148,11 @@ def test_master_equals_hand_ordered_loop(ssp_dir, fmu_dir):
 
 def test_algebraic_loop_is_an_error_naming_the_units(fmu_dir, tmp_path):
     """Two feedbacks whose torques feed each other's measurements: a real algebraic loop."""
-    conns = tuple(itertools.chain.from_iterable(
-        [("a", f"tau[{i}]", "b", f"q[{i}]"), ("b", f"tau[{i}]", "a", f"q[{i}]")] for i in range(1, 5)))
+    conns = tuple(
+        itertools.chain.from_iterable(
+            [("a", f"tau[{i}]", "b", f"q[{i}]"), ("b", f"tau[{i}]", "a", f"q[{i}]")] for i in range(1, 5)
+        )
+    )
     spec = SystemSpec("loop", "algebraic loop", {"a": "ScaraFeedback", "b": "ScaraFeedback"}, conns, {}, 1.0)
     ssp = pack(spec, fmu_dir, tmp_path, sources=None)
     with pytest.raises(AlgebraicLoopError, match="'a', 'b'"):
@@ -160,8 +177,10 @@ def test_time_grid_from_integer_steps(ssp_dir):
 
 
 def test_fmu_error_stops_the_run_naming_unit_time_and_log(ssp_dir):
-    with Master(ssp_dir / "crane_nominal.ssp", {"reference": {"amplitude[2]": 0.5, "omega[2]": 10.0,
-                                                              "phase[2]": 0.0, "offset[2]": 2.0}}) as m:
+    with Master(
+        ssp_dir / "crane_nominal.ssp",
+        {"reference": {"amplitude[2]": 0.5, "omega[2]": 10.0, "phase[2]": 0.0, "offset[2]": 2.0}},
+    ) as m:
         with pytest.raises(SimulationError) as info:
             m.run(2.0, 0.01)
     err = info.value
@@ -177,10 +196,13 @@ def test_unknown_parameter_or_unit_is_a_clear_error(ssp_dir):
         Master(ssp_dir / "scara_nominal.ssp", {"plant": {"m5": 2.0}})
 
 
-@pytest.mark.parametrize("system, p, names", [
-    ("scara_nominal", SCARA_POINTS[1], [f"plant.q[{i}]" for i in range(1, 5)]),
-    pytest.param("crane_nominal", CRANE_POINTS[2], ["plant.xm", "plant.zm"], marks=pytest.mark.slow),  # 15 s
-])
+@pytest.mark.parametrize(
+    "system, p, names",
+    [
+        ("scara_nominal", SCARA_POINTS[1], [f"plant.q[{i}]" for i in range(1, 5)]),
+        pytest.param("crane_nominal", CRANE_POINTS[2], ["plant.xm", "plant.zm"], marks=pytest.mark.slow),  # 15 s
+    ],
+)
 def test_sampled_controller_converges_to_the_continuous_loop(ssp_dir, system, p, names):
     """Against the continuous loop (solve_ivp, rtol 1e-12): < 5e-3 at h = 1 ms and >= 5x smaller
     at h = 0.1 ms (first order). Over the first 3 s, which hold the largest deviation (the SCARA

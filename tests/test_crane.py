@@ -45,8 +45,16 @@ def lagrangian_accelerations(x, u, p):
 
 
 def random_state():
-    return np.array([RNG.uniform(-2, 2), RNG.uniform(0.3, 5), RNG.uniform(-1.3, 1.3),
-                     RNG.uniform(-2, 2), RNG.uniform(-2, 2), RNG.uniform(-2, 2)])
+    return np.array(
+        [
+            RNG.uniform(-2, 2),
+            RNG.uniform(0.3, 5),
+            RNG.uniform(-1.3, 1.3),
+            RNG.uniform(-2, 2),
+            RNG.uniform(-2, 2),
+            RNG.uniform(-2, 2),
+        ]
+    )
 
 
 def random_params():
@@ -56,10 +64,12 @@ def random_params():
 def test_eq23_corrected_equals_lagrangian():
     for _ in range(300):
         x, u, p = random_state(), RNG.uniform(-20, 20, 2), random_params()
-        np.testing.assert_allclose(crane.accelerations(x, u, p), lagrangian_accelerations(x, u, p),
-                                   rtol=1e-10, atol=1e-10)
-        np.testing.assert_allclose(crane.mass_matrix(x, p), lagrangian_mass_matrix(x[:3], p).real,
-                                   rtol=1e-14, atol=1e-14)
+        np.testing.assert_allclose(
+            crane.accelerations(x, u, p), lagrangian_accelerations(x, u, p), rtol=1e-10, atol=1e-10
+        )
+        np.testing.assert_allclose(
+            crane.mass_matrix(x, p), lagrangian_mass_matrix(x[:3], p).real, rtol=1e-14, atol=1e-14
+        )
 
 
 def test_load_accelerations_are_eq26_with_rope_tension():
@@ -95,9 +105,16 @@ def test_idle_equilibrium_holds_the_load():
     np.testing.assert_allclose(crane.rhs(x, [0.0, p.m * p.g], p), np.zeros(6), atol=1e-14)
 
 
-@pytest.mark.parametrize("L, theta, what", [(0.0, 0.1, "rope length"), (-1.0, 0.0, "rope length"),
-                                            (2.0, math.pi / 2, "theta"), (2.0, -2.0, "theta"),
-                                            (float("nan"), 0.0, "rope length")])
+@pytest.mark.parametrize(
+    "L, theta, what",
+    [
+        (0.0, 0.1, "rope length"),
+        (-1.0, 0.0, "rope length"),
+        (2.0, math.pi / 2, "theta"),
+        (2.0, -2.0, "theta"),
+        (float("nan"), 0.0, "rope length"),
+    ],
+)
 def test_outside_domain_raises(L, theta, what):
     x = np.array([0.0, L, theta, 0.0, 0.0, 0.0])
     with pytest.raises(SingularityError, match=what):

@@ -39,21 +39,63 @@ def cluster(tmp_path):
     sched_dir.mkdir()
     sched_file = sched_dir / "scheduler.json"
     sched_env = {**os.environ, "TMPDIR": str(sched_dir), "DASK_TEMPORARY_DIRECTORY": str(sched_dir)}
-    procs = [subprocess.Popen([str(DASK), "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
-                               "--scheduler-file", str(sched_file)], cwd=sched_dir, env=sched_env,
-                              start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    procs = [
+        subprocess.Popen(
+            [
+                str(DASK),
+                "scheduler",
+                "--host",
+                "127.0.0.1",
+                "--port",
+                "0",
+                "--no-dashboard",
+                "--scheduler-file",
+                str(sched_file),
+            ],
+            cwd=sched_dir,
+            env=sched_env,
+            start_new_session=True,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+    ]
     workers = []
     try:
         _wait(sched_file.is_file, 60, "the scheduler did not write its file")
         for i in range(2):
             wdir = tmp_path / f"worker{i}"
             wdir.mkdir()
-            env = {**os.environ, "TMPDIR": str(wdir), "DASK_TEMPORARY_DIRECTORY": str(wdir), "OPENBLAS_NUM_THREADS": "1"}
+            env = {
+                **os.environ,
+                "TMPDIR": str(wdir),
+                "DASK_TEMPORARY_DIRECTORY": str(wdir),
+                "OPENBLAS_NUM_THREADS": "1",
+            }
             env.pop("PYTHONPATH", None)
-            procs.append(subprocess.Popen(
-                [str(DASK), "worker", "--scheduler-file", str(sched_file), "--nworkers", "1", "--nthreads", "1",
-                 "--no-dashboard", "--local-directory", str(wdir), "--name", f"w{i}"],
-                cwd=wdir, env=env, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+            procs.append(
+                subprocess.Popen(
+                    [
+                        str(DASK),
+                        "worker",
+                        "--scheduler-file",
+                        str(sched_file),
+                        "--nworkers",
+                        "1",
+                        "--nthreads",
+                        "1",
+                        "--no-dashboard",
+                        "--local-directory",
+                        str(wdir),
+                        "--name",
+                        f"w{i}",
+                    ],
+                    cwd=wdir,
+                    env=env,
+                    start_new_session=True,
+                    stdout=subprocess.DEVNULL,
+                    stderr=subprocess.DEVNULL,
+                )
+            )
             workers.append(wdir)
         client = Client(scheduler_file=str(sched_file), timeout=60)
         client.wait_for_workers(2, timeout=120)
@@ -103,8 +145,16 @@ def test_a_killed_worker_loses_no_finished_result(cluster, ssp_dir, tmp_path):
 
     t = threading.Thread(target=killer, daemon=True)
     t.start()
-    rows = run_batch(ssp_dir / "crane_nominal.ssp", specs, out, scheduler=client, stop=3.0, step=1e-3,
-                     record=["plant.zm"], progress=False)
+    rows = run_batch(
+        ssp_dir / "crane_nominal.ssp",
+        specs,
+        out,
+        scheduler=client,
+        stop=3.0,
+        step=1e-3,
+        record=["plant.zm"],
+        progress=False,
+    )
     t.join(timeout=10)
     assert killed, "the worker was not killed during the batch"
     assert {r["key"] for r in rows} == {s.key for s in specs} == {r["key"] for r in read_index(out)}

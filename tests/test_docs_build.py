@@ -22,8 +22,12 @@ def test_docs_build_without_warnings(tmp_path):
     source = tmp_path / "docs"
     shutil.copytree(DOCS, source, ignore=shutil.ignore_patterns("generated", "_build"))
     env = {**os.environ, "VARLOAD_ROOT": str(ROOT)}
-    done = subprocess.run([sys.executable, "-m", "sphinx", "-W", "--keep-going", "-q", "-b", "html",
-                           str(source), str(tmp_path / "html")], env=env, capture_output=True, text=True)
+    done = subprocess.run(
+        [sys.executable, "-m", "sphinx", "-W", "--keep-going", "-q", "-b", "html", str(source), str(tmp_path / "html")],
+        env=env,
+        capture_output=True,
+        text=True,
+    )
     assert done.returncode == 0, done.stderr[-5000:]
     html = tmp_path / "html"
     for page in ("index", "design", "fmus", "performance", "cluster", "robustness", "reproduce", "testing", "api"):

@@ -9,17 +9,20 @@ import zipfile
 from html.parser import HTMLParser
 
 import pytest
+from test_fuzz import MODELS
 
 from fmus.documentation import index_html
 
-from test_fuzz import MODELS
-
-EQUATIONS = {"ScaraPlant": ["eq 13", "eq 15", "eq 16", "eq 17", "eq 18", "Table 1"],
-             "ScaraFeedback": ["eq 5", "eq 6", "eq 7"],
-             "CranePlant": ["eq 23", "eq 24", "Table 2"],
-             "CraneFeedback": ["eqs 24-33", "eq 29", "eq 31", "eq 32", "eq 33"],
-             "ScaraReference": ["eq 20", "eq 36"], "CraneReference": ["eq 20", "eq 36"],
-             "ScaraPreFilter": ["eqs 8-11"], "CranePreFilter": ["eqs 8-11"]}
+EQUATIONS = {
+    "ScaraPlant": ["eq 13", "eq 15", "eq 16", "eq 17", "eq 18", "Table 1"],
+    "ScaraFeedback": ["eq 5", "eq 6", "eq 7"],
+    "CranePlant": ["eq 23", "eq 24", "Table 2"],
+    "CraneFeedback": ["eqs 24-33", "eq 29", "eq 31", "eq 32", "eq 33"],
+    "ScaraReference": ["eq 20", "eq 36"],
+    "CraneReference": ["eq 20", "eq 36"],
+    "ScaraPreFilter": ["eqs 8-11"],
+    "CranePreFilter": ["eqs 8-11"],
+}
 
 
 class Rows(HTMLParser):
@@ -80,10 +83,12 @@ def test_dependencies_named_and_physical_units_shown(fmu_dir):
 
 
 def test_every_text_from_the_model_description_is_escaped():
-    md = ET.fromstring('<fmiModelDescription fmiVersion="2.0" modelName="A&lt;b&gt;" version="1&amp;2" '
-                       'description="&lt;script&gt;x&lt;/script&gt;"><ModelVariables>'
-                       '<ScalarVariable name="v&lt;1&gt;" valueReference="0" description="a &quot;b&quot; &amp; c">'
-                       '<Real start="1" unit="m&lt;"/></ScalarVariable></ModelVariables></fmiModelDescription>')
+    md = ET.fromstring(
+        '<fmiModelDescription fmiVersion="2.0" modelName="A&lt;b&gt;" version="1&amp;2" '
+        'description="&lt;script&gt;x&lt;/script&gt;"><ModelVariables>'
+        '<ScalarVariable name="v&lt;1&gt;" valueReference="0" description="a &quot;b&quot; &amp; c">'
+        '<Real start="1" unit="m&lt;"/></ScalarVariable></ModelVariables></fmiModelDescription>'
+    )
     page = index_html(md)
     assert "<script>" not in page and "v<1>" not in page and "A<b>" not in page
     for text in ("A<b>", "<script>x</script>", "v<1>", 'a "b" & c', "m<", "1&2"):

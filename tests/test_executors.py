@@ -16,9 +16,11 @@ from cosim.runs import BatchOptions, RunSpec, SspBytes, failed_row
 
 RECORD = ["plant.q[1]", "plant.q[3]", "feedback.tau[1]"]
 OPTIONS = BatchOptions(stop=0.5, step=0.01, record=RECORD, output_interval=0.05, progress=False)
-SPECS = [RunSpec("light", {"plant": {"m4": 2.0}}, {"m4": 2.0}),
-         RunSpec("heavy", {"plant": {"m4": 4.0}}, {"m4": 4.0}),
-         RunSpec("bad", {"plant": {"m4": -1.0}}, {"m4": -1.0})]  # refused by the plant's parameter check
+SPECS = [
+    RunSpec("light", {"plant": {"m4": 2.0}}, {"m4": 2.0}),
+    RunSpec("heavy", {"plant": {"m4": 4.0}}, {"m4": 4.0}),
+    RunSpec("bad", {"plant": {"m4": -1.0}}, {"m4": -1.0}),
+]  # refused by the plant's parameter check
 
 
 def run(executor, ssp, out):
@@ -99,14 +101,17 @@ def test_dask_by_content_with_a_client_and_by_address(reference, ssp, tmp_path):
     import dask
     from distributed import Client, LocalCluster
 
-    with dask.config.set({"temporary-directory": str(tmp_path / "scratch")}), \
-            LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+    with (
+        dask.config.set({"temporary-directory": str(tmp_path / "scratch")}),
+        LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cluster,
+    ):
         with Client(cluster) as client:
             payload = SspBytes(ssp.name, ssp.read_bytes())
             assert_same_as_reference(reference, *run(Dask(client), payload, tmp_path / "client"), tmp_path / "client")
             assert client.status == "running"  # the caller's client: not closed
-        assert_same_as_reference(reference, *run(Dask(cluster.scheduler_address), ssp, tmp_path / "address"),
-                                 tmp_path / "address")
+        assert_same_as_reference(
+            reference, *run(Dask(cluster.scheduler_address), ssp, tmp_path / "address"), tmp_path / "address"
+        )
 
 
 def test_run_batch_takes_options_and_an_executor_or_the_keywords(reference, ssp, tmp_path):

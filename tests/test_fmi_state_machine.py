@@ -18,9 +18,17 @@ from pathlib import Path
 import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import (FMU2Slave, calloc, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, free)
+from fmpy.fmi2 import (
+    FMU2Slave,
+    calloc,
+    fmi2CallbackAllocateMemoryTYPE,
+    fmi2CallbackFreeMemoryTYPE,
+    fmi2CallbackFunctions,
+    fmi2CallbackLoggerTYPE,
+    free,
+)
 from fmpy.fmi3 import FMU3Slave
+
 from fmus.native.build import RUNTIME_SOURCES
 from fmus.native.fmi3 import FMI2_ONLY, FMI3_SOURCES
 
@@ -28,27 +36,42 @@ OK, DISCARD, ERROR = 0, 2, 3
 H = 0.01
 KINDS = ["python", "native", "fmi3"]
 STATES = ["instantiated", "initializationMode", "stepComplete", "terminated", "error"]
-NAMES3 = {"instantiated": "Instantiated", "initializationMode": "InitializationMode",
-          "stepComplete": "StepMode", "terminated": "Terminated", "error": "error"}
+NAMES3 = {
+    "instantiated": "Instantiated",
+    "initializationMode": "InitializationMode",
+    "stepComplete": "StepMode",
+    "terminated": "Terminated",
+    "error": "error",
+}
 EVERY = set(STATES)
 # FMI 2.0.4 section 4.2.4, co-simulation, the states a synchronous unit reaches ("error": after
 # a model error, where only getters for diagnosis, the FMU state, Reset and FreeInstance go on)
 FMI2_ALLOWED = {
-    "setDebugLogging": EVERY, "setupExperiment": {"instantiated"},
-    "enterInitializationMode": {"instantiated"}, "exitInitializationMode": {"initializationMode"},
-    "terminate": {"stepComplete"}, "reset": EVERY,
+    "setDebugLogging": EVERY,
+    "setupExperiment": {"instantiated"},
+    "enterInitializationMode": {"instantiated"},
+    "exitInitializationMode": {"initializationMode"},
+    "terminate": {"stepComplete"},
+    "reset": EVERY,
     "getReal": {"initializationMode", "stepComplete", "terminated", "error"},
     "setReal": {"instantiated", "initializationMode", "stepComplete"},
-    "getFMUstate": EVERY, "doStep": {"stepComplete"}, "getStatus": {"stepComplete", "terminated"},
+    "getFMUstate": EVERY,
+    "doStep": {"stepComplete"},
+    "getStatus": {"stepComplete", "terminated"},
 }
 # FMI 3.0 co-simulation without event mode (the Reference-FMUs' masks); fmi3EnterStepMode leaves
 # Event Mode, which no unit has
 FMI3_ALLOWED = {
-    "setDebugLogging": EVERY, "enterInitializationMode": {"instantiated"},
-    "exitInitializationMode": {"initializationMode"}, "enterStepMode": set(),
-    "terminate": {"stepComplete"}, "reset": EVERY, "getFloat64": EVERY,
+    "setDebugLogging": EVERY,
+    "enterInitializationMode": {"instantiated"},
+    "exitInitializationMode": {"initializationMode"},
+    "enterStepMode": set(),
+    "terminate": {"stepComplete"},
+    "reset": EVERY,
+    "getFloat64": EVERY,
     "setFloat64": {"instantiated", "initializationMode", "stepComplete", "terminated"},
-    "getFMUState": EVERY, "doStep": {"stepComplete"},
+    "getFMUState": EVERY,
+    "doStep": {"stepComplete"},
 }
 
 
@@ -57,8 +80,11 @@ def units(fmu_dir, native_dir, fmi3_dir, tmp_path_factory):
     """{kind: (unzipped ScaraPlant, FMI version)}: the plant has inputs, fixed and tunable
     parameters and outputs (FMI 3.0: conftest's to_fmi3 twin of the native unit)."""
     root = tmp_path_factory.mktemp("fsm")
-    fmus = {"python": (fmu_dir / "ScaraPlant.fmu", 2), "native": (native_dir / "ScaraPlant.fmu", 2),
-            "fmi3": (fmi3_dir / "ScaraPlant.fmu", 3)}
+    fmus = {
+        "python": (fmu_dir / "ScaraPlant.fmu", 2),
+        "native": (native_dir / "ScaraPlant.fmu", 2),
+        "fmi3": (fmi3_dir / "ScaraPlant.fmu", 3),
+    }
     return {kind: (extract(str(path), str(root / kind)), version) for kind, (path, version) in fmus.items()}
 
 
@@ -69,8 +95,12 @@ class Host:
         self.md = read_model_description(unzipped)
         self.version, self.messages, self.t = version, [], 0.0
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
-        kw = dict(guid=self.md.guid, unzipDirectory=unzipped, instanceName=name,
-                  modelIdentifier=self.md.coSimulation.modelIdentifier)
+        kw = dict(
+            guid=self.md.guid,
+            unzipDirectory=unzipped,
+            instanceName=name,
+            modelIdentifier=self.md.coSimulation.modelIdentifier,
+        )
         if version == 2:
             self._callbacks = fmi2CallbackFunctions()
             self._callbacks.logger = fmi2CallbackLoggerTYPE(self._log2)
@@ -108,7 +138,8 @@ class Host:
                 "setupExperiment": lambda: f.setupExperiment(startTime=0.0),
                 "enterInitializationMode": f.enterInitializationMode,
                 "exitInitializationMode": f.exitInitializationMode,
-                "terminate": f.terminate, "reset": f.reset,
+                "terminate": f.terminate,
+                "reset": f.reset,
                 "getReal": lambda: f.getReal([vr["m1"]]),
                 "setReal": lambda: f.setReal([vr["tau[1]"]], [1.0]),
                 "getFMUstate": lambda: f.freeFMUstate(f.getFMUstate()),
@@ -119,7 +150,9 @@ class Host:
             "setDebugLogging": lambda: f.setDebugLogging(False, []),
             "enterInitializationMode": lambda: f.enterInitializationMode(startTime=0.0),
             "exitInitializationMode": f.exitInitializationMode,
-            "enterStepMode": f.enterStepMode, "terminate": f.terminate, "reset": f.reset,
+            "enterStepMode": f.enterStepMode,
+            "terminate": f.terminate,
+            "reset": f.reset,
             "getFloat64": lambda: f.getFloat64([vr["m1"]]),
             "setFloat64": lambda: f.setFloat64([vr["tau[1]"]], [1.0]),
             "getFMUState": lambda: f.freeFMUState(f.getFMUState()),
@@ -225,12 +258,21 @@ def test_the_walk_under_asan_and_ubsan(units, tmp_path):
     cc = shutil.which("cc") or shutil.which("gcc")
     if cc is None:
         pytest.fail("no C compiler (apt-get install -y gcc): the native units need one anyway")
-    runtimes = [subprocess.run([cc, f"-print-file-name={lib}"], capture_output=True, text=True).stdout.strip()
-                for lib in ("libasan.so", "libubsan.so")]
+    runtimes = [
+        subprocess.run([cc, f"-print-file-name={lib}"], capture_output=True, text=True).stdout.strip()
+        for lib in ("libasan.so", "libubsan.so")
+    ]
     if not all(Path(r).is_absolute() for r in runtimes):
         pytest.fail(f"{cc} has no ASan/UBSan runtimes ({runtimes}): apt-get install -y libasan8 libubsan1")
-    flags = ["-O1", "-g", "-fPIC", "-shared", "-fsanitize=address,undefined", "-fno-sanitize-recover=all",
-             f"-I{Path(fmpy.__file__).parent / 'c-code'}"]
+    flags = [
+        "-O1",
+        "-g",
+        "-fPIC",
+        "-shared",
+        "-fsanitize=address,undefined",
+        "-fno-sanitize-recover=all",
+        f"-I{Path(fmpy.__file__).parent / 'c-code'}",
+    ]
     dirs = []
     for kind in KINDS:
         unzipped, version = units[kind]
@@ -241,17 +283,28 @@ def test_the_walk_under_asan_and_ubsan(units, tmp_path):
         if kind == "python":  # the shim in front of pythonfmu's library
             files = [f"-I{LIFECYCLE_DIR}", str(SHIM_SOURCE), "-ldl"]
         else:
-            names = RUNTIME_SOURCES if version == 2 else [*(f for f in RUNTIME_SOURCES if f not in FMI2_ONLY), *FMI3_SOURCES]
+            names = (
+                RUNTIME_SOURCES
+                if version == 2
+                else [*(f for f in RUNTIME_SOURCES if f not in FMI2_ONLY), *FMI3_SOURCES]
+            )
             files = ["-std=c99", f"-I{sources}", *(str(sources / f) for f in ("model.c", *names)), "-lm"]
         done = subprocess.run([cc, *flags, "-o", str(lib), *files], capture_output=True, text=True)
         assert done.returncode == 0, done.stderr
         dirs.append((str(folder), version))
-    script = ("import sys; sys.path.insert(0, sys.argv[1]); from test_fmi_state_machine import STATES, walk\n"
-              f"for d, v in {dirs!r}:\n    for s in STATES: walk(d, v, s)\nprint('walked')")
-    env = dict(os.environ, LD_PRELOAD=" ".join(runtimes), ASAN_OPTIONS="detect_leaks=0:abort_on_error=0",
-               UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1")
-    done = subprocess.run([sys.executable, "-c", script, str(Path(__file__).parent)], capture_output=True,
-                          text=True, env=env, timeout=600)
+    script = (
+        "import sys; sys.path.insert(0, sys.argv[1]); from test_fmi_state_machine import STATES, walk\n"
+        f"for d, v in {dirs!r}:\n    for s in STATES: walk(d, v, s)\nprint('walked')"
+    )
+    env = dict(
+        os.environ,
+        LD_PRELOAD=" ".join(runtimes),
+        ASAN_OPTIONS="detect_leaks=0:abort_on_error=0",
+        UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1",
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", script, str(Path(__file__).parent)], capture_output=True, text=True, env=env, timeout=600
+    )
     assert done.returncode == 0 and "walked" in done.stdout, done.stderr[-4000:]
     assert "runtime error" not in done.stderr and "AddressSanitizer" not in done.stderr, done.stderr[-4000:]
 
@@ -267,9 +320,15 @@ def test_a_misuse_latches_nothing(units, kind):
             host.setup()
             host.fmu.exitInitializationMode()
             host.set_real(["tau[1]"], [2.0])
-        misuse = [lambda: used.step(0.0, 0.0), lambda: used.step(0.0, -H), lambda: used.step(math.nan, H),
-                  lambda: used.step(5.0, H), lambda: used.set_real(["m1"], [3.0]),
-                  used.calls()["enterInitializationMode"], used.calls()["exitInitializationMode"]]
+        misuse = [
+            lambda: used.step(0.0, 0.0),
+            lambda: used.step(0.0, -H),
+            lambda: used.step(math.nan, H),
+            lambda: used.step(5.0, H),
+            lambda: used.set_real(["m1"], [3.0]),
+            used.calls()["enterInitializationMode"],
+            used.calls()["exitInitializationMode"],
+        ]
         for fn in misuse:
             assert used.status(fn) == ERROR
         for host in (clean, used):
@@ -293,8 +352,10 @@ def test_steps_must_continue_one_another(units, kind):
         fn = f"fmi{version}DoStep"
         for t in (0.0, 2 * H, H + 1e-6, H - 2e-9):  # a repeat, a skip, off by more than the tolerance
             assert host.status(host.fmu.doStep, t, H) == ERROR, t
-            assert f"{fn}: currentCommunicationPoint = {t!r} s does not continue the last step, which " \
-                   f"ended at t = {H!r} s" in host.errors()[-1]
+            assert (
+                f"{fn}: currentCommunicationPoint = {t!r} s does not continue the last step, which "
+                f"ended at t = {H!r} s" in host.errors()[-1]
+            )
         host.step(H + 5e-10, H)  # within 1e-9 max(1, |h|): a master's rounding
         saved = host.fmu.getFMUstate() if version == 2 else host.fmu.getFMUState()
         host.step(host.t, H)
@@ -315,8 +376,10 @@ def test_no_step_past_stop_time(units, kind):
         host.fmu.exitInitializationMode()
         host.step(0.0, H)
         assert host.status(host.fmu.doStep, H, 1.5 * H) == ERROR
-        assert f"fmi{version}DoStep: the step from t = {H!r} s (h = {1.5 * H!r} s) ends past stopTime = " \
-               f"{2 * H!r} s" in host.errors()[-1]
+        assert (
+            f"fmi{version}DoStep: the step from t = {H!r} s (h = {1.5 * H!r} s) ends past stopTime = "
+            f"{2 * H!r} s" in host.errors()[-1]
+        )
         host.step(H, H + 1e-12)  # ends within the tolerance of stopTime: the last step
         assert host.status(host.fmu.doStep, host.t, H) == ERROR
     finally:
@@ -375,11 +438,17 @@ def test_logging_categories(units, kind):
         host.fmu.setDebugLogging(True, [])  # no categories: all of them
         host.fmu.reset()
         assert len(_events(host)) == 2 and _events(host)[-1][0] == "logEvents"
-        get, put = ((host.fmu.getFMUstate, host.fmu.setFMUstate) if version == 2 else
-                    (host.fmu.getFMUState, host.fmu.setFMUState))
+        get, put = (
+            (host.fmu.getFMUstate, host.fmu.setFMUstate)
+            if version == 2
+            else (host.fmu.getFMUState, host.fmu.setFMUState)
+        )
         put(get())
-        restored = "fmi2SetFMUstate: restored a state in instantiated" if version == 2 else \
-            "fmi3SetFMUState: restored a state in Instantiated"
+        restored = (
+            "fmi2SetFMUstate: restored a state in instantiated"
+            if version == 2
+            else "fmi3SetFMUState: restored a state in Instantiated"
+        )
         assert len(_events(host)) == 3 and f"{restored} at t = 0" in _events(host)[-1][1]
         host.fmu.setDebugLogging(False, [])
         host.setup()

@@ -22,17 +22,20 @@ def expect_error(fn, *patterns):
     return err
 
 
-@pytest.mark.parametrize("model, params, patterns", [
-    ("ScaraPlant", {"m4": -1.0}, ["parameter m4 = -1.0", "> 0"]),
-    ("ScaraFeedback", {"l1": 0.0}, ["parameter l1 = 0.0"]),
-    ("ScaraFeedback", {"lambda1[2]": -4.0}, ["parameter lambda1[2] = -4.0 must be finite and > 0"]),
-    ("CraneFeedback", {"lambda_x[3]": 100.0}, ["lambda_x", "not Hurwitz"]),  # each > 0, but not Hurwitz
-    ("CranePlant", {"m": -0.5}, ["parameter m = -0.5"]),
-    ("CranePlant", {"L0": 0.0}, ["parameter L0 = 0.0 must be finite and > 0"]),
-    ("CraneFeedback", {"rho": float("nan")}, ["parameter rho = nan"]),
-    ("ScaraReference", {"kind": 7}, ["parameter kind = 7"]),
-    ("ScaraPreFilter", {"D[1,2]": 0.5}, ["parameter D[1,2] = 0.5"]),
-])
+@pytest.mark.parametrize(
+    "model, params, patterns",
+    [
+        ("ScaraPlant", {"m4": -1.0}, ["parameter m4 = -1.0", "> 0"]),
+        ("ScaraFeedback", {"l1": 0.0}, ["parameter l1 = 0.0"]),
+        ("ScaraFeedback", {"lambda1[2]": -4.0}, ["parameter lambda1[2] = -4.0 must be finite and > 0"]),
+        ("CraneFeedback", {"lambda_x[3]": 100.0}, ["lambda_x", "not Hurwitz"]),  # each > 0, but not Hurwitz
+        ("CranePlant", {"m": -0.5}, ["parameter m = -0.5"]),
+        ("CranePlant", {"L0": 0.0}, ["parameter L0 = 0.0 must be finite and > 0"]),
+        ("CraneFeedback", {"rho": float("nan")}, ["parameter rho = nan"]),
+        ("ScaraReference", {"kind": 7}, ["parameter kind = 7"]),
+        ("ScaraPreFilter", {"D[1,2]": 0.5}, ["parameter D[1,2] = 0.5"]),
+    ],
+)
 def test_non_physical_parameter_is_an_error(any_fmu_dir, model, params, patterns):
     with Unit(any_fmu_dir / f"{model}.fmu", "u") as u:
         expect_error(lambda: u.initialize(params), "fmi2ExitInitializationMode", *patterns)
@@ -51,8 +54,12 @@ def test_non_finite_input_is_an_error(any_fmu_dir, value):
 def test_slack_rope_in_the_feedback_is_an_error_naming_zeta1(any_fmu_dir):
     with Unit(any_fmu_dir / "CraneFeedback.fmu", "feedback") as u:
         u.initialize({"zeta2_0": -2000.0})  # the tension 9.81 N falls through 0 within 5 ms
-        expect_error(lambda: u.step(0.0, 0.01), "fmi2DoStep", "crane feedback: rope tension zeta1 = -",
-                     "must stay > 0 (slack rope)")
+        expect_error(
+            lambda: u.step(0.0, 0.01),
+            "fmi2DoStep",
+            "crane feedback: rope tension zeta1 = -",
+            "must stay > 0 (slack rope)",
+        )
 
 
 def test_rope_reaching_horizontal_during_a_step_is_an_error_with_time(any_fmu_dir):

@@ -16,8 +16,16 @@ from plants import crane, scara
 from plants.crane import CraneParams
 from plants.scara import ScaraParams
 
-ALL = ["ScaraPlant", "ScaraFeedback", "CranePlant", "CraneFeedback", "ScaraReference",
-       "CraneReference", "ScaraPreFilter", "CranePreFilter"]
+ALL = [
+    "ScaraPlant",
+    "ScaraFeedback",
+    "CranePlant",
+    "CraneFeedback",
+    "ScaraReference",
+    "CraneReference",
+    "ScaraPreFilter",
+    "CranePreFilter",
+]
 Q = [f"q[{i}]" for i in range(1, 5)]
 QD = [f"qd[{i}]" for i in range(1, 5)]
 TAU = [f"tau[{i}]" for i in range(1, 5)]
@@ -60,8 +68,9 @@ def test_scara_plant_equals_solve_ivp(unit):
     plant.initialize({"m4": p.m4, "Fv[2]": p.Fv2, "q0[2]": 0.3, "qd0[1]": 0.5})
     h, n = 0.01, 1000
     t = h * np.arange(n)
-    inputs = np.column_stack([2.0 * np.sin(t), 1.5 * np.cos(0.7 * t), -(p.m3 + p.m4) * p.g + np.sin(3 * t),
-                              0.3 * np.sin(2 * t)])
+    inputs = np.column_stack(
+        [2.0 * np.sin(t), 1.5 * np.cos(0.7 * t), -(p.m3 + p.m4) * p.g + np.sin(3 * t), 0.3 * np.sin(2 * t)]
+    )
     out = [plant.get(Q + QD)]
     for k in range(n):
         plant.set(dict(zip(TAU, inputs[k])))
@@ -161,9 +170,11 @@ def drive_inputs(model):
         "ScaraPlant": {n: v for n, v in zip(TAU, [1.0, -0.5, -50.0, 0.2])},
         "ScaraFeedback": dict(zip(Q + QD + SCARA_REF, np.linspace(0.1, 0.9, 20))),
         "CranePlant": {"F": 0.5, "T": 9.0},
-        "CraneFeedback": dict(zip(CRANE_X + CRANE_REF, [0.0, 2.0, 0.1, 0.1, 0.0, 0.1,
-                                                        0.2, 2.1, 0.1, 0, 0, 0, 0, 0, 0, 0])),
-        "ScaraReference": {}, "CraneReference": {},
+        "CraneFeedback": dict(
+            zip(CRANE_X + CRANE_REF, [0.0, 2.0, 0.1, 0.1, 0.0, 0.1, 0.2, 2.1, 0.1, 0, 0, 0, 0, 0, 0, 0])
+        ),
+        "ScaraReference": {},
+        "CraneReference": {},
         "ScaraPreFilter": {f"r[{i}]": 0.3 * i for i in range(1, 5)},
         "CranePreFilter": {"r[1]": 1.0, "r[2]": 2.0, "y[2]": 1.5},
     }[model]
@@ -247,8 +258,9 @@ def test_declared_dependencies_equal_numerical_sparsity(unit, model):
         for o, m in zip(outs, moved):
             if m:
                 found[o].add(n)
-    declared = {o.variable.name: {d.name for d in (o.dependencies or []) if d.causality == "input"}
-                for o in u.md.outputs}
+    declared = {
+        o.variable.name: {d.name for d in (o.dependencies or []) if d.causality == "input"} for o in u.md.outputs
+    }
     assert found == declared
 
 

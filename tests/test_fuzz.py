@@ -27,8 +27,16 @@ from cosim.archive import safe_extract
 pytestmark = pytest.mark.slow  # hypothesis drives every FMU
 
 OK, WARNING, DISCARD, ERROR, FATAL = range(5)
-MODELS = ["ScaraPlant", "ScaraFeedback", "CranePlant", "CraneFeedback", "ScaraReference",
-          "CraneReference", "ScaraPreFilter", "CranePreFilter"]
+MODELS = [
+    "ScaraPlant",
+    "ScaraFeedback",
+    "CranePlant",
+    "CraneFeedback",
+    "ScaraReference",
+    "CraneReference",
+    "ScaraPreFilter",
+    "CranePreFilter",
+]
 SPECIAL = [0.0, -0.0, -1.0, 1e-300, -1e-300, 1e300, -1e300, math.nan, math.inf, -math.inf]
 
 
@@ -51,8 +59,12 @@ class Extracted:
 
         callbacks = fmi2CallbackFunctions()
         callbacks.logger = fmi2CallbackLoggerTYPE(on_log)
-        fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.dir,
-                        modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName="fuzz")
+        fmu = FMU2Slave(
+            guid=self.md.guid,
+            unzipDirectory=self.dir,
+            modelIdentifier=self.md.coSimulation.modelIdentifier,
+            instanceName="fuzz",
+        )
         fmu.instantiate(callbacks=callbacks, loggingOn=False)
         fmu._varload_keep = (callbacks, on_log)  # ctypes must not collect the callback
         return fmu, log
@@ -68,9 +80,11 @@ def extracted(any_fmu_dir):
 
 def around(start: float):
     """Values near a variable's start value (the valid region), or anything at all."""
-    return st.one_of(st.floats(0.5, 1.5).map(lambda f: start * f),
-                     st.sampled_from(SPECIAL),
-                     st.floats(allow_nan=True, allow_infinity=True))
+    return st.one_of(
+        st.floats(0.5, 1.5).map(lambda f: start * f),
+        st.sampled_from(SPECIAL),
+        st.floats(allow_nan=True, allow_infinity=True),
+    )
 
 
 def value_for(var):
@@ -158,8 +172,13 @@ def exercise(unit: Extracted, p_values, steps):
 def test_fuzzed_calls_return_standard_statuses_with_messages(extracted, model):
     unit = extracted[model]
 
-    @settings(max_examples=60, deadline=None, derandomize=True, database=None,
-              suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+    @settings(
+        max_examples=60,
+        deadline=None,
+        derandomize=True,
+        database=None,
+        suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+    )
     @given(scenario(unit))
     def run(case):
         exercise(unit, *case)

@@ -17,7 +17,6 @@ import pytest
 from fmpy import extract
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-
 from me_host import MeUnit
 from test_fuzz import ERROR, MODELS, OK, call, value_for
 
@@ -35,14 +34,25 @@ def scenario(draw, unit: MeUnit):
     variables = unit.md.modelVariables
     params = [v for v in variables if v.causality == "parameter"]
     inputs = [v for v in variables if v.causality == "input"]
-    p_values = [(v, draw(value_for(v))) for v in draw(st.lists(st.sampled_from(params), max_size=4,
-                                                                unique_by=lambda v: v.name))] if params else []
+    p_values = (
+        [
+            (v, draw(value_for(v)))
+            for v in draw(st.lists(st.sampled_from(params), max_size=4, unique_by=lambda v: v.name))
+        ]
+        if params
+        else []
+    )
     moves = []
     for _ in range(draw(st.integers(1, 4))):
         changed = draw(st.lists(st.sampled_from(inputs), max_size=3, unique_by=lambda v: v.name)) if inputs else []
         dt = draw(st.one_of(st.floats(0.0, 0.5), st.sampled_from([-1.0, math.nan, math.inf, 1e300])))
-        kicks = draw(st.lists(st.one_of(st.floats(-1e-2, 1e-2), st.sampled_from([math.nan, 1e300, -1e300])),
-                              min_size=unit.nx, max_size=unit.nx))
+        kicks = draw(
+            st.lists(
+                st.one_of(st.floats(-1e-2, 1e-2), st.sampled_from([math.nan, 1e300, -1e300])),
+                min_size=unit.nx,
+                max_size=unit.nx,
+            )
+        )
         moves.append(([(v, draw(value_for(v))) for v in changed], dt, kicks))
     return p_values, moves
 
@@ -72,16 +82,23 @@ def exercise(unit: MeUnit, p_values, moves):
                 moved = x + np.array(kicks)
                 worst = max(worst, call(f, log, f"setContinuousStates({moved.tolist()})", unit.set_states, moved))
             got = {}
-            for what, fn in (("derivatives", unit.get_derivatives), ("indicators", unit.get_indicators),
-                             ("outputs", lambda: unit.get(unit.outputs))):
+            for what, fn in (
+                ("derivatives", unit.get_derivatives),
+                ("indicators", unit.get_indicators),
+                ("outputs", lambda: unit.get(unit.outputs)),
+            ):
                 status = call(f, log, f"get {what}", lambda fn=fn, w=what: got.__setitem__(w, fn()))
                 if max(worst, status) == OK:
                     assert finite(got[what]), f"OK with non-finite {what} {got[what]}; log {log}"
                 worst = max(worst, status)
             if unit.inputs or unit.nx:
                 known = (unit.states + unit.inputs)[0]
-                status = call(f, log, "getDirectionalDerivative", lambda: got.__setitem__(
-                    "J", unit.directional(unit.derivatives + unit.outputs, [known], [1.0])))
+                status = call(
+                    f,
+                    log,
+                    "getDirectionalDerivative",
+                    lambda: got.__setitem__("J", unit.directional(unit.derivatives + unit.outputs, [known], [1.0])),
+                )
                 if max(worst, status) == OK:
                     assert finite(got["J"]), f"OK with a non-finite directional derivative; log {log}"
                 worst = max(worst, status)
@@ -102,8 +119,13 @@ def test_fuzzed_model_exchange_calls_return_standard_statuses_with_messages(unzi
     strategy = scenario(probe)
     probe.free()
 
-    @settings(max_examples=25, deadline=None, derandomize=True, database=None,
-              suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+    @settings(
+        max_examples=25,
+        deadline=None,
+        derandomize=True,
+        database=None,
+        suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+    )
     @given(strategy)
     def run(case):
         exercise(MeUnit(unzipped[model], None), *case)

@@ -9,7 +9,6 @@ import zipfile
 import numpy as np
 import pytest
 from fmpy.fmi1 import FMICallException
-
 from test_fuzz import MODELS, Extracted
 
 
@@ -18,8 +17,10 @@ def initial_unknowns(fmu) -> dict[str, set[str]]:
     with zipfile.ZipFile(fmu) as z:
         root = ET.fromstring(z.read("modelDescription.xml"))
     names = [sv.get("name") for sv in root.find("ModelVariables")]
-    return {names[int(u.get("index")) - 1]: {names[int(i) - 1] for i in u.get("dependencies", "").split()}
-            for u in root.findall("ModelStructure/InitialUnknowns/Unknown")}
+    return {
+        names[int(u.get("index")) - 1]: {names[int(i) - 1] for i in u.get("dependencies", "").split()}
+        for u in root.findall("ModelStructure/InitialUnknowns/Unknown")
+    }
 
 
 def perturbed(var):
@@ -43,7 +44,8 @@ def initial_outputs(unit: Extracted, change=None):
         if change is not None:
             var, value = change
             {"Real": fmu.setReal, "Integer": fmu.setInteger, "Boolean": fmu.setBoolean}[var.type](
-                [var.valueReference], [value])
+                [var.valueReference], [value]
+            )
         return np.array(fmu.getReal(outputs))
     except FMICallException:
         return None

@@ -9,9 +9,9 @@ import pytest
 
 from cosim import kernel
 from cosim.master import Master, SimulationError
-from study.systems import SYSTEMS, vertex_parameters
 from plants.crane import CraneParams
 from plants.scara import ScaraParams
+from study.systems import SYSTEMS, vertex_parameters
 
 ROOT = Path(__file__).resolve().parents[1]
 CORNER = {"scara": ScaraParams(m4=2.0, Fv1=0.8, Fv2=0.2, Fv3=0.08, Fv4=0.02), "crane": CraneParams(m=1.6, M=0.6)}

@@ -9,10 +9,14 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 LAYERS = ["plants", "machines", "controllers", "fmus", "cosim", "study"]
 # what each package may import from the project (cosim is generic: no model, no unit code)
-ALLOWED = {"plants": {"plants"}, "machines": {"plants", "machines"},
-           "controllers": {"plants", "machines", "controllers"},
-           "fmus": {"plants", "machines", "controllers", "fmus"}, "cosim": {"cosim"},
-           "study": {"plants", "machines", "controllers", "fmus", "cosim", "study", "ssp"}}
+ALLOWED = {
+    "plants": {"plants"},
+    "machines": {"plants", "machines"},
+    "controllers": {"plants", "machines", "controllers"},
+    "fmus": {"plants", "machines", "controllers", "fmus"},
+    "cosim": {"cosim"},
+    "study": {"plants", "machines", "controllers", "fmus", "cosim", "study", "ssp"},
+}
 
 
 def project_imports(path: Path) -> set[str]:
@@ -76,7 +80,7 @@ def test_no_import_circle_anywhere():
         state[node] = "open"
         for nxt in sorted(graph[node]):
             if state.get(nxt) == "open":
-                circles.append(stack[stack.index(nxt):] + [nxt])
+                circles.append(stack[stack.index(nxt) :] + [nxt])
             elif nxt not in state:
                 visit(nxt, stack + [nxt])
         state[node] = "done"
@@ -89,8 +93,11 @@ def test_no_import_circle_anywhere():
 
 def test_the_circle_check_sees_a_local_import(tmp_path, monkeypatch):
     """The check itself: a local import that closes a circle is found."""
-    for name, text in {"a.py": "import plants\ndef f():\n    from plants import b\n", "b.py": "from . import a\n",
-                       "__init__.py": ""}.items():
+    for name, text in {
+        "a.py": "import plants\ndef f():\n    from plants import b\n",
+        "b.py": "from . import a\n",
+        "__init__.py": "",
+    }.items():
         (tmp_path / "plants" / name).parent.mkdir(parents=True, exist_ok=True)
         (tmp_path / "plants" / name).write_text(text)
     monkeypatch.setattr(__import__(__name__), "ROOT", tmp_path, raising=False)

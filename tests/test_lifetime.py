@@ -17,23 +17,38 @@ from pathlib import Path
 
 import pytest
 
-pytestmark = [pytest.mark.slow,  # a thousand FMU cycles and valgrind
-              pytest.mark.xdist_group("lifetime")]  # one xdist worker runs the cycles (module fixture, 3 min)
+pytestmark = [
+    pytest.mark.slow,  # a thousand FMU cycles and valgrind
+    pytest.mark.xdist_group("lifetime"),
+]  # one xdist worker runs the cycles (module fixture, 3 min)
 
 HERE = Path(__file__).resolve().parent
 CYCLES = 1000
 # per-cycle growth after the first 10 %: measured 1.5-3 KiB (native memory pythonfmu's
 # fmi2Instantiate never releases); the unpatched build leaks ~60 KiB
 MAX_GROWTH_KIB = 8.0
-MODELS = ["ScaraPlant", "ScaraFeedback", "CranePlant", "CraneFeedback", "ScaraReference",
-          "CraneReference", "ScaraPreFilter", "CranePreFilter"]
+MODELS = [
+    "ScaraPlant",
+    "ScaraFeedback",
+    "CranePlant",
+    "CraneFeedback",
+    "ScaraReference",
+    "CraneReference",
+    "ScaraPreFilter",
+    "CranePreFilter",
+]
 
 
 def run_child(fmu: Path, tmp: Path, n: int) -> dict:
     tmp.mkdir(parents=True, exist_ok=True)
     env = dict(os.environ, TMPDIR=str(tmp), OPENBLAS_NUM_THREADS="1")
-    done = subprocess.run([sys.executable, str(HERE / "lifetime_child.py"), str(fmu), str(n)],
-                          capture_output=True, text=True, env=env, timeout=600)
+    done = subprocess.run(
+        [sys.executable, str(HERE / "lifetime_child.py"), str(fmu), str(n)],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=600,
+    )
     assert done.returncode == 0, f"{fmu.name}: child exited {done.returncode}\n{done.stderr[-2000:]}"
     return json.loads(done.stdout.strip().splitlines()[-1])
 
@@ -71,18 +86,26 @@ def test_process_exit_after_freeing_reads_no_freed_memory(any_fmu_dir, tmp_path)
     if shutil.which("valgrind") is None:
         if "valgrind" in os.environ.get("VARLOAD_SKIP_HOSTS", "").split(","):
             pytest.skip("VARLOAD_SKIP_HOSTS names valgrind: exit-time memory check skipped on purpose")
-        pytest.fail("valgrind is not installed (apt-get install -y valgrind); "
-                    "set VARLOAD_SKIP_HOSTS=valgrind to skip this check on purpose")
+        pytest.fail(
+            "valgrind is not installed (apt-get install -y valgrind); "
+            "set VARLOAD_SKIP_HOSTS=valgrind to skip this check on purpose"
+        )
     script = tmp_path / "child.py"
     script.write_text(
         "import sys\n"
         f"sys.path.insert(0, {str(HERE.parent)!r})\n"
         "from cosim.unit import Unit\n"
         "with Unit(sys.argv[1], 'u') as u:\n"
-        "    u.initialize(); u.step(0.0, 1e-3)\n")
+        "    u.initialize(); u.step(0.0, 1e-3)\n"
+    )
     env = dict(os.environ, PYTHONMALLOC="malloc", TMPDIR=str(tmp_path))
-    done = subprocess.run(["valgrind", "-q", "--num-callers=16", sys.executable, str(script),
-                           str(any_fmu_dir / "ScaraPlant.fmu")], capture_output=True, text=True, env=env, timeout=300)
+    done = subprocess.run(
+        ["valgrind", "-q", "--num-callers=16", sys.executable, str(script), str(any_fmu_dir / "ScaraPlant.fmu")],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+    )
     assert done.returncode == 0, done.stderr[-3000:]
     bad = valgrind_errors(done.stderr, "pythonfmu-export") + valgrind_errors(done.stderr, "ScaraPlant.so")
     assert not bad, "invalid memory access in the unit's library:\n" + "\n\n".join(bad)[:4000]

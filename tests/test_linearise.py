@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from machines.grid import crane_grid, scara_grid
 from cosim.linearise import UnitJacobian, couple
 from machines import MACHINES
+from machines.grid import crane_grid, scara_grid
 from plants.crane import CraneParams
 from plants.scara import ScaraParams
 from study.linearise import compare
@@ -21,8 +21,9 @@ def test_two_lags_in_a_feedback_loop_give_the_textbook_state_space():
     # u1 = r - y2 needs a gain of -1: a lag with feedthrough -1 and no dynamics in between
     neg = UnitJacobian([], ["u"], ["y"], np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), np.array([[-1.0]]))
     units = {"a": lag(1.0), "b": lag(2.0), "neg": neg}
-    A, B, C, D = couple(units, [("b", "y", "neg", "u"), ("neg", "y", "a", "u"), ("a", "y", "b", "u")],
-                        [("a", "u")], [("a", "y")])
+    A, B, C, D = couple(
+        units, [("b", "y", "neg", "u"), ("neg", "y", "a", "u"), ("a", "y", "b", "u")], [("a", "u")], [("a", "y")]
+    )
     np.testing.assert_allclose(A, [[-1.0, -1.0], [1.0, -2.0]])
     np.testing.assert_allclose(B, [[1.0], [0.0]])
     np.testing.assert_allclose(C, [[1.0, 0.0]])

@@ -16,8 +16,12 @@ HERE = Path(__file__).resolve().parent
 
 
 def child(locale: str, fmu_dir: Path, ssp: Path) -> dict:
-    done = subprocess.run([sys.executable, str(HERE / "locale_child.py"), locale, str(fmu_dir), str(ssp)],
-                          capture_output=True, text=True, timeout=300)
+    done = subprocess.run(
+        [sys.executable, str(HERE / "locale_child.py"), locale, str(fmu_dir), str(ssp)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert done.returncode == 0, f"locale {locale}: exit {done.returncode}\n{done.stderr[-3000:]}"
     return json.loads(done.stdout.strip().splitlines()[-1])
 

@@ -12,6 +12,8 @@ import ctypes
 
 import numpy as np
 import pytest
+from conformance.test_libcosim import OUTPUTS, POINTS
+from conformance.test_omsimulator_me import DT, STOP, monolithic
 from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Model
@@ -20,9 +22,6 @@ from fmpy.validation import validate_fmu
 from cosim.me_container import MeContainerError, build_me_container, write_me_container
 from cosim.me_system import MeSystem
 from study.systems import SYSTEMS, machine_of, vertex_parameters
-
-from conformance.test_libcosim import OUTPUTS, POINTS
-from conformance.test_omsimulator_me import DT, STOP, monolithic
 
 pytestmark = pytest.mark.xdist_group("me_container")  # the containers (module fixture) once, in one xdist worker
 
@@ -46,9 +45,17 @@ def containers(native_ssp_dir, tmp_path_factory):
 def run(fmu, stop, start_values, logged=None, rtol=RTOL, **options):
     """fmpy's Model Exchange loop over the container; the log's messages into ``logged``."""
     logged = [] if logged is None else logged
-    return simulate_fmu(str(fmu), fmi_type="ModelExchange", solver="CVode", relative_tolerance=rtol,
-                        stop_time=stop, output_interval=DT, start_values=start_values,
-                        logger=lambda *args: logged.append(args[-1].decode()), **options)
+    return simulate_fmu(
+        str(fmu),
+        fmi_type="ModelExchange",
+        solver="CVode",
+        relative_tolerance=rtol,
+        stop_time=stop,
+        output_interval=DT,
+        start_values=start_values,
+        logger=lambda *args: logged.append(args[-1].decode()),
+        **options,
+    )
 
 
 def on_grid(result, names, n):
@@ -88,8 +95,12 @@ def test_fmpy_model_exchange_equals_the_monolithic_solve(containers, fmu_dir, na
 
 def _container(fmu, tmp_path):
     md = read_model_description(str(fmu))
-    f = FMU2Model(guid=md.guid, unzipDirectory=extract(str(fmu), str(tmp_path / "unzipped")),
-                  modelIdentifier=md.modelExchange.modelIdentifier, instanceName="container")
+    f = FMU2Model(
+        guid=md.guid,
+        unzipDirectory=extract(str(fmu), str(tmp_path / "unzipped")),
+        modelIdentifier=md.modelExchange.modelIdentifier,
+        instanceName="container",
+    )
     f.instantiate()
     return md, f
 
@@ -183,11 +194,19 @@ def test_an_unconnected_input_is_the_containers_input(native_dir, tmp_path):
     assert [v.name for v in md.modelVariables if v.causality == "input"] == ["plant.F", "plant.T"]
     levels = [(0.0, 0.0, 9.81), (1.0, 0.5, 11.0), (2.0, 0.5, 11.0)]
     options = dict(fmi_type="ModelExchange", relative_tolerance=1e-10, stop_time=2.0, output_interval=DT)
-    inner = simulate_fmu(str(unit), input=np.array(levels, dtype=[("time", float), ("F", float), ("T", float)]),
-                         start_values={"m": 1.3}, output=["xm", "zm"], **options)
-    outer = simulate_fmu(str(fmu), input=np.array(levels, dtype=[("time", float), ("plant.F", float),
-                                                                 ("plant.T", float)]),
-                         output=["plant.xm", "plant.zm"], **options)
+    inner = simulate_fmu(
+        str(unit),
+        input=np.array(levels, dtype=[("time", float), ("F", float), ("T", float)]),
+        start_values={"m": 1.3},
+        output=["xm", "zm"],
+        **options,
+    )
+    outer = simulate_fmu(
+        str(fmu),
+        input=np.array(levels, dtype=[("time", float), ("plant.F", float), ("plant.T", float)]),
+        output=["plant.xm", "plant.zm"],
+        **options,
+    )
     assert np.ptp(inner["xm"]) > 0.05
     np.testing.assert_allclose(outer["plant.xm"], inner["xm"], rtol=0, atol=1e-12)
     np.testing.assert_allclose(outer["plant.zm"], inner["zm"], rtol=0, atol=1e-12)

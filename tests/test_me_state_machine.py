@@ -17,25 +17,40 @@ from pathlib import Path
 import pytest
 from fmpy import extract
 from fmpy.fmi1 import FMICallException
+from me_host import MeUnit
 
 from fmus.native.build import RUNTIME_SOURCES
 from fmus.native.fmi3 import FMI2_ONLY, FMI3_SOURCES
-from me_host import MeUnit
 
 OK, ERROR = 0, 3
 STATES = ["instantiated", "initializationMode", "eventMode", "continuousTimeMode", "terminated", "error"]
-NAMES3 = {"instantiated": "Instantiated", "initializationMode": "InitializationMode", "eventMode": "EventMode",
-          "continuousTimeMode": "ContinuousTimeMode", "terminated": "Terminated", "error": "error"}
+NAMES3 = {
+    "instantiated": "Instantiated",
+    "initializationMode": "InitializationMode",
+    "eventMode": "EventMode",
+    "continuousTimeMode": "ContinuousTimeMode",
+    "terminated": "Terminated",
+    "error": "error",
+}
 EVERY = set(STATES)
 READ = {"initializationMode", "eventMode", "continuousTimeMode", "terminated", "error"}
 ALLOWED = {  # FMI 2 names; the FMI 3 differences below
-    "setDebugLogging": EVERY, "enterInitializationMode": {"instantiated"},
-    "exitInitializationMode": {"initializationMode"}, "terminate": {"eventMode", "continuousTimeMode"},
-    "reset": EVERY, "getReal": READ, "setReal": {"instantiated", "initializationMode", "eventMode", "continuousTimeMode"},
-    "enterEventMode": {"eventMode", "continuousTimeMode"}, "newDiscreteStates": {"eventMode"},
-    "enterContinuousTimeMode": {"eventMode"}, "completedIntegratorStep": {"continuousTimeMode"},
-    "setTime": {"eventMode", "continuousTimeMode"}, "setContinuousStates": {"continuousTimeMode"},
-    "getContinuousStates": READ, "getNominalsOfContinuousStates": READ, "getDirectionalDerivative": READ,
+    "setDebugLogging": EVERY,
+    "enterInitializationMode": {"instantiated"},
+    "exitInitializationMode": {"initializationMode"},
+    "terminate": {"eventMode", "continuousTimeMode"},
+    "reset": EVERY,
+    "getReal": READ,
+    "setReal": {"instantiated", "initializationMode", "eventMode", "continuousTimeMode"},
+    "enterEventMode": {"eventMode", "continuousTimeMode"},
+    "newDiscreteStates": {"eventMode"},
+    "enterContinuousTimeMode": {"eventMode"},
+    "completedIntegratorStep": {"continuousTimeMode"},
+    "setTime": {"eventMode", "continuousTimeMode"},
+    "setContinuousStates": {"continuousTimeMode"},
+    "getContinuousStates": READ,
+    "getNominalsOfContinuousStates": READ,
+    "getDirectionalDerivative": READ,
     "doStep": set(),
 }
 FMI3_CHANGES = {"getReal": {"instantiated"} | READ, "setReal": ALLOWED["setReal"] | {"terminated"}}
@@ -46,16 +61,24 @@ def _calls(unit: MeUnit) -> dict:
     f, v3 = unit.fmu, unit.fmi3
     calls = {
         "setDebugLogging": lambda: f.setDebugLogging(False, []),
-        "enterInitializationMode": (lambda: f.enterInitializationMode(startTime=0.0)) if v3 else f.enterInitializationMode,
-        "exitInitializationMode": f.exitInitializationMode, "terminate": f.terminate, "reset": f.reset,
-        "getReal": lambda: unit.get(["m"]), "setReal": lambda: unit.set({"F": 0.1}),
+        "enterInitializationMode": (lambda: f.enterInitializationMode(startTime=0.0))
+        if v3
+        else f.enterInitializationMode,
+        "exitInitializationMode": f.exitInitializationMode,
+        "terminate": f.terminate,
+        "reset": f.reset,
+        "getReal": lambda: unit.get(["m"]),
+        "setReal": lambda: unit.set({"F": 0.1}),
         "enterEventMode": f.enterEventMode,
         "newDiscreteStates": f.updateDiscreteStates if v3 else f.newDiscreteStates,
-        "enterContinuousTimeMode": f.enterContinuousTimeMode, "completedIntegratorStep": f.completedIntegratorStep,
-        "setTime": lambda: f.setTime(0.0), "setContinuousStates": lambda: unit.set_states([0.0, 2.0, 0, 0, 0, 0]),
+        "enterContinuousTimeMode": f.enterContinuousTimeMode,
+        "completedIntegratorStep": f.completedIntegratorStep,
+        "setTime": lambda: f.setTime(0.0),
+        "setContinuousStates": lambda: unit.set_states([0.0, 2.0, 0, 0, 0, 0]),
         "getContinuousStates": unit.get_states,
         "getNominalsOfContinuousStates": lambda: f.getNominalsOfContinuousStates(
-            (unit.nx * ctypes.c_double)(), unit.nx),
+            (unit.nx * ctypes.c_double)(), unit.nx
+        ),
         "getDirectionalDerivative": lambda: unit.directional(["der(x[4])"], ["x[3]"], [1.0]),
     }
     calls["doStep"] = lambda: _do_step(unit)
@@ -68,8 +91,9 @@ def _do_step(unit):
     c, t, h = ctypes.c_void_p(unit.fmu.component), ctypes.c_double(0.0), ctypes.c_double(0.01)
     if unit.fmi3:
         flag, last = ctypes.c_bool(False), ctypes.c_double()
-        status = fn(c, t, h, ctypes.c_bool(True), ctypes.byref(flag), ctypes.byref(flag), ctypes.byref(flag),
-                    ctypes.byref(last))
+        status = fn(
+            c, t, h, ctypes.c_bool(True), ctypes.byref(flag), ctypes.byref(flag), ctypes.byref(flag), ctypes.byref(last)
+        )
     else:
         status = fn(c, t, h, ctypes.c_int(1))
     if status != 0:
@@ -140,8 +164,10 @@ def test_the_model_exchange_walk_under_asan_and_ubsan(native_dir, fmi3_dir, tmp_
     import zipfile
 
     cc = shutil.which("cc") or shutil.which("gcc")
-    runtimes = [subprocess.run([cc, f"-print-file-name={lib}"], capture_output=True, text=True).stdout.strip()
-                for lib in ("libasan.so", "libubsan.so")]
+    runtimes = [
+        subprocess.run([cc, f"-print-file-name={lib}"], capture_output=True, text=True).stdout.strip()
+        for lib in ("libasan.so", "libubsan.so")
+    ]
     if not all(Path(r).is_absolute() for r in runtimes):
         pytest.fail(f"{cc} has no ASan/UBSan runtimes ({runtimes}): apt-get install -y libasan8 libubsan1")
     fmus = []
@@ -150,21 +176,50 @@ def test_the_model_exchange_walk_under_asan_and_ubsan(native_dir, fmi3_dir, tmp_
         unzipped = tmp_path / f"v{version}"
         zipfile.ZipFile(src).extractall(unzipped)
         sources = unzipped / "sources"
-        names = RUNTIME_SOURCES if version == 2 else [*(f for f in RUNTIME_SOURCES if f not in FMI2_ONLY), *FMI3_SOURCES]
+        names = (
+            RUNTIME_SOURCES if version == 2 else [*(f for f in RUNTIME_SOURCES if f not in FMI2_ONLY), *FMI3_SOURCES]
+        )
         lib = next((unzipped / "binaries" / ("linux64" if version == 2 else "x86_64-linux")).glob("*.so"))
-        done = subprocess.run([cc, "-std=c99", "-O1", "-g", "-fPIC", "-shared", "-fsanitize=address,undefined",
-                               "-fno-sanitize-recover=all", f"-I{sources}", "-o", str(lib),
-                               *(str(sources / f) for f in ("model.c", *names)), "-lm"], capture_output=True, text=True)
+        done = subprocess.run(
+            [
+                cc,
+                "-std=c99",
+                "-O1",
+                "-g",
+                "-fPIC",
+                "-shared",
+                "-fsanitize=address,undefined",
+                "-fno-sanitize-recover=all",
+                f"-I{sources}",
+                "-o",
+                str(lib),
+                *(str(sources / f) for f in ("model.c", *names)),
+                "-lm",
+            ],
+            capture_output=True,
+            text=True,
+        )
         assert done.returncode == 0, done.stderr
         repacked = tmp_path / f"CranePlant{version}.fmu"
         shutil.make_archive(str(repacked.with_suffix("")), "zip", unzipped)
         repacked.with_suffix(".zip").rename(repacked)
         fmus.append((str(repacked), version))
-    script = ("import sys; sys.path.insert(0, sys.argv[1]); from test_me_state_machine import STATES, walk\n"
-              f"for f, v in {fmus!r}:\n    for s in STATES: walk(f, sys.argv[2], v, s)\nprint('walked')")
-    env = dict(os.environ, LD_PRELOAD=" ".join(runtimes), ASAN_OPTIONS="detect_leaks=0:abort_on_error=0",
-               UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1")
-    done = subprocess.run([sys.executable, "-c", script, str(Path(__file__).parent), str(tmp_path / "walk")],
-                          capture_output=True, text=True, env=env, timeout=600)
+    script = (
+        "import sys; sys.path.insert(0, sys.argv[1]); from test_me_state_machine import STATES, walk\n"
+        f"for f, v in {fmus!r}:\n    for s in STATES: walk(f, sys.argv[2], v, s)\nprint('walked')"
+    )
+    env = dict(
+        os.environ,
+        LD_PRELOAD=" ".join(runtimes),
+        ASAN_OPTIONS="detect_leaks=0:abort_on_error=0",
+        UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1",
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", script, str(Path(__file__).parent), str(tmp_path / "walk")],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=600,
+    )
     assert done.returncode == 0 and "walked" in done.stdout, done.stderr[-4000:]
     assert "runtime error" not in done.stderr and "AddressSanitizer" not in done.stderr, done.stderr[-4000:]

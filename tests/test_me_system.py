@@ -7,12 +7,11 @@ import time
 
 import numpy as np
 import pytest
+from conformance.test_libcosim import OUTPUTS, POINTS
+from conformance.test_omsimulator_me import DT, STOP, monolithic
 
 from cosim.me_system import MeSystem
 from study.systems import SYSTEMS, machine_of, vertex_parameters
-
-from conformance.test_libcosim import OUTPUTS, POINTS
-from conformance.test_omsimulator_me import DT, STOP, monolithic
 
 pytestmark = pytest.mark.slow  # four closed loops at rtol 1e-9
 

@@ -7,21 +7,29 @@ dependencies against the Jacobian's sparsity; ME in fmpy's CVode against the co-
 unit; the crossed event indicator against the co-simulation step's message.
 """
 
-import json
 import zipfile
 
 import numpy as np
 import pytest
 from fmpy import simulate_fmu
+from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
+from me_host import MeUnit
 
 from fmus.base import slave_class
 from fmus.build import unit_module
-from me_host import MeUnit
 from plants import crane, scara
 
-UNITS = ["ScaraPlant", "CranePlant", "ScaraFeedback", "CraneFeedback", "ScaraReference", "CraneReference",
-         "ScaraPreFilter", "CranePreFilter"]
+UNITS = [
+    "ScaraPlant",
+    "CranePlant",
+    "ScaraFeedback",
+    "CraneFeedback",
+    "ScaraReference",
+    "CraneReference",
+    "ScaraPreFilter",
+    "CranePreFilter",
+]
 WITH_KNOWNS = [u for u in UNITS if not u.endswith("Reference")]
 
 
@@ -57,9 +65,12 @@ def me(native_dir, fmi3_dir, tmp_path):
     made = []
 
     def make(model, version=2):
-        unit = MeUnit((native_dir if version == 2 else fmi3_dir) / f"{model}.fmu", tmp_path / f"{model}{version}{len(made)}")
+        unit = MeUnit(
+            (native_dir if version == 2 else fmi3_dir) / f"{model}.fmu", tmp_path / f"{model}{version}{len(made)}"
+        )
         made.append(unit)
         return unit
+
     yield make
     for unit in made:
         unit.free()
@@ -73,7 +84,7 @@ def test_fmpy_validation_is_empty_with_model_exchange(native_dir, fmi3_dir, vers
         with zipfile.ZipFile(fmu) as z:
             text = z.read("modelDescription.xml").decode()
         assert "<ModelExchange" in text and "<CoSimulation" in text
-        assert text.count('providesDirectionalDerivative') == 2
+        assert text.count("providesDirectionalDerivative") == 2
 
 
 def _at_point(me, model, version, seed):
@@ -102,6 +113,7 @@ def test_directional_derivatives_equal_central_differences(me, model, version):
             unit.set_states([at[s] for s in unit.states])
             unit.set({n: at[n] for n in unit.inputs})
             return np.concatenate([unit.get_derivatives(), unit.get(unit.outputs)])
+
         fd = np.empty_like(J)
         for j, k in enumerate(knowns):
             h = 1e-5 * max(1.0, abs(point[k]))
@@ -165,8 +177,9 @@ def test_directional_derivatives_equal_the_python_models_jacobian(me, native_dir
         J_py, outputs = _complex_jacobian(slave, unit.states, unit.inputs, x, u)
         assert outputs == unit.outputs
         J = unit.jacobian(unit.derivatives + unit.outputs, unit.states + unit.inputs)
-        np.testing.assert_allclose(J, J_py, rtol=0, atol=1e-10 * max(1.0, np.abs(J_py).max()),
-                                   err_msg=f"{model} seed {seed}")
+        np.testing.assert_allclose(
+            J, J_py, rtol=0, atol=1e-10 * max(1.0, np.abs(J_py).max()), err_msg=f"{model} seed {seed}"
+        )
 
 
 @pytest.mark.parametrize("model", WITH_KNOWNS)
@@ -180,8 +193,11 @@ def test_dependencies_are_the_jacobians_sparsity(me, model):
         if model.endswith("PreFilter"):  # A, B, C are parameters: dense ones show every structural entry
             unit = me(model)
             rng = np.random.default_rng(seed)
-            dense = {v.name: rng.uniform(-1, 1) for v in unit.md.modelVariables
-                     if v.causality == "parameter" and v.name[0] in "ABC" and v.name[1] == "["}
+            dense = {
+                v.name: rng.uniform(-1, 1)
+                for v in unit.md.modelVariables
+                if v.causality == "parameter" and v.name[0] in "ABC" and v.name[1] == "["
+            }
             unit.initialize({**uncertain(model, rng), **dense})
             unit.continuous()
             unit.set_states(x)
@@ -197,10 +213,10 @@ def test_dependencies_are_the_jacobians_sparsity(me, model):
 
 def test_a_parameter_as_known_is_refused_with_its_name(me):
     unit, _, _ = _at_point(me, "CranePlant", 2, 0)
-    with pytest.raises(Exception):
+    with pytest.raises(FMICallException):
         unit.directional(["der(x[4])"], ["m"], [1.0])
     assert any("known m is not a continuous state or an input" in m for m in unit.messages), unit.messages
-    with pytest.raises(Exception):
+    with pytest.raises(FMICallException):
         unit.directional(["M"], ["F"], [1.0])
     assert any("unknown M is not an output or a state derivative" in m for m in unit.messages)
 
@@ -209,8 +225,14 @@ def _steps(model, n=20, seed=1):
     """A recorded piecewise-constant input: n levels 0.1 s apart (a master's held inputs)."""
     rng = np.random.default_rng(seed)
     names = {"CranePlant": ("F", "T"), "ScaraPlant": ("tau[1]", "tau[2]", "tau[3]", "tau[4]")}[model]
-    base = {"F": (0.0, 0.5), "T": (9.81, 0.5), "tau[1]": (0.0, 1.0), "tau[2]": (0.0, 1.0),
-            "tau[3]": (-49.05, 2.0), "tau[4]": (0.0, 0.1)}
+    base = {
+        "F": (0.0, 0.5),
+        "T": (9.81, 0.5),
+        "tau[1]": (0.0, 1.0),
+        "tau[2]": (0.0, 1.0),
+        "tau[3]": (-49.05, 2.0),
+        "tau[4]": (0.0, 0.1),
+    }
     levels = np.array([[base[n][0] + base[n][1] * rng.uniform(-1, 1) for n in names] for _ in range(n)])
     rows = []
     for k in range(n):  # the level holds on [0.1 k, 0.1 (k + 1)): a jump at each change
@@ -227,8 +249,15 @@ def test_model_exchange_in_cvode_equals_co_simulation(native_dir, fmi3_dir, mode
     fmu = str((native_dir if version == 2 else fmi3_dir) / f"{model}.fmu")  # CS: the FMI 2 unit (same model.c)
     signal, names, levels = _steps(model)
     outputs = {"CranePlant": ["xm", "zm", "theta", "L"], "ScaraPlant": ["q[1]", "q[2]", "q[3]", "q[4]"]}[model]
-    me = simulate_fmu(fmu, fmi_type="ModelExchange", stop_time=2.0, relative_tolerance=1e-10, output_interval=0.1,
-                      input=signal, output=outputs)
+    me = simulate_fmu(
+        fmu,
+        fmi_type="ModelExchange",
+        stop_time=2.0,
+        relative_tolerance=1e-10,
+        output_interval=0.1,
+        input=signal,
+        output=outputs,
+    )
     from cosim.unit import Unit
 
     cs = Unit(native_dir / f"{model}.fmu", "cs")
@@ -258,11 +287,14 @@ def test_a_slack_rope_ends_the_run_with_the_co_simulation_message(native_dir, fm
 
     def logger(*args):
         logged.append(args[-1].decode())
+
     with pytest.raises(Exception, match="CompletedIntegratorStep|NewDiscreteStates"):
-        simulate_fmu(fmu, fmi_type="ModelExchange", stop_time=2.0, relative_tolerance=1e-8, input=signal,
-                     logger=logger)
+        simulate_fmu(fmu, fmi_type="ModelExchange", stop_time=2.0, relative_tolerance=1e-8, input=signal, logger=logger)
     error = next(m for m in logged if "slack rope" in m)
-    assert "slack rope: tension T_L = " in error and "must stay > 0 (the rigid-rope model of eq 23 no longer holds)" in error
+    assert (
+        "slack rope: tension T_L = " in error
+        and "must stay > 0 (the rigid-rope model of eq 23 no longer holds)" in error
+    )
     t = float(error.split("at t = ")[1].split(" s")[0])
     # at rest the load hangs: T_L = (Jw m g + m T) / (m + Jw) = 0 when T = -Jw g (F = 0, no swing)
     p = crane.CraneParams()

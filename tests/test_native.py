@@ -7,10 +7,10 @@ Equal means |native - python| <= 1e-12 max(1, |python|) for every output at ever
 
 import ctypes
 import math
-import struct
-import sys
 import shutil
+import struct
 import subprocess
+import sys
 import xml.etree.ElementTree as ET
 import zipfile
 
@@ -25,8 +25,16 @@ from fmus.native.build import RUNTIME_SOURCES
 from plants import crane, scara
 
 TOL = 1e-12
-MODELS = ["ScaraPlant", "ScaraFeedback", "CranePlant", "CraneFeedback", "ScaraReference",
-          "CraneReference", "ScaraPreFilter", "CranePreFilter"]
+MODELS = [
+    "ScaraPlant",
+    "ScaraFeedback",
+    "CranePlant",
+    "CraneFeedback",
+    "ScaraReference",
+    "CraneReference",
+    "ScaraPreFilter",
+    "CranePreFilter",
+]
 CRANE_STATES = ["R", "L", "theta", "Rd", "Ld", "thetad"]
 
 
@@ -39,26 +47,47 @@ def _scara_params(rng):
 
 
 def _crane_ref(rng, k):
-    return {f"{a}r{d}": (2.0 if (a, d) == ("z", "") else 0.0) + rng.uniform(-0.2, 0.2)
-            for d in ("", "_d", "_dd", "_d3", "_d4") for a in ("x", "z")}
+    return {
+        f"{a}r{d}": (2.0 if (a, d) == ("z", "") else 0.0) + rng.uniform(-0.2, 0.2)
+        for d in ("", "_d", "_dd", "_d3", "_d4")
+        for a in ("x", "z")
+    }
 
 
 # per unit: (parameters from rng, inputs from (rng, step))
 DRIVE = {
     "ScaraPlant": (_scara_params, lambda r, k: {f"tau[{i}]": r.uniform(-30, 30) for i in range(1, 5)}),
-    "ScaraFeedback": (lambda r: {"m4": r.uniform(2, 4)}, lambda r, k: {
-        f"{s}[{i}]": r.uniform(-1, 1) for s in ("q", "qd", "yr", "yr_d", "yr_dd") for i in range(1, 5)}),
-    "CranePlant": (lambda r: _box(r, crane.UNCERTAIN),
-                   lambda r, k: {"F": r.uniform(-0.5, 0.5), "T": 9.81 + r.uniform(-1, 1)}),
-    "CraneFeedback": (lambda r: {"m0": r.uniform(1.0, 1.6), "M0": r.uniform(0.2, 0.6)}, lambda r, k: {
-        **dict(zip(CRANE_STATES, [r.uniform(-.1, .1), 2 + r.uniform(-.1, .1), *r.uniform(-.1, .1, 4)])),
-        **_crane_ref(r, k)}),
+    "ScaraFeedback": (
+        lambda r: {"m4": r.uniform(2, 4)},
+        lambda r, k: {f"{s}[{i}]": r.uniform(-1, 1) for s in ("q", "qd", "yr", "yr_d", "yr_dd") for i in range(1, 5)},
+    ),
+    "CranePlant": (
+        lambda r: _box(r, crane.UNCERTAIN),
+        lambda r, k: {"F": r.uniform(-0.5, 0.5), "T": 9.81 + r.uniform(-1, 1)},
+    ),
+    "CraneFeedback": (
+        lambda r: {"m0": r.uniform(1.0, 1.6), "M0": r.uniform(0.2, 0.6)},
+        lambda r, k: {
+            **dict(zip(CRANE_STATES, [r.uniform(-0.1, 0.1), 2 + r.uniform(-0.1, 0.1), *r.uniform(-0.1, 0.1, 4)])),
+            **_crane_ref(r, k),
+        },
+    ),
     "ScaraReference": (lambda r: {"kind": int(r.integers(0, 4)), "t_step": r.uniform(0, 1)}, None),
     "CraneReference": (lambda r: {"kind": int(r.integers(0, 4)), "t_step": r.uniform(0, 1)}, None),
-    "ScaraPreFilter": (lambda r: {"additive": bool(r.integers(0, 2))}, lambda r, k: {
-        **{f"r[{i}]": r.uniform(-1, 1) for i in range(1, 5)}, **{f"y[{i}]": r.uniform(-1, 1) for i in range(1, 5)}}),
-    "CranePreFilter": (lambda r: {"additive": bool(r.integers(0, 2))}, lambda r, k: {
-        **{f"r[{i}]": r.uniform(-1, 1) for i in range(1, 3)}, **{f"y[{i}]": r.uniform(-1, 1) for i in range(1, 3)}}),
+    "ScaraPreFilter": (
+        lambda r: {"additive": bool(r.integers(0, 2))},
+        lambda r, k: {
+            **{f"r[{i}]": r.uniform(-1, 1) for i in range(1, 5)},
+            **{f"y[{i}]": r.uniform(-1, 1) for i in range(1, 5)},
+        },
+    ),
+    "CranePreFilter": (
+        lambda r: {"additive": bool(r.integers(0, 2))},
+        lambda r, k: {
+            **{f"r[{i}]": r.uniform(-1, 1) for i in range(1, 3)},
+            **{f"y[{i}]": r.uniform(-1, 1) for i in range(1, 3)},
+        },
+    ),
 }
 
 
@@ -95,8 +124,11 @@ def test_closed_loop_over_its_horizon_equals_the_pythonfmu_loop(ssp_dir, native_
     from cosim.master import Master
     from study.systems import SYSTEMS, substep_overrides
 
-    corner = ({"plant": {"m4": 4.0, "Fv[1]": 0.2, "Fv[2]": 0.8}} if system.startswith("scara")
-              else {"plant": {"m": 1.6, "M": 0.2}})
+    corner = (
+        {"plant": {"m4": 4.0, "Fv[1]": 0.2, "Fv[2]": 0.8}}
+        if system.startswith("scara")
+        else {"plant": {"m": 1.6, "M": 0.2}}
+    )
     results = []
     for folder in (ssp_dir, native_ssp_dir):
         params = {**substep_overrides(system, 1e-2)}
@@ -115,13 +147,16 @@ def test_model_description_is_the_pythonfmu_one(fmu_dir, native_dir, model):
     py, c = (read_model_description(str(d / f"{model}.fmu")) for d in (fmu_dir, native_dir))
     fields = ("name", "valueReference", "causality", "variability", "type", "start", "unit", "description")
     n = len(py.modelVariables)  # the native unit's Model Exchange variables follow (states, der(), indicators)
-    assert [[getattr(v, f) for f in fields] for v in py.modelVariables] == \
-           [[getattr(v, f) for f in fields] for v in c.modelVariables[:n]]
+    assert [[getattr(v, f) for f in fields] for v in py.modelVariables] == [
+        [getattr(v, f) for f in fields] for v in c.modelVariables[:n]
+    ]
     assert all(v.causality == "local" for v in c.modelVariables[n:])
-    assert [(u.variable.name, [d.name for d in u.dependencies]) for u in py.outputs] == \
-           [(u.variable.name, [d.name for d in u.dependencies if d.causality != "local"]) for u in c.outputs]
-    assert [(u.variable.name, [d.name for d in u.dependencies]) for u in py.initialUnknowns] == \
-           [(u.variable.name, [d.name for d in u.dependencies]) for u in c.initialUnknowns[:len(py.initialUnknowns)]]
+    assert [(u.variable.name, [d.name for d in u.dependencies]) for u in py.outputs] == [
+        (u.variable.name, [d.name for d in u.dependencies if d.causality != "local"]) for u in c.outputs
+    ]
+    assert [(u.variable.name, [d.name for d in u.dependencies]) for u in py.initialUnknowns] == [
+        (u.variable.name, [d.name for d in u.dependencies]) for u in c.initialUnknowns[: len(py.initialUnknowns)]
+    ]
     assert c.coSimulation.canGetAndSetFMUstate and c.coSimulation.canSerializeFMUstate
     assert not c.coSimulation.needsExecutionTool
     assert c.guid != py.guid  # another binary: another guid
@@ -153,8 +188,7 @@ def test_fmpy_source_build_gives_the_same_numbers(native_dir, tmp_path):
     (unzipped / "binaries" / "linux64" / "CranePlant.so").unlink()
     (tmp_path / "cmake").mkdir()
     build_platform_binary(unzipped, tmp_path / "cmake")
-    rebuilt = simulate_fmu(str(unzipped), stop_time=2.0, output_interval=0.01, step_size=0.01,
-                           fmi_type="CoSimulation")
+    rebuilt = simulate_fmu(str(unzipped), stop_time=2.0, output_interval=0.01, step_size=0.01, fmi_type="CoSimulation")
     for name in ref.dtype.names:
         np.testing.assert_array_equal(rebuilt[name], ref[name])
 
@@ -163,7 +197,7 @@ def test_sources_are_listed_in_the_model_description(native_dir):
     with zipfile.ZipFile(native_dir / "ScaraPreFilter.fmu") as z:
         root = ET.fromstring(z.read("modelDescription.xml"))
         listed = {f.get("name") for f in root.find("CoSimulation").find("SourceFiles")}
-        shipped = {n[len("sources/"):] for n in z.namelist() if n.startswith("sources/")}
+        shipped = {n[len("sources/") :] for n in z.namelist() if n.startswith("sources/")}
     assert listed == {"model.c", "varload_runtime.c", "varload_me.c", "fmi2_api.c", "fmi2_me.c"}
     assert listed <= shipped and "model_config.h" in shipped and "varload_runtime.h" in shipped
 
@@ -183,19 +217,43 @@ def runtime(native_dir, tmp_path_factory):
     with zipfile.ZipFile(native_dir / "CranePlant.fmu") as z:
         for n in z.namelist():
             if n.startswith("sources/"):
-                (tmp / n[len("sources/"):]).write_bytes(z.read(n))
+                (tmp / n[len("sources/") :]).write_bytes(z.read(n))
     (tmp / "expose.c").write_text(EXPOSE)
-    subprocess.run(["cc", "-std=c99", "-O2", "-fPIC", "-shared", f"-I{tmp}", "-o", str(tmp / "t.so"),
-                    *(str(tmp / f) for f in ("model.c", *RUNTIME_SOURCES, "expose.c")), "-lm"],
-                   check=True)
+    subprocess.run(
+        [
+            "cc",
+            "-std=c99",
+            "-O2",
+            "-fPIC",
+            "-shared",
+            f"-I{tmp}",
+            "-o",
+            str(tmp / "t.so"),
+            *(str(tmp / f) for f in ("model.c", *RUNTIME_SOURCES, "expose.c")),
+            "-lm",
+        ],
+        check=True,
+    )
     return ctypes.CDLL(str(tmp / "t.so"))
 
 
 def test_repr_is_pythons(runtime):
     rng = np.random.default_rng(0)
-    values = [0.0, -0.0, 1.0, 0.1, 1e-5, 1e16, 1e15, 123.456, float("nan"), float("inf"), -float("inf"),
-              *rng.normal(size=2000) * 10.0 ** rng.integers(-30, 30, 2000),
-              *np.frombuffer(rng.bytes(8 * 2000), dtype=np.float64)]
+    values = [
+        0.0,
+        -0.0,
+        1.0,
+        0.1,
+        1e-5,
+        1e16,
+        1e15,
+        123.456,
+        float("nan"),
+        float("inf"),
+        -float("inf"),
+        *rng.normal(size=2000) * 10.0 ** rng.integers(-30, 30, 2000),
+        *np.frombuffer(rng.bytes(8 * 2000), dtype=np.float64),
+    ]
     runtime.t_repr.restype = ctypes.c_char_p
     buf = ctypes.create_string_buffer(32)
     bad = [v for v in values if runtime.t_repr(ctypes.c_double(v), buf).decode() != repr(float(v))]
@@ -209,13 +267,30 @@ def _bits(n: int) -> float:
 # every power of two (the lopsided intervals), both ends of the subnormals and the normals, and
 # the ties the last digit breaks to even (2^49 + 1/4 and + 3/4: repr .2 and .8)
 EDGES = [math.ldexp(1.0, k) for k in range(-1074, 1024)] + [
-    _bits(1), _bits(2**52 - 1), _bits(2**52), sys.float_info.max, sys.float_info.min, 562949953421312.25,
-    562949953421312.75, 9007199254740993.0, 1e22, 1e23, 5e-324, 2.4703282292062328e-324]
+    _bits(1),
+    _bits(2**52 - 1),
+    _bits(2**52),
+    sys.float_info.max,
+    sys.float_info.min,
+    562949953421312.25,
+    562949953421312.75,
+    9007199254740993.0,
+    1e22,
+    1e23,
+    5e-324,
+    2.4703282292062328e-324,
+]
 
 
 @hypothesis.settings(max_examples=4000, deadline=None, derandomize=True)  # ~3 s: fast suite
-@hypothesis.given(st.one_of(st.floats(allow_nan=False), st.integers(0, 2**64 - 1).map(_bits),
-                            st.sampled_from(EDGES), st.floats(min_value=0.0, max_value=1e-300)))
+@hypothesis.given(
+    st.one_of(
+        st.floats(allow_nan=False),
+        st.integers(0, 2**64 - 1).map(_bits),
+        st.sampled_from(EDGES),
+        st.floats(min_value=0.0, max_value=1e-300),
+    )
+)
 def test_repr_is_pythons_for_any_double(runtime, value):
     """vl_repr (exact integer arithmetic, no printf / strtod) gives Python's repr of every double:
     random bit patterns (every exponent, NaN payloads), subnormals, powers of two, huge and tiny."""

@@ -57,9 +57,15 @@ def test_the_key_follows_the_configuration_and_the_description_not_the_guid(fmu_
     # another design: one matrix entry of K in unit_config.json, nothing else
     other = rewritten(fmu, tmp_path / "other.fmu", config=lambda b: b.replace(b"0.5", b"0.55", 1))
     # the same unit with a new guid and date (what a fresh pythonfmu build changes)
-    regenerated = rewritten(fmu, tmp_path / "regenerated.fmu", description=lambda b: re.sub(
-        rb'generationDateAndTime="[^"]*"', b'generationDateAndTime="2000-01-01T00:00:00Z"',
-        re.sub(rb' guid="[^"]*"', b' guid="{00000000-0000-0000-0000-000000000000}"', b)))
+    regenerated = rewritten(
+        fmu,
+        tmp_path / "regenerated.fmu",
+        description=lambda b: re.sub(
+            rb'generationDateAndTime="[^"]*"',
+            b'generationDateAndTime="2000-01-01T00:00:00Z"',
+            re.sub(rb' guid="[^"]*"', b' guid="{00000000-0000-0000-0000-000000000000}"', b),
+        ),
+    )
     # another start value in the modelDescription
     started = rewritten(fmu, tmp_path / "started.fmu", description=lambda b: b.replace(b'start="0"', b'start="1"', 1))
     assert guid(regenerated) != guid(fmu) and b'start="1"' in zipfile.ZipFile(started).read("modelDescription.xml")

@@ -13,12 +13,22 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi3 import FMU3Model, FMU3Slave
 from fmpy.validation import validate_fmu
 
-UNITS = ["ScaraPlant", "ScaraFeedback", "CranePlant", "CraneFeedback", "ScaraReference",
-         "CraneReference", "ScaraPreFilter", "CranePreFilter"]
+UNITS = [
+    "ScaraPlant",
+    "ScaraFeedback",
+    "CranePlant",
+    "CraneFeedback",
+    "ScaraReference",
+    "CraneReference",
+    "ScaraPreFilter",
+    "CranePreFilter",
+]
 FMI3_ERROR = 3
 STEP, HORIZON = 1e-3, 1.0
-pytestmark = [pytest.mark.slow,  # compiles eight FMI 3.0 units
-              pytest.mark.xdist_group("native_fmi3")]  # once, in one xdist worker (module fixture)
+pytestmark = [
+    pytest.mark.slow,  # compiles eight FMI 3.0 units
+    pytest.mark.xdist_group("native_fmi3"),
+]  # once, in one xdist worker (module fixture)
 
 
 @pytest.fixture(scope="module")
@@ -67,8 +77,9 @@ class Logged:
 
 
 def slave(unzipdir, md, log=None):
-    fmu = FMU3Slave(guid=md.guid, unzipDirectory=unzipdir, instanceName="probe",
-                    modelIdentifier=md.coSimulation.modelIdentifier)
+    fmu = FMU3Slave(
+        guid=md.guid, unzipDirectory=unzipdir, instanceName="probe", modelIdentifier=md.coSimulation.modelIdentifier
+    )
     fmu.instantiate(logMessage=log)
     return fmu
 
@@ -91,22 +102,31 @@ def test_model_description(units, name):
         assert b.type == {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean"}[a.type]
         for attr in ("valueReference", "causality", "variability", "description", "unit", "start"):
             assert getattr(b, attr) == getattr(a, attr), (n, attr)
+
     def unit_table(md):  # fmpy's BaseUnit compares by identity
         fields = ("kg", "m", "s", "A", "K", "mol", "cd", "rad", "factor", "offset")
-        return {u.name: (u.baseUnit and tuple(getattr(u.baseUnit, f) for f in fields),
-                         [d.name for d in u.displayUnits]) for u in md.unitDefinitions}
+        return {
+            u.name: (u.baseUnit and tuple(getattr(u.baseUnit, f) for f in fields), [d.name for d in u.displayUnits])
+            for u in md.unitDefinitions
+        }
 
     assert unit_table(md3) == unit_table(md2)
     for l2, l3 in ((md2.outputs, md3.outputs), (md2.initialUnknowns, md3.initialUnknowns)):
-        assert [(u.variable.name, [d.name for d in u.dependencies]) for u in l2] == \
-               [(u.variable.name, [d.name for d in u.dependencies]) for u in l3]
+        assert [(u.variable.name, [d.name for d in u.dependencies]) for u in l2] == [
+            (u.variable.name, [d.name for d in u.dependencies]) for u in l3
+        ]
     de2, de3 = md2.defaultExperiment, md3.defaultExperiment
     assert (de3.startTime, de3.stopTime, de3.stepSize) == (de2.startTime, de2.stopTime, de2.stepSize)
     files = zipfile.ZipFile(fmu3).namelist()
     assert f"binaries/x86_64-linux/{name}.so" in files
     assert not [f for f in files if "fmi2" in f]
-    assert {"sources/fmi3_api.c", "sources/fmi3Functions.h", "sources/model.c",
-            "sources/model_config.h", "sources/buildDescription.xml"} <= set(files)
+    assert {
+        "sources/fmi3_api.c",
+        "sources/fmi3Functions.h",
+        "sources/model.c",
+        "sources/model_config.h",
+        "sources/buildDescription.xml",
+    } <= set(files)
     sources = md3.buildConfigurations[0].sourceFileSets[0]
     assert md3.buildConfigurations[0].modelIdentifier == name and sources.language == "C99"
     assert sources.sourceFiles == ["model.c", "varload_runtime.c", "varload_me.c", "fmi3_api.c", "fmi3_me.c"]
@@ -118,8 +138,9 @@ def test_same_outputs_as_fmi2(units, name):
     md2 = read_model_description(str(fmu2))
     outputs = [v.name for v in md2.modelVariables if v.causality == "output"]
     table = signals(md2, np.linspace(0.0, HORIZON, 201))
-    runs = [simulate_fmu(str(f), stop_time=HORIZON, output_interval=STEP, input=table, output=outputs)
-            for f in (fmu2, fmu3)]
+    runs = [
+        simulate_fmu(str(f), stop_time=HORIZON, output_interval=STEP, input=table, output=outputs) for f in (fmu2, fmu3)
+    ]
     r2, r3 = runs
     assert len(r2) == len(r3) == round(HORIZON / STEP) + 1
     assert np.array_equal(r2["time"], r3["time"])
@@ -148,8 +169,10 @@ def test_state_round_trip(units, unzipped, name):
         trace = []
         for _ in range(n):
             if inputs:
-                fmu.setFloat64([v.valueReference for v in inputs],
-                               [float(v.start or 0.0) + 0.2 * math.sin(3.0 * t + k) for k, v in enumerate(inputs)])
+                fmu.setFloat64(
+                    [v.valueReference for v in inputs],
+                    [float(v.start or 0.0) + 0.2 * math.sin(3.0 * t + k) for k, v in enumerate(inputs)],
+                )
             event, terminate, early, last = fmu.doStep(t, STEP)
             assert not (event or terminate or early) and last == t + STEP
             t = t + STEP
@@ -234,7 +257,10 @@ def test_types_and_unsupported_calls(unzipped):
         (lambda: fmu.getString([0]), "has no String variables"),
         (lambda: fmu.setFloat64([v["time"].valueReference], [1.0]), "independent variable time"),
         (lambda: fmu.getFloat64([len(v) + 5]), f"unknown value reference {len(v) + 5}"),
-        (lambda: fmu.getDirectionalDerivative([0], [0], [1.0]), f"known {next(x.name for x in md.modelVariables if x.valueReference == 0)} is not an input"),
+        (
+            lambda: fmu.getDirectionalDerivative([0], [0], [1.0]),
+            f"known {next(x.name for x in md.modelVariables if x.valueReference == 0)} is not an input",
+        ),
         (lambda: fmu.enterEventMode(), "fmi3EnterEventMode is not allowed in state InitializationMode"),
         (lambda: fmu.getOutputDerivatives([0], [1]), "fmi3GetOutputDerivatives is not supported"),
     ]:
@@ -266,12 +292,15 @@ def test_boolean_parameter(unzipped):
 def test_model_exchange_instantiates_and_a_wrong_token_is_refused(unzipped):
     md = read_model_description(unzipped["CranePlant"])
     log = Logged()
-    me = FMU3Model(guid=md.guid, unzipDirectory=unzipped["CranePlant"], instanceName="me",
-                   modelIdentifier="CranePlant")
+    me = FMU3Model(guid=md.guid, unzipDirectory=unzipped["CranePlant"], instanceName="me", modelIdentifier="CranePlant")
     me.instantiate(logMessage=log)  # Model Exchange: tests/test_model_exchange.py
     me.freeInstance()
-    wrong = FMU3Slave(guid="{not-the-token}", unzipDirectory=unzipped["CranePlant"],
-                      instanceName="wrong", modelIdentifier="CranePlant")
+    wrong = FMU3Slave(
+        guid="{not-the-token}",
+        unzipDirectory=unzipped["CranePlant"],
+        instanceName="wrong",
+        modelIdentifier="CranePlant",
+    )
     with pytest.raises(Exception, match="Failed to instantiate"):
         wrong.instantiate(logMessage=log)
     assert "instantiation token {not-the-token} does not match" in log.errors()

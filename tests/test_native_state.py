@@ -29,13 +29,26 @@ def counting(native_dir, tmp_path_factory):
     with zipfile.ZipFile(fmu) as z:
         for n in z.namelist():
             if n.startswith("sources/"):
-                (tmp / n[len("sources/"):]).write_bytes(z.read(n))
+                (tmp / n[len("sources/") :]).write_bytes(z.read(n))
     (tmp / "count.c").write_text(COUNT)
     lib = tmp / "ScaraPreFilter.so"
     cc = shutil.which("cc") or shutil.which("gcc")
-    subprocess.run([cc, "-std=c99", "-O1", "-fPIC", "-shared", "-DVL_COUNT_EXPM", f"-I{tmp}", "-o", str(lib),
-                    *(str(tmp / f) for f in ("model.c", *RUNTIME_SOURCES, "count.c")), "-lm"],
-                   check=True)
+    subprocess.run(
+        [
+            cc,
+            "-std=c99",
+            "-O1",
+            "-fPIC",
+            "-shared",
+            "-DVL_COUNT_EXPM",
+            f"-I{tmp}",
+            "-o",
+            str(lib),
+            *(str(tmp / f) for f in ("model.c", *RUNTIME_SOURCES, "count.c")),
+            "-lm",
+        ],
+        check=True,
+    )
     out = tmp / "ScaraPreFilter.fmu"
     with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(out, "w") as dst:
         for item in src.infolist():
@@ -101,5 +114,5 @@ def test_identical_histories_give_identical_state_bytes(native_dir):
     (ok1, failed1), (ok2, failed2) = states
     assert ok1 == ok2 and failed1 == failed2
     start = failed1.index(b"input tau[1]")
-    field = failed1[start:start + 2048]  # VlSaved.failure: the first error's text, then zeros only
+    field = failed1[start : start + 2048]  # VlSaved.failure: the first error's text, then zeros only
     assert field.rstrip(b"\0") == b"input tau[1] = inf at t = 0.01 s is not finite"

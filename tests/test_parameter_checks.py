@@ -20,18 +20,22 @@ import pytest
 from fmpy.fmi1 import FMICallException
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-
 from test_fuzz import MODELS, Extracted
 
 ERROR = 3
 HALF_PI = math.pi / 2
 # (low, high, low excluded, high excluded)
-POSITIVE, NONNEGATIVE, ANGLE = (0.0, math.inf, True, False), (0.0, math.inf, False, False), \
-    (-HALF_PI, HALF_PI, True, True)
+POSITIVE, NONNEGATIVE, ANGLE = (
+    (0.0, math.inf, True, False),
+    (0.0, math.inf, False, False),
+    (-HALF_PI, HALF_PI, True, True),
+)
 SCARA_POSITIVE = {"m1", "m2", "m3", "m4", "l1", "l2", "r", "max_substep"}
 CRANE_POSITIVE = {"m", "M", "J", "rho", "m0", "M0", "L0", "zeta1_0", "max_substep"}
-KIND_TEXT = ("{0: 'step', 1: 'step through M(s)', 2: 'sinusoid', 3: 'sinusoid as the nominal loop follows it "
-             "from rest (minus the free error of the lambda dynamics)'}")
+KIND_TEXT = (
+    "{0: 'step', 1: 'step through M(s)', 2: 'sinusoid', 3: 'sinusoid as the nominal loop follows it "
+    "from rest (minus the free error of the lambda dynamics)'}"
+)
 
 
 def expected_bound(model: str, name: str):
@@ -74,8 +78,9 @@ def outside(bound) -> list[float]:
 
 
 def parameter_message(name, value, bound):
-    return f"bad parameter at t = 0.0 s: parameter {name} = {value!r} must be " + \
-        (bound_text(bound) if bound else "finite")
+    return f"bad parameter at t = 0.0 s: parameter {name} = {value!r} must be " + (
+        bound_text(bound) if bound else "finite"
+    )
 
 
 def input_message(model, name, value):
@@ -91,8 +96,10 @@ def input_message(model, name, value):
 @pytest.fixture(scope="module")
 def kinds(fmu_dir, native_dir, fmi3_dir):
     """{kind: {model: Extracted}} for the pythonfmu, the native FMI 2.0 and FMI 3.0 units."""
-    units = {kind: {m: Extracted(folder / f"{m}.fmu") for m in MODELS}
-             for kind, folder in (("python", fmu_dir), ("native", native_dir), ("fmi3", fmi3_dir))}
+    units = {
+        kind: {m: Extracted(folder / f"{m}.fmu") for m in MODELS}
+        for kind, folder in (("python", fmu_dir), ("native", native_dir), ("fmi3", fmi3_dir))
+    }
     yield units
     for by_model in units.values():
         for u in by_model.values():
@@ -104,17 +111,27 @@ def run_fmi3(unit: Extracted, name: str, value, causality: str):
     from fmpy.fmi3 import FMU3Slave
 
     log = []
-    fmu = FMU3Slave(guid=unit.md.guid, unzipDirectory=unit.dir, instanceName="fuzz",
-                    modelIdentifier=unit.md.coSimulation.modelIdentifier)
+    fmu = FMU3Slave(
+        guid=unit.md.guid,
+        unzipDirectory=unit.dir,
+        instanceName="fuzz",
+        modelIdentifier=unit.md.coSimulation.modelIdentifier,
+    )
     fmu.instantiate(logMessage=lambda env, status, category, message: log.append((status, message.decode())))
     var = next(v for v in unit.md.modelVariables if v.name == name)
     setter = {"Float64": fmu.setFloat64, "Int32": fmu.setInt32}[var.type]
     outputs = [o.valueReference for o in unit.md.modelVariables if o.causality == "output"]
-    return _calls(fmu, log, (("EnterInitializationMode", lambda: fmu.enterInitializationMode(startTime=0.0)),
-                             ("Set", lambda: causality == "parameter" and setter([var.valueReference], [value])),
-                             ("ExitInitializationMode", fmu.exitInitializationMode),
-                             ("Set", lambda: causality == "input" and setter([var.valueReference], [value])),
-                             ("GetReal", lambda: fmu.getFloat64(outputs))))
+    return _calls(
+        fmu,
+        log,
+        (
+            ("EnterInitializationMode", lambda: fmu.enterInitializationMode(startTime=0.0)),
+            ("Set", lambda: causality == "parameter" and setter([var.valueReference], [value])),
+            ("ExitInitializationMode", fmu.exitInitializationMode),
+            ("Set", lambda: causality == "input" and setter([var.valueReference], [value])),
+            ("GetReal", lambda: fmu.getFloat64(outputs)),
+        ),
+    )
 
 
 def _calls(fmu, log, calls):
@@ -143,12 +160,18 @@ def run(unit: Extracted, name: str, value, causality: str):
     var = next(v for v in unit.md.modelVariables if v.name == name)
     setter = {"Real": fmu.setReal, "Integer": fmu.setInteger, "Boolean": fmu.setBoolean}[var.type]
     outputs = [o.valueReference for o in unit.md.modelVariables if o.causality == "output"]
-    return _calls(fmu, log, (("SetupExperiment", lambda: fmu.setupExperiment(startTime=0.0)),
-                             ("EnterInitializationMode", fmu.enterInitializationMode),
-                             ("Set", lambda: causality == "parameter" and setter([var.valueReference], [value])),
-                             ("ExitInitializationMode", fmu.exitInitializationMode),
-                             ("Set", lambda: causality == "input" and setter([var.valueReference], [value])),
-                             ("GetReal", lambda: fmu.getReal(outputs))))
+    return _calls(
+        fmu,
+        log,
+        (
+            ("SetupExperiment", lambda: fmu.setupExperiment(startTime=0.0)),
+            ("EnterInitializationMode", fmu.enterInitializationMode),
+            ("Set", lambda: causality == "parameter" and setter([var.valueReference], [value])),
+            ("ExitInitializationMode", fmu.exitInitializationMode),
+            ("Set", lambda: causality == "input" and setter([var.valueReference], [value])),
+            ("GetReal", lambda: fmu.getReal(outputs)),
+        ),
+    )
 
 
 def cases():
@@ -162,39 +185,60 @@ def cases():
                 continue  # every fmi2Boolean is true or false: nothing to reject
             if kind == "Integer":  # reference.kind: an enumeration 0..3
                 for value in (-1, 4):
-                    out.append((model, name, causality, value, "ExitInitializationMode",
-                                f"bad parameter at t = 0.0 s: parameter kind = {float(value)!r}: expected one of "
-                                f"{KIND_TEXT}"))
+                    out.append(
+                        (
+                            model,
+                            name,
+                            causality,
+                            value,
+                            "ExitInitializationMode",
+                            f"bad parameter at t = 0.0 s: parameter kind = {float(value)!r}: expected one of "
+                            f"{KIND_TEXT}",
+                        )
+                    )
                 continue
             values = [math.nan, math.inf, -math.inf] + (outside(bound) if bound else [])
             for value in values:
                 if causality == "parameter":
-                    out.append((model, name, causality, value, "ExitInitializationMode",
-                                parameter_message(name, value, bound)))
+                    out.append(
+                        (model, name, causality, value, "ExitInitializationMode", parameter_message(name, value, bound))
+                    )
                 else:
-                    out.append((model, name, causality, value, "Set" if not math.isfinite(value) else "GetReal",
-                                input_message(model, name, value)))
+                    out.append(
+                        (
+                            model,
+                            name,
+                            causality,
+                            value,
+                            "Set" if not math.isfinite(value) else "GetReal",
+                            input_message(model, name, value),
+                        )
+                    )
     return out
 
 
 def _variables():
     """{model: [(name, causality, type)]} from the pythonfmu units' declarations (the test's
     table is over what the units declare; a unit that adds a variable adds rows)."""
+    from conftest import make_designs
+
     from fmus.base import slave_class
     from fmus.build import FIXED_UNITS, prefilter_spec, reference_configs
 
-    from conftest import make_designs
-
     out = {}
     with tempfile.TemporaryDirectory() as tmp:
-        specs = FIXED_UNITS + reference_configs() + [
-            prefilter_spec(json.loads(p.read_text())) for p in make_designs(Path(tmp))]
+        specs = (
+            FIXED_UNITS
+            + reference_configs()
+            + [prefilter_spec(json.loads(p.read_text())) for p in make_designs(Path(tmp))]
+        )
         for spec in specs:
             if spec.config is not None:
                 (Path(tmp) / "unit_config.json").write_text(json.dumps(spec.config))
             slave = slave_class(spec.script)(instance_name="table", resources=tmp)
-            out[spec.model_name] = [(d.name, d.causality, d.kind) for d in slave.declared.values()
-                                    if d.causality in ("parameter", "input")]
+            out[spec.model_name] = [
+                (d.name, d.causality, d.kind) for d in slave.declared.values() if d.causality in ("parameter", "input")
+            ]
     return out
 
 
@@ -208,8 +252,7 @@ def _every_model_fast(cases):
     seen, out = set(), []
     for c in cases:
         key = (c[0], c[2], type(c[3]).__name__, math.isnan(c[3]) if isinstance(c[3], float) else c[3] < 0)
-        out.append(pytest.param(*c, id=f"{c[0]}-{c[1]}-{c[3]!r}",
-                                marks=() if key not in seen else pytest.mark.slow))
+        out.append(pytest.param(*c, id=f"{c[0]}-{c[1]}-{c[3]!r}", marks=() if key not in seen else pytest.mark.slow))
         seen.add(key)
     return out
 
@@ -225,8 +268,15 @@ def test_bad_value_is_one_error_naming_it_in_both_kinds(kinds, model, name, caus
     assert seen["python"] == seen["native"] == seen["fmi3"]
 
 
-@pytest.mark.parametrize("model, name", [(m, n) for m, vs in VARIABLES.items() for n, c, k in vs
-                                         if k == "Real" and expected_bound(m, n) and not expected_bound(m, n)[2]])
+@pytest.mark.parametrize(
+    "model, name",
+    [
+        (m, n)
+        for m, vs in VARIABLES.items()
+        for n, c, k in vs
+        if k == "Real" and expected_bound(m, n) and not expected_bound(m, n)[2]
+    ],
+)
 def test_inclusive_bound_itself_is_accepted(kinds, model, name):
     """g = 0 and a friction of 0 are a valid model (no gravity, no friction): both kinds run."""
     for kind in ("python", "native"):
@@ -272,8 +322,12 @@ def test_validate_fmu_stays_empty(fmu_dir, native_dir, fmi3_dir, model):
         assert validate_fmu(str(folder / f"{model}.fmu")) == [], folder
 
 
-BOUNDED = [(m, n) for m, vs in VARIABLES.items() for n, c, k in vs
-           if c == "parameter" and k == "Real" and expected_bound(m, n) and expected_bound(m, n)[0] == 0.0]
+BOUNDED = [
+    (m, n)
+    for m, vs in VARIABLES.items()
+    for n, c, k in vs
+    if c == "parameter" and k == "Real" and expected_bound(m, n) and expected_bound(m, n)[0] == 0.0
+]
 
 
 @pytest.mark.slow  # 40 examples of three FMUs: 8 s

@@ -13,17 +13,28 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from study import hosts
 from fmus.native import platforms as pl
+from study import hosts
 
 REQUIRED = os.environ.get("VARLOAD_REQUIRE_CROSS") == "1"  # .ci/run: the cross runs may not skip
 SYSTEMS = ["scara_nominal", "scara_prefilter", "crane_nominal", "crane_prefilter"]
 TOL = 1e-9  # relative to max(1, |y|); measured (benchmarks/cross_platform.py): Wine <= 3.6e-12, qemu 0
 # FMI 2.0's Model Exchange functions: a co-simulation-only FMI 2 unit has no reason to export them
-FMI2_MODEL_EXCHANGE = {f"fmi2{n}" for n in (
-    "EnterEventMode", "NewDiscreteStates", "EnterContinuousTimeMode", "CompletedIntegratorStep", "SetTime",
-    "SetContinuousStates", "GetDerivatives", "GetEventIndicators", "GetContinuousStates",
-    "GetNominalsOfContinuousStates")}
+FMI2_MODEL_EXCHANGE = {
+    f"fmi2{n}"
+    for n in (
+        "EnterEventMode",
+        "NewDiscreteStates",
+        "EnterContinuousTimeMode",
+        "CompletedIntegratorStep",
+        "SetTime",
+        "SetContinuousStates",
+        "GetDerivatives",
+        "GetEventIndicators",
+        "GetContinuousStates",
+        "GetNominalsOfContinuousStates",
+    )
+}
 MACHO_LINKER_SYMBOLS = {"__mh_dylib_header", "___dso_handle"}  # zig's Mach-O linker defines both in every dylib
 # one xdist worker runs the module: cross_units builds the 16 units for every platform once, wine_env boots one prefix
 pytestmark = pytest.mark.xdist_group("platforms")
@@ -44,7 +55,12 @@ def test_platform_names_parse_with_fmi2_aliases_and_errors_name_the_choices():
     with pytest.raises(pl.PlatformError, match="unknown platform 'win32'.*x86_64-windows"):
         pl.parse("win32")
     assert {p.folder("2.0") for p in pl.PLATFORMS.values()} == {
-        "linux64", "aarch64-linux", "win64", "darwin64", "aarch64-darwin"}
+        "linux64",
+        "aarch64-linux",
+        "win64",
+        "darwin64",
+        "aarch64-darwin",
+    }
 
 
 def test_a_missing_cross_toolchain_skips_its_platforms_with_how_to_install(native_dir, tmp_path, monkeypatch, capsys):
@@ -112,19 +128,31 @@ def _inspect(data: bytes, suffix: str, identifier: str):
     if suffix == ".so":
         exports = {s.name for s in b.exported_symbols}
         return set(b.libraries), exports, str(b.header.machine_type).split(".")[-1], {}
-    exports = {e.symbol.name for e in b.dyld_info.exports} if b.has_dyld_info else {
-        e.symbol.name for e in b.dyld_exports_trie.exports}
+    exports = (
+        {e.symbol.name for e in b.dyld_info.exports}
+        if b.has_dyld_info
+        else {e.symbol.name for e in b.dyld_exports_trie.exports}
+    )
     kinds = lief.MachO.LoadCommand.TYPE
     id_name = [c.name for c in b.commands if c.command == kinds.ID_DYLIB]
     libs = {c.name for c in b.commands if c.command == kinds.LOAD_DYLIB}
     minos = b.build_version.minos if b.has_build_version else b.version_min.version
     signed = any(c.command == kinds.CODE_SIGNATURE for c in b.commands)  # Apple silicon loads signed code only
-    return libs, exports, str(b.header.cpu_type).split(".")[-1], {"id": id_name, "minos": list(minos)[:2],
-                                                                   "signed": signed}
+    return (
+        libs,
+        exports,
+        str(b.header.cpu_type).split(".")[-1],
+        {"id": id_name, "minos": list(minos)[:2], "signed": signed},
+    )
 
 
-MACHINES = {"x86_64-linux": "X86_64", "aarch64-linux": "AARCH64", "x86_64-windows": "AMD64",
-            "x86_64-darwin": "X86_64", "aarch64-darwin": "ARM64"}
+MACHINES = {
+    "x86_64-linux": "X86_64",
+    "aarch64-linux": "AARCH64",
+    "x86_64-windows": "AMD64",
+    "x86_64-darwin": "X86_64",
+    "aarch64-darwin": "ARM64",
+}
 
 
 @pytest.mark.slow
@@ -196,8 +224,9 @@ def _worst(a, b):
 @pytest.mark.parametrize("version", ["2", "3"])
 @pytest.mark.parametrize("target", [pl.host(), "x86_64-windows", "aarch64-linux"])
 @pytest.mark.parametrize("system", SYSTEMS)
-def test_the_closed_loop_on_the_other_platform_equals_this_machines_run(cross_ssp, cross_units, request, tmp_path,
-                                                                         system, target, version):
+def test_the_closed_loop_on_the_other_platform_equals_this_machines_run(
+    cross_ssp, cross_units, request, tmp_path, system, target, version
+):
     from cosim.master import Master
 
     need(hosts.runner(target)[1])
@@ -206,13 +235,24 @@ def test_the_closed_loop_on_the_other_platform_equals_this_machines_run(cross_ss
         with Master(cross_ssp / f"{system}.ssp", params) as master:
             ref = master.run(stop, step)
         work = tmp_path / f"{point}_{step}"
-        code, res, err = hosts.run_system(cross_ssp / f"{system}.ssp", target, work, stop=stop, step=step,
-                                          parameters=params, fmi=version, fmi3_dir=cross_units["3.0"], env=env)
+        code, res, err = hosts.run_system(
+            cross_ssp / f"{system}.ssp",
+            target,
+            work,
+            stop=stop,
+            step=step,
+            parameters=params,
+            fmi=version,
+            fmi3_dir=cross_units["3.0"],
+            env=env,
+        )
         assert code == 0, f"{target} host: exit {code}\n{err[-2000:]}"
         assert res.dtype.names == ref.dtype.names and len(res) == len(ref) == round(stop / step) + 1
         tol = 0.0 if target == pl.host() else TOL  # this machine's host runs the master's own loop: bit for bit
         for name in ref.dtype.names:
-            assert _worst(res[name], ref[name]) <= tol, f"{system} {point} h={step} {name}: {_worst(res[name], ref[name]):.3g}"
+            assert _worst(res[name], ref[name]) <= tol, (
+                f"{system} {point} h={step} {name}: {_worst(res[name], ref[name]):.3g}"
+            )
 
 
 def _messages(err: str) -> list[str]:
@@ -224,25 +264,45 @@ def plant_alone(cross_units, tmp_path_factory):
     """ScaraPlant with only tau[1] connected (SSP wants a connection): nothing overwrites tau[2]."""
     from cosim.ssp import SystemSpec, pack
 
-    spec = SystemSpec("plant_alone", "ScaraPlant, tau[1] from the reference", {
-        "reference": "ScaraReference", "plant": "ScaraPlant"}, (("reference", "y[1]", "plant", "tau[1]"),), {}, 1.0)
+    spec = SystemSpec(
+        "plant_alone",
+        "ScaraPlant, tau[1] from the reference",
+        {"reference": "ScaraReference", "plant": "ScaraPlant"},
+        (("reference", "y[1]", "plant", "tau[1]"),),
+        {},
+        1.0,
+    )
     return pack(spec, cross_units["2.0"], tmp_path_factory.mktemp("alone"))
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("version", ["2", "3"])
 @pytest.mark.parametrize("target", ["x86_64-windows", "aarch64-linux"])
-def test_bad_inputs_fail_with_the_same_message_as_on_this_machine(cross_ssp, cross_units, plant_alone, request,
-                                                                   tmp_path, target, version):
+def test_bad_inputs_fail_with_the_same_message_as_on_this_machine(
+    cross_ssp, cross_units, plant_alone, request, tmp_path, target, version
+):
     need(hosts.runner(target)[1])
     env = request.getfixturevalue("wine_env") if target.endswith("windows") else None
-    cases = {"m4 = -1": (cross_ssp / "scara_nominal.ssp", {"plant": {"m4": -1.0}}),
-             "NaN input": (plant_alone, {"plant": {"tau[2]": float("nan")}}),
-             "crane m = NaN": (cross_ssp / "crane_nominal.ssp", {"plant": {"m": float("nan")}})}
+    cases = {
+        "m4 = -1": (cross_ssp / "scara_nominal.ssp", {"plant": {"m4": -1.0}}),
+        "NaN input": (plant_alone, {"plant": {"tau[2]": float("nan")}}),
+        "crane m = NaN": (cross_ssp / "crane_nominal.ssp", {"plant": {"m": float("nan")}}),
+    }
     for case, (ssp, params) in cases.items():
-        outcomes = [hosts.run_system(ssp, t, tmp_path / case.replace(" ", "_") / t, stop=0.1, step=1e-2,
-                                     parameters=params, fmi=version, fmi3_dir=cross_units["3.0"], env=env)
-                    for t in (pl.host(), target)]
+        outcomes = [
+            hosts.run_system(
+                ssp,
+                t,
+                tmp_path / case.replace(" ", "_") / t,
+                stop=0.1,
+                step=1e-2,
+                parameters=params,
+                fmi=version,
+                fmi3_dir=cross_units["3.0"],
+                env=env,
+            )
+            for t in (pl.host(), target)
+        ]
         (code_here, _, err_here), (code_there, _, err_there) = outcomes
         assert code_here == code_there == 6, (case, code_here, code_there, err_there[-1000:])  # 3 + Error
         assert _messages(err_here) and _messages(err_here) == _messages(err_there), (case, err_here, err_there)
@@ -265,5 +325,7 @@ def test_varload_build_puts_every_platform_into_the_ssps_and_the_containers(cros
                 (tmp_path / "x.fmu").write_bytes(z.read(n))
                 assert set(pl.binaries(tmp_path / "x.fmu")) == set(pl.PLATFORMS), (archive.name, n)
             for folder in folders:
-                found = {n.split("/binaries/")[1].split("/")[0] for n in z.namelist() if n.startswith(folder + "/binaries/")}
+                found = {
+                    n.split("/binaries/")[1].split("/")[0] for n in z.namelist() if n.startswith(folder + "/binaries/")
+                }
                 assert found == {p.fmi2 for p in pl.PLATFORMS.values()}, (archive.name, folder, found)

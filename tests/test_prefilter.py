@@ -11,12 +11,12 @@ from scipy.integrate import solve_ivp
 from controllers.crane import CraneFeedback
 from controllers.prefilter.cover import cover_index, diagonal_scaling, fit_weight
 from controllers.prefilter.design import design, response_ss
-from machines.grid import crane_grid, scara_grid
 from controllers.prefilter.linearize import crane_model_loop, linearize
 from controllers.prefilter.synthesis import augmented_plant, closed_loop, gamma_lower_bound, synthesize
 from controllers.prefilter.weights import response, scara_weights
 from cosim.unit import Unit
 from fmus.build import build_unit, compile_shim, prefilter_spec
+from machines.grid import crane_grid, scara_grid
 from plants import scara
 from plants.crane import CraneParams
 
@@ -26,7 +26,11 @@ pytestmark = pytest.mark.xdist_group("prefilter")  # the designs (module fixture
 @pytest.fixture(scope="module")
 def designs():
     """The paper's literal problem (error wiring, eqs 8-11), fitted and printed covers."""
-    return {(s, paper): design(s, wiring="error", paper_weights=paper) for s in ("scara", "crane") for paper in (False, True)}
+    return {
+        (s, paper): design(s, wiring="error", paper_weights=paper)
+        for s in ("scara", "crane")
+        for paper in (False, True)
+    }
 
 
 @pytest.fixture(scope="module")
@@ -91,8 +95,15 @@ def test_linearisation_matches_the_nonlinear_loop():
     for ch in (0, 1):
         step = np.zeros(2)
         step[ch] = delta
-        sol = solve_ivp(lambda tt, z: model.f(z, lin.ybar_eq + step), (0, 10), lin.z_eq, t_eval=t,
-                        rtol=1e-11, atol=1e-13, method="DOP853")
+        sol = solve_ivp(
+            lambda tt, z: model.f(z, lin.ybar_eq + step),
+            (0, 10),
+            lin.z_eq,
+            t_eval=t,
+            rtol=1e-11,
+            atol=1e-13,
+            method="DOP853",
+        )
         nonlinear = (np.array([model.h(z) for z in sol.y.T]) - model.h(lin.z_eq)) / delta
         linear = ct.step_response(ct.ss(lin.A, lin.B[:, [ch]], lin.C, 0), T=t).outputs.reshape(2, -1).T
         assert np.abs(nonlinear - linear).max() < 1e-3 * max(1.0, np.abs(linear).max())
@@ -154,13 +165,16 @@ def test_lft_of_the_augmented_plant_is_eq_11_with_k_in_row_3():
     cl = closed_loop(P, K)
     for wk in (0.01, 0.7, 5.0, 80.0):
         s = 1j * wk
-        g0, k = (np.polyval(np.ravel(f.num[0][0]), s) / np.polyval(np.ravel(f.den[0][0]), s)
-                 for f in (G0, ct.tf(K)))
+        g0, k = (np.polyval(np.ravel(f.num[0][0]), s) / np.polyval(np.ravel(f.den[0][0]), s) for f in (G0, ct.tf(K)))
         W1, W2, M, We, Wu = (response(f, [wk])[0] for f in (w.W1[1], w.W2[1], w.M[1], w.We[1], w.Wu[1]))
         So = 1 / (1 + g0 * k)
-        eq11 = np.array([[-W2 * g0 * k * So * W1, W2 * g0 * k * So],
-                         [We * So * W1, We * (g0 * k * So - M)],
-                         [-Wu * k * So * W1, Wu * k * So]])
+        eq11 = np.array(
+            [
+                [-W2 * g0 * k * So * W1, W2 * g0 * k * So],
+                [We * So * W1, We * (g0 * k * So - M)],
+                [-Wu * k * So * W1, Wu * k * So],
+            ]
+        )
         got = cl(s)
         np.testing.assert_allclose(got, eq11, rtol=1e-9)
 
@@ -187,7 +201,10 @@ def test_prefilter_fmu_reproduces_the_design_frequency_response(designs, tmp_pat
     n, p = d.K.nstates, 2
     with Unit(fmu, "K") as u:
         u.initialize()
-        get = lambda name, r, c: u.get([f"{name}[{i},{j}]" for i in range(1, r + 1) for j in range(1, c + 1)]).reshape(r, c)
+
+        def get(name, r, c):
+            return u.get([f"{name}[{i},{j}]" for i in range(1, r + 1) for j in range(1, c + 1)]).reshape(r, c)
+
         A, B, C, D = get("A", n, n), get("B", n, p), get("C", p, n), get("D", p, p)
     w = d.omega
     for i in range(p):

@@ -11,8 +11,10 @@ import pytest
 from cosim.batch import RunSpec, read_index, run_batch
 from study.cli import main
 
-pytestmark = [pytest.mark.slow,  # the quick study and batch processes
-              pytest.mark.xdist_group("reproduce")]  # the quick study once, in one xdist worker
+pytestmark = [
+    pytest.mark.slow,  # the quick study and batch processes
+    pytest.mark.xdist_group("reproduce"),
+]  # the quick study once, in one xdist worker
 
 N_VERTICES = 5  # nominal + 4 corners of each box
 
@@ -58,9 +60,11 @@ def test_report_numbers_equal_a_recomputation_from_the_csvs(study):
     keep = tc >= 5.0
     ez = col(crane, "plant.zm") - (3.0 - np.cos(2.0 * tc))  # eq 36 itself, not the Reference unit's kind 3
     assert metrics["studies"]["crane_additive"]["plant.zm"]["bias"] == pytest.approx(
-        np.abs(ez[:, keep].mean(axis=1)).max(), rel=1e-12)
+        np.abs(ez[:, keep].mean(axis=1)).max(), rel=1e-12
+    )
     assert metrics["studies"]["crane_additive"]["plant.zm"]["worst_to_reference"] == pytest.approx(
-        np.abs(ez[:, keep]).max(), rel=1e-12)
+        np.abs(ez[:, keep]).max(), rel=1e-12
+    )
     # and the report prints those numbers
     row = next(line for line in report.splitlines() if line.startswith("| scara_nominal | plant.q[3] |"))
     assert f"{offset:.4g}" in row
@@ -86,10 +90,14 @@ def test_claims_table_equals_a_recomputation_and_the_paper_claims_hold(study):
     with open(out / "claims.csv", newline="") as f:
         rows = list(csv.DictReader(f))
     by = {(r["system"], r["output"], r["claim"], r["where"]): r for r in rows}
-    for system, names, target, settle in (("scara", [f"plant.q[{j}]" for j in range(1, 5)], None, 3.0),
-                                          ("crane", ["plant.xm", "plant.zm"], CRANE_TARGET, 5.0)):
-        for where, nominal, with_k in (("design grid", f"{system}_nominal", f"{system}_additive"),
-                                       ("unseen vertices", f"{system}_unseen_nominal", f"{system}_unseen_additive")):
+    for system, names, target, settle in (
+        ("scara", [f"plant.q[{j}]" for j in range(1, 5)], None, 3.0),
+        ("crane", ["plant.xm", "plant.zm"], CRANE_TARGET, 5.0),
+    ):
+        for where, nominal, with_k in (
+            ("design grid", f"{system}_nominal", f"{system}_additive"),
+            ("unseen vertices", f"{system}_unseen_nominal", f"{system}_unseen_additive"),
+        ):
             a, b = load(out / nominal), load(out / with_k)
             for j, name in enumerate(names, start=1):
                 tg = SCARA_TARGET[j] if system == "scara" else target[name]
@@ -115,9 +123,11 @@ def test_figures_exist(study):
 
 
 def test_batch_keeps_every_finished_result_when_one_run_fails(ssp_dir, tmp_path):
-    specs = [RunSpec("good", {"plant": {"m4": 2.5}}, {"m4": 2.5}),
-             RunSpec("bad", {"plant": {"m4": -1.0}}, {"m4": -1.0}),
-             RunSpec("typo", {"plant": {"m44": 1.0}}, {"m4": None})]
+    specs = [
+        RunSpec("good", {"plant": {"m4": 2.5}}, {"m4": 2.5}),
+        RunSpec("bad", {"plant": {"m4": -1.0}}, {"m4": -1.0}),
+        RunSpec("typo", {"plant": {"m44": 1.0}}, {"m4": None}),
+    ]
     rows = run_batch(ssp_dir / "scara_nominal.ssp", specs, tmp_path, stop=0.5, step=0.01, workers=2, progress=False)
     by = {r["key"]: r for r in rows}
     assert by["good"]["status"] == "ok" and (tmp_path / "good.csv").is_file()
@@ -125,8 +135,9 @@ def test_batch_keeps_every_finished_result_when_one_run_fails(ssp_dir, tmp_path)
     assert by["typo"]["status"] == "failed" and "m44" in by["typo"]["message"]
     assert {r["key"] for r in read_index(tmp_path)} == {"good", "bad", "typo"}
     # resume runs only what is not ok
-    rows2 = run_batch(ssp_dir / "scara_nominal.ssp", specs[:1], tmp_path, stop=0.5, step=0.01, workers=1,
-                      progress=False, resume=True)
+    rows2 = run_batch(
+        ssp_dir / "scara_nominal.ssp", specs[:1], tmp_path, stop=0.5, step=0.01, workers=1, progress=False, resume=True
+    )
     assert [r["key"] for r in rows2 if r["status"] == "ok"] == ["good"]
 
 
@@ -138,8 +149,10 @@ def test_dask_path_equals_local_path(ssp_dir, tmp_path):
     run_batch(ssp_dir / "scara_nominal.ssp", specs, tmp_path / "local", workers=2, **kwargs)
     import dask
 
-    with dask.config.set({"temporary-directory": str(tmp_path / "scratch")}), \
-            LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+    with (
+        dask.config.set({"temporary-directory": str(tmp_path / "scratch")}),
+        LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cluster,
+    ):
         with Client(cluster) as client:
             run_batch(ssp_dir / "scara_nominal.ssp", specs, tmp_path / "dask", scheduler=client, **kwargs)
     for s in specs:
@@ -167,8 +180,16 @@ def test_a_killed_worker_is_reported_and_the_others_are_kept(ssp_dir, tmp_path):
 
     t = threading.Thread(target=killer)
     t.start()
-    rows = run_batch(ssp_dir / "crane_nominal.ssp", specs, tmp_path, stop=4.0, step=1e-3, workers=2,
-                     progress=False, record=["plant.zm"])
+    rows = run_batch(
+        ssp_dir / "crane_nominal.ssp",
+        specs,
+        tmp_path,
+        stop=4.0,
+        step=1e-3,
+        workers=2,
+        progress=False,
+        record=["plant.zm"],
+    )
     t.join()
     by = {r["key"]: r for r in rows}
     assert killed, "the run never started"
@@ -176,8 +197,17 @@ def test_a_killed_worker_is_reported_and_the_others_are_kept(ssp_dir, tmp_path):
     assert by["v0"]["status"] == by["v2"]["status"] == "ok"
     assert {r["key"] for r in read_index(tmp_path)} == {"v0", "v1", "v2"}
     # --resume redoes only the killed one
-    again = run_batch(ssp_dir / "crane_nominal.ssp", specs, tmp_path, stop=4.0, step=1e-3, workers=2,
-                      progress=False, record=["plant.zm"], resume=True)
+    again = run_batch(
+        ssp_dir / "crane_nominal.ssp",
+        specs,
+        tmp_path,
+        stop=4.0,
+        step=1e-3,
+        workers=2,
+        progress=False,
+        record=["plant.zm"],
+        resume=True,
+    )
     assert all(r["status"] == "ok" for r in again)
 
 
@@ -185,8 +215,10 @@ def test_one_worker_runs_the_studies_after_the_build_with_the_same_results(study
     """``--workers 1`` takes run_study's other path (no pool: every study after the build, in
     the main thread); its first two vertices equal the pooled quick study's, metric by metric."""
     out, _ = study
-    assert main(["reproduce", "--quick", "--workers", "1", "--vertices", "2", "--out", str(tmp_path),
-                 "--no-progress"]) == 0
+    assert (
+        main(["reproduce", "--quick", "--workers", "1", "--vertices", "2", "--out", str(tmp_path), "--no-progress"])
+        == 0
+    )
     for label in ("scara_additive", "crane_additive", "crane_unseen_nominal"):
         pooled, serial = read_index(out / label)[:2], read_index(tmp_path / label)[:2]
         assert len(serial) == 2

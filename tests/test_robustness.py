@@ -7,13 +7,15 @@ import numpy as np
 import pytest
 
 from cosim.batch import RunSpec, run_batch
-from study.cli import main
 from cosim.master import Master
+from study.cli import main
 from study.robustness import read_table, sample, vertex_metrics
 from study.systems import WIRINGS
 
-pytestmark = [pytest.mark.slow,  # a robustness map of 2 x 6 runs
-              pytest.mark.xdist_group("robustness")]  # the map once, in one xdist worker
+pytestmark = [
+    pytest.mark.slow,  # a robustness map of 2 x 6 runs
+    pytest.mark.xdist_group("robustness"),
+]  # the map once, in one xdist worker
 
 N = 6
 
@@ -21,8 +23,26 @@ N = 6
 @pytest.fixture(scope="module")
 def scara_map(fmu_dir, tmp_path_factory):
     out = tmp_path_factory.mktemp("robustness")
-    assert main(["robustness", "scara", "--vertices", str(N), "--method", "lhs", "--seed", "3", "--out", str(out),
-                 "--build", str(fmu_dir), "--no-progress"]) == 0
+    assert (
+        main(
+            [
+                "robustness",
+                "scara",
+                "--vertices",
+                str(N),
+                "--method",
+                "lhs",
+                "--seed",
+                "3",
+                "--out",
+                str(out),
+                "--build",
+                str(fmu_dir),
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     return out
 
 
@@ -44,8 +64,10 @@ def test_csv_equals_a_recomputation_from_the_master(scara_map, ssp_dir):
     assert len(rows) == N and all(r["status_without"] == r["status_with"] == "ok" for r in rows)
     r = rows[2]
     params = {n: float(r[n]) for n in ("m4", "Fv1", "Fv2", "Fv3", "Fv4")}
-    over = {"plant": {"m4": params["m4"], **{f"Fv[{i}]": params[f"Fv{i}"] for i in range(1, 5)}, "max_substep": 0.01},
-            **{u: dict(v) for u, v in WIRINGS["scara_prefilter"]["additive"].items()}}
+    over = {
+        "plant": {"m4": params["m4"], **{f"Fv[{i}]": params[f"Fv{i}"] for i in range(1, 5)}, "max_substep": 0.01},
+        **{u: dict(v) for u, v in WIRINGS["scara_prefilter"]["additive"].items()},
+    }
     with Master(ssp_dir / "scara_prefilter.ssp", over, [f"plant.q[{i}]" for i in range(1, 5)]) as m:
         res = m.run(10.0, 0.01)
     t = res["time"]
@@ -74,8 +96,27 @@ def test_summary_equals_numpy_on_the_csv(scara_map):
 def test_resume_reuses_every_finished_run(scara_map, fmu_dir):
     before = (scara_map / "robustness.csv").read_text()
     stamp = {p: p.stat().st_mtime_ns for p in (scara_map / "with").glob("index.csv")}
-    assert main(["robustness", "scara", "--vertices", str(N), "--method", "lhs", "--seed", "3", "--out",
-                 str(scara_map), "--build", str(fmu_dir), "--no-progress", "--resume"]) == 0
+    assert (
+        main(
+            [
+                "robustness",
+                "scara",
+                "--vertices",
+                str(N),
+                "--method",
+                "lhs",
+                "--seed",
+                "3",
+                "--out",
+                str(scara_map),
+                "--build",
+                str(fmu_dir),
+                "--no-progress",
+                "--resume",
+            ]
+        )
+        == 0
+    )
     assert (scara_map / "robustness.csv").read_text() == before
     assert stamp  # the index exists; its rows were kept (the CSV is byte-identical)
 
@@ -84,10 +125,25 @@ def test_a_failed_run_is_kept_with_its_message(ssp_dir, tmp_path):
     import functools
 
     reduce = functools.partial(vertex_metrics, "scara", {})
-    specs = [RunSpec("good", {"plant": {"m4": 2.5}}, {"m4": 2.5}), RunSpec("bad", {"plant": {"m4": -1.0}}, {"m4": -1.0})]
-    rows = {r["key"]: r for r in run_batch(ssp_dir / "scara_nominal.ssp", specs, tmp_path, stop=4.0, step=0.01,
-                                           workers=1, progress=False, reduce=reduce, save=False,
-                                           record=[f"plant.q[{i}]" for i in range(1, 5)])}
+    specs = [
+        RunSpec("good", {"plant": {"m4": 2.5}}, {"m4": 2.5}),
+        RunSpec("bad", {"plant": {"m4": -1.0}}, {"m4": -1.0}),
+    ]
+    rows = {
+        r["key"]: r
+        for r in run_batch(
+            ssp_dir / "scara_nominal.ssp",
+            specs,
+            tmp_path,
+            stop=4.0,
+            step=0.01,
+            workers=1,
+            progress=False,
+            reduce=reduce,
+            save=False,
+            record=[f"plant.q[{i}]" for i in range(1, 5)],
+        )
+    }
     assert rows["good"]["status"] == "ok" and rows["good"]["file"] == "" and "worst_q[3]" in rows["good"]
     assert rows["bad"]["status"] == "failed" and "m4 = -1.0" in rows["bad"]["message"]
     assert sorted(p.name for p in tmp_path.glob("*.csv")) == ["index.csv"]  # no CSV per run with save=False

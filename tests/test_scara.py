@@ -50,12 +50,22 @@ def inertia_from_bodies(q, p):
     """
 
     def centre2(qq):
-        return np.array([p.l1 * np.cos(qq[0]) + p.l2 / 2 * np.cos(qq[0] + qq[1]),
-                         p.l1 * np.sin(qq[0]) + p.l2 / 2 * np.sin(qq[0] + qq[1]), 0 * qq[0]])
+        return np.array(
+            [
+                p.l1 * np.cos(qq[0]) + p.l2 / 2 * np.cos(qq[0] + qq[1]),
+                p.l1 * np.sin(qq[0]) + p.l2 / 2 * np.sin(qq[0] + qq[1]),
+                0 * qq[0],
+            ]
+        )
 
     def tip(qq):
-        return np.array([p.l1 * np.cos(qq[0]) + p.l2 * np.cos(qq[0] + qq[1]),
-                         p.l1 * np.sin(qq[0]) + p.l2 * np.sin(qq[0] + qq[1]), qq[2]])
+        return np.array(
+            [
+                p.l1 * np.cos(qq[0]) + p.l2 * np.cos(qq[0] + qq[1]),
+                p.l1 * np.sin(qq[0]) + p.l2 * np.sin(qq[0] + qq[1]),
+                qq[2],
+            ]
+        )
 
     def jac(fun):
         cols = []
@@ -69,10 +79,14 @@ def inertia_from_bodies(q, p):
     w1 = np.array([1.0, 0, 0, 0])
     w2 = np.array([1.0, 1, 0, 0])
     w4 = np.array([1.0, 1, 0, -1])
-    return (p.m1 * p.l1**2 / 3 * np.outer(w1, w1)
-            + p.m2 * Jc2.T @ Jc2 + p.m2 * p.l2**2 / 12 * np.outer(w2, w2)
-            + p.m3 * Jtip.T @ Jtip
-            + p.m4 * Jtip.T @ Jtip + p.m4 * p.r**2 / 2 * np.outer(w4, w4))
+    return (
+        p.m1 * p.l1**2 / 3 * np.outer(w1, w1)
+        + p.m2 * Jc2.T @ Jc2
+        + p.m2 * p.l2**2 / 12 * np.outer(w2, w2)
+        + p.m3 * Jtip.T @ Jtip
+        + p.m4 * Jtip.T @ Jtip
+        + p.m4 * p.r**2 / 2 * np.outer(w4, w4)
+    )
 
 
 def test_inertia_equals_body_kinematics_including_D24_D44():
@@ -155,5 +169,6 @@ def test_scalar_accelerations_equal_the_matrix_form():
     for p in [ScaraParams(), *random_params(20)]:
         q, qd, tau = RNG.uniform(-np.pi, np.pi, 4), RNG.uniform(-3, 3, 4), RNG.uniform(-50, 50, 4)
         rhs = tau - scara.coriolis(q, qd, p) - scara.friction(qd, p) - scara.gravity(p)
-        np.testing.assert_allclose(scara.accelerations(q, qd, tau, p),
-                                   np.linalg.solve(scara.inertia(q, p), rhs), rtol=1e-11, atol=1e-11)
+        np.testing.assert_allclose(
+            scara.accelerations(q, qd, tau, p), np.linalg.solve(scara.inertia(q, p), rhs), rtol=1e-11, atol=1e-11
+        )

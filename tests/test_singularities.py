@@ -5,8 +5,8 @@ the vertex as failed and finishes the others."""
 import pytest
 
 from cosim.batch import RunSpec, read_index, run_batch
-from study.cli import main
 from cosim.master import SimulationError, simulate
+from study.cli import main
 
 # eq 36 with offset 2.5 m: zr = 2.5 + A sin(w t); at A w^2 well above g the reference asks the
 # load to fall faster than free fall (the tension must go negative) ...
@@ -15,8 +15,9 @@ SLACK = {"reference": {"amplitude[2]": 0.3, "omega[2]": 7.0, "phase[2]": 0.0}}
 WOUND_IN = {"reference": {"amplitude[2]": 0.5, "omega[2]": 8.0}}
 
 
-@pytest.mark.parametrize("parameters, cause", [(SLACK, "slack rope: tension T_L = "),
-                                               (WOUND_IN, "crane rope length L = ")])
+@pytest.mark.parametrize(
+    "parameters, cause", [(SLACK, "slack rope: tension T_L = "), (WOUND_IN, "crane rope length L = ")]
+)
 def test_infeasible_reference_stops_with_the_cause_and_time(ssp_dir, parameters, cause):
     with pytest.raises(SimulationError) as info:
         simulate(ssp_dir / "crane_nominal.ssp", stop_time=5.0, step_size=1e-3, parameters=parameters)
@@ -31,8 +32,25 @@ def test_infeasible_reference_stops_with_the_cause_and_time(ssp_dir, parameters,
 
 def test_the_cli_reports_the_singularity_in_one_line_with_exit_1(ssp_dir, tmp_path, capsys):
     out = tmp_path / "run.csv"
-    code = main(["run", str(ssp_dir / "crane_nominal.ssp"), "--stop", "5", "--step", "1e-3", "--no-progress",
-                 "--set", "reference.amplitude[2]=0.3", "--set", "reference.omega[2]=7", "--set", "reference.phase[2]=0", "--out", str(out)])
+    code = main(
+        [
+            "run",
+            str(ssp_dir / "crane_nominal.ssp"),
+            "--stop",
+            "5",
+            "--step",
+            "1e-3",
+            "--no-progress",
+            "--set",
+            "reference.amplitude[2]=0.3",
+            "--set",
+            "reference.omega[2]=7",
+            "--set",
+            "reference.phase[2]=0",
+            "--out",
+            str(out),
+        ]
+    )
     err = capsys.readouterr().err
     assert code == 1, err
     assert "unit 'plant'" in err and "slack rope" in err and "at t = 0.4" in err
@@ -41,9 +59,11 @@ def test_the_cli_reports_the_singularity_in_one_line_with_exit_1(ssp_dir, tmp_pa
 
 
 def test_a_batch_records_the_infeasible_vertex_and_finishes_the_others(ssp_dir, tmp_path):
-    specs = [RunSpec("nominal", {}, {"m": 1.0}),
-             RunSpec("slack", SLACK, {"m": 1.0}),
-             RunSpec("heavy", {"plant": {"m": 1.6}}, {"m": 1.6})]
+    specs = [
+        RunSpec("nominal", {}, {"m": 1.0}),
+        RunSpec("slack", SLACK, {"m": 1.0}),
+        RunSpec("heavy", {"plant": {"m": 1.6}}, {"m": 1.6}),
+    ]
     rows = run_batch(ssp_dir / "crane_nominal.ssp", specs, tmp_path, stop=2.0, step=1e-2, workers=2, progress=False)
     by = {r["key"]: r for r in rows}
     assert by["nominal"]["status"] == "ok" and by["heavy"]["status"] == "ok"

@@ -36,8 +36,12 @@ def scara_result(t, offsets):
 
 def test_vertex_metrics_of_known_errors():
     t = 1e-3 * np.arange(10001)
-    offsets = [lambda t: 0.02 * np.ones_like(t), lambda t: 0.05 * np.sin(2 * np.pi * t),
-               lambda t: np.where(t > 9.5, -0.3, 0.0), lambda t: 1e-3 * t]
+    offsets = [
+        lambda t: 0.02 * np.ones_like(t),
+        lambda t: 0.05 * np.sin(2 * np.pi * t),
+        lambda t: np.where(t > 9.5, -0.3, 0.0),
+        lambda t: 1e-3 * t,
+    ]
     got = metrics.vertex_metrics("scara", scara_result(t, offsets))
     col = metrics.column
     q = OUTPUTS["scara"]
@@ -86,11 +90,20 @@ def test_an_index_without_the_metrics_says_what_to_do():
         metrics.per_run([{"key": "v7", "status": "ok"}], "scara", "worst")
 
 
-@pytest.mark.parametrize("step, horizons, expected", [
-    (1e-3, [10.0, 20.0, 60.0], 1e-2), (1e-2, [10.0, 20.0, 60.0], 1e-2), (5e-2, [10.0, 20.0], 5e-2),
-    (8e-4, [10.0, 20.0, 60.0], 8e-3),  # 12 steps (9.6 ms) would not divide 10 s: 10 do
-    (1.6e-3, [10.0, 20.0, 60.0], 8e-3), (1e-2, [4.0, 8.0], 1e-2), (3e-3, [0.999], 9e-3), (3e-3, [0.996], 6e-3),
-    (7e-3, [0.7], 7e-3)])
+@pytest.mark.parametrize(
+    "step, horizons, expected",
+    [
+        (1e-3, [10.0, 20.0, 60.0], 1e-2),
+        (1e-2, [10.0, 20.0, 60.0], 1e-2),
+        (5e-2, [10.0, 20.0], 5e-2),
+        (8e-4, [10.0, 20.0, 60.0], 8e-3),  # 12 steps (9.6 ms) would not divide 10 s: 10 do
+        (1.6e-3, [10.0, 20.0, 60.0], 8e-3),
+        (1e-2, [4.0, 8.0], 1e-2),
+        (3e-3, [0.999], 9e-3),
+        (3e-3, [0.996], 6e-3),
+        (7e-3, [0.7], 7e-3),
+    ],
+)
 def test_the_default_output_interval_divides_every_horizon(step, horizons, expected):
     from study.reproduce import output_interval
 

@@ -60,15 +60,22 @@ class Design:
             "wiring": self.checks.get("wiring"),
             "additive": self.checks.get("wiring") == "additive",  # the PreFilter FMU's default wiring
             "K": {k: np.atleast_2d(getattr(self.K, k)).tolist() for k in "ABCD"},
-            "weights": {name: [coefficients(f) for f in getattr(w, name)] if getattr(w, name) is not None else None
-                        for name in ("M", "We", "Wu", "W1", "W2")} | {"rho": w.rho},
+            "weights": {
+                name: [coefficients(f) for f in getattr(w, name)] if getattr(w, name) is not None else None
+                for name in ("M", "We", "Wu", "W1", "W2")
+            }
+            | {"rho": w.rho},
             "G0": [coefficients(g) for g in self.G0],
             "operating_point": list(self.operating_point),
             "omega": {"min": float(self.omega[0]), "max": float(self.omega[-1]), "n": int(self.omega.size)},
             "grid": self.grid.to_json(),
             "checks": self.checks,
-            "versions": {"numpy": np.__version__, "scipy": scipy.__version__, "control": ct.__version__,
-                         "slycot": slycot.__version__},
+            "versions": {
+                "numpy": np.__version__,
+                "scipy": scipy.__version__,
+                "control": ct.__version__,
+                "slycot": slycot.__version__,
+            },
         }
 
     def save(self, path: Path) -> Path:
@@ -91,8 +98,17 @@ def robust_stability_index(G0, K, W1, W2) -> float:
     return hinf_norm(chain)
 
 
-def design(system: str, *, wiring: str = "additive", paper_weights: bool | None = None, operating_point=None,
-           n_freq: int = 200, grid=None, suboptimal: float = 1.05, reduce_to: int | None = None) -> Design:
+def design(
+    system: str,
+    *,
+    wiring: str = "additive",
+    paper_weights: bool | None = None,
+    operating_point=None,
+    n_freq: int = 200,
+    grid=None,
+    suboptimal: float = 1.05,
+    reduce_to: int | None = None,
+) -> Design:
     """Run the pipeline for ``system`` and return the checked design.
 
     Parameters
@@ -155,8 +171,16 @@ def design(system: str, *, wiring: str = "additive", paper_weights: bool | None 
         weights = base
     else:
         d = diagonal_scaling(E)
-        weights = Weights(base.M, base.We, base.Wu, W1=[fit_weight(omega, d[:, k]) for k in range(n)], W2=None,
-                          Wi=None, rho=base.rho, wiring=base.wiring)
+        weights = Weights(
+            base.M,
+            base.We,
+            base.Wu,
+            W1=[fit_weight(omega, d[:, k]) for k in range(n)],
+            W2=None,
+            Wi=None,
+            rho=base.rho,
+            wiring=base.wiring,
+        )
     W1w = np.array([response(f, omega) for f in weights.W1]).T
     W2w = None if weights.W2 is None else np.array([response(f, omega) for f in weights.W2]).T
     cover = cover_index(E, np.abs(W1w), None if W2w is None else np.abs(W2w))
@@ -196,8 +220,9 @@ def design(system: str, *, wiring: str = "additive", paper_weights: bool | None 
         "suboptimal_factor_per_channel": [ch.gamma / ch.gamma_opt for ch in channels],
         "K_order": int(K.nstates),
         "K_stable": _stable(K),
-        "nominal_closed_loop_stable": all(_stable(ct.feedback(ct.ss(G0[k]) * ch.K, UNITY))
-                                          for k, ch in enumerate(channels)),
+        "nominal_closed_loop_stable": all(
+            _stable(ct.feedback(ct.ss(G0[k]) * ch.K, UNITY)) for k, ch in enumerate(channels)
+        ),
         "rs_index_per_channel": rs,
         "rs_index": max(rs),
         "cover_index_max": float(cover.max()),
@@ -206,7 +231,7 @@ def design(system: str, *, wiring: str = "additive", paper_weights: bool | None 
         "vertices": len(loops),
         "open_loops_stable": all(lp.is_stable() for lp in loops),
         "weights": ("paper (eqs 19, 34)" if paper_weights else "fitted cover, W2 = I")
-                   + (", M of eq 20 + integral weight on e" if wiring == "error" else ", M = 1, We boosted"),
+        + (", M of eq 20 + integral weight on e" if wiring == "error" else ", M = 1, We boosted"),
     }
     if machine.reference_omega is not None:
         # |So_i(j omega_r)| over the vertices' linearised loops at the reference's frequency: the error
@@ -215,19 +240,21 @@ def design(system: str, *, wiring: str = "additive", paper_weights: bool | None 
         Kw = np.zeros((1, n, n), complex)
         for k, ch in enumerate(channels):
             Kw[:, k, k] = response_ss(ch.K, w_r)
-        so = [float(np.linalg.norm(np.linalg.inv(np.eye(n) + lp.frequency_response(w_r) @ Kw)[0], 2))
-              for lp in loops]
+        so = [float(np.linalg.norm(np.linalg.inv(np.eye(n) + lp.frequency_response(w_r) @ Kw)[0], 2)) for lp in loops]
         checks["So_at_reference_frequency"] = {"omega": float(w_r[0]), "min": min(so), "max": max(so)}
     if reduce_to is not None:
         red = [ct.balred(ct.ss(ch.K), min(reduce_to, ch.K.nstates)) for ch in channels]
         Kr = ct.append(*red) if n > 1 else red[0]
         checks["reduced"] = {
             "order": int(Kr.nstates),
-            "rs_index": max(robust_stability_index(G0[k], red[k], weights.W1[k],
-                                                   None if weights.W2 is None else weights.W2[k]) for k in range(n)),
+            "rs_index": max(
+                robust_stability_index(G0[k], red[k], weights.W1[k], None if weights.W2 is None else weights.W2[k])
+                for k in range(n)
+            ),
             "vertex_loops_stable": all(vertex_stable(ct.ss(Kr.A, Kr.B, Kr.C, Kr.D))),
-            "max_response_change": float(max(np.max(np.abs(response_ss(red[k], omega) - response_ss(channels[k].K, omega)))
-                                             for k in range(n))),
+            "max_response_change": float(
+                max(np.max(np.abs(response_ss(red[k], omega) - response_ss(channels[k].K, omega))) for k in range(n))
+            ),
         }
     checks["wall_time_s"] = time.perf_counter() - start
     return Design(system, K, channels, weights, G0, omega, grid, y_star, E, d, loops, checks)

@@ -55,7 +55,7 @@ class LoopModel:
     z_guess: np.ndarray
 
     def f(self, z, ybar):
-        x, zeta = z[: self.n_x], z[self.n_x:]
+        x, zeta = z[: self.n_x], z[self.n_x :]
         ref = np.zeros((self.feedback.n_ref_derivatives + 1, len(ybar)))
         ref[0] = ybar
         u, zeta_dot = self.feedback.control(x, zeta, ref)
@@ -73,8 +73,13 @@ def scara_model_loop(p, feedback, q_star) -> LoopModel:
 def crane_model_loop(p, feedback, y_star) -> LoopModel:
     x0 = crane_model.idle_state(y_star[0], y_star[1], p)
     z0 = np.concatenate([x0, [p.m * p.g, 0.0]])  # the true tension at rest as the guess
-    return LoopModel(crane_model.N_STATES, lambda x, u: crane_model.rhs(x, u, p),
-                     lambda x: crane_model.load_position(x, p), feedback, z0)
+    return LoopModel(
+        crane_model.N_STATES,
+        lambda x, u: crane_model.rhs(x, u, p),
+        lambda x: crane_model.load_position(x, p),
+        feedback,
+        z0,
+    )
 
 
 def linearize(model: LoopModel, y_star, eps: float = 1e-6) -> LinearLoop:

@@ -34,11 +34,16 @@ def augmented_plant(G0, W1, W2, M, We, Wu, Wi=None, rho: float = 1.0) -> ct.Stat
     ``Wi``: an integral weight on the measured error, an extra output e_i = Wi e before e
     (weights.py: it places K's near-integrator); ``rho`` scales the y_Delta row (synthesis only).
     """
-    blocks = [ct.ss(G0, inputs="ybar", outputs="y0"), ct.ss(W1, inputs="u_delta", outputs="w1"),
-              ct.ss(M, inputs="y_r", outputs="ym"), ct.ss(We, inputs="em_in", outputs="e_m"),
-              ct.ss(Wu, inputs="ybar", outputs="e_u"),
-              ct.summing_junction(["y0", "w1"], "y"), ct.summing_junction(["y", "-ym"], "em_in"),
-              ct.summing_junction(["y_r", "-y"], "e")]
+    blocks = [
+        ct.ss(G0, inputs="ybar", outputs="y0"),
+        ct.ss(W1, inputs="u_delta", outputs="w1"),
+        ct.ss(M, inputs="y_r", outputs="ym"),
+        ct.ss(We, inputs="em_in", outputs="e_m"),
+        ct.ss(Wu, inputs="ybar", outputs="e_u"),
+        ct.summing_junction(["y0", "w1"], "y"),
+        ct.summing_junction(["y", "-ym"], "em_in"),
+        ct.summing_junction(["y_r", "-y"], "e"),
+    ]
     W2 = W2 if W2 is not None else ct.tf([1.0], [1.0])
     blocks.append(ct.ss(W2 * rho if rho != 1.0 else W2, inputs="y0", outputs="y_delta"))
     outputs = list(OUTPUTS)
@@ -103,8 +108,15 @@ class ChannelDesign:
     K_stable: bool
 
 
-def synthesize(P: ct.StateSpace, gamma_low: float, *, suboptimal: float = 1.05, rel_tol: float = 1e-3,
-               ncon: int = 1, nmeas: int = 1) -> ChannelDesign:
+def synthesize(
+    P: ct.StateSpace,
+    gamma_low: float,
+    *,
+    suboptimal: float = 1.05,
+    rel_tol: float = 1e-3,
+    ncon: int = 1,
+    nmeas: int = 1,
+) -> ChannelDesign:
     """Bisection on gamma with sb10fd, then K at ``suboptimal`` x the optimum.
 
     If that K is unstable, gamma is raised in steps of 5 % (up to 2x the optimum) for a

@@ -95,12 +95,25 @@ def scara_weights(paper_cover: bool = False) -> Weights:
     wu = ct.tf([40.0], [1.0]) * ct.tf([1.0, 10.0 * wm], [1.0, 200.0 * wm]) ** 2
     W1 = W2 = None
     if paper_cover:  # eq 19 as printed
-        W1 = [tf2([0.27, 0.06, 4.61e-4], [1, 0.93, 0.04]), tf2([0.35, 0.04, 1.27e-4], [1, 0.56, 0.01]),
-              tf2([0.45, 0.05, 6.09e-4], [1, 2.26, 0.14]), tf2([1.18, 0.16, 5.04e-4], [1, 1.45, 0.03])]
-        W2 = [tf2([0.71, 0.12, 8.13e-4], [1, 1.94, 0.07]), tf2([0.71, 0.10, 2.98e-4], [1, 1.06, 0.02]),
-              tf2([0.45, 0.05, 6.09e-4], [1, 2.26, 0.14]), tf2([0.72, 0.11, 3.49e-4], [1, 1.07, 0.02])]
-    return Weights(M=[MACHINES["scara"].model.transfer_function()] * 4, We=[we1, 10 * we1, (9.0 / 20.0) * we1, 10 * we1],
-                   Wu=[wu] * 4, W1=W1, W2=W2)
+        W1 = [
+            tf2([0.27, 0.06, 4.61e-4], [1, 0.93, 0.04]),
+            tf2([0.35, 0.04, 1.27e-4], [1, 0.56, 0.01]),
+            tf2([0.45, 0.05, 6.09e-4], [1, 2.26, 0.14]),
+            tf2([1.18, 0.16, 5.04e-4], [1, 1.45, 0.03]),
+        ]
+        W2 = [
+            tf2([0.71, 0.12, 8.13e-4], [1, 1.94, 0.07]),
+            tf2([0.71, 0.10, 2.98e-4], [1, 1.06, 0.02]),
+            tf2([0.45, 0.05, 6.09e-4], [1, 2.26, 0.14]),
+            tf2([0.72, 0.11, 3.49e-4], [1, 1.07, 0.02]),
+        ]
+    return Weights(
+        M=[MACHINES["scara"].model.transfer_function()] * 4,
+        We=[we1, 10 * we1, (9.0 / 20.0) * we1, 10 * we1],
+        Wu=[wu] * 4,
+        W1=W1,
+        W2=W2,
+    )
 
 
 def crane_weights(paper_cover: bool = False) -> Weights:
@@ -123,8 +136,9 @@ def scara_system_weights(wiring: str, paper_cover: bool = False) -> Weights:
 def crane_system_weights(wiring: str, paper_cover: bool = False) -> Weights:
     """The crane design's weights in ``wiring`` (W1 None: fitted by the cover). Additive: We x
     lag(1, 1000) x peak(2 rad/s), rho = 2000."""
-    return for_wiring(crane_weights(paper_cover), wiring, boost=lag(1.0, 1000.0),
-                      extra=peak(CRANE_REFERENCE_OMEGA), rho=2000.0)
+    return for_wiring(
+        crane_weights(paper_cover), wiring, boost=lag(1.0, 1000.0), extra=peak(CRANE_REFERENCE_OMEGA), rho=2000.0
+    )
 
 
 def response(tf: ct.TransferFunction, omega: np.ndarray) -> np.ndarray:
@@ -136,4 +150,7 @@ def response(tf: ct.TransferFunction, omega: np.ndarray) -> np.ndarray:
 
 def coefficients(tf: ct.TransferFunction) -> dict:
     """JSON-ready numerator/denominator of a SISO transfer function."""
-    return {"num": np.asarray(tf.num[0][0], float).ravel().tolist(), "den": np.asarray(tf.den[0][0], float).ravel().tolist()}
+    return {
+        "num": np.asarray(tf.num[0][0], float).ravel().tolist(),
+        "den": np.asarray(tf.den[0][0], float).ravel().tolist(),
+    }

@@ -16,8 +16,14 @@ from plants.ops import Guard
 
 from .trace import Call, Section, Traced
 
-TESTS = {"> 0": "{v} > 0.0", ">= 0": "{v} >= 0.0", "finite > 0": "isfinite({v}) && {v} > 0.0",
-         "finite >= 0": "isfinite({v}) && {v} >= 0.0", "finite": "isfinite({v})", "== 0": "{v} == 0.0"}
+TESTS = {
+    "> 0": "{v} > 0.0",
+    ">= 0": "{v} >= 0.0",
+    "finite > 0": "isfinite({v}) && {v} > 0.0",
+    "finite >= 0": "isfinite({v}) && {v} >= 0.0",
+    "finite": "isfinite({v})",
+    "== 0": "{v} == 0.0",
+}
 
 
 class _Printer(C99CodePrinter):
@@ -80,8 +86,11 @@ class _Emitter:
             ev, j = events[i], i + 1
             vr = _vr(ev)
             if vr is not None:
-                while j < len(events) and _vr(events[j]) == vr + (j - i) and \
-                        (events[j].test, events[j].message) == (ev.test, ev.message):
+                while (
+                    j < len(events)
+                    and _vr(events[j]) == vr + (j - i)
+                    and (events[j].test, events[j].message) == (ev.test, ev.message)
+                ):
                     j += 1
             out.append(("loop", vr, vr + j - i - 1, ev) if j - i > 1 else ev)
             i = j
@@ -94,8 +103,10 @@ class _Emitter:
                 for _ in range(last - first + 1):
                     next(self.reduced)
                 cond = TESTS[guard.test].format(v="V[k]")
-                self.lines.append(f"{self.indent}for (int k = {first}; k <= {last}; k++) if (!({cond})) "
-                                  f"return vl_error(m, \"{_c_string(guard.message)}\");")
+                self.lines.append(
+                    f"{self.indent}for (int k = {first}; k <= {last}; k++) if (!({cond})) "
+                    f'return vl_error(m, "{_c_string(guard.message)}");'
+                )
             elif isinstance(ev, Guard):
                 value = self.expr()
                 args = [self.expr() for _ in ev.args]
@@ -103,7 +114,7 @@ class _Emitter:
                 fmt = _c_string(ev.message).replace("{}", "%s")
                 bufs = "".join(f" char b{i}[32];" for i in range(len(args)))
                 reprs = "".join(f", vl_repr({a}, b{i})" for i, a in enumerate(args))
-                self.lines.append(f"{self.indent}if (!({cond})) {{{bufs} return vl_error(m, \"{fmt}\"{reprs}); }}")
+                self.lines.append(f'{self.indent}if (!({cond})) {{{bufs} return vl_error(m, "{fmt}"{reprs}); }}')
             else:
                 inputs = [self.expr() for _ in ev.inputs]
                 self.lines += [self.indent + line for line in call_code(ev, inputs, self.names, self.earlier)]
@@ -126,8 +137,12 @@ def _fill(array: str, values: list[str]) -> list[str]:
                 j += 1
             body = "0.0"
         elif m:
-            while j < len(values) and (mj := _SCALED.match(values[j])) and mj.group(1) == m.group(1) \
-                    and int(mj.group(2)) == int(m.group(2)) + j - i:
+            while (
+                j < len(values)
+                and (mj := _SCALED.match(values[j]))
+                and mj.group(1) == m.group(1)
+                and int(mj.group(2)) == int(m.group(2)) + j - i
+            ):
                 j += 1
             body = f"{m.group(1) or ''}V[{m.group(2)} + k]"
         if j - i > 2:
@@ -161,18 +176,24 @@ def _call_code(ev: Call, inputs: list[str], names: dict, earlier: list) -> list[
         return [f"double xn[{nx}]; {fill}", f"if (vl_rk4(m, model_rhs, {nx}, xn, {inputs[nx]}, n_sub)) return 1;"]
     if ev.kind == "expm":
         size = len(ev.outputs)
-        n = int(round(size ** 0.5))
+        n = int(round(size**0.5))
         k = ev.outputs[0].name.split("_")[0]
         fill = ["    " + line for line in _fill(f"{k}_in", inputs)]
         if ev.cached:
             for i, s in enumerate(ev.outputs):
                 names[s.name] = f"m->cache[{ev.offset + i}]"
             fail = 'return vl_error(m, "the matrix exponential for h = %s s overflows", vl_repr(h, hb));'
-            return ["if (!(m->cache_h == h)) {", f"    double {k}_in[{size}]; char hb[32];", *fill,
-                    f"    if (vl_expm({n}, {k}_in, m->cache + {ev.offset})) {fail}", "    m->cache_h = h;", "}"]
+            return [
+                "if (!(m->cache_h == h)) {",
+                f"    double {k}_in[{size}]; char hb[32];",
+                *fill,
+                f"    if (vl_expm({n}, {k}_in, m->cache + {ev.offset})) {fail}",
+                "    m->cache_h = h;",
+                "}",
+            ]
         for i, s in enumerate(ev.outputs):
             names[s.name] = f"{k}[{i}]"
-        compute = f"if (vl_expm({n}, {k}_in, {k})) return vl_error(m, \"matrix exponential failed\");"
+        compute = f'if (vl_expm({n}, {k}_in, {k})) return vl_error(m, "matrix exponential failed");'
         same = [j for j, other in earlier if other == size]
         earlier.append((k, size))
         if same:  # the same matrix as the exponential before (the crane's two channels' poles): a copy
@@ -203,8 +224,7 @@ def _body(section: Section, names: dict, indent="    ") -> list[str]:
 
 
 def _without_guards(section: Section) -> Section:
-    return Section(events=[ev for ev in section.events if not isinstance(ev, Guard)],
-                   assignments=section.assignments)
+    return Section(events=[ev for ev in section.events if not isinstance(ev, Guard)], assignments=section.assignments)
 
 
 def me_functions(traced: Traced, me) -> list[str]:
@@ -214,21 +234,37 @@ def me_functions(traced: Traced, me) -> list[str]:
 
     ns = traced.n_states
     state = {f"x{i}": f"m->s.x[{i}]" for i in range(ns)}
-    seeds = {jacobian.seed(k).name: (f"dX[{k.name[1:]}]" if k.name[0] == "x" else f"dV[{k.name[1:]}]")
-             for k in me.knowns}
-    to_v = lambda target: f"V[{me.first_derivative + int(target[3:-1])}]"  # dx[i] -> V[vr of der(x[i])]
+    seeds = {
+        jacobian.seed(k).name: (f"dX[{k.name[1:]}]" if k.name[0] == "x" else f"dV[{k.name[1:]}]") for k in me.knowns
+    }
+
+    def to_v(target):  # dx[i] -> V[vr of der(x[i])]
+        return f"V[{me.first_derivative + int(target[3:-1])}]"
+
     out = ["int vl_model_derivatives(VlInstance *m, int check) {", "    const double t = m->s.time; (void) t;"]
     if traced.derivatives is not None:
         renamed = Section(traced.derivatives.events, [(to_v(t), e) for t, e in traced.derivatives.assignments])
-        out += ["    if (check) {", *_body(renamed, state, "        "), "    } else {",
-                *_body(_without_guards(renamed), state, "        "), "    }"]
+        out += [
+            "    if (check) {",
+            *_body(renamed, state, "        "),
+            "    } else {",
+            *_body(_without_guards(renamed), state, "        "),
+            "    }",
+        ]
     else:
         out += ["    (void) check;"]
     out += ["    return 0;", "}", ""]
-    values = Section(assignments=[(f"V[{me.first_indicator + k}]", sympy.sympify(g.value))
-                                  for k, g in enumerate(me.indicators)])
-    out += ["int vl_model_indicators(VlInstance *m) {", "    const double t = m->s.time; (void) t;",
-            *_body(values, state), "    return 0;", "}", ""]
+    values = Section(
+        assignments=[(f"V[{me.first_indicator + k}]", sympy.sympify(g.value)) for k, g in enumerate(me.indicators)]
+    )
+    out += [
+        "int vl_model_indicators(VlInstance *m) {",
+        "    const double t = m->s.time; (void) t;",
+        *_body(values, state),
+        "    return 0;",
+        "}",
+        "",
+    ]
 
     def switch(body_of) -> list[str]:  # per value of the enumerated parameter (the reference's kind)
         if traced.enumeration is None:
@@ -241,16 +277,28 @@ def me_functions(traced: Traced, me) -> list[str]:
 
     def times(value, ind):
         found = traced.event_times.get(value, [])
-        return [*(f"{ind}times[{k}] = {_Printer({}).doprint(e)};" for k, e in enumerate(found)),
-                f"{ind}return {len(found)};"]
-    out += ["int vl_model_event_times(VlInstance *m, double *times) {", "    (void) m; (void) times;",
-            *switch(times), "    return 0;", "}", ""]
+        return [
+            *(f"{ind}times[{k}] = {_Printer({}).doprint(e)};" for k, e in enumerate(found)),
+            f"{ind}return {len(found)};",
+        ]
+
+    out += [
+        "int vl_model_event_times(VlInstance *m, double *times) {",
+        "    (void) m; (void) times;",
+        *switch(times),
+        "    return 0;",
+        "}",
+        "",
+    ]
 
     def directional(value, ind):
         d = jacobian.directional(traced.outputs[(value, True)], me.knowns, lambda t: "dY" + t[1:])
         return [f"{ind}{{", *_body(d, {**state, **seeds}, ind + "    "), f"{ind}}}"]
-    out += ["int vl_model_directional(VlInstance *m, const double *dX, const double *dV, double *dY) {",
-            "    const double t = m->s.time; (void) t; (void) dX; (void) dV; (void) dY;"]
+
+    out += [
+        "int vl_model_directional(VlInstance *m, const double *dX, const double *dV, double *dY) {",
+        "    const double t = m->s.time; (void) t; (void) dX; (void) dV; (void) dY;",
+    ]
     if traced.derivatives is not None:
         d = jacobian.directional(traced.derivatives, me.knowns, lambda t: f"dY[{me.first_derivative + int(t[3:-1])}]")
         out += ["    {", *_body(d, {**state, **seeds}, "        "), "    }"]
@@ -274,14 +322,19 @@ def model_c(traced: Traced, header: str, me=None) -> str:
         lines = [f"    switch ((int) V[{vr}]) {{"]
         for value in labels:
             lines += [f"    case {value}: {{", *body_of(sections[value], "        "), "        break;", "    }"]
-        lines += [f"    default: {{ char b[32]; return vl_error(m, \"parameter {name} = %s: expected one of "
-                  f"{_c_string(repr(labels))}\", vl_repr(V[{vr}], b)); }}", "    }"]
+        lines += [
+            f'    default: {{ char b[32]; return vl_error(m, "parameter {name} = %s: expected one of '
+            f'{_c_string(repr(labels))}", vl_repr(V[{vr}], b)); }}',
+            "    }",
+        ]
         return lines
 
     out += ["int vl_model_configure(VlInstance *m) {", "    m->cache_h = NAN;"]
     if traced.cache_size:
-        out += [f"    if (!m->cache && !(m->cache = malloc({traced.cache_size} * sizeof(double))))",
-                "        return vl_error(m, \"out of memory for the step cache\");"]
+        out += [
+            f"    if (!m->cache && !(m->cache = malloc({traced.cache_size} * sizeof(double))))",
+            '        return vl_error(m, "out of memory for the step cache");',
+        ]
     out += switch(traced.configure, lambda s, ind="    ": _body(s, {}, ind))
     out += ["    return 0;", "}", ""]
     out += ["int vl_model_start(VlInstance *m) {", "    (void) m;", *_body(traced.start, {}), "    return 0;", "}", ""]
@@ -291,6 +344,7 @@ def model_c(traced: Traced, header: str, me=None) -> str:
             init = _body(traced.outputs[(value, True)], state, ind + "    ")
             start = _body(traced.outputs[(value, False)], {}, ind + "    ")
             return [f"{ind}if (m->s.initialized) {{", *init, f"{ind}}} else {{", *start, f"{ind}}}"]
+
         return body
 
     out += ["int vl_model_outputs(VlInstance *m) {", "    const double t = m->s.time; (void) t;"]
@@ -304,14 +358,31 @@ def model_c(traced: Traced, header: str, me=None) -> str:
         rk4 = [ev for ev in traced.step.events if isinstance(ev, Call) and ev.kind == "rk4"]
         if rk4:
             stage = {f"s{i}": f"x[{i}]" for i in range(ns)}
-            out += ["static int model_rhs(VlInstance *m, const double *x, double *dx) {",
-                    *_body(rk4[0].rhs, stage), "    return 0;", "}", ""]
-        out += ["int vl_model_step(VlInstance *m, double t, double h) {", "    (void) t;",
-                f"    double x_new[{ns}];", *_body(traced.step, state),
-                "    memcpy(m->s.x, x_new, sizeof x_new);", "    return 0;", "}", ""]
+            out += [
+                "static int model_rhs(VlInstance *m, const double *x, double *dx) {",
+                *_body(rk4[0].rhs, stage),
+                "    return 0;",
+                "}",
+                "",
+            ]
+        out += [
+            "int vl_model_step(VlInstance *m, double t, double h) {",
+            "    (void) t;",
+            f"    double x_new[{ns}];",
+            *_body(traced.step, state),
+            "    memcpy(m->s.x, x_new, sizeof x_new);",
+            "    return 0;",
+            "}",
+            "",
+        ]
     else:
-        out += ["int vl_model_step(VlInstance *m, double t, double h) {", "    (void) m; (void) t; (void) h;",
-                "    return 0;", "}", ""]
+        out += [
+            "int vl_model_step(VlInstance *m, double t, double h) {",
+            "    (void) m; (void) t; (void) h;",
+            "    return 0;",
+            "}",
+            "",
+        ]
     out += ["void vl_model_free(VlInstance *m) {", "    free(m->cache);", "    m->cache = NULL;", "}", ""]
     if me is not None:
         out += me_functions(traced, me)

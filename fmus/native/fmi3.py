@@ -24,14 +24,41 @@ FMI2_ONLY = ("fmi2_api.c", "fmi2_me.c", "fmi2Functions.h", "fmi2FunctionTypes.h"
 FMI3_SOURCES = ("fmi3_api.c", "fmi3_me.c")
 FMI3_HEADERS = ("fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h")
 TYPES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean"}
-ROOT_ATTRIBUTES = ("modelName", "instantiationToken", "description", "author", "version", "copyright",
-                   "license", "generationTool", "generationDateAndTime", "variableNamingConvention")
-VARIABLE_ATTRIBUTES = ("name", "valueReference", "description", "causality", "variability",
-                       "initial", "canHandleMultipleSetPerTimeInstant")
+ROOT_ATTRIBUTES = (
+    "modelName",
+    "instantiationToken",
+    "description",
+    "author",
+    "version",
+    "copyright",
+    "license",
+    "generationTool",
+    "generationDateAndTime",
+    "variableNamingConvention",
+)
+VARIABLE_ATTRIBUTES = (
+    "name",
+    "valueReference",
+    "description",
+    "causality",
+    "variability",
+    "initial",
+    "canHandleMultipleSetPerTimeInstant",
+)
 # what <Real>, <Integer> and <Boolean> may carry over unchanged (declaredType would need the
 # TypeDefinitions translated too, derivative the index -> value reference of ModelStructure)
-TYPE_ATTRIBUTES = ("quantity", "unit", "displayUnit", "relativeQuantity", "min", "max", "nominal",
-                   "unbounded", "start", "reinit")
+TYPE_ATTRIBUTES = (
+    "quantity",
+    "unit",
+    "displayUnit",
+    "relativeQuantity",
+    "min",
+    "max",
+    "nominal",
+    "unbounded",
+    "start",
+    "reinit",
+)
 TIME = "time"
 INDICATOR = "event_indicator["  # fmus/native/model_exchange.py names them so
 
@@ -43,21 +70,37 @@ def _translate(root: ET.Element) -> tuple[ET.Element, str, list[str]]:
     cs2 = root.find("CoSimulation")
     identifier = cs2.get("modelIdentifier")
     md = ET.Element("fmiModelDescription", fmiVersion="3.0")
-    fmi3 = {"instantiationToken": root.get("guid"), "generationTool": "varload native FMI 3.0 "
-            f"(fmus/native/fmi3.py) from {root.get('generationTool', 'an FMI 2.0 unit')}"}
+    fmi3 = {
+        "instantiationToken": root.get("guid"),
+        "generationTool": "varload native FMI 3.0 "
+        f"(fmus/native/fmi3.py) from {root.get('generationTool', 'an FMI 2.0 unit')}",
+    }
     for name in ROOT_ATTRIBUTES:
         if fmi3.get(name, root.get(name)) is not None:
             md.set(name, fmi3.get(name, root.get(name)))
     me2 = root.find("ModelExchange")
     if me2 is not None:
-        ET.SubElement(md, "ModelExchange", modelIdentifier=identifier, needsCompletedIntegratorStep="true",
-                      canGetAndSetFMUState="true", canSerializeFMUState="true",
-                      providesDirectionalDerivatives=me2.get("providesDirectionalDerivative", "false"))
-    ET.SubElement(md, "CoSimulation", modelIdentifier=identifier, canGetAndSetFMUState="true",
-                  canSerializeFMUState="true", canHandleVariableCommunicationStepSize="true",
-                  providesIntermediateUpdate="false",
-                  canReturnEarlyAfterIntermediateUpdate="false", hasEventMode="false",
-                  providesDirectionalDerivatives=cs2.get("providesDirectionalDerivative", "false"))
+        ET.SubElement(
+            md,
+            "ModelExchange",
+            modelIdentifier=identifier,
+            needsCompletedIntegratorStep="true",
+            canGetAndSetFMUState="true",
+            canSerializeFMUState="true",
+            providesDirectionalDerivatives=me2.get("providesDirectionalDerivative", "false"),
+        )
+    ET.SubElement(
+        md,
+        "CoSimulation",
+        modelIdentifier=identifier,
+        canGetAndSetFMUState="true",
+        canSerializeFMUState="true",
+        canHandleVariableCommunicationStepSize="true",
+        providesIntermediateUpdate="false",
+        canReturnEarlyAfterIntermediateUpdate="false",
+        hasEventMode="false",
+        providesDirectionalDerivatives=cs2.get("providesDirectionalDerivative", "false"),
+    )
     if root.find("TypeDefinitions") is not None:
         raise NativeBuildError(f"{identifier}: TypeDefinitions are not translated to FMI 3")
     units = root.find("UnitDefinitions")
@@ -79,14 +122,22 @@ def _translate(root: ET.Element) -> tuple[ET.Element, str, list[str]]:
     if any(sv.get("name") == TIME for sv in scalars):
         raise NativeBuildError(f"{identifier}: a variable is named {TIME!r}, FMI 3's independent variable")
     variables = ET.SubElement(md, "ModelVariables")
-    ET.SubElement(variables, "Float64", name=TIME, valueReference=str(len(vrs)),
-                  description="simulation time", causality="independent",
-                  variability="continuous")
+    ET.SubElement(
+        variables,
+        "Float64",
+        name=TIME,
+        valueReference=str(len(vrs)),
+        description="simulation time",
+        causality="independent",
+        variability="continuous",
+    )
     for sv in scalars:
         kind = next(iter(sv))
         if kind.tag not in TYPES or set(kind.attrib) - set(TYPE_ATTRIBUTES) - {"derivative"}:
-            raise NativeBuildError(f"{identifier}: variable {sv.get('name')}: <{kind.tag} "
-                                   f"{' '.join(sorted(kind.attrib))}> has no FMI 3 translation here")
+            raise NativeBuildError(
+                f"{identifier}: variable {sv.get('name')}: <{kind.tag} "
+                f"{' '.join(sorted(kind.attrib))}> has no FMI 3 translation here"
+            )
         var = ET.SubElement(variables, TYPES[kind.tag])
         for name in VARIABLE_ATTRIBUTES:
             if sv.get(name) is not None:
@@ -101,8 +152,11 @@ def _translate(root: ET.Element) -> tuple[ET.Element, str, list[str]]:
         return None if indices is None else " ".join(str(vrs[int(i) - 1]) for i in indices.split())
 
     structure = ET.SubElement(md, "ModelStructure")
-    for fmi2_list, fmi3_tag in (("Outputs", "Output"), ("Derivatives", "ContinuousStateDerivative"),
-                                ("InitialUnknowns", "InitialUnknown")):
+    for fmi2_list, fmi3_tag in (
+        ("Outputs", "Output"),
+        ("Derivatives", "ContinuousStateDerivative"),
+        ("InitialUnknowns", "InitialUnknown"),
+    ):
         for unknown in root.findall(f"ModelStructure/{fmi2_list}/Unknown"):
             element = ET.SubElement(structure, fmi3_tag, valueReference=refs(unknown.get("index")))
             if unknown.get("dependencies") is not None:
@@ -134,8 +188,9 @@ def _build_description(identifier: str, sources: list[str]) -> bytes:
 def _compile(sources: Path, files: list[str], output: Path) -> None:
     cc = shutil.which("cc") or shutil.which("gcc")
     if cc is None:
-        raise NativeBuildError("no C compiler (cc/gcc) on PATH: the FMI 3 units are compiled at build "
-                               "time (apt-get install -y gcc)")
+        raise NativeBuildError(
+            "no C compiler (cc/gcc) on PATH: the FMI 3 units are compiled at build time (apt-get install -y gcc)"
+        )
     cmd = [cc, *CFLAGS, f"-I{sources}", "-o", str(output), *(str(sources / f) for f in files), "-lm"]
     done = subprocess.run(cmd, capture_output=True, text=True)
     if done.returncode != 0:

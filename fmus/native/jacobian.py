@@ -74,8 +74,11 @@ def directional(section: Section, knowns: set, rename) -> Section:
                     views.append(operand if isinstance(operand, View) else None)
                     inputs += [] if isinstance(operand, View) else list(operand)
                 elif isinstance(operand, View):  # the seeds in the same layout
-                    views.append(View({"state": "dX", "V": "dV"}[operand.where], operand.start, operand.stride)
-                                 if operand.where in ("state", "V") else None)
+                    views.append(
+                        View({"state": "dX", "V": "dV"}[operand.where], operand.start, operand.stride)
+                        if operand.where in ("state", "V")
+                        else None
+                    )
                     if operand.where == "cache":
                         raise NotImplementedError("an affine operand in the step cache")
                 else:
@@ -109,8 +112,11 @@ def expanded(section: Section) -> list:
             for operand, (rows, cols) in zip(_operands(ev), ((p, n), (1, n), (p, q), (1, q))):
                 if isinstance(operand, View):
                     name = {"V": "v", "state": "x", "cache": "cache_"}[operand.where]
-                    entries = [sympy.Symbol(f"{name}{operand.start + operand.stride * i + j}", real=True)
-                               for i in range(rows) for j in range(cols)]
+                    entries = [
+                        sympy.Symbol(f"{name}{operand.start + operand.stride * i + j}", real=True)
+                        for i in range(rows)
+                        for j in range(cols)
+                    ]
                 else:
                     entries = [sympy.sympify(e).xreplace(sub) for e in operand]
                 ops.append(sympy.Matrix(rows, cols, entries))

@@ -70,16 +70,32 @@ def layout(traced, variables, slave) -> Layout:
         extra = {s.name for s in sympy.sympify(guard.value).free_symbols} - {"t"}
         if any(not jacobian.KNOWN.fullmatch(name) for name in extra):
             raise NotImplementedError(f"an event indicator reads a runtime call's result: {guard.message}")
-    me = Layout(n, traced.n_states, [f"{attr}[{i + 1}]" for i in range(traced.n_states)], nominals, found,
-                knowns, inputs, outputs)
-    tunable = {sympy.Symbol(f"v{vr}", real=True) for vr, _, _, caus, var, _ in variables
-               if caus == "parameter" and var == "tunable"}
+    me = Layout(
+        n,
+        traced.n_states,
+        [f"{attr}[{i + 1}]" for i in range(traced.n_states)],
+        nominals,
+        found,
+        knowns,
+        inputs,
+        outputs,
+    )
+    tunable = {
+        sympy.Symbol(f"v{vr}", real=True)
+        for vr, _, _, caus, var, _ in variables
+        if caus == "parameter" and var == "tunable"
+    }
     zero = set()
     for section in traced.configure.values():  # parameters the unit requires to be 0 (the pre-filter's D)
-        zero |= {sympy.sympify(g.value) for g in section.events
-                 if isinstance(g, Guard) and g.test == "== 0" and isinstance(g.value, sympy.Symbol)}
-    me.start_deps = [sorted(int(s.name[1:]) for s in sympy.sympify(e).free_symbols if s.name[0] == "v")
-                     for _, e in traced.start.assignments]
+        zero |= {
+            sympy.sympify(g.value)
+            for g in section.events
+            if isinstance(g, Guard) and g.test == "== 0" and isinstance(g.value, sympy.Symbol)
+        }
+    me.start_deps = [
+        sorted(int(s.name[1:]) for s in sympy.sympify(e).free_symbols if s.name[0] == "v")
+        for _, e in traced.start.assignments
+    ]
     if traced.derivatives is not None:
         exprs = [e.xreplace({s: 0 for s in zero}) for _, e in jacobian.expanded(traced.derivatives)]
         me.derivative_deps = [jacobian.dependencies(e, knowns, tunable, zero) for e in exprs]
@@ -97,7 +113,9 @@ def layout(traced, variables, slave) -> Layout:
                 merged = {d.known: d for d in me.output_deps.get(vr, [])}
                 for d in jacobian.dependencies(e, knowns, tunable, zero):  # another kind: the union
                     old = merged.get(d.known)
-                    merged[d.known] = d if old is None or old.kind == d.kind else jacobian.Dependency(d.known, "dependent")
+                    merged[d.known] = (
+                        d if old is None or old.kind == d.kind else jacobian.Dependency(d.known, "dependent")
+                    )
                 me.output_deps[vr] = sorted(merged.values(), key=lambda d: jacobian._order(sympy.Symbol(d.known)))
     return me
 
@@ -112,28 +130,56 @@ def edit_description(root: ET.Element, me: Layout, identifier: str, sources: lis
     """Add the states, derivatives and indicators, ``<ModelExchange>`` and the ModelStructure."""
     variables = root.find("ModelVariables")
     for i, name in enumerate(me.state_names):
-        sv = ET.SubElement(variables, "ScalarVariable", name=name, valueReference=str(me.first_state + i),
-                           description=f"continuous state {i + 1} (Model Exchange; set from the start parameters)",
-                           causality="local", variability="continuous", initial="calculated")
+        sv = ET.SubElement(
+            variables,
+            "ScalarVariable",
+            name=name,
+            valueReference=str(me.first_state + i),
+            description=f"continuous state {i + 1} (Model Exchange; set from the start parameters)",
+            causality="local",
+            variability="continuous",
+            initial="calculated",
+        )
         ET.SubElement(sv, "Real", nominal=repr(float(me.nominals[i])))
     for i, name in enumerate(me.state_names):
-        sv = ET.SubElement(variables, "ScalarVariable", name=f"der({name})",
-                           valueReference=str(me.first_derivative + i), description=f"time derivative of {name}",
-                           causality="local", variability="continuous", initial="calculated")
+        sv = ET.SubElement(
+            variables,
+            "ScalarVariable",
+            name=f"der({name})",
+            valueReference=str(me.first_derivative + i),
+            description=f"time derivative of {name}",
+            causality="local",
+            variability="continuous",
+            initial="calculated",
+        )
         ET.SubElement(sv, "Real", derivative=str(me.first_state + i + 1))
     for k, guard in enumerate(me.indicators):
-        sv = ET.SubElement(variables, "ScalarVariable", name=f"event_indicator[{k + 1}]",
-                           valueReference=str(me.first_indicator + k),
-                           description="event indicator: crosses zero where the model ends ("
-                                       + guard.message.format(*["..."] * len(guard.args)) + ")",
-                           causality="local", variability="continuous", initial="calculated")
+        sv = ET.SubElement(
+            variables,
+            "ScalarVariable",
+            name=f"event_indicator[{k + 1}]",
+            valueReference=str(me.first_indicator + k),
+            description="event indicator: crosses zero where the model ends ("
+            + guard.message.format(*["..."] * len(guard.args))
+            + ")",
+            causality="local",
+            variability="continuous",
+            initial="calculated",
+        )
         ET.SubElement(sv, "Real")
     cs = root.find("CoSimulation")
     cs.set("providesDirectionalDerivative", "true")
-    mex = ET.Element("ModelExchange", modelIdentifier=identifier, needsExecutionTool="false",
-                     completedIntegratorStepNotNeeded="false", canBeInstantiatedOnlyOncePerProcess="false",
-                     canNotUseMemoryManagementFunctions="true", canGetAndSetFMUstate="true",
-                     canSerializeFMUstate="true", providesDirectionalDerivative="true")
+    mex = ET.Element(
+        "ModelExchange",
+        modelIdentifier=identifier,
+        needsExecutionTool="false",
+        completedIntegratorStepNotNeeded="false",
+        canBeInstantiatedOnlyOncePerProcess="false",
+        canNotUseMemoryManagementFunctions="true",
+        canGetAndSetFMUstate="true",
+        canSerializeFMUstate="true",
+        providesDirectionalDerivative="true",
+    )
     files = ET.SubElement(mex, "SourceFiles")
     for name in sources:
         ET.SubElement(files, "File", name=name)
@@ -143,8 +189,13 @@ def edit_description(root: ET.Element, me: Layout, identifier: str, sources: lis
 
 
 def _unknown(parent, index: int, deps: list) -> None:
-    ET.SubElement(parent, "Unknown", index=str(index), dependencies=" ".join(str(i) for i, _ in deps),
-                  dependenciesKind=" ".join(kind for _, kind in deps))
+    ET.SubElement(
+        parent,
+        "Unknown",
+        index=str(index),
+        dependencies=" ".join(str(i) for i, _ in deps),
+        dependenciesKind=" ".join(kind for _, kind in deps),
+    )
 
 
 def _structure(root: ET.Element, me: Layout) -> None:
@@ -165,8 +216,13 @@ def _structure(root: ET.Element, me: Layout) -> None:
     for vr in me.outputs:  # as the co-simulation unit declared them (fmus/dependencies.py, exact)
         ET.SubElement(initial, "Unknown", index=str(vr + 1), dependencies=old_init.get(str(vr + 1), ""))
     for i in range(me.n_states):
-        ET.SubElement(initial, "Unknown", index=str(me.first_state + i + 1),
-                      dependencies=" ".join(str(v + 1) for v in sorted(start[i])))
+        ET.SubElement(
+            initial,
+            "Unknown",
+            index=str(me.first_state + i + 1),
+            dependencies=" ".join(str(v + 1) for v in sorted(start[i])),
+        )
     for i, reads in enumerate(me.derivative_initial):
-        ET.SubElement(initial, "Unknown", index=str(me.first_derivative + i + 1),
-                      dependencies=" ".join(str(v + 1) for v in reads))
+        ET.SubElement(
+            initial, "Unknown", index=str(me.first_derivative + i + 1), dependencies=" ".join(str(v + 1) for v in reads)
+        )

@@ -32,7 +32,7 @@ import xml.etree.ElementTree as ET
 import zipfile
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache, lru_cache
 from pathlib import Path
 
 # the flags of fmus/native/build.py (no FMA: the same sums on every platform), without -fPIC
@@ -57,15 +57,18 @@ class Platform:
 
 # glibc 2.17 (2012): the oldest zig links against, so the aarch64 units load on old boards too;
 # macOS 10.13 / 11.0: zig's default minimum is the newest macOS, which older Macs refuse
-PLATFORMS = {p.tuple: p for p in (
-    Platform("x86_64-linux", "linux64", ".so", "x86_64-linux-gnu.2.17", ("-fPIC",)),
-    Platform("aarch64-linux", "aarch64-linux", ".so", "aarch64-linux-gnu.2.17", ("-fPIC", "-g0")),
-    # -g0 / -s: no debug information, which holds build paths (-s: no PDB beside the DLL, no debug
-# directory with its path and stamp)
-    Platform("x86_64-windows", "win64", ".dll", "x86_64-windows-gnu", ("-s",)),
-    Platform("x86_64-darwin", "darwin64", ".dylib", "x86_64-macos.10.13", ("-g0",)),
-    Platform("aarch64-darwin", "aarch64-darwin", ".dylib", "aarch64-macos.11.0", ("-g0",)),
-)}
+PLATFORMS = {
+    p.tuple: p
+    for p in (
+        Platform("x86_64-linux", "linux64", ".so", "x86_64-linux-gnu.2.17", ("-fPIC",)),
+        Platform("aarch64-linux", "aarch64-linux", ".so", "aarch64-linux-gnu.2.17", ("-fPIC", "-g0")),
+        # -g0 / -s: no debug information, which holds build paths (-s: no PDB beside the DLL, no debug
+        # directory with its path and stamp)
+        Platform("x86_64-windows", "win64", ".dll", "x86_64-windows-gnu", ("-s",)),
+        Platform("x86_64-darwin", "darwin64", ".dylib", "x86_64-macos.10.13", ("-g0",)),
+        Platform("aarch64-darwin", "aarch64-darwin", ".dylib", "aarch64-macos.11.0", ("-g0",)),
+    )
+}
 ALIASES = {"linux64": "x86_64-linux", "win64": "x86_64-windows", "darwin64": "x86_64-darwin"}
 
 
@@ -94,8 +97,9 @@ def parse(names: str | list[str] | None) -> list[str]:
             continue
         name = ALIASES.get(item, item)
         if name not in PLATFORMS:
-            raise PlatformError(f"unknown platform {item!r}: choose from {', '.join(PLATFORMS)} "
-                                f"(or {', '.join(ALIASES)}, all)")
+            raise PlatformError(
+                f"unknown platform {item!r}: choose from {', '.join(PLATFORMS)} (or {', '.join(ALIASES)}, all)"
+            )
         if name not in out:
             out.append(name)
     return out
@@ -110,14 +114,16 @@ def zig() -> tuple[str, ...] | None:
     return (found,) if found else None
 
 
-@lru_cache(maxsize=None)
+@cache
 def toolchain_version(tuple_: str) -> str:
     """What names the compiler of ``tuple_`` in a cache key (``cc --version`` or zig's)."""
     if tuple_ == host():
         cc = shutil.which("cc") or shutil.which("gcc")
         return subprocess.run([cc, "--version"], capture_output=True, text=True).stdout if cc else ""
     command = zig()
-    return "zig " + subprocess.run([*command, "version"], capture_output=True, text=True).stdout.strip() if command else ""
+    return (
+        "zig " + subprocess.run([*command, "version"], capture_output=True, text=True).stdout.strip() if command else ""
+    )
 
 
 def missing(tuple_: str) -> str | None:
@@ -143,8 +149,16 @@ def command(tuple_: str, sources: Path, files: list[str], output: Path) -> list[
     extra = list(p.flags)
     if p.suffix == ".dylib":  # the install name defaults to the build path; the host's rpath finds it
         extra.append(f"-Wl,-install_name,@rpath/{output.name}")
-    return [*compiler(tuple_), *COMMON_FLAGS, *extra, f"-I{sources}", "-o", str(output),
-            *(str(sources / f) for f in files), "-lm"]
+    return [
+        *compiler(tuple_),
+        *COMMON_FLAGS,
+        *extra,
+        f"-I{sources}",
+        "-o",
+        str(output),
+        *(str(sources / f) for f in files),
+        "-lm",
+    ]
 
 
 def cache_root() -> Path | None:

@@ -39,7 +39,7 @@ class Call:
     kind: str
     inputs: list
     outputs: list
-    rhs: "Section | None" = None  # rk4: the traced x' = f(x) on the stage symbols s<i>
+    rhs: Section | None = None  # rk4: the traced x' = f(x) on the stage symbols s<i>
     cached: bool = False  # expm of parameters and h only: computed once per h
     offset: int = 0  # cached: where its result starts in m->cache
     shape: tuple = ()  # affine: (p, n, m) of y = A x + B u
@@ -199,8 +199,9 @@ def trace_unit(slave, variables, module) -> Traced:
     """
     by_vr = _symbols(slave, variables)
     if len(slave.hidden_state) > 1:
-        raise ValueError(f"{type(slave).__name__}: the native runtime holds one hidden state array, "
-                         f"not {slave.hidden_state}")
+        raise ValueError(
+            f"{type(slave).__name__}: the native runtime holds one hidden state array, not {slave.hidden_state}"
+        )
     state_attr = slave.hidden_state[0] if slave.hidden_state else None
     n_states = len(getattr(slave, state_attr)) if state_attr else 0
     state = np.array([sympy.Symbol(f"x{i}", real=True) for i in range(n_states)], dtype=object)
@@ -215,7 +216,7 @@ def trace_unit(slave, variables, module) -> Traced:
     enum = None
     values = [None]
     if enumerations:
-        (name, labels), = enumerations.items()
+        ((name, labels),) = enumerations.items()
         enum_vr = next(vr for vr, d in by_vr.items() if d.name == name)
         enum, values = (enum_vr, name, labels), list(labels)
     configure, outs, times = {}, {}, {}
@@ -235,17 +236,23 @@ def trace_unit(slave, variables, module) -> Traced:
                     getattr(slave, d.attr)[d.index] = None
                 outs[(value, initialized)] = _section(slave.compute_outputs, read_outputs)
             if start is None:
-                start = _section(slave.start, lambda: [
-                    (f"m->s.x[{i}]", sympy.sympify(v)) for i, v in enumerate(getattr(slave, state_attr))]
-                    if state_attr else [])
+                start = _section(
+                    slave.start,
+                    lambda: (
+                        [(f"m->s.x[{i}]", sympy.sympify(v)) for i, v in enumerate(getattr(slave, state_attr))]
+                        if state_attr
+                        else []
+                    ),
+                )
                 if state_attr:
                     setattr(slave, state_attr, state.copy())
                     slave.initialized = True
                     derivatives = _derivatives(slave, n_states)
                     setattr(slave, state_attr, state.copy())
-                    step = _section(lambda: slave.step(sympy.Symbol("t", real=True), sympy.Symbol("h", real=True)),
-                                    lambda: [(f"x_new[{i}]", sympy.sympify(v))
-                                             for i, v in enumerate(getattr(slave, state_attr))])
+                    step = _section(
+                        lambda: slave.step(sympy.Symbol("t", real=True), sympy.Symbol("h", real=True)),
+                        lambda: [(f"x_new[{i}]", sympy.sympify(v)) for i, v in enumerate(getattr(slave, state_attr))],
+                    )
     return Traced(configure, start, outs, step, n_states, enum, recorder.cache_size, derivatives, times)
 
 

@@ -21,8 +21,11 @@ def require_host(name: str, module: str):
             err = OSError(f"{err}; ecos needs Debian's libtbb12 (apt-get install -y libtbb12)")
         if name in skipped:
             pytest.skip(f"host {name} not installed ({err}); skipped because VARLOAD_SKIP_HOSTS names it")
-        pytest.fail(f"host {name} is missing ({err}): pip install '.[test]' installs it; "
-                    f"set VARLOAD_SKIP_HOSTS={name} to skip it on purpose", pytrace=False)
+        pytest.fail(
+            f"host {name} is missing ({err}): pip install '.[test]' installs it; "
+            f"set VARLOAD_SKIP_HOSTS={name} to skip it on purpose",
+            pytrace=False,
+        )
 
 
 def non_python_host_env(with_python: bool = True, path_prefix: str | None = None) -> dict:

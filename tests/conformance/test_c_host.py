@@ -15,8 +15,10 @@ from cosim.unit import Unit
 
 from .conftest import non_python_host_env
 
-pytestmark = [pytest.mark.slow,  # a C compiler and a host process per case
-              pytest.mark.xdist_group("c_host")]  # the host compiled once, in one xdist worker
+pytestmark = [
+    pytest.mark.slow,  # a C compiler and a host process per case
+    pytest.mark.xdist_group("c_host"),
+]  # the host compiled once, in one xdist worker
 
 HERE = Path(__file__).resolve().parent
 H, N = 1e-2, 200
@@ -31,8 +33,11 @@ def host(tmp_path_factory):
         pytest.fail("no C compiler (apt-get install -y gcc): the C host test needs one, as the FMU build does")
     exe = tmp_path_factory.mktemp("c_host") / "fmi2_host"
     headers = Path(fmpy.__file__).parent / "c-code"
-    done = subprocess.run([cc, "-O2", "-Wall", f"-I{headers}", "-o", str(exe), str(HERE / "c_host" / "fmi2_host.c"),
-                           "-ldl"], capture_output=True, text=True)
+    done = subprocess.run(
+        [cc, "-O2", "-Wall", f"-I{headers}", "-o", str(exe), str(HERE / "c_host" / "fmi2_host.c"), "-ldl"],
+        capture_output=True,
+        text=True,
+    )
     assert done.returncode == 0, done.stderr
     return exe
 
@@ -43,8 +48,18 @@ def run_host(host, fmu_dir, tmp_path, model, sets, gets, env):
     with Unit(fmu_dir / f"{model}.fmu", "refs") as u:
         vr = {n: v.valueReference for n, v in u.variables.items()}
         guid = u.md.guid
-    args = [str(host), str(folder), model, guid, repr(H), str(N), "set", *(f"{vr[k]}={v!r}" for k, v in sets.items()),
-            "get", *(str(vr[g]) for g in gets)]
+    args = [
+        str(host),
+        str(folder),
+        model,
+        guid,
+        repr(H),
+        str(N),
+        "set",
+        *(f"{vr[k]}={v!r}" for k, v in sets.items()),
+        "get",
+        *(str(vr[g]) for g in gets),
+    ]
     return subprocess.run(args, capture_output=True, text=True, env=env, timeout=300)
 
 

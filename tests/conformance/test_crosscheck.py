@@ -16,12 +16,14 @@ from fmpy.cross_check.validate_vendor_repo import validate_repo
 from fmpy.util import read_csv, read_ref_opt_file
 from fmpy.validation import validate_fmu
 
+from fmus.base import VERSION
 from study.cli import main
 from study.crosscheck import MAX_REF_VARIABLES, SOURCES, export_crosscheck
-from fmus.base import VERSION
 
-pytestmark = [pytest.mark.slow,  # fmpy's cross-check of every exported FMU
-              pytest.mark.xdist_group("crosscheck")]  # each export once, in one xdist worker
+pytestmark = [
+    pytest.mark.slow,  # fmpy's cross-check of every exported FMU
+    pytest.mark.xdist_group("crosscheck"),
+]  # each export once, in one xdist worker
 
 NO_FEEDTHROUGH = {"ScaraPlant", "CranePlant", "ScaraReference", "CraneReference", "CranePreFilter"}
 
@@ -60,8 +62,21 @@ def test_layout_passes_fmpys_vendor_repository_check(exported):
 
 def test_fmpy_cross_check_simulates_every_model_to_100_percent(exported, tmp_path):
     report = tmp_path / "report.html"
-    done = subprocess.run([sys.executable, "-m", "fmpy.cross_check", "--fmus_dir", str(exported / "fmus"),
-                           "--report", str(report), "--simulate"], capture_output=True, text=True, timeout=600)
+    done = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "fmpy.cross_check",
+            "--fmus_dir",
+            str(exported / "fmus"),
+            "--report",
+            str(report),
+            "--simulate",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert done.returncode == 0, done.stderr[-3000:]
     seen = {path.split("/")[-1]: labels for path, labels in scores(report).items()}
     assert set(seen) == set(SOURCES)
@@ -73,9 +88,15 @@ def simulate_folder(folder, model, fmi_type=None):
     me = {"fmi_type": "ModelExchange", "relative_tolerance": opts["RelTol"]} if fmi_type == "ModelExchange" else {}
     ref = read_csv(folder / f"{model}_ref.csv")
     in_file = folder / f"{model}_in.csv"
-    res = fmpy.simulate_fmu(str(folder / f"{model}.fmu"), step_size=opts["StepSize"], stop_time=opts["StopTime"],
-                            output_interval=opts["StepSize"], input=read_csv(in_file) if in_file.is_file() else None,
-                            output=list(ref.dtype.names[1:]), **me)
+    res = fmpy.simulate_fmu(
+        str(folder / f"{model}.fmu"),
+        step_size=opts["StepSize"],
+        stop_time=opts["StopTime"],
+        output_interval=opts["StepSize"],
+        input=read_csv(in_file) if in_file.is_file() else None,
+        output=list(ref.dtype.names[1:]),
+        **me,
+    )
     return res, ref, opts
 
 
@@ -111,8 +132,21 @@ def test_native_and_fmi3_trees_pass_the_vendor_check_and_simulate_to_100_percent
     assert (exported_native / "fmus" / "3.0" / "cs" / "x86_64-linux" / "varload" / VERSION).is_dir()
     assert (exported_native / "fmus" / "2.0" / "me" / "linux64" / "varload" / VERSION).is_dir()
     report = tmp_path / "report.html"
-    done = subprocess.run([sys.executable, "-m", "fmpy.cross_check", "--fmus_dir", str(exported_native / "fmus"),
-                           "--report", str(report), "--simulate"], capture_output=True, text=True, timeout=600)
+    done = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "fmpy.cross_check",
+            "--fmus_dir",
+            str(exported_native / "fmus"),
+            "--report",
+            str(report),
+            "--simulate",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert done.returncode == 0, done.stderr[-3000:]
     seen = scores(report)  # fmpy's cross_check scores FMI 1.0 and 2.0 only (it skips 3.0/): cs/ and me/
     assert len(seen) == 2 * len(SOURCES) and sum("/me/" in path for path in seen) == len(SOURCES)
@@ -133,6 +167,15 @@ def test_fmi3_folders_score_like_the_cross_check_does(exported_native, model):
 def test_model_exchange_folders_score_like_the_cross_check_does(exported_native, model, fmi):
     """The me/ folders: fmpy's CVode at the _ref.opt's RelTol on the _in.csv reproduces the
     reference within the cross-check's band (validate_result)."""
-    folder = exported_native / "fmus" / fmi / "me" / {"2.0": "linux64", "3.0": "x86_64-linux"}[fmi] / "varload" / VERSION / model
+    folder = (
+        exported_native
+        / "fmus"
+        / fmi
+        / "me"
+        / {"2.0": "linux64", "3.0": "x86_64-linux"}[fmi]
+        / "varload"
+        / VERSION
+        / model
+    )
     res, ref, opts = simulate_folder(folder, model, "ModelExchange")
     assert validate_result(res, ref, opts["StartTime"], opts["StopTime"]) is None

@@ -24,8 +24,10 @@ from study.systems import SYSTEMS, vertex_parameters
 from .conftest import non_python_host_env, require_host, variant
 from .test_libcosim import CONTINUOUS_TOL, OUTPUTS, POINTS
 
-pytestmark = [pytest.mark.slow,  # third-party host ecos, in and out of process
-              pytest.mark.xdist_group("ecos")]  # one xdist worker: no two proxyfmu servers pick local ports at once
+pytestmark = [
+    pytest.mark.slow,  # third-party host ecos, in and out of process
+    pytest.mark.xdist_group("ecos"),
+]  # one xdist worker: no two proxyfmu servers pick local ports at once
 
 H = 2.0**-7  # exact under repeated addition
 # ecos applies an SSP's ParameterBindings only when their parameter set is named (the name
@@ -75,8 +77,11 @@ def run_ecospy(ssp, values, columns, steps) -> np.ndarray:
     with ecospy.EcosSimulation(ssp_path=str(ssp), step_size=H) as sim:
         for unit, pairs in values.items():
             for var, value in pairs.items():
-                setter = sim.set_bool if isinstance(value, bool) else (
-                    sim.set_integer if isinstance(value, int) else sim.set_real)
+                setter = (
+                    sim.set_bool
+                    if isinstance(value, bool)
+                    else (sim.set_integer if isinstance(value, int) else sim.set_real)
+                )
                 setter(f"{unit}::{var}", value)
         sim.init()
         ids = [c.replace(".", "::", 1) for c in columns]
@@ -97,8 +102,10 @@ def test_ecos_in_process_equals_master_in_jacobi_order(ssp_dir, name, vertex):
     overrides = vertex_parameters(name, p)
     columns = [f"plant.{o}" for o in OUTPUTS[system]]
     steps = n_steps(name)
-    values = {u: {**SYSTEMS[name].parameters.get(u, {}), **overrides.get(u, {})}
-              for u in {*SYSTEMS[name].parameters, *overrides}}
+    values = {
+        u: {**SYSTEMS[name].parameters.get(u, {}), **overrides.get(u, {})}
+        for u in {*SYSTEMS[name].parameters, *overrides}
+    }
     theirs = run_ecospy(ssp_dir / f"{name}.ssp", values, columns, steps)
     ours = master_jacobi(ssp_dir / f"{name}.ssp", overrides, columns, steps)
     assert theirs.shape == ours.shape
@@ -124,29 +131,59 @@ def csv_config(path: Path, columns) -> Path:
     for c in columns:
         unit, var = c.split(".", 1)
         units.setdefault(unit, []).append(var)
-    body = "".join(f'<ecos:component name="{u}">' + "".join(f'<ecos:variable name="{v}"/>' for v in vs)
-                   + "</ecos:component>" for u, vs in units.items())
-    path.write_text('<?xml version="1.0" encoding="UTF-8"?>\n<ecos:CsvConfig xmlns:ecos='
-                    '"http://github.com/Ecos-platform/libecos/resources/schema/CsvConfig">'
-                    f"<ecos:components>{body}</ecos:components></ecos:CsvConfig>\n")
+    body = "".join(
+        f'<ecos:component name="{u}">' + "".join(f'<ecos:variable name="{v}"/>' for v in vs) + "</ecos:component>"
+        for u, vs in units.items()
+    )
+    path.write_text(
+        '<?xml version="1.0" encoding="UTF-8"?>\n<ecos:CsvConfig xmlns:ecos='
+        '"http://github.com/Ecos-platform/libecos/resources/schema/CsvConfig">'
+        f"<ecos:components>{body}</ecos:components></ecos:CsvConfig>\n"
+    )
     return path
 
 
 def run_ecos_cli(ssp: Path, workdir: Path, steps: int, env: dict, columns) -> subprocess.CompletedProcess:
     workdir.mkdir(parents=True, exist_ok=True)
     config = csv_config(workdir / "csv_config.xml", columns)
-    return subprocess.run([str(ecos_binaries() / "ecos"), "simulate", "--path", str(ssp), "--stepSize", repr(H),
-                           "--stopTime", repr(steps * H), "--parameterSet", PARAMETER_SET, "--csvConfig", str(config),
-                           "--noParallel", "-l", "warn"],
-                          cwd=workdir, env=env, capture_output=True, text=True, timeout=600)
+    return subprocess.run(
+        [
+            str(ecos_binaries() / "ecos"),
+            "simulate",
+            "--path",
+            str(ssp),
+            "--stepSize",
+            repr(H),
+            "--stopTime",
+            repr(steps * H),
+            "--parameterSet",
+            PARAMETER_SET,
+            "--csvConfig",
+            str(config),
+            "--noParallel",
+            "-l",
+            "warn",
+        ],
+        cwd=workdir,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
 
 
-OUT_OF_PROCESS = [(name, vertex, proxy) for name in sorted(SYSTEMS) for vertex in (0, 1) for proxy in (False, True)
-                  if proxy or vertex == 0]  # proxyfmu at both points, the plain CLI at the nominal one
+OUT_OF_PROCESS = [
+    (name, vertex, proxy)
+    for name in sorted(SYSTEMS)
+    for vertex in (0, 1)
+    for proxy in (False, True)
+    if proxy or vertex == 0
+]  # proxyfmu at both points, the plain CLI at the nominal one
 
 
-@pytest.mark.parametrize("name, vertex, proxy", OUT_OF_PROCESS,
-                         ids=[f"{n}-{v}-{'proxyfmu' if p else 'cli'}" for n, v, p in OUT_OF_PROCESS])
+@pytest.mark.parametrize(
+    "name, vertex, proxy", OUT_OF_PROCESS, ids=[f"{n}-{v}-{'proxyfmu' if p else 'cli'}" for n, v, p in OUT_OF_PROCESS]
+)
 def test_ecos_out_of_process_equals_master(ssp_dir, tmp_path, name, vertex, proxy):
     """The ecos executable is a non-Python host; with proxyfmu every FMU runs in a process of
     its own. A vertex goes in as the plant's parameter set (the CLI has no per-run overrides)."""
@@ -166,9 +203,25 @@ def test_ecos_out_of_process_equals_master(ssp_dir, tmp_path, name, vertex, prox
 
 def test_without_libpython_the_non_python_host_is_told_what_is_missing(ssp_dir, tmp_path):
     env = python_host_env(with_python=False)
-    done = subprocess.run([str(ecos_binaries() / "ecos"), "simulate", "--path", str(ssp_dir / "scara_nominal.ssp"),
-                           "--stepSize", repr(H), "--stopTime", "0.1", "-l", "debug"],
-                          cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)
+    done = subprocess.run(
+        [
+            str(ecos_binaries() / "ecos"),
+            "simulate",
+            "--path",
+            str(ssp_dir / "scara_nominal.ssp"),
+            "--stepSize",
+            repr(H),
+            "--stopTime",
+            "0.1",
+            "-l",
+            "debug",
+        ],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     text = done.stdout + done.stderr
     assert "undefined symbol: _Py" in text and "LD_PRELOAD=<libpython3.x.so>" in text, text[-3000:]
     assert done.returncode != -11, "the host crashed instead of failing (segmentation fault)"
@@ -177,8 +230,9 @@ def test_without_libpython_the_non_python_host_is_told_what_is_missing(ssp_dir, 
 NATIVE_OUT_OF_PROCESS = [(name, proxy) for name in sorted(SYSTEMS) for proxy in (False, True)]
 
 
-@pytest.mark.parametrize("name, proxy", NATIVE_OUT_OF_PROCESS,
-                         ids=[f"{n}-{'proxyfmu' if p else 'cli'}" for n, p in NATIVE_OUT_OF_PROCESS])
+@pytest.mark.parametrize(
+    "name, proxy", NATIVE_OUT_OF_PROCESS, ids=[f"{n}-{'proxyfmu' if p else 'cli'}" for n, p in NATIVE_OUT_OF_PROCESS]
+)
 def test_ecos_runs_the_native_units_with_no_python_in_the_environment(native_ssp_dir, tmp_path, name, proxy):
     """No libpython preloaded, no PYTHONPATH: the native units need neither."""
     system = "scara" if name.startswith("scara") else "crane"

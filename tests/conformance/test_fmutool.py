@@ -12,8 +12,16 @@ from .conftest import require_host
 
 pytestmark = pytest.mark.slow  # fmutool -check on every FMU
 
-MODELS = ["ScaraPlant", "ScaraFeedback", "CranePlant", "CraneFeedback", "ScaraReference",
-          "CraneReference", "ScaraPreFilter", "CranePreFilter"]
+MODELS = [
+    "ScaraPlant",
+    "ScaraFeedback",
+    "CranePlant",
+    "CraneFeedback",
+    "ScaraReference",
+    "CraneReference",
+    "ScaraPreFilter",
+    "CranePreFilter",
+]
 
 
 def fmutool(fmu: Path) -> subprocess.CompletedProcess:

@@ -10,9 +10,9 @@ import pytest
 
 from controllers.closed_loop import crane_loop, scara_loop
 from cosim.master import Master
-from study.systems import SYSTEMS, vertex_parameters
 from plants.crane import CraneParams
 from plants.scara import ScaraParams
+from study.systems import SYSTEMS, vertex_parameters
 
 from .conftest import require_host
 
@@ -20,8 +20,10 @@ pytestmark = pytest.mark.slow  # third-party host libcosim
 
 H_NS = 10_000_000  # 10 ms in libcosim's nanoseconds
 H = 1e-2
-POINTS = {"scara": [ScaraParams(), ScaraParams(m4=2.0, Fv1=0.8, Fv2=0.2, Fv3=0.08, Fv4=0.02)],
-          "crane": [CraneParams(), CraneParams(m=1.6, M=0.6)]}
+POINTS = {
+    "scara": [ScaraParams(), ScaraParams(m4=2.0, Fv1=0.8, Fv2=0.2, Fv3=0.08, Fv4=0.02)],
+    "crane": [CraneParams(), CraneParams(m=1.6, M=0.6)],
+}
 OUTPUTS = {"scara": [f"q[{i}]" for i in range(1, 5)], "crane": ["xm", "zm"]}
 # max |co-simulation (Jacobi, h = 10 ms) - continuous loop|: measured 9.0e-3 rad (SCARA),
 # 4.3e-2 m (crane, m = 1.6, M = 0.6); about twice that as the bound

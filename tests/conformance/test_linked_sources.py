@@ -20,8 +20,10 @@ import pytest
 from cosim.master import Master
 from fmus.native.build import CFLAGS
 
-pytestmark = [pytest.mark.slow,  # compiles four units twice (FMI 2 and 3), once more sanitized
-              pytest.mark.xdist_group("linked_sources")]  # each link once, in one xdist worker
+pytestmark = [
+    pytest.mark.slow,  # compiles four units twice (FMI 2 and 3), once more sanitized
+    pytest.mark.xdist_group("linked_sources"),
+]  # each link once, in one xdist worker
 
 HERE = Path(__file__).resolve().parent
 H, N = 2e-3, 500
@@ -58,18 +60,45 @@ def link(fmus: list[Path], version: int, dest: Path, extra: list[str]) -> tuple[
         folder.mkdir()
         ident, guid, files = listed_sources(fmu, folder)
         table[ident] = (index, guid)
-        jobs += [[cc, *FLAGS, *extra, f"-DFMI{version}_FUNCTION_PREFIX={ident}_", f"-I{folder}", "-c",
-                  str(folder / f), "-o", str(folder / f"{f}.o")] for f in files]
+        jobs += [
+            [
+                cc,
+                *FLAGS,
+                *extra,
+                f"-DFMI{version}_FUNCTION_PREFIX={ident}_",
+                f"-I{folder}",
+                "-c",
+                str(folder / f),
+                "-o",
+                str(folder / f"{f}.o"),
+            ]
+            for f in files
+        ]
     (dest / "units.h").write_text("#define VARLOAD_UNITS " + " ".join(f"X({i}_)" for i in table) + "\n")
     headers = dest / fmus[0].stem  # the FMI headers the unit ships
-    jobs.append([cc, *FLAGS, *extra, f"-DFMI_VERSION={version}", f"-I{dest}", f"-I{headers}", "-c",
-                 str(HERE / "c_host" / "linked_host.c"), "-o", str(dest / "host.o")])
+    jobs.append(
+        [
+            cc,
+            *FLAGS,
+            *extra,
+            f"-DFMI_VERSION={version}",
+            f"-I{dest}",
+            f"-I{headers}",
+            "-c",
+            str(HERE / "c_host" / "linked_host.c"),
+            "-o",
+            str(dest / "host.o"),
+        ]
+    )
     with ThreadPoolExecutor(max_workers=2) as pool:
         for done in pool.map(lambda cmd: subprocess.run(cmd, capture_output=True, text=True), jobs):
             assert done.returncode == 0, " ".join(done.args) + "\n" + done.stderr[-3000:]
     exe = dest / "host"
-    done = subprocess.run([cc, *extra, "-o", str(exe), str(dest / "host.o"), *map(str, sorted(dest.glob("*/*.o"))),
-                           "-lm"], capture_output=True, text=True)
+    done = subprocess.run(
+        [cc, *extra, "-o", str(exe), str(dest / "host.o"), *map(str, sorted(dest.glob("*/*.o"))), "-lm"],
+        capture_output=True,
+        text=True,
+    )
     assert done.returncode == 0, done.stderr[-3000:]  # before the fix: 63 / 29 multiple definitions
     return exe, table
 
@@ -86,16 +115,29 @@ def plan(master: Master, table: dict, folder: Path) -> str:
         u = master.units[name]
         ident = u.md.coSimulation.modelIdentifier
         index, guid = table[ident]
-        params = [(types[u.variables[k].type], u.variables[k].valueReference, _bits(float(v)))
-                  for k, v in master.parameters[name].items()]
+        params = [
+            (types[u.variables[k].type], u.variables[k].valueReference, _bits(float(v)))
+            for k, v in master.parameters[name].items()
+        ]
         outs = master.outputs[name]
         port = master.ports[name]
         bad_name, bad_value = BAD.get(ident, (None, 0.0))
-        words += [index, guid, (folder / ident).as_uri(), len(params), *[w for p in params for w in p],
-                  len(outs), master.slot[(name, outs[0].name)] if outs else 0, *[v.valueReference for v in outs],
-                  len(port.early_vrs), *[w for p in zip(port.early_vrs, port.early_src) for w in p],
-                  len(port.late_vrs), *[w for p in zip(port.late_vrs, port.late_src) for w in p],
-                  u.variables[bad_name].valueReference if bad_name else -1, _bits(bad_value)]
+        words += [
+            index,
+            guid,
+            (folder / ident).as_uri(),
+            len(params),
+            *[w for p in params for w in p],
+            len(outs),
+            master.slot[(name, outs[0].name)] if outs else 0,
+            *[v.valueReference for v in outs],
+            len(port.early_vrs),
+            *[w for p in zip(port.early_vrs, port.early_src) for w in p],
+            len(port.late_vrs),
+            *[w for p in zip(port.late_vrs, port.late_src) for w in p],
+            u.variables[bad_name].valueReference if bad_name else -1,
+            _bits(bad_value),
+        ]
     return " ".join(map(str, words)) + "\n"
 
 
@@ -144,8 +186,9 @@ def test_linked_units_cosimulate_as_the_master_does(linked, system):
     version, _, _, done = linked
     ours = rows(done.stdout)
     assert ours.shape == (N + 1, len(columns))
-    worst = max(np.max(np.abs(ours[:, s] - reference[c]) / np.maximum(1.0, np.abs(reference[c])))
-                for s, c in columns.items())
+    worst = max(
+        np.max(np.abs(ours[:, s] - reference[c]) / np.maximum(1.0, np.abs(reference[c]))) for s, c in columns.items()
+    )
     assert worst <= 1e-12, f"FMI {version}: linked sources differ from the master by {worst:.3g}"
     assert max(np.ptp(reference[c]) for c in columns.values()) > 1e-2  # a trajectory, not constants
 

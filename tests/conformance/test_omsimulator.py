@@ -90,8 +90,14 @@ def test_python_api_equals_master(any_ssp_dir, tmp_path, name, vertex):
     system, ssp, columns, t_ours, ours = case(ssp_dir, tmp_path, name, vertex)
     out = tmp_path / "api.csv"
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(lib), os.environ.get("PYTHONPATH", "")])}
-    done = subprocess.run([sys.executable, "-c", API_SCRIPT, str(ssp), repr(STOP[system]), repr(H), str(out)],
-                          cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    done = subprocess.run(
+        [sys.executable, "-c", API_SCRIPT, str(ssp), repr(STOP[system]), repr(H), str(out)],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
     check(*read_result(out, name, columns), t_ours, ours)
 
@@ -108,8 +114,14 @@ def test_command_line_equals_master(request, tmp_path, name, vertex, kind):
     system, ssp, columns, t_ours, ours = case(ssp_dir, tmp_path, name, vertex)
     out = tmp_path / "cli.csv"
     env = non_python_host_env(kind == "python")
-    done = subprocess.run([str(exe), str(ssp), f"--stopTime={STOP[system]!r}", f"--resultFile={out}"], cwd=tmp_path,
-                          env=env, capture_output=True, text=True, timeout=600)
+    done = subprocess.run(
+        [str(exe), str(ssp), f"--stopTime={STOP[system]!r}", f"--resultFile={out}"],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     log = done.stdout + done.stderr
     assert done.returncode == 0, log[-3000:]
     assert "warning:" not in log and "error:" not in log, log[-3000:]  # it prints a count only when > 0

@@ -32,9 +32,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import design_filter
 from lxml import etree
 
-from conftest import design_filter
 from controllers.closed_loop import SCARA_STEP, crane_loop, scara_loop
 from controllers.crane import CraneFeedback
 from controllers.reference import ModelStep, NominalStart, crane_sinusoid
@@ -44,8 +44,10 @@ from study.systems import DEFAULT_WIRING, SYSTEMS, machine_of, vertex_parameters
 from .test_libcosim import OUTPUTS, POINTS
 from .test_omsimulator import omsimulator, read_result
 
-pytestmark = [pytest.mark.slow,  # third-party host OMSimulator
-              pytest.mark.xdist_group("omsimulator_me")]  # the runs (module fixture) once, in one xdist worker
+pytestmark = [
+    pytest.mark.slow,  # third-party host OMSimulator
+    pytest.mark.xdist_group("omsimulator_me"),
+]  # the runs (module fixture) once, in one xdist worker
 
 ROOT = Path(__file__).resolve().parents[2]
 RTOL = 1e-10
@@ -82,9 +84,26 @@ def corner_ssp(ssp_dir, tmp_path, name, h) -> Path:
 
 
 def run_api(ssp, stop, h, out, prefix=()):
-    done = subprocess.run([*prefix, sys.executable, "-m", "study.omsimulator_me", str(ssp), repr(stop), str(out),
-                           "--rtol", repr(RTOL), "--max-step", repr(h)],
-                          cwd=out.parent, env=api_env(), capture_output=True, text=True, timeout=600)
+    done = subprocess.run(
+        [
+            *prefix,
+            sys.executable,
+            "-m",
+            "study.omsimulator_me",
+            str(ssp),
+            repr(stop),
+            str(out),
+            "--rtol",
+            repr(RTOL),
+            "--max-step",
+            repr(h),
+        ],
+        cwd=out.parent,
+        env=api_env(),
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     log = done.stdout + done.stderr
     assert done.returncode == 0, log[-3000:]
     return log
@@ -109,8 +128,11 @@ def monolithic(name, fmu_dir):
         loop = scara_loop(p, prefilter=K, wiring=wiring, reference=ref)
     else:
         fb = CraneFeedback()
-        ref = (NominalStart(crane_sinusoid(), [fb.lambda_x, fb.lambda_z], [[0.0, 2.0], [0, 0], [0, 0], [0, 0]])
-               if pre and wiring == "additive" else None)
+        ref = (
+            NominalStart(crane_sinusoid(), [fb.lambda_x, fb.lambda_z], [[0.0, 2.0], [0, 0], [0, 0], [0, 0]])
+            if pre and wiring == "additive"
+            else None
+        )
         loop = crane_loop(p, prefilter=K, wiring=wiring, reference=ref)
     return loop.simulate(STOP[machine], DT)  # DOP853, rtol = atol = 1e-10
 
@@ -133,6 +155,7 @@ def runs(native_ssp_dir, fmu_dir, tmp_path_factory):
                 results[h] = on_grid(out, name)
             cache[name] = monolithic(name, fmu_dir), results
         return cache[name]
+
     return get
 
 
@@ -163,8 +186,12 @@ def test_plant_outputs_approach_the_monolithic_solve_at_first_order(runs, name):
     assert 5 < coarse / fine < 20, (coarse, fine)
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason="OMSimulator v3.0.0.post111 updates FMU inputs only between CVode calls "
-                   "(no input update in its cvode_rhs): the plant sees inputs held over h, an O(h) error")
+@pytest.mark.xfail(
+    strict=True,
+    raises=AssertionError,
+    reason="OMSimulator v3.0.0.post111 updates FMU inputs only between CVode calls "
+    "(no input update in its cvode_rhs): the plant sees inputs held over h, an O(h) error",
+)
 @pytest.mark.parametrize("name", sorted(SYSTEMS))
 def test_plant_outputs_equal_the_monolithic_solve(runs, name):
     err = _error(runs, name, STEPS[-1])
@@ -179,9 +206,19 @@ def test_command_line_runs_the_me_ssd_as_the_python_api(runs, native_ssp_dir, tm
     h = STEPS[-1]
     for name in sorted(SYSTEMS):
         out = tmp_path / f"{name}.csv"
-        done = subprocess.run([str(exe), str(corner_ssp(native_ssp_dir, tmp_path, name, h)),
-                               f"--stopTime={STOP[machine_of(name)]!r}", f"--tolerance={RTOL!r}", f"--resultFile={out}"],
-                              cwd=tmp_path, capture_output=True, text=True, timeout=600)
+        done = subprocess.run(
+            [
+                str(exe),
+                str(corner_ssp(native_ssp_dir, tmp_path, name, h)),
+                f"--stopTime={STOP[machine_of(name)]!r}",
+                f"--tolerance={RTOL!r}",
+                f"--resultFile={out}",
+            ],
+            cwd=tmp_path,
+            capture_output=True,
+            text=True,
+            timeout=600,
+        )
         log = done.stdout + done.stderr
         assert done.returncode == 0 and "error:" not in log and "warning:" not in log, log[-3000:]
         assert f"Final Statistics for '{name}.{name}'" in log, log[-3000:]  # the root system is SystemSC
@@ -208,8 +245,13 @@ def test_units_are_instantiated_and_integrated_as_model_exchange(native_ssp_dir,
         pytest.skip("SKIPPED LOUDLY: no gdb (apt-get install -y gdb): the FMUs' ME entry points were not probed")
     (tmp_path / "probe.gdb").write_text(GDB_SCRIPT)
     stop = 1.1 if machine_of(name) == "scara" else 0.3
-    log = run_api(corner_ssp(native_ssp_dir, tmp_path, name, 1e-2), stop, 1e-2, tmp_path / "probe.csv",
-                  prefix=(gdb, "-q", "-batch", "-x", str(tmp_path / "probe.gdb"), "--args"))
+    log = run_api(
+        corner_ssp(native_ssp_dir, tmp_path, name, 1e-2),
+        stop,
+        1e-2,
+        tmp_path / "probe.csv",
+        prefix=(gdb, "-q", "-batch", "-x", str(tmp_path / "probe.gdb"), "--args"),
+    )
     calls = _calls(log)
     units = set(SYSTEMS[name].components)
     instantiated = {k[1]: k[2] for k in calls if k[0] == "fmi2Instantiate"}
@@ -226,17 +268,35 @@ def test_the_probe_sees_co_simulation_in_the_unchanged_ssp(native_ssp_dir, tmp_p
     if gdb is None:
         pytest.skip("SKIPPED LOUDLY: no gdb (apt-get install -y gdb)")
     (tmp_path / "probe.gdb").write_text(GDB_SCRIPT)
-    done = subprocess.run([gdb, "-q", "-batch", "-x", str(tmp_path / "probe.gdb"), "--args",
-                           str(omsimulator() / "bin" / "OMSimulator"), str(native_ssp_dir / "scara_nominal.ssp"),
-                           "--stopTime=0.1", f"--resultFile={tmp_path / 'cs.csv'}"],
-                          cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    done = subprocess.run(
+        [
+            gdb,
+            "-q",
+            "-batch",
+            "-x",
+            str(tmp_path / "probe.gdb"),
+            "--args",
+            str(omsimulator() / "bin" / "OMSimulator"),
+            str(native_ssp_dir / "scara_nominal.ssp"),
+            "--stopTime=0.1",
+            f"--resultFile={tmp_path / 'cs.csv'}",
+        ],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     calls = _calls(done.stdout + done.stderr)
     assert {k[2] for k in calls if k[0] == "fmi2Instantiate"} == {"1"}  # fmi2CoSimulation
     assert calls.get(("fmi2DoStep",), 0) >= 100 and ("fmi2GetDerivatives",) not in calls
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason="OMSimulator v3.0.0.post111's Model Exchange component takes FMI 2.0 only "
-                   "(ComponentFMUME: 'Unsupported FMI version: 3')")
+@pytest.mark.xfail(
+    strict=True,
+    raises=AssertionError,
+    reason="OMSimulator v3.0.0.post111's Model Exchange component takes FMI 2.0 only "
+    "(ComponentFMUME: 'Unsupported FMI version: 3')",
+)
 def test_fmi3_units_run_as_model_exchange(native_ssp_dir, fmi3_dir, tmp_path):
     src = corner_ssp(native_ssp_dir, tmp_path, "scara_nominal", 1e-2)
     ssp = tmp_path / "fmi3.ssp"
