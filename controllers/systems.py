@@ -40,7 +40,7 @@ class Control:
 
     def G0(self, feedback=None) -> list:
         """G0 of eq 7 per channel (python-control), from the feedback's default gains."""
-        import control as ct  # python-control: 1 s of imports, not in every process
+        import control as ct  # python-control's imports are slow: not in every process
 
         return [ct.tf(num, den) for num, den in self.gains(self.feedback() if feedback is None else feedback)]
 

@@ -25,7 +25,7 @@ WIRING_ORDER = ("additive", "error")  # the default wiring's design first: its r
 def design_into(system: str, wiring: str, path: Path) -> dict:
     """Design K for ``system`` and ``wiring`` into the file ``path``; return the design's checks
     (module-level: it runs in the main job's worker processes)."""
-    from controllers.prefilter.design import design  # python-control: 1 s of imports, not in every process
+    from controllers.prefilter.design import design  # python-control's imports are slow: not in every process
 
     d = design(system, wiring=wiring)
     d.save(path)

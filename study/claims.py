@@ -169,9 +169,9 @@ def continuous_response(
     """The continuous closed loop's outputs at the nominal vertex, sampled at k dt up to ``stop``
     (shape (samples, outputs)): the monolithic loop (controllers.closed_loop) with K of
     ``design_file`` in the additive wiring (None: without K). Its distance to the co-simulation
-    is what the step h costs. LSODA (K's fast poles make the SCARA loop stiff) at rtol 1e-11 is
-    within 4e-10 of DOP853 at rtol 1e-10 on the four loops at a third of its cost
-    (``python benchmarks/continuous_tolerance.py out/build``), against deviations of 1e-4 and more."""
+    is what the step h costs. LSODA, because K's fast poles make the SCARA loop stiff; its
+    agreement with DOP853 and its cost: docs/performance.md
+    (``python benchmarks/continuous_tolerance.py out/build``)."""
     import json
 
     from controllers.linear import LinearFilter
