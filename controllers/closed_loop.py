@@ -37,8 +37,6 @@ from .linear import LinearFilter
 from .reference import Step, crane_sinusoid
 from .scara import ScaraFeedback
 
-WIRINGS = tuple(machines.WIRINGS)  # ("error", "additive"): machines/ declares them
-
 
 @dataclass(frozen=True)
 class Plant:
@@ -105,8 +103,8 @@ class ClosedLoop:
     n_outputs: int = field(init=False)
 
     def __post_init__(self):
-        if self.wiring not in WIRINGS:
-            raise ValueError(f"wiring = {self.wiring!r}: expected one of {WIRINGS}")
+        if self.wiring not in machines.WIRINGS:
+            raise ValueError(f"wiring = {self.wiring!r}: expected one of {tuple(machines.WIRINGS)}")
         n = self.plant.output(self.plant.x0).size
         object.__setattr__(self, "n_outputs", n)
         if self.reference.n != n:

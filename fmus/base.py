@@ -30,7 +30,7 @@ from plants import ops
 
 from .bounds import FINITE, Bound
 from .lifecycle import LATCH_CATEGORY, LOG_CATEGORIES, step_refusal
-from .units import UNITS
+from .si_units import UNITS
 
 VERSION = "0.1.0"
 

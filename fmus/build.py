@@ -318,7 +318,7 @@ def native_twins(python_fmus: list[Path], native_dir: Path, workers: int | None 
     import os
     from concurrent.futures import ProcessPoolExecutor
 
-    from .native.build import build_native, from_cache
+    from .native.fmi2 import build_native, from_cache
 
     jobs = [(fmu, unit_module(fmu.stem), Path(native_dir)) for fmu in python_fmus]
     done = {job[0]: from_cache(*job) for job in jobs}  # a cached unit is a copy: no process, no sympy
@@ -329,7 +329,7 @@ def native_twins(python_fmus: list[Path], native_dir: Path, workers: int | None 
     else:
         # forkserver: a fresh single-threaded parent for the workers (the caller may run threads)
         ctx = multiprocessing.get_context("forkserver")
-        ctx.set_forkserver_preload(["fmus.native.build", "fmus.native.trace", "fmus.native.codegen"])
+        ctx.set_forkserver_preload(["fmus.native.fmi2", "fmus.native.trace", "fmus.native.codegen"])
         with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
             done.update(zip((job[0] for job in todo), pool.map(build_native, *zip(*todo))))
     return [done[job[0]] for job in jobs]

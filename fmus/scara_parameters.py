@@ -2,7 +2,7 @@
 units (the feedback declares the same names for its nominal p0)."""
 
 from fmus.bounds import NONNEGATIVE, POSITIVE
-from fmus.units import joint_unit
+from fmus.si_units import joint_unit
 from plants import scara
 from plants.scara import ScaraParams
 

@@ -7,7 +7,7 @@ from controllers.scara import ScaraFeedback as ComputedTorque
 from fmus.base import VarloadSlave, feedforward_rows
 from fmus.bounds import POSITIVE
 from fmus.scara_parameters import JOINTS, Q_UNITS, QD_UNITS, declare_scara_parameters, scara_params
-from fmus.units import joint_unit
+from fmus.si_units import joint_unit
 
 SIGNALS = ("q", "qd", "yr", "yr_d", "yr_dd")
 FEEDFORWARD = (

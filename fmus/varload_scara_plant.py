@@ -6,7 +6,7 @@ from fmus.base import VarloadSlave
 from fmus.bounds import POSITIVE
 from fmus.integrate import rk4, substeps
 from fmus.scara_parameters import JOINTS, Q_UNITS, QD_UNITS, declare_scara_parameters, scara_params
-from fmus.units import joint_unit
+from fmus.si_units import joint_unit
 from machines import MACHINES
 from plants import scara
 

@@ -142,7 +142,7 @@ def _run(args) -> int:
 
     from cosim.master import Master, SimulationError
 
-    from .systems import WIRINGS
+    from .systems import WIRING_PARAMETERS
 
     ssp = Path(args.ssp)
     if not ssp.is_file():
@@ -150,9 +150,9 @@ def _run(args) -> int:
     params: dict = {}
     if args.wiring:
         system = ssp.stem
-        if system not in WIRINGS:
-            raise ValueError(f"--wiring applies to {', '.join(WIRINGS)}, not {system}")
-        for unit, values in WIRINGS[system][args.wiring].items():
+        if system not in WIRING_PARAMETERS:
+            raise ValueError(f"--wiring applies to {', '.join(WIRING_PARAMETERS)}, not {system}")
+        for unit, values in WIRING_PARAMETERS[system][args.wiring].items():
             params.setdefault(unit, {}).update(values)
     for text in args.set or []:
         unit, var, value = parse_assignment(text)

@@ -29,7 +29,7 @@ from .figures import representative_figures, study_figures
 from .metrics import RECORD, load_runs, per_vertex, vertex_metrics
 from .metrics import summary as metrics_summary
 from .report import write_report
-from .systems import WIRINGS
+from .systems import WIRING_PARAMETERS
 from .vertices import run_specs, study_vertices
 
 LONG_HORIZON = 60.0  # s: the nominal runs of a step reference that show K leaves no offset of its own
@@ -320,7 +320,7 @@ def _design_summary(c: dict) -> dict:
 def _study_specs(st: Study, count: int, step: float, interval: float) -> tuple[list[str], list[RunSpec]]:
     """The vertex names and one RunSpec per vertex of a study."""
     names, params = study_vertices(st.system, count, st.vertices)
-    wiring = WIRINGS[st.ssp][st.wiring] if st.wiring else {}
+    wiring = WIRING_PARAMETERS[st.ssp][st.wiring] if st.wiring else {}
     # the step and the files' interval in the metadata too: --resume redoes a run made with others
     return names, run_specs(
         st.ssp,

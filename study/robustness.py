@@ -25,7 +25,7 @@ from machines import MACHINES
 
 from .claims import write as write_table
 from .metrics import OUTPUTS, RECORD, SETTLE, target
-from .systems import SYSTEMS, WIRINGS
+from .systems import SYSTEMS, WIRING_PARAMETERS
 from .vertices import run_specs, sample
 
 PERCENTILES = (50, 90, 99, 100)
@@ -83,8 +83,8 @@ def run_map(
 
     if system not in OUTPUTS:
         raise ValueError(f"system {system!r}: expected one of {sorted(OUTPUTS)}")
-    if wiring not in WIRINGS[f"{system}_prefilter"]:
-        raise ValueError(f"--wiring {wiring!r}: expected one of {sorted(WIRINGS[f'{system}_prefilter'])}")
+    if wiring not in WIRING_PARAMETERS[f"{system}_prefilter"]:
+        raise ValueError(f"--wiring {wiring!r}: expected one of {sorted(WIRING_PARAMETERS[f'{system}_prefilter'])}")
     start = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
     build = Path(build) if build is not None else out / "build"
@@ -99,7 +99,7 @@ def run_map(
     record = [r for r in RECORD[system] if r.startswith("plant.")]
     batches = {
         "without": (f"{system}_nominal", {}),
-        "with": (f"{system}_prefilter", WIRINGS[f"{system}_prefilter"][wiring]),
+        "with": (f"{system}_prefilter", WIRING_PARAMETERS[f"{system}_prefilter"][wiring]),
     }
     rows = {}
     for kind, (name, wire) in batches.items():

@@ -102,13 +102,13 @@ def wiring_parameters(machine: str, wiring: str) -> dict[str, dict]:
 # told to ignore the reference derivatives, or ybar_r = r + K (r - y) with the flat feed-forward
 # (for the SCARA with r = M y_r, the Reference's kind 1; for the crane kind 3). Each wiring has
 # its own design (controllers/prefilter/weights.py): the SSP's PreFilter holds the additive one.
-WIRINGS = {f"{m}_prefilter": {w: wiring_parameters(m, w) for w in ("error", "additive")} for m in MACHINES}
-DEFAULT_WIRING = {name: MACHINE_DEFAULT_WIRING for name in WIRINGS}
+WIRING_PARAMETERS = {f"{m}_prefilter": {w: wiring_parameters(m, w) for w in ("error", "additive")} for m in MACHINES}
+DEFAULT_WIRING = {name: MACHINE_DEFAULT_WIRING for name in WIRING_PARAMETERS}
 
 
 def _with_wiring(name: str, params: dict) -> dict:
     out = {k: dict(v) for k, v in params.items()}
-    for unit, values in WIRINGS[name][DEFAULT_WIRING[name]].items():
+    for unit, values in WIRING_PARAMETERS[name][DEFAULT_WIRING[name]].items():
         out.setdefault(unit, {}).update(values)
     return out
 

@@ -48,7 +48,7 @@ def pytest_collection_modifyitems(config, items):
 
 @pytest.fixture(scope="session", autouse=True)
 def native_cache(tmp_path_factory):
-    """This run's own cache of native builds (fmus.native.build): the tests neither read what
+    """This run's own cache of native builds (fmus.native.fmi2): the tests neither read what
     an earlier build left in ~/.cache nor leave anything there; builds within the run share it,
     across xdist workers too (the cache writes each entry under a temporary name, then renames it)."""
     before = os.environ.get("VARLOAD_CACHE")

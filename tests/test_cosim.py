@@ -16,7 +16,7 @@ from cosim.unit import Unit
 from plants import crane, scara
 from plants.crane import CraneParams
 from plants.scara import ScaraParams
-from study.systems import DEFAULT_WIRING, SOURCE_DIR, SYSTEMS, WIRINGS, SystemSpec, vertex_parameters
+from study.systems import DEFAULT_WIRING, SOURCE_DIR, SYSTEMS, WIRING_PARAMETERS, SystemSpec, vertex_parameters
 
 SCHEMA = Path(__import__("fmpy.ssp", fromlist=["x"]).__file__).parent / "schema"
 
@@ -87,7 +87,7 @@ def monolithic(system, p, fmu_dir, h, t_final, wiring):
 
 # every system at three Table points in its default wiring, the pre-filter loops also in the other one
 CASES = [(s, i, DEFAULT_WIRING.get(s, "additive")) for s in sorted(SYSTEMS) for i in range(3)] + [
-    (s, 1, "error") for s in sorted(WIRINGS)
+    (s, 1, "error") for s in sorted(WIRING_PARAMETERS)
 ]
 # the fast loop takes the first point of each system in its default wiring; the rest is slow (2-12 s each)
 CASES = [
@@ -103,7 +103,7 @@ def test_cosimulation_equals_sampled_monolithic_loop(ssp_dir, fmu_dir, system, v
     h, t_final = 0.01, SYSTEMS[system].stop_time
     names, ref = monolithic(system, p, fmu_dir, h, t_final, wiring)
     over = vertex_parameters(system, p)
-    for unit, values in WIRINGS.get(system, {}).get(wiring, {}).items():
+    for unit, values in WIRING_PARAMETERS.get(system, {}).get(wiring, {}).items():
         over.setdefault(unit, {}).update(values)
     with Master(ssp_dir / f"{system}.ssp", over, record=names) as m:
         res = m.run(t_final, h)

@@ -114,7 +114,7 @@ def test_fmi3_description_gives_the_same_table(native_dir, fmi3_dir):
 @pytest.mark.parametrize("model", MODELS)
 def test_native_units_carry_the_page(fmu_dir, native_dir, fmi3_dir, model):
     """The native FMI 2.0 unit carries the page of its pythonfmu unit, the FMI 3.0 one that page
-    or the page of its own modelDescription (fmus/native/build.py and fmi3.py put them there)."""
+    or the page of its own modelDescription (fmus/native/fmi2.py and fmi3.py put them there)."""
     page, _ = page_of(fmu_dir / f"{model}.fmu")
     for fmu in (native_dir / f"{model}.fmu", fmi3_dir / f"{model}.fmu"):
         with zipfile.ZipFile(fmu) as z:

@@ -29,7 +29,7 @@ from fmpy.fmi2 import (
 )
 from fmpy.fmi3 import FMU3Slave
 
-from fmus.native.build import RUNTIME_SOURCES
+from fmus.native.fmi2 import RUNTIME_SOURCES
 from fmus.native.fmi3 import FMI2_ONLY, FMI3_SOURCES
 
 OK, DISCARD, ERROR = 0, 2, 3

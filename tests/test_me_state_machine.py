@@ -19,7 +19,7 @@ from fmpy import extract
 from fmpy.fmi1 import FMICallException
 from me_host import MeUnit
 
-from fmus.native.build import RUNTIME_SOURCES
+from fmus.native.fmi2 import RUNTIME_SOURCES
 from fmus.native.fmi3 import FMI2_ONLY, FMI3_SOURCES
 
 OK, ERROR = 0, 3

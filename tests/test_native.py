@@ -21,7 +21,7 @@ import pytest
 from fmpy import read_model_description
 
 from cosim.unit import Unit
-from fmus.native.build import RUNTIME_SOURCES
+from fmus.native.fmi2 import RUNTIME_SOURCES
 from plants import crane, scara
 
 TOL = 1e-12

@@ -1,4 +1,4 @@
-"""The cache of native builds (fmus.native.build): a repeated build is a copy, and anything the
+"""The cache of native builds (fmus.native.fmi2): a repeated build is a copy, and anything the
 unit depends on -- its modelDescription, its configuration, the sources that are traced or
 compiled -- makes it a new build; pythonfmu's random guid and date do not."""
 
@@ -10,7 +10,7 @@ import zipfile
 import pytest
 
 from fmus.build import build_all, unit_module
-from fmus.native import build as native
+from fmus.native import fmi2 as native
 
 
 def guid(fmu):

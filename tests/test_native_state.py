@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from cosim.unit import Unit, UnitError
-from fmus.native.build import RUNTIME_SOURCES
+from fmus.native.fmi2 import RUNTIME_SOURCES
 
 H = 1e-2
 COUNT = """#include "varload_runtime.h"

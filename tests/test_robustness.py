@@ -10,7 +10,7 @@ from cosim.batch import RunSpec, run_batch
 from cosim.master import Master
 from study.cli import main
 from study.robustness import read_table, sample, vertex_metrics
-from study.systems import WIRINGS
+from study.systems import WIRING_PARAMETERS
 
 pytestmark = [
     pytest.mark.slow,  # a robustness map of 2 x 6 runs
@@ -66,7 +66,7 @@ def test_csv_equals_a_recomputation_from_the_master(scara_map, ssp_dir):
     params = {n: float(r[n]) for n in ("m4", "Fv1", "Fv2", "Fv3", "Fv4")}
     over = {
         "plant": {"m4": params["m4"], **{f"Fv[{i}]": params[f"Fv{i}"] for i in range(1, 5)}, "max_substep": 0.01},
-        **{u: dict(v) for u, v in WIRINGS["scara_prefilter"]["additive"].items()},
+        **{u: dict(v) for u, v in WIRING_PARAMETERS["scara_prefilter"]["additive"].items()},
     }
     with Master(ssp_dir / "scara_prefilter.ssp", over, [f"plant.q[{i}]" for i in range(1, 5)]) as m:
         res = m.run(10.0, 0.01)

@@ -21,12 +21,13 @@ import numpy as np
 import scipy
 import slycot
 
+import machines
 from controllers.systems import CONTROLS
 
 from .cover import cover_index, diagonal_scaling, fit_weight, relative_error
 from .linearize import state_space_response
 from .synthesis import ChannelDesign, augmented_plant, gamma_lower_bound, hinf_norm, synthesize
-from .weights import WIRINGS, Weights, coefficients, integral_weight, response
+from .weights import Weights, coefficients, integral_weight, response
 
 SYSTEMS = tuple(CONTROLS)
 WI_FACTOR = 1.0  # error wiring: wi = WI_FACTOR gamma_0 omega_m / (2 xi_m), see weights.py
@@ -147,8 +148,8 @@ def design(
     """
     if system not in CONTROLS:
         raise ValueError(f"system {system!r}: expected one of {SYSTEMS}")
-    if wiring not in WIRINGS:
-        raise ValueError(f"wiring {wiring!r}: expected one of {WIRINGS}")
+    if wiring not in machines.WIRINGS:
+        raise ValueError(f"wiring {wiring!r}: expected one of {tuple(machines.WIRINGS)}")
     control = CONTROLS[system]
     machine = control.machine
     if paper_weights is None:

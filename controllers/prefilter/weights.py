@@ -53,7 +53,6 @@ class Weights:
         return len(self.M)
 
 
-WIRINGS = tuple(machines.WIRINGS)
 UNITY = ct.tf([1.0], [1.0])
 CRANE_REFERENCE_OMEGA = machines.MACHINES["crane"].reference_omega  # rad/s, omega_x = omega_z of eq 36
 
@@ -79,8 +78,8 @@ def for_wiring(base: Weights, wiring: str, *, boost=None, extra=None, rho: float
     ``boost``: the low-frequency factor on We (additive); ``extra``: a further factor on We;
     Wi of the error wiring is set by the design from the gamma it reaches without Wi.
     """
-    if wiring not in WIRINGS:
-        raise ValueError(f"wiring = {wiring!r}: expected one of {WIRINGS}")
+    if wiring not in machines.WIRINGS:
+        raise ValueError(f"wiring = {wiring!r}: expected one of {tuple(machines.WIRINGS)}")
     if wiring == "error":
         return Weights(base.M, base.We, base.Wu, base.W1, base.W2, None, 1.0, "error")
     factor = UNITY if boost is None else boost

@@ -1,4 +1,4 @@
-"""The FMI 3.0 co-simulation twin of a native FMI 2.0 unit (fmus/native/build.py's output).
+"""The FMI 3.0 co-simulation twin of a native FMI 2.0 unit (fmus/native/fmi2.py's output).
 
 Same generated model.c and runtime, the FMI 3 wrapper (runtime/fmi3_api.c) instead of the FMI 2
 one, and the modelDescription translated: Real/Integer/Boolean become Float64/Int32/Boolean with
@@ -17,7 +17,7 @@ import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
 
-from .build import CFLAGS, NativeBuildError, runtime_file
+from .fmi2 import CFLAGS, NativeBuildError, runtime_file
 
 PLATFORM = "x86_64-linux"
 FMI2_ONLY = ("fmi2_api.c", "fmi2_me.c", "fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
@@ -202,7 +202,7 @@ def to_fmi3(native_fmu2: Path, out_dir: Path) -> Path:
 
     The generated C (sources/model.c, model_config.h) and the runtime come from ``native_fmu2``;
     runtime/fmi3_api.c and the FMI 3 headers replace the FMI 2 wrapper; the library is compiled
-    with the flags of fmus/native/build.py into binaries/x86_64-linux/. The modelDescription keeps
+    with the flags of fmus/native/fmi2.py into binaries/x86_64-linux/. The modelDescription keeps
     every variable (name, value reference, causality, variability, unit, description, start)
     and adds the independent variable ``time`` (value reference n); sources/buildDescription.xml
     lists the C files.
@@ -210,7 +210,7 @@ def to_fmi3(native_fmu2: Path, out_dir: Path) -> Path:
     Parameters
     ----------
     native_fmu2 : Path
-        A native FMI 2.0 unit written by ``fmus.native.build.build_native`` (it has sources/).
+        A native FMI 2.0 unit written by ``fmus.native.fmi2.build_native`` (it has sources/).
     out_dir : Path
         Where the FMI 3.0 FMU goes (created if missing).
 

@@ -2,7 +2,7 @@
 
 A native FMU (FMI 2.0 or 3.0) is its generated C in ``sources/`` plus one shared library per
 platform in ``binaries/``. The build machine's own platform (x86_64 Linux here) is compiled with
-the machine's ``cc`` (``fmus/native/build.py``, ``fmi3.py``); every other platform with
+the machine's ``cc`` (``fmus/native/fmi2.py``, ``fmi3.py``); every other platform with
 ``zig cc`` from the ``ziglang`` PyPI package, one install that targets Windows, Linux on
 aarch64 and both macOS architectures with their C libraries inside (``pip install ziglang``,
 or ``pip install 'varload[cross]'``). ``add_binaries`` compiles an FMU's own sources for the
@@ -35,7 +35,7 @@ from dataclasses import dataclass
 from functools import cache, lru_cache
 from pathlib import Path
 
-# the flags of fmus/native/build.py (no FMA: the same sums on every platform), without -fPIC
+# the flags of fmus/native/fmi2.py (no FMA: the same sums on every platform), without -fPIC
 COMMON_FLAGS = ("-std=c99", "-O1", "-ffp-contract=off", "-shared", "-Wall")
 INSTALL_ZIG = "pip install ziglang (or pip install 'varload[cross]')"
 
@@ -162,7 +162,7 @@ def command(tuple_: str, sources: Path, files: list[str], output: Path) -> list[
 
 
 def cache_root() -> Path | None:
-    from .build import cache_dir
+    from .fmi2 import cache_dir
 
     root = cache_dir()
     return None if root is None else root / "native" / "binaries"
@@ -256,7 +256,7 @@ def add_binaries(fmu: Path, platforms: list[str], cache="default", workers: int 
     platforms : list of str
         Platform tuples (``parse``); the one already in the FMU is compiled again only if absent.
     cache : Path, None or "default"
-        Where compiled binaries are kept (default under ``fmus.native.build.cache_dir()``).
+        Where compiled binaries are kept (default under ``fmus.native.fmi2.cache_dir()``).
     workers : int
         Compilers run at once.
 

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from cosim.master import Master
-from fmus.native.build import CFLAGS
+from fmus.native.fmi2 import CFLAGS
 
 pytestmark = [
     pytest.mark.slow,  # compiles four units twice (FMI 2 and 3), once more sanitized
