@@ -1,4 +1,4 @@
-"""C compiled once per source into ``$VARLOAD_CACHE`` (default ``~/.cache/varload``).
+"""C compiled once per source into the cache (``cache_dir``: ``$VARLOAD_CACHE`` by default).
 
 The engine's two libraries (the Gauss-Seidel kernel, the Model Exchange container) are built
 with ``cc`` on first use, named by the hash of their sources and flags, and written
@@ -20,7 +20,15 @@ class CompileError(RuntimeError):
 
 
 def cache_dir() -> Path:
-    return Path(os.environ.get("VARLOAD_CACHE", Path.home() / ".cache" / "varload"))
+    """Where the libraries go: ``$VARLOAD_CACHE``, else ``$XDG_CACHE_HOME/varload``, else
+    ``~/.cache/varload``, as for the native units; with ``VARLOAD_CACHE=off`` (no cache of
+    native units) the libraries still need a home: a folder of this user under the temp dir."""
+    chosen = os.environ.get("VARLOAD_CACHE")
+    if chosen is not None and chosen.strip().lower() in ("off", "0", "no", ""):
+        return Path(tempfile.gettempdir()) / f"varload-{os.getuid() if hasattr(os, 'getuid') else 'user'}"
+    if chosen is not None:
+        return Path(chosen)
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "varload"
 
 
 def compiled(name: str, sources, flags=(), libs=()) -> Path:

@@ -68,3 +68,18 @@ def test_kernel_on_two_c_fmus_equals_the_closed_form(tmp_path, monkeypatch):
     exact = mod.exact(n, "gauss-seidel")
     assert np.abs(res["mass.x"] - exact).max() < 1e-12
     assert abs(exact[-1]) < 0.5 * abs(exact[0])  # it decays: a real trajectory
+
+
+def test_the_engines_cache_follows_the_native_units_rule(monkeypatch, tmp_path):
+    """cosim.ccache and fmus.native.fmi2 read VARLOAD_CACHE and XDG_CACHE_HOME alike; 'off'
+    (no native cache) still gives the compiled libraries a folder, not one named 'off'."""
+    from cosim.ccache import cache_dir
+    from fmus.native.fmi2 import cache_dir as native_cache_dir
+
+    monkeypatch.setenv("VARLOAD_CACHE", str(tmp_path / "c"))
+    assert cache_dir() == native_cache_dir() == tmp_path / "c"
+    monkeypatch.delenv("VARLOAD_CACHE")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert cache_dir() == native_cache_dir() == tmp_path / "xdg" / "varload"
+    monkeypatch.setenv("VARLOAD_CACHE", "off")
+    assert native_cache_dir() is None and cache_dir().name != "off" and cache_dir().is_absolute()
