@@ -12,11 +12,11 @@ import tempfile
 import time
 from pathlib import Path
 
-from cosim.batch import RunSpec, run_batch
-from machines.grid import crane_grid, scara_grid
-from plants.crane import CraneParams
-from plants.scara import ScaraParams
-from study.systems import SYSTEMS, vertex_parameters
+from varload.cosim.batch import RunSpec, run_batch
+from varload.machines.grid import crane_grid, scara_grid
+from varload.plants.crane import CraneParams
+from varload.plants.scara import ScaraParams
+from varload.study.systems import SYSTEMS, vertex_parameters
 
 
 def specs_for(system: str) -> list[RunSpec]:

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from study.claims import continuous_response
+from varload.study.claims import continuous_response
 
 SOLVERS = (
     ("DOP853", 1e-10, 1e-11),

@@ -15,14 +15,14 @@ from pathlib import Path
 
 import numpy as np
 
-from controllers.closed_loop import crane_loop, scara_loop
-from cosim.master import Master
-from study.metrics import OUTPUTS
+from varload.controllers.closed_loop import crane_loop, scara_loop
+from varload.cosim.master import Master
+from varload.study.metrics import OUTPUTS
 
 SCARA_OUT, CRANE_OUT = OUTPUTS["scara"], OUTPUTS["crane"]
-from plants.crane import CraneParams
-from plants.scara import ScaraParams
-from study.systems import SYSTEMS, substep_overrides, vertex_parameters
+from varload.plants.crane import CraneParams
+from varload.plants.scara import ScaraParams
+from varload.study.systems import SYSTEMS, substep_overrides, vertex_parameters
 
 CASES = [
     ("scara_nominal", ScaraParams(), scara_loop, SCARA_OUT),

@@ -18,12 +18,12 @@ from pathlib import Path
 
 import numpy as np
 
-from controllers.closed_loop import crane_loop, scara_loop
-from cosim.master import Master
-from study.metrics import OUTPUTS
+from varload.controllers.closed_loop import crane_loop, scara_loop
+from varload.cosim.master import Master
+from varload.study.metrics import OUTPUTS
 
 SCARA_OUT, CRANE_OUT = OUTPUTS["scara"], OUTPUTS["crane"]
-from study.systems import SYSTEMS, substep_overrides
+from varload.study.systems import SYSTEMS, substep_overrides
 
 H = 1e-2
 TOL = 1e-4

@@ -22,8 +22,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from cosim.master import Master  # noqa: E402
-from study import hosts  # noqa: E402
+from varload.cosim.master import Master  # noqa: E402
+from varload.study import hosts  # noqa: E402
 
 SYSTEMS = ["scara_nominal", "scara_prefilter", "crane_nominal", "crane_prefilter"]
 

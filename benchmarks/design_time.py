@@ -8,7 +8,7 @@ import json
 import time
 from pathlib import Path
 
-from controllers.prefilter.design import design
+from varload.controllers.prefilter.design import design
 
 
 def main():

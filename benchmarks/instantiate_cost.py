@@ -13,7 +13,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from cosim.unit import Unit
+from varload.cosim.unit import Unit
 
 MODELS = [
     "ScaraPlant",
@@ -55,7 +55,7 @@ def main():
         from fmpy import read_model_description
         from fmpy.fmi2 import FMU2Slave
 
-        from cosim.archive import safe_extract
+        from varload.cosim.archive import safe_extract
 
         folder = tempfile.mkdtemp(prefix="varload_bench_")
         safe_extract(path, folder)

@@ -24,7 +24,7 @@ sys.path[:0] = [str(ROOT), str(ROOT / "tests")]
 from conformance.test_libcosim import OUTPUTS  # noqa: E402
 from test_me_system import me_run  # noqa: E402
 
-from study.systems import SYSTEMS, machine_of  # noqa: E402
+from varload.study.systems import SYSTEMS, machine_of  # noqa: E402
 
 
 def main(build: Path) -> dict:
@@ -55,7 +55,7 @@ def main(build: Path) -> dict:
 
 def _monolithic(oms, name, build, method):
     """The monolithic loop as the tests build it, with the design in build/designs if there."""
-    from controllers import closed_loop
+    from varload.controllers import closed_loop
 
     simulate = closed_loop.ClosedLoop.simulate
     closed_loop.ClosedLoop.simulate = lambda self, t, dt, **k: simulate(self, t, dt, method=method)

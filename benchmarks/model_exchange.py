@@ -25,9 +25,9 @@ from fmpy import read_model_description
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from fmus.base import slave_class  # noqa: E402
-from fmus.build import unit_module  # noqa: E402
-from fmus.native.fmi2 import runtime_file  # noqa: E402
+from varload.fmus.base import slave_class  # noqa: E402
+from varload.fmus.build import unit_module  # noqa: E402
+from varload.fmus.native.fmi2 import runtime_file  # noqa: E402
 
 UNITS = ["ScaraPlant", "CranePlant", "ScaraFeedback", "CraneFeedback", "ScaraPreFilter", "CranePreFilter"]
 HARNESS = Path(__file__).resolve().parent / "me_cost" / "me_cost.c"

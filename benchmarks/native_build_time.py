@@ -18,7 +18,7 @@ def main() -> None:
     ap.add_argument("build")
     ap.add_argument("--out", default="benchmarks/results/native_build_time.json")
     args = ap.parse_args()
-    from fmus.build import native_twins
+    from varload.fmus.build import native_twins
 
     units = sorted((Path(args.build) / "fmus").glob("*.fmu"))
     with tempfile.TemporaryDirectory(prefix="varload_bench_cache_") as cache:

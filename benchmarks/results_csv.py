@@ -14,7 +14,7 @@ from pathlib import Path
 import fmpy.util
 import numpy as np
 
-from cosim.results import read_csv, write_csv
+from varload.cosim.results import read_csv, write_csv
 
 
 def main():

@@ -15,7 +15,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from study.robustness import run_map
+from varload.study.robustness import run_map
 
 
 def main() -> None:

@@ -13,7 +13,7 @@ import os
 import time
 from pathlib import Path
 
-from cosim.master import Master
+from varload.cosim.master import Master
 
 SYSTEMS = ["scara_nominal", "scara_prefilter", "crane_nominal", "crane_prefilter"]
 H = 1e-3

@@ -23,9 +23,9 @@ from pathlib import Path
 import numpy as np
 from scipy.linalg import expm
 
-from cosim.master import Master
-from cosim.ssp import pack
-from study.systems import SystemSpec
+from varload.cosim.master import Master
+from varload.cosim.ssp import pack
+from varload.study.systems import SystemSpec
 
 HERE = Path(__file__).resolve().parent
 H = 2.0**-10

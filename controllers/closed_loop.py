@@ -26,11 +26,11 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.integrate import solve_ivp
 
-import machines
-from machines import SCARA_STEP  # re-exported here: the step amplitudes are declared in machines
-from plants import SingularityError, crane, scara
-from plants.crane import CraneParams
-from plants.scara import ScaraParams
+from varload import machines
+from varload.machines import SCARA_STEP  # re-exported here: the step amplitudes are declared in machines
+from varload.plants import SingularityError, crane, scara
+from varload.plants.crane import CraneParams
+from varload.plants.scara import ScaraParams
 
 from .crane import CraneFeedback
 from .linear import LinearFilter

@@ -25,8 +25,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from plants import SingularityError, crane, ops
-from plants.crane import CraneParams
+from varload.plants import SingularityError, crane, ops
+from varload.plants.crane import CraneParams
 
 from .gains import check_hurwitz, coefficients_from_poles
 

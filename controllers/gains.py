@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from plants import ParameterError, ops
+from varload.plants import ParameterError, ops
 
 
 def coefficients_from_poles(poles) -> np.ndarray:

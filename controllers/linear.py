@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from plants import ParameterError, ops
+from varload.plants import ParameterError, ops
 
 
 def _array(x) -> np.ndarray:

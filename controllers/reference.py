@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from machines import MACHINES
-from plants import ParameterError, ops
+from varload.machines import MACHINES
+from varload.plants import ParameterError, ops
 
 from . import linear
 

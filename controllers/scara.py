@@ -15,8 +15,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from plants import ops, scara
-from plants.scara import ScaraParams
+from varload.plants import ops, scara
+from varload.plants.scara import ScaraParams
 
 from .gains import check_hurwitz, coefficients_from_poles
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from machines import MACHINES, Machine
+from varload.machines import MACHINES, Machine
 
 from .closed_loop import ClosedLoop, crane_loop, scara_loop
 from .crane import CraneFeedback

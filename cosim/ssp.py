@@ -9,7 +9,7 @@ vendor annotation on the system (``oms:FixedStepMaster``) and warns unless Defau
 carries its ``oms:SimulationInformation``: both are written, inside ``ssc:Annotation``, which
 SSP 1.0 leaves open to vendors, so the files stay schema-valid and other hosts ignore them.
 
-The study's systems (``study.systems``) are written to ``ssp/`` by ``python -m study.systems``.
+The study's systems (``study.systems``) are written to ``ssp/`` by ``python -m varload.study.systems``.
 """
 
 from __future__ import annotations

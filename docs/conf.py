@@ -12,7 +12,7 @@ from pathlib import Path
 ROOT = Path(os.environ.get("VARLOAD_ROOT", Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(ROOT))
 
-from fmus.base import VERSION  # noqa: E402  (after the path is set)
+from varload.fmus.base import VERSION  # noqa: E402  (after the path is set)
 
 project = "varload"
 author = "the varload developers"

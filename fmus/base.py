@@ -26,7 +26,7 @@ import numpy as np
 from pythonfmu import Boolean, DefaultExperiment, Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
 from pythonfmu.enums import Fmi2Status
 
-from plants import ops
+from varload.plants import ops
 
 from .bounds import FINITE, Bound
 from .lifecycle import LATCH_CATEGORY, LOG_CATEGORIES, step_refusal
@@ -571,7 +571,7 @@ def slave_class(script: str) -> type:
     import inspect
     from pathlib import Path
 
-    module = importlib.import_module(f"fmus.{Path(script).stem}")
+    module = importlib.import_module(f"varload.fmus.{Path(script).stem}")
     found = [
         c
         for _, c in inspect.getmembers(module, inspect.isclass)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from plants import ParameterError, ops
+from varload.plants import ParameterError, ops
 
 
 @dataclass(frozen=True)

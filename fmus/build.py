@@ -22,11 +22,10 @@ import numpy as np
 import scipy
 from pythonfmu import FmuBuilder
 
-import controllers
-import machines
-import plants
-from controllers.reference import crane_sinusoid
-from machines import MACHINES, SCARA_STEP
+import varload
+from varload import controllers, machines, plants
+from varload.controllers.reference import crane_sinusoid
+from varload.machines import MACHINES, SCARA_STEP
 
 from .base import slave_class
 
@@ -34,7 +33,21 @@ HERE = Path(__file__).resolve().parent
 SHIM_SOURCE = HERE / "shim" / "status_shim.c"
 LIFECYCLE_DIR = HERE / "native" / "runtime"  # vl_lifecycle.h, shared by the shim and the native units
 INNER_NAME = "varload-pythonfmu-export.so"  # the name status_shim.c loads
+# what a pythonfmu unit carries in resources/varload/: the namespace and the packages its slave imports
 PACKAGES = [Path(plants.__file__).parent, Path(machines.__file__).parent, Path(controllers.__file__).parent, HERE]
+NAMESPACE_INIT = Path(varload.__file__)
+
+
+def stage_packages(folder: Path) -> Path:
+    """``folder/varload`` holding PACKAGES (without caches) under the varload namespace, as the
+    unit imports them (``varload.fmus...``)."""
+    stage = folder / "varload"
+    stage.mkdir()
+    shutil.copy2(NAMESPACE_INIT, stage / "__init__.py")
+    for package in PACKAGES:
+        shutil.copytree(package, stage / package.name, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+    return stage
+
 
 # pythonfmu 0.7's fmi2Instantiate compiles and runs the slave module's file again in the
 # module's namespace and then drops a reference to that namespace it never took (measured:
@@ -45,7 +58,7 @@ PACKAGES = [Path(plants.__file__).parent, Path(machines.__file__).parent, Path(c
 ENTRY = '''"""Entry module of the {model} FMU, written by fmus/build.py (see ENTRY there)."""
 import ctypes as _ctypes
 _ctypes.pythonapi.Py_IncRef(_ctypes.py_object(globals()))  # pythonfmu 0.7 releases one per run
-from fmus.{module} import {cls}
+from varload.fmus.{module} import {cls}
 '''
 
 FMU_KINDS = ("native", "python")  # the units a system can hold: generated C, or pythonfmu
@@ -63,8 +76,8 @@ class UnitSpec:
 
 
 def reference_configs() -> list[UnitSpec]:
-    from controllers.crane import CraneFeedback
-    from controllers.scara import ScaraFeedback
+    from varload.controllers.crane import CraneFeedback
+    from varload.controllers.scara import ScaraFeedback
 
     sine = crane_sinusoid()
     scara_fb, crane_fb = ScaraFeedback(), CraneFeedback()  # kind 3 assumes the feedback's default lambda
@@ -223,7 +236,9 @@ def build_unit(spec: UnitSpec, out_dir: Path, shim: Path | None = None) -> Path:
             extra.append(cfg)
         try:
             fmu = Path(
-                FmuBuilder.build_FMU(entry, dest=out_dir / f"{spec.model_name}.fmu", project_files=[*PACKAGES, *extra])
+                FmuBuilder.build_FMU(
+                    entry, dest=out_dir / f"{spec.model_name}.fmu", project_files=[stage_packages(Path(tmp)), *extra]
+                )
             )
         finally:  # the builder leaves the entry's folder on sys.path and the module imported
             sys.path[:] = [p for p in sys.path if p != str(entry.parent)]
@@ -329,7 +344,9 @@ def native_twins(python_fmus: list[Path], native_dir: Path, workers: int | None 
     else:
         # forkserver: a fresh single-threaded parent for the workers (the caller may run threads)
         ctx = multiprocessing.get_context("forkserver")
-        ctx.set_forkserver_preload(["fmus.native.fmi2", "fmus.native.trace", "fmus.native.codegen"])
+        ctx.set_forkserver_preload(
+            ["varload.fmus.native.fmi2", "varload.fmus.native.trace", "varload.fmus.native.codegen"]
+        )
         with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
             done.update(zip((job[0] for job in todo), pool.map(build_native, *zip(*todo))))
     return [done[job[0]] for job in jobs]

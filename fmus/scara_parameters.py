@@ -1,10 +1,10 @@
 """The SCARA's physical parameters as FMU variables, shared by the ScaraPlant and ScaraFeedback
 units (the feedback declares the same names for its nominal p0)."""
 
-from fmus.bounds import NONNEGATIVE, POSITIVE
-from fmus.si_units import joint_unit
-from plants import scara
-from plants.scara import ScaraParams
+from varload.fmus.bounds import NONNEGATIVE, POSITIVE
+from varload.fmus.si_units import joint_unit
+from varload.plants import scara
+from varload.plants.scara import ScaraParams
 
 JOINTS = range(1, scara.N_JOINTS + 1)
 UNCERTAIN = {u.name for u in scara.UNCERTAIN}

@@ -3,14 +3,14 @@
 import numpy as np
 from pythonfmu import Boolean
 
-from controllers.crane import CraneFeedback as FlatFeedback
-from fmus.base import VarloadSlave, feedforward_rows
-from fmus.bounds import POSITIVE
-from fmus.integrate import rk4, substeps
-from fmus.varload_crane_plant import BOUNDS, STATE_BOUNDS
-from machines import CRANE_STATES, DERIVATIVE_SUFFIX
-from plants import crane
-from plants.crane import CraneParams
+from varload.controllers.crane import CraneFeedback as FlatFeedback
+from varload.fmus.base import VarloadSlave, feedforward_rows
+from varload.fmus.bounds import POSITIVE
+from varload.fmus.integrate import rk4, substeps
+from varload.fmus.varload_crane_plant import BOUNDS, STATE_BOUNDS
+from varload.machines import CRANE_STATES, DERIVATIVE_SUFFIX
+from varload.plants import crane
+from varload.plants.crane import CraneParams
 
 STATES = CRANE_STATES
 DERIVATIVES = DERIVATIVE_SUFFIX

@@ -2,12 +2,12 @@
 
 import math
 
-from fmus.base import VarloadSlave
-from fmus.bounds import FINITE, NONNEGATIVE, POSITIVE, Bound
-from fmus.integrate import rk4, substeps
-from machines import CRANE_STATES, MACHINES
-from plants import crane
-from plants.crane import CraneParams
+from varload.fmus.base import VarloadSlave
+from varload.fmus.bounds import FINITE, NONNEGATIVE, POSITIVE, Bound
+from varload.fmus.integrate import rk4, substeps
+from varload.machines import CRANE_STATES, MACHINES
+from varload.plants import crane
+from varload.plants.crane import CraneParams
 
 STATES = list(CRANE_STATES)
 PHYSICAL = [

@@ -10,11 +10,11 @@ Dimensions come from the design the FMU was built from (``unit_config.json``).
 import numpy as np
 from pythonfmu import Boolean
 
-from controllers import linear
-from controllers.linear import LinearFilter
-from fmus.base import VarloadSlave
-from fmus.config import read_config
-from plants import ParameterError, ops
+from varload.controllers import linear
+from varload.controllers.linear import LinearFilter
+from varload.fmus.base import VarloadSlave
+from varload.fmus.config import read_config
+from varload.plants import ParameterError, ops
 
 
 def output_dependencies(D: np.ndarray, channel_names) -> list[tuple[str, ...]]:

@@ -10,12 +10,12 @@ whether the host's time is 1.0 or 0.9999999999999999.
 import numpy as np
 from pythonfmu import Integer
 
-from controllers.reference import ModelStep, NominalStart, Sinusoid, Step
-from fmus.base import VarloadSlave
-from fmus.bounds import POSITIVE, Bound
-from fmus.config import read_config
-from machines import DERIVATIVE_SUFFIX, ReferenceKind
-from plants import ParameterError, ops
+from varload.controllers.reference import ModelStep, NominalStart, Sinusoid, Step
+from varload.fmus.base import VarloadSlave
+from varload.fmus.bounds import POSITIVE, Bound
+from varload.fmus.config import read_config
+from varload.machines import DERIVATIVE_SUFFIX, ReferenceKind
+from varload.plants import ParameterError, ops
 
 KINDS = {int(k): k.text for k in ReferenceKind}
 SUFFIX = DERIVATIVE_SUFFIX

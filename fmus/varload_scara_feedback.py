@@ -3,11 +3,11 @@
 import numpy as np
 from pythonfmu import Boolean
 
-from controllers.scara import ScaraFeedback as ComputedTorque
-from fmus.base import VarloadSlave, feedforward_rows
-from fmus.bounds import POSITIVE
-from fmus.scara_parameters import JOINTS, Q_UNITS, QD_UNITS, declare_scara_parameters, scara_params
-from fmus.si_units import joint_unit
+from varload.controllers.scara import ScaraFeedback as ComputedTorque
+from varload.fmus.base import VarloadSlave, feedforward_rows
+from varload.fmus.bounds import POSITIVE
+from varload.fmus.scara_parameters import JOINTS, Q_UNITS, QD_UNITS, declare_scara_parameters, scara_params
+from varload.fmus.si_units import joint_unit
 
 SIGNALS = ("q", "qd", "yr", "yr_d", "yr_dd")
 FEEDFORWARD = (

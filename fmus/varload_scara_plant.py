@@ -2,13 +2,13 @@
 
 import numpy as np
 
-from fmus.base import VarloadSlave
-from fmus.bounds import POSITIVE
-from fmus.integrate import rk4, substeps
-from fmus.scara_parameters import JOINTS, Q_UNITS, QD_UNITS, declare_scara_parameters, scara_params
-from fmus.si_units import joint_unit
-from machines import MACHINES
-from plants import scara
+from varload.fmus.base import VarloadSlave
+from varload.fmus.bounds import POSITIVE
+from varload.fmus.integrate import rk4, substeps
+from varload.fmus.scara_parameters import JOINTS, Q_UNITS, QD_UNITS, declare_scara_parameters, scara_params
+from varload.fmus.si_units import joint_unit
+from varload.machines import MACHINES
+from varload.plants import scara
 
 
 class ScaraPlant(VarloadSlave):

@@ -22,9 +22,9 @@ from enum import IntEnum
 
 import numpy as np
 
-from plants import crane, scara
-from plants.crane import CraneParams
-from plants.scara import ScaraParams
+from varload.plants import crane, scara
+from varload.plants.crane import CraneParams
+from varload.plants.scara import ScaraParams
 
 from .grid import Grid, crane_grid, scara_grid
 

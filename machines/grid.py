@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.stats import qmc
 
-from plants import crane, scara
+from varload.plants import crane, scara
 
 DEFAULT_SEED = 20190912
 

@@ -13,9 +13,9 @@ import multiprocessing
 import shutil
 from pathlib import Path
 
-from cosim.ssp import pack
-from fmus.build import FMU_KINDS
-from machines import MACHINES
+from varload.cosim.ssp import pack
+from varload.fmus.build import FMU_KINDS
+from varload.machines import MACHINES
 
 from .systems import SOURCE_DIR, SYSTEMS
 
@@ -25,7 +25,7 @@ WIRING_ORDER = ("additive", "error")  # the default wiring's design first: its r
 def design_into(system: str, wiring: str, path: Path) -> dict:
     """Design K for ``system`` and ``wiring`` into the file ``path``; return the design's checks
     (module-level: it runs in the main job's worker processes)."""
-    from controllers.prefilter.design import design  # python-control's imports are slow: not in every process
+    from varload.controllers.prefilter.design import design  # python-control's imports are slow: not in every process
 
     d = design(system, wiring=wiring)
     d.save(path)
@@ -52,7 +52,7 @@ def prepare_build(build: Path, fmus: str = "native", ready=None, pool=None) -> t
     """
     if fmus not in FMU_KINDS:
         raise ValueError(f"fmus = {fmus!r}: expected one of {FMU_KINDS}")
-    from fmus.build import build_all
+    from varload.fmus.build import build_all
 
     designs, ssp_dirs = {}, {None: build / "ssp", "additive": build / "ssp", "error": build / "error" / "ssp"}
     files = {

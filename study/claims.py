@@ -174,8 +174,8 @@ def continuous_response(
     (``python benchmarks/continuous_tolerance.py out/build``)."""
     import json
 
-    from controllers.linear import LinearFilter
-    from controllers.systems import CONTROLS
+    from varload.controllers.linear import LinearFilter
+    from varload.controllers.systems import CONTROLS
 
     control = CONTROLS[system]
     K, ref = None, None

@@ -6,9 +6,9 @@ import argparse
 import sys
 from pathlib import Path
 
-from fmus.build import FMU_KINDS
-from machines import DEFAULT_WIRING, MACHINES, WIRINGS
-from plants import ParameterError, SingularityError
+from varload.fmus.build import FMU_KINDS
+from varload.machines import DEFAULT_WIRING, MACHINES, WIRINGS
+from varload.plants import ParameterError, SingularityError
 
 from .vertices import METHODS
 
@@ -40,11 +40,11 @@ def _reproduce(args) -> int:
 
 
 def _build(args) -> int:
-    from fmus.build import build_all
+    from varload.fmus.build import build_all
 
     out = Path(args.out)
     if args.platforms:  # a misspelt platform stops here, not after the build
-        from fmus.native.platforms import parse
+        from varload.fmus.native.platforms import parse
 
         parse(args.platforms)
     # default: the fitted designs varload design writes (scara.json, crane.json), not *_paper.json
@@ -85,7 +85,7 @@ def _build(args) -> int:
 def _cross_build(args, native: list[Path]) -> int:
     """Add the other platforms' binaries to the ``native`` FMUs; 1 if a platform named
     in ``--platforms`` could not be built, else 0 (the default set skips what has no toolchain)."""
-    from fmus.native import platforms as pl
+    from varload.fmus.native import platforms as pl
 
     named = pl.parse(args.platforms) if args.platforms else []
     wanted = named or list(pl.PLATFORMS)
@@ -140,7 +140,7 @@ def parse_assignment(text: str) -> tuple[str, str, object]:
 def _run(args) -> int:
     from fmpy.util import write_csv
 
-    from cosim.master import Master, SimulationError
+    from varload.cosim.master import Master, SimulationError
 
     from .systems import WIRING_PARAMETERS
 
@@ -203,8 +203,8 @@ def plot_result(result, path: Path, title: str) -> None:
 
 
 def _design(args) -> int:
-    from controllers.prefilter.design import design
-    from controllers.prefilter.plots import plot_design
+    from varload.controllers.prefilter.design import design
+    from varload.controllers.prefilter.plots import plot_design
 
     d = design(args.system, wiring=args.wiring, paper_weights=args.paper_weights, reduce_to=args.reduce)
     suffix = ("_error" if args.wiring == "error" else "") + ("_paper" if args.paper_weights else "")
@@ -434,7 +434,7 @@ def main(argv: list[str] | None = None) -> int:
     except (ParameterError, SingularityError, ValueError, OSError, KeyError, RuntimeError) as err:
         if args.debug:
             raise
-        from cosim.master import SimulationError
+        from varload.cosim.master import SimulationError
 
         text = str(err.args[0] if isinstance(err, KeyError) else err)
         print("varload: error: " + "; ".join(p.strip() for p in text.splitlines() if p.strip()), file=sys.stderr)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from cosim.container import STEP_SIZE, build_container
+from varload.cosim.container import STEP_SIZE, build_container
 
 _SCARA_PLANT = ["m4", "Fv[1]", "Fv[2]", "Fv[3]", "Fv[4]"]
 EXPOSED = {  # (unit, variable) pairs; the container names them "unit.variable"

@@ -18,9 +18,9 @@ import numpy as np
 from fmpy import read_model_description
 from fmpy.util import write_csv
 
-from cosim.master import Master
-from cosim.unit import Unit
-from fmus.base import VERSION
+from varload.cosim.master import Master
+from varload.cosim.unit import Unit
+from varload.fmus.base import VERSION
 
 MAX_REF_VARIABLES = 10  # the cross-check rules' limit on _ref.csv columns besides time
 

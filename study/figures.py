@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from machines import MACHINES
+from varload.machines import MACHINES
 
 from .metrics import load_runs
 

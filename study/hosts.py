@@ -19,7 +19,7 @@ import zipfile
 from contextlib import contextmanager
 from pathlib import Path
 
-from fmus.native import platforms as pl
+from varload.fmus.native import platforms as pl
 
 AARCH64_SYSROOT = Path("/usr/aarch64-linux-gnu")  # Debian's libc6-arm64-cross
 WINE_ENV = {"WINEDEBUG": "-all", "WINEDLLOVERRIDES": "mscoree,mshtml="}  # no Mono / Gecko prompts
@@ -69,7 +69,7 @@ def compile_host(tuple_: str, fallback: Path, cache="default") -> Path:
     toolchain into the binary cache (into ``fallback`` when there is no cache)."""
     import fmpy
 
-    from cosim.host import KERNEL, SOURCE
+    from varload.cosim.host import KERNEL, SOURCE
 
     why = pl.missing(tuple_)
     if why:
@@ -157,9 +157,9 @@ def run_system(
         The host's exit code (0; 3 + the FMI status of a failing call), the result (the rows
         that completed), and what the units logged and the host said (stderr).
     """
-    from cosim.host import plan
-    from cosim.master import Master
-    from cosim.results import read_csv
+    from varload.cosim.host import plan
+    from varload.cosim.master import Master
+    from varload.cosim.results import read_csv
 
     prefix, why = runner(tuple_)
     if prefix is None:

@@ -13,10 +13,10 @@ from pathlib import Path
 
 import numpy as np
 
-from controllers.prefilter.linearize import linearize
-from controllers.systems import CONTROLS
-from cosim.linearise import MeInstance, couple
-from machines import MACHINES
+from varload.controllers.prefilter.linearize import linearize
+from varload.controllers.systems import CONTROLS
+from varload.cosim.linearise import MeInstance, couple
+from varload.machines import MACHINES
 
 from .systems import SYSTEMS, vertex_parameters
 

@@ -16,9 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.batch import read_index
-from cosim.results import read_csv
-from machines import MACHINES, ReferenceModel
+from varload.cosim.batch import read_index
+from varload.cosim.results import read_csv
+from varload.machines import MACHINES, ReferenceModel
 
 OUTPUTS = {name: [f"plant.{o}" for o in m.outputs] for name, m in MACHINES.items()}  # the tracked outputs' columns
 # what the study records: the tracked outputs, then what the figures show

@@ -15,7 +15,7 @@ Each component also says ``implementation="ModelExchange"`` (SSP 1.0's attribute
 CVODE's absolute tolerance is OMSimulator's: ``rtol`` times each state's nominal (1 here).
 ``max_step`` is CVODE's largest step and OMSimulator's output interval.
 
-``python -m study.omsimulator_me SSP STOP OUT [--rtol R] [--max-step H]`` runs one through the
+``python -m varload.study.omsimulator_me SSP STOP OUT [--rtol R] [--max-step H]`` runs one through the
 Python API (a process per run: the API holds one global model); OMSimulator's
 ``lib/x86_64-linux-gnu`` must be on PYTHONPATH.
 """
@@ -28,7 +28,7 @@ from pathlib import Path
 
 from lxml import etree as ET
 
-from cosim.ssp import NS, parameter_set_xml
+from varload.cosim.ssp import NS, parameter_set_xml
 
 SOLVER = "cvode"  # the name of the one solver (Python API) and the method (both importers)
 SSD = "SystemStructure.ssd"
@@ -106,7 +106,7 @@ def run(ssp: Path, stop: float, out: Path, *, rtol: float, max_step: float) -> N
 
 
 def main(argv=None) -> None:
-    parser = argparse.ArgumentParser(prog="python -m study.omsimulator_me", description=run.__doc__)
+    parser = argparse.ArgumentParser(prog="python -m varload.study.omsimulator_me", description=run.__doc__)
     parser.add_argument("ssp", type=Path)
     parser.add_argument("stop", type=float)
     parser.add_argument("out", type=Path)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from machines import MACHINES
+from varload.machines import MACHINES
 
 from .metrics import OUTPUTS
 
@@ -102,7 +102,7 @@ def write_report(out: Path, summary: dict, claim_lines=()) -> Path:
     lines += ["", *(wiring_sentence(name, summary["studies"]) for name in sines), ""]
     so = {k: v["So_at_reference_frequency"] for k, v in summary["designs"].items() if "So_at_reference_frequency" in v}
     for name in (n for n in sines if f"{n}_error" in so and f"{n}_additive" in so):
-        from controllers.prefilter.weights import response
+        from varload.controllers.prefilter.weights import response
 
         e, a = so[f"{name}_error"], so[f"{name}_additive"]
         model = MACHINES[name].model

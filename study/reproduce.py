@@ -19,9 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.batch import RunSpec, run_batch, worker_pool
-from cosim.results import samples_every
-from machines import MACHINES, ReferenceKind
+from varload.cosim.batch import RunSpec, run_batch, worker_pool
+from varload.cosim.results import samples_every
+from varload.machines import MACHINES, ReferenceKind
 
 from . import claims
 from .build import later, prepare_build

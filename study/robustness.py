@@ -20,8 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.batch import RunSpec, read_index, run_batch
-from machines import MACHINES
+from varload.cosim.batch import RunSpec, read_index, run_batch
+from varload.machines import MACHINES
 
 from .claims import write as write_table
 from .metrics import OUTPUTS, RECORD, SETTLE, target
@@ -77,7 +77,7 @@ def run_map(
 ) -> dict:
     """Run the map into ``out``; returns the summary (also ``out/summary.json``). ``fmus``: the
     kind of unit a build made here holds (a given ``build`` keeps what it has)."""
-    from cosim.master import Master
+    from varload.cosim.master import Master
 
     from .build import prepare_build
 

@@ -1,6 +1,6 @@
 """The four closed loops (docs/design.md) as plain data: units, wiring, parameter sets.
 
-``ssp/`` holds these as SSP 1.0 sources (written by ``python -m study.systems``); ``varload build``
+``ssp/`` holds these as SSP 1.0 sources (written by ``python -m varload.study.systems``); ``varload build``
 packs them with the FMUs into ``build/ssp/*.ssp``.
 """
 
@@ -10,12 +10,12 @@ import sys
 from dataclasses import fields
 from pathlib import Path
 
-from cosim.ssp import SystemSpec, source_files
-from machines import CRANE_STATES as CRANE_STATE_DECL
-from machines import DEFAULT_WIRING as MACHINE_DEFAULT_WIRING
-from machines import DERIVATIVE_SUFFIX, MACHINES, fmi_name, parameter_name
-from machines import WIRINGS as MACHINE_WIRINGS
-from plants import scara
+from varload.cosim.ssp import SystemSpec, source_files
+from varload.machines import CRANE_STATES as CRANE_STATE_DECL
+from varload.machines import DEFAULT_WIRING as MACHINE_DEFAULT_WIRING
+from varload.machines import DERIVATIVE_SUFFIX, MACHINES, fmi_name, parameter_name
+from varload.machines import WIRINGS as MACHINE_WIRINGS
+from varload.plants import scara
 
 JOINTS = range(1, scara.N_JOINTS + 1)
 CRANE_STATES = tuple(name for name, _, _ in CRANE_STATE_DECL)

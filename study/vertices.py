@@ -12,8 +12,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-from cosim.batch import RunSpec
-from machines import MACHINES
+from varload.cosim.batch import RunSpec
+from varload.machines import MACHINES
 
 from .systems import substep_overrides, vertex_parameters
 

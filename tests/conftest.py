@@ -85,7 +85,7 @@ def make_designs(folder):
 
 @pytest.fixture(scope="session")
 def fmu_dir(tmp_path_factory):
-    from fmus.build import build_all
+    from varload.fmus.build import build_all
 
     root = tmp_path_factory.mktemp("fmus")
     build_all(root, make_designs(root))
@@ -96,7 +96,7 @@ def fmu_dir(tmp_path_factory):
 def native_dir(fmu_dir, tmp_path_factory):
     """The native twins (fmus/native) of the units in ``fmu_dir``: built by the first xdist worker
     that needs them (one process per core), copied from the shared cache by the other."""
-    from fmus.build import native_twins
+    from varload.fmus.build import native_twins
 
     out = fmu_dir.parent / "native"
     with one_worker_at_a_time(tmp_path_factory, "native_twins"):
@@ -107,7 +107,7 @@ def native_dir(fmu_dir, tmp_path_factory):
 @pytest.fixture(scope="session")
 def fmi3_dir(native_dir):
     """The FMI 3.0 twins (fmus/native/fmi3.py) of the native units."""
-    from fmus.native.fmi3 import to_fmi3
+    from varload.fmus.native.fmi3 import to_fmi3
 
     out = native_dir.parent / "fmi3"
     for fmu in sorted(native_dir.glob("*.fmu")):
@@ -123,8 +123,8 @@ def any_fmu_dir(request):
 
 def pack_systems(units, out):
     """The four systems of study/systems.py packed with the FMUs in ``units`` into ``out``."""
-    from cosim.ssp import pack
-    from study.systems import SOURCE_DIR, SYSTEMS
+    from varload.cosim.ssp import pack
+    from varload.study.systems import SOURCE_DIR, SYSTEMS
 
     for spec in SYSTEMS.values():
         pack(spec, units, out, sources=SOURCE_DIR)
@@ -149,7 +149,7 @@ def ssp_dir(fmu_dir):
 
 def design_filter(fmu_dir, system):
     """The test design of ``system`` as the LinearFilter the monolithic loop uses."""
-    from controllers.linear import LinearFilter
+    from varload.controllers.linear import LinearFilter
 
     K = json.loads((fmu_dir / f"{system}.json").read_text())["K"]
     return LinearFilter(*(np.array(K[k], dtype=float) for k in "ABCD"))
@@ -157,7 +157,7 @@ def design_filter(fmu_dir, system):
 
 def build_containers(ssp_dir, out):
     """Every .ssp of ``ssp_dir`` as a container FMU (cosim/container.py) in ``out``."""
-    from study.containers import build as build_container
+    from varload.study.containers import build as build_container
 
     for ssp in sorted(ssp_dir.glob("*.ssp")):
         build_container(ssp, out)

@@ -14,7 +14,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from cosim.unit import Unit  # noqa: E402
+from varload.cosim.unit import Unit  # noqa: E402
 
 
 def rss_mib() -> float:

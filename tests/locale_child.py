@@ -18,8 +18,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from cosim.master import Master  # noqa: E402
-from cosim.unit import Unit, UnitError  # noqa: E402
+from varload.cosim.master import Master  # noqa: E402
+from varload.cosim.unit import Unit, UnitError  # noqa: E402
 
 LC_ALL = 6  # glibc
 
@@ -68,7 +68,7 @@ def me_errors(ssp_dir: Path) -> dict:
     from fmpy import simulate_fmu
     from me_host import MeUnit
 
-    from cosim.me_container import build_me_container
+    from varload.cosim.me_container import build_me_container
 
     out = {}
     with tempfile.TemporaryDirectory(prefix="varload_locale_me_") as tmp:

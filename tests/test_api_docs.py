@@ -7,11 +7,11 @@ import re
 
 import pytest
 
-from controllers.prefilter.design import design
-from cosim.batch import run_batch
-from cosim.master import Master
-from cosim.unit import Unit
-from fmus.base import VarloadSlave
+from varload.controllers.prefilter.design import design
+from varload.cosim.batch import run_batch
+from varload.cosim.master import Master
+from varload.cosim.unit import Unit
+from varload.fmus.base import VarloadSlave
 
 # (object, its documentation holder, sections required besides Parameters)
 API = [

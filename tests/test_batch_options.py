@@ -4,9 +4,9 @@ at all, and one worker pool shared by several batches -- each against a plain ru
 import numpy as np
 import pytest
 
-from cosim.batch import RunSpec, read_index, run_batch, worker_pool
-from cosim.master import Master, SimulationError
-from cosim.results import read_csv
+from varload.cosim.batch import RunSpec, read_index, run_batch, worker_pool
+from varload.cosim.master import Master, SimulationError
+from varload.cosim.results import read_csv
 
 RECORD = [f"plant.q[{i}]" for i in range(1, 5)]
 SPECS = [RunSpec("light", {"plant": {"m4": 2.0}}, {"m4": 2.0}), RunSpec("heavy", {"plant": {"m4": 4.0}}, {"m4": 4.0})]
@@ -107,7 +107,7 @@ def test_the_study_way_pool_reduce_and_interval_equal_a_plain_run(native_ssp_dir
     the metrics of the full run computed here, and the file its every 5th sample."""
     import functools
 
-    from study.metrics import vertex_metrics
+    from varload.study.metrics import vertex_metrics
 
     ssp = native_ssp_dir / "scara_nominal.ssp"
     with worker_pool(2) as pool:

@@ -4,9 +4,9 @@ must not depend on what ran before in the same process, failed runs included."""
 import numpy as np
 from fmpy.util import read_csv
 
-from cosim import batch
-from cosim.batch import RunSpec, run_batch
-from cosim.master import Master
+from varload.cosim import batch
+from varload.cosim.batch import RunSpec, run_batch
+from varload.cosim.master import Master
 
 
 def test_reused_units_give_the_fresh_answer_after_other_and_failed_runs(ssp_dir, tmp_path):

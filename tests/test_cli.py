@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from fmpy.util import read_csv
 
-from cosim.master import simulate
-from study.cli import main, parse_assignment
+from varload.cosim.master import simulate
+from varload.study.cli import main, parse_assignment
 
 
 def test_run_writes_the_masters_result_as_csv(ssp_dir, tmp_path, capsys):

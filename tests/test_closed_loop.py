@@ -12,15 +12,15 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from controllers.closed_loop import crane_loop, scara_loop
-from controllers.crane import CraneFeedback
-from controllers.gains import coefficients_from_poles, companion
-from controllers.linear import LinearFilter
-from controllers.reference import Sinusoid, Step, crane_sinusoid
-from controllers.scara import ScaraFeedback
-from plants import SingularityError, crane
-from plants.crane import CraneParams
-from plants.scara import ScaraParams
+from varload.controllers.closed_loop import crane_loop, scara_loop
+from varload.controllers.crane import CraneFeedback
+from varload.controllers.gains import coefficients_from_poles, companion
+from varload.controllers.linear import LinearFilter
+from varload.controllers.reference import Sinusoid, Step, crane_sinusoid
+from varload.controllers.scara import ScaraFeedback
+from varload.plants import SingularityError, crane
+from varload.plants.crane import CraneParams
+from varload.plants.scara import ScaraParams
 
 TOL = 1e-8  # tracking-error agreement with the linear error ODE (rad, m)
 

@@ -10,11 +10,11 @@ import pytest
 from fmpy.util import read_csv
 from fmpy.validation import validate_fmu
 
-from cosim.batch import RunSpec, run_batch
-from cosim.container import STEP_SIZE
-from cosim.master import Master
-from study.containers import exposed
-from study.systems import SYSTEMS
+from varload.cosim.batch import RunSpec, run_batch
+from varload.cosim.container import STEP_SIZE
+from varload.cosim.master import Master
+from varload.study.containers import exposed
+from varload.study.systems import SYSTEMS
 
 pytestmark = [
     pytest.mark.slow,  # container FMUs built and run in three hosts

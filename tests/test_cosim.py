@@ -9,14 +9,14 @@ import pytest
 from conftest import design_filter
 from lxml import etree
 
-from controllers.closed_loop import crane_loop, scara_loop
-from cosim.master import AlgebraicLoopError, Master, SimulationError
-from cosim.ssp import pack, source_files
-from cosim.unit import Unit
-from plants import crane, scara
-from plants.crane import CraneParams
-from plants.scara import ScaraParams
-from study.systems import DEFAULT_WIRING, SOURCE_DIR, SYSTEMS, WIRING_PARAMETERS, SystemSpec, vertex_parameters
+from varload.controllers.closed_loop import crane_loop, scara_loop
+from varload.cosim.master import AlgebraicLoopError, Master, SimulationError
+from varload.cosim.ssp import pack, source_files
+from varload.cosim.unit import Unit
+from varload.plants import crane, scara
+from varload.plants.crane import CraneParams
+from varload.plants.scara import ScaraParams
+from varload.study.systems import DEFAULT_WIRING, SOURCE_DIR, SYSTEMS, WIRING_PARAMETERS, SystemSpec, vertex_parameters
 
 SCHEMA = Path(__import__("fmpy.ssp", fromlist=["x"]).__file__).parent / "schema"
 
@@ -46,7 +46,7 @@ def test_ssd_and_ssv_sources_validate_and_match_the_generator(name):
     assert ssd_schema.validate(ssd), ssd_schema.error_log
     for ssv in (folder / "resources").glob("*.ssv"):
         assert ssv_schema.validate(etree.parse(str(ssv))), (ssv, ssv_schema.error_log)
-    # the committed sources are exactly what study.systems describes (python -m cosim.ssp)
+    # the committed sources are exactly what study.systems describes (python -m varload.cosim.ssp)
     committed = {p.relative_to(folder).as_posix(): p.read_bytes() for p in folder.rglob("*") if p.is_file()}
     assert committed == source_files(SYSTEMS[name])
 
@@ -64,9 +64,9 @@ def test_every_declared_input_connector_is_connected():
 
 def monolithic(system, p, fmu_dir, h, t_final, wiring):
     """The same loop as one ODE; the references each wiring's Reference unit emits."""
-    from controllers.closed_loop import SCARA_STEP
-    from controllers.crane import CraneFeedback
-    from controllers.reference import ModelStep, NominalStart, crane_sinusoid
+    from varload.controllers.closed_loop import SCARA_STEP
+    from varload.controllers.crane import CraneFeedback
+    from varload.controllers.reference import ModelStep, NominalStart, crane_sinusoid
 
     pre = "prefilter" in system
     if system.startswith("scara"):

@@ -10,8 +10,8 @@ import math
 import numpy as np
 import pytest
 
-from plants import ParameterError, SingularityError, crane
-from plants.crane import CraneParams
+from varload.plants import ParameterError, SingularityError, crane
+from varload.plants.crane import CraneParams
 
 RNG = np.random.default_rng(23)
 STEP = 1e-30

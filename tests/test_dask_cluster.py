@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from cosim.batch import RunSpec, SspBytes, read_index, run_batch
+from varload.cosim.batch import RunSpec, SspBytes, read_index, run_batch
 
 pytestmark = pytest.mark.slow  # a dask scheduler and workers as processes
 

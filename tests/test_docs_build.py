@@ -37,7 +37,7 @@ def test_docs_build_without_warnings(tmp_path):
         for module in (ROOT / package).rglob("*.py"):
             parts = module.relative_to(ROOT).with_suffix("").parts
             name = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
-            assert (html / "generated" / f"{name}.html").is_file(), name
+            assert (html / "generated" / f"varload.{name}.html").is_file(), name
 
 
 def test_readme_links_into_docs_resolve():

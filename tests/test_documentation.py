@@ -11,7 +11,7 @@ from html.parser import HTMLParser
 import pytest
 from test_fuzz import MODELS
 
-from fmus.documentation import index_html
+from varload.fmus.documentation import index_html
 
 EQUATIONS = {
     "ScaraPlant": ["eq 13", "eq 15", "eq 16", "eq 17", "eq 18", "Table 1"],

@@ -7,12 +7,12 @@ import threading
 import numpy as np
 import pytest
 
-from cosim import runs
-from cosim.batch import run_batch
-from cosim.executors import Dask, InProcess, LocalPool, worker_pool
-from cosim.master import Master
-from cosim.results import read_csv
-from cosim.runs import BatchOptions, RunSpec, SspBytes, failed_row
+from varload.cosim import runs
+from varload.cosim.batch import run_batch
+from varload.cosim.executors import Dask, InProcess, LocalPool, worker_pool
+from varload.cosim.master import Master
+from varload.cosim.results import read_csv
+from varload.cosim.runs import BatchOptions, RunSpec, SspBytes, failed_row
 
 RECORD = ["plant.q[1]", "plant.q[3]", "feedback.tau[1]"]
 OPTIONS = BatchOptions(stop=0.5, step=0.01, record=RECORD, output_interval=0.05, progress=False)

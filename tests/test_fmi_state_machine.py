@@ -29,8 +29,8 @@ from fmpy.fmi2 import (
 )
 from fmpy.fmi3 import FMU3Slave
 
-from fmus.native.fmi2 import RUNTIME_SOURCES
-from fmus.native.fmi3 import FMI2_ONLY, FMI3_SOURCES
+from varload.fmus.native.fmi2 import RUNTIME_SOURCES
+from varload.fmus.native.fmi3 import FMI2_ONLY, FMI3_SOURCES
 
 OK, DISCARD, ERROR = 0, 2, 3
 H = 0.01
@@ -253,7 +253,7 @@ def test_the_walk_under_asan_and_ubsan(units, tmp_path):
     pythonfmu library behind the shim as it is): no report, every assertion holds."""
     import fmpy
 
-    from fmus.build import LIFECYCLE_DIR, SHIM_SOURCE
+    from varload.fmus.build import LIFECYCLE_DIR, SHIM_SOURCE
 
     cc = shutil.which("cc") or shutil.which("gcc")
     if cc is None:

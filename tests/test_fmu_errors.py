@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from cosim.unit import STATUS, Unit, UnitError
+from varload.cosim.unit import STATUS, Unit, UnitError
 
 ERROR = STATUS.index("Error")
 

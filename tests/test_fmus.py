@@ -9,12 +9,12 @@ import pytest
 from fmpy.validation import validate_fmu
 from scipy.integrate import solve_ivp
 
-from controllers.crane import CraneFeedback as FlatFeedback
-from controllers.scara import ScaraFeedback as ComputedTorque
-from cosim.unit import Unit
-from plants import crane, scara
-from plants.crane import CraneParams
-from plants.scara import ScaraParams
+from varload.controllers.crane import CraneFeedback as FlatFeedback
+from varload.controllers.scara import ScaraFeedback as ComputedTorque
+from varload.cosim.unit import Unit
+from varload.plants import crane, scara
+from varload.plants.crane import CraneParams
+from varload.plants.scara import ScaraParams
 
 ALL = [
     "ScaraPlant",
@@ -146,7 +146,7 @@ def test_prefilter_step_response_equals_forced_response(unit, fmu_dir, system, n
 
 
 def test_references_equal_controller_references(unit):
-    from controllers.reference import Step, crane_sinusoid
+    from varload.controllers.reference import Step, crane_sinusoid
 
     ref = unit("CraneReference")
     ref.initialize()

@@ -22,7 +22,7 @@ from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from cosim.archive import safe_extract
+from varload.cosim.archive import safe_extract
 
 pytestmark = pytest.mark.slow  # hypothesis drives every FMU
 

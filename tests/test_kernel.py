@@ -7,11 +7,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim import kernel
-from cosim.master import Master, SimulationError
-from plants.crane import CraneParams
-from plants.scara import ScaraParams
-from study.systems import SYSTEMS, vertex_parameters
+from varload.cosim import kernel
+from varload.cosim.master import Master, SimulationError
+from varload.plants.crane import CraneParams
+from varload.plants.scara import ScaraParams
+from varload.study.systems import SYSTEMS, vertex_parameters
 
 ROOT = Path(__file__).resolve().parents[1]
 CORNER = {"scara": ScaraParams(m4=2.0, Fv1=0.8, Fv2=0.2, Fv3=0.08, Fv4=0.02), "crane": CraneParams(m=1.6, M=0.6)}
@@ -73,8 +73,8 @@ def test_kernel_on_two_c_fmus_equals_the_closed_form(tmp_path, monkeypatch):
 def test_the_engines_cache_follows_the_native_units_rule(monkeypatch, tmp_path):
     """cosim.ccache and fmus.native.fmi2 read VARLOAD_CACHE and XDG_CACHE_HOME alike; 'off'
     (no native cache) still gives the compiled libraries a folder, not one named 'off'."""
-    from cosim.ccache import cache_dir
-    from fmus.native.fmi2 import cache_dir as native_cache_dir
+    from varload.cosim.ccache import cache_dir
+    from varload.fmus.native.fmi2 import cache_dir as native_cache_dir
 
     monkeypatch.setenv("VARLOAD_CACHE", str(tmp_path / "c"))
     assert cache_dir() == native_cache_dir() == tmp_path / "c"

@@ -19,15 +19,41 @@ ALLOWED = {
 }
 
 
+def _local(module: str) -> str:
+    """A module's name inside the namespace: varload.plants.scara -> plants.scara, varload -> ''."""
+    return "" if module == "varload" else module.removeprefix("varload.")
+
+
+def _imported(node) -> list[str]:
+    """The project modules (as ``plants.scara``) one absolute import statement names."""
+    if isinstance(node, ast.Import):
+        return [_local(a.name) for a in node.names if a.name.startswith("varload.")]
+    if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module and node.module.split(".")[0] == "varload":
+        base = _local(node.module)
+        return [f"{base}.{a.name}" if base else a.name for a in node.names]
+    return []
+
+
 def project_imports(path: Path) -> set[str]:
-    tree = ast.parse(path.read_text())
-    names = set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Import):
-            names |= {a.name.split(".")[0] for a in node.names}
-        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-            names.add(node.module.split(".")[0])
+    names = {m.split(".")[0] for node in ast.walk(ast.parse(path.read_text())) for m in _imported(node)}
     return names & set(LAYERS + ["ssp"])
+
+
+def test_every_project_import_goes_through_the_varload_namespace():
+    """An import of plants, study, ... at the top level would load a second copy of a module
+    (and fails once installed: the wheel has varload.* only)."""
+    bare = []
+    for path in sorted(ROOT.rglob("*.py")):
+        if {".venv", "generated", "build", "out"} & set(path.relative_to(ROOT).parts):
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = (
+                [a.name for a in node.names]
+                if isinstance(node, ast.Import)
+                else ([node.module] if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module else [])
+            )
+            bare += [f"{path.relative_to(ROOT)}: {n}" for n in names if n.split(".")[0] in LAYERS + ["ssp"]]
+    assert not bare, bare
 
 
 @pytest.mark.parametrize("package", LAYERS)
@@ -58,14 +84,16 @@ def import_graph() -> dict[str, set[str]]:
         package = name if path.name == "__init__.py" else name.rpartition(".")[0]
         edges = set()
         for node in ast.walk(ast.parse(path.read_text())):
-            if isinstance(node, ast.Import):
-                targets = [a.name for a in node.names]
-            elif isinstance(node, ast.ImportFrom):
+            if isinstance(node, ast.ImportFrom) and node.level:
                 base = node.module or ""
-                if node.level:
-                    up = package.split(".")[: len(package.split(".")) - node.level + 1]
-                    base = ".".join(up + ([base] if base else []))
+                up = package.split(".")[: len(package.split(".")) - node.level + 1]
+                base = ".".join(up + ([base] if base else []))
                 targets = [f"{base}.{a.name}" if f"{base}.{a.name}" in paths else base for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] == "varload":
+                base = _local(node.module)
+                targets = [m if m in paths else base for m in _imported(node)]
+            elif isinstance(node, ast.Import):
+                targets = _imported(node)
             else:
                 continue
             edges |= {t for t in targets if t in paths and t != name}
@@ -94,7 +122,7 @@ def test_no_import_circle_anywhere():
 def test_the_circle_check_sees_a_local_import(tmp_path, monkeypatch):
     """The check itself: a local import that closes a circle is found."""
     for name, text in {
-        "a.py": "import plants\ndef f():\n    from plants import b\n",
+        "a.py": "import os\ndef f():\n    from varload.plants import b\n",
         "b.py": "from . import a\n",
         "__init__.py": "",
     }.items():

@@ -3,12 +3,12 @@
 import numpy as np
 import pytest
 
-from cosim.linearise import UnitJacobian, couple
-from machines import MACHINES
-from machines.grid import crane_grid, scara_grid
-from plants.crane import CraneParams
-from plants.scara import ScaraParams
-from study.linearise import compare
+from varload.cosim.linearise import UnitJacobian, couple
+from varload.machines import MACHINES
+from varload.machines.grid import crane_grid, scara_grid
+from varload.plants.crane import CraneParams
+from varload.plants.scara import ScaraParams
+from varload.study.linearise import compare
 
 
 def lag(a, d=0.0):

@@ -19,9 +19,9 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Model
 from fmpy.validation import validate_fmu
 
-from cosim.me_container import MeContainerError, build_me_container, write_me_container
-from cosim.me_system import MeSystem
-from study.systems import SYSTEMS, machine_of, vertex_parameters
+from varload.cosim.me_container import MeContainerError, build_me_container, write_me_container
+from varload.cosim.me_system import MeSystem
+from varload.study.systems import SYSTEMS, machine_of, vertex_parameters
 
 pytestmark = pytest.mark.xdist_group("me_container")  # the containers (module fixture) once, in one xdist worker
 

@@ -19,8 +19,8 @@ from fmpy import extract
 from fmpy.fmi1 import FMICallException
 from me_host import MeUnit
 
-from fmus.native.fmi2 import RUNTIME_SOURCES
-from fmus.native.fmi3 import FMI2_ONLY, FMI3_SOURCES
+from varload.fmus.native.fmi2 import RUNTIME_SOURCES
+from varload.fmus.native.fmi3 import FMI2_ONLY, FMI3_SOURCES
 
 OK, ERROR = 0, 3
 STATES = ["instantiated", "initializationMode", "eventMode", "continuousTimeMode", "terminated", "error"]

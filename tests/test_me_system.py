@@ -10,8 +10,8 @@ import pytest
 from conformance.test_libcosim import OUTPUTS, POINTS
 from conformance.test_omsimulator_me import DT, STOP, monolithic
 
-from cosim.me_system import MeSystem
-from study.systems import SYSTEMS, machine_of, vertex_parameters
+from varload.cosim.me_system import MeSystem
+from varload.study.systems import SYSTEMS, machine_of, vertex_parameters
 
 pytestmark = pytest.mark.slow  # four closed loops at rtol 1e-9
 

@@ -16,9 +16,9 @@ from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
 from me_host import MeUnit
 
-from fmus.base import slave_class
-from fmus.build import unit_module
-from plants import crane, scara
+from varload.fmus.base import slave_class
+from varload.fmus.build import unit_module
+from varload.plants import crane, scara
 
 UNITS = [
     "ScaraPlant",
@@ -258,7 +258,7 @@ def test_model_exchange_in_cvode_equals_co_simulation(native_dir, fmi3_dir, mode
         input=signal,
         output=outputs,
     )
-    from cosim.unit import Unit
+    from varload.cosim.unit import Unit
 
     cs = Unit(native_dir / f"{model}.fmu", "cs")
     cs.initialize()

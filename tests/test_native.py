@@ -20,9 +20,9 @@ import numpy as np
 import pytest
 from fmpy import read_model_description
 
-from cosim.unit import Unit
-from fmus.native.fmi2 import RUNTIME_SOURCES
-from plants import crane, scara
+from varload.cosim.unit import Unit
+from varload.fmus.native.fmi2 import RUNTIME_SOURCES
+from varload.plants import crane, scara
 
 TOL = 1e-12
 MODELS = [
@@ -121,8 +121,8 @@ def test_unit_driven_alone_equals_its_pythonfmu_twin(fmu_dir, native_dir, model,
 
 @pytest.mark.parametrize("system", ["scara_nominal", "scara_prefilter", "crane_nominal", "crane_prefilter"])
 def test_closed_loop_over_its_horizon_equals_the_pythonfmu_loop(ssp_dir, native_ssp_dir, system):
-    from cosim.master import Master
-    from study.systems import SYSTEMS, substep_overrides
+    from varload.cosim.master import Master
+    from varload.study.systems import SYSTEMS, substep_overrides
 
     corner = (
         {"plant": {"m4": 4.0, "Fv[1]": 0.2, "Fv[2]": 0.8}}

@@ -9,8 +9,8 @@ import zipfile
 
 import pytest
 
-from fmus.build import build_all, unit_module
-from fmus.native import fmi2 as native
+from varload.fmus.build import build_all, unit_module
+from varload.fmus.native import fmi2 as native
 
 
 def guid(fmu):

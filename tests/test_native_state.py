@@ -12,8 +12,8 @@ import zipfile
 import numpy as np
 import pytest
 
-from cosim.unit import Unit, UnitError
-from fmus.native.fmi2 import RUNTIME_SOURCES
+from varload.cosim.unit import Unit, UnitError
+from varload.fmus.native.fmi2 import RUNTIME_SOURCES
 
 H = 1e-2
 COUNT = """#include "varload_runtime.h"

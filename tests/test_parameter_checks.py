@@ -222,8 +222,8 @@ def _variables():
     table is over what the units declare; a unit that adds a variable adds rows)."""
     from conftest import make_designs
 
-    from fmus.base import slave_class
-    from fmus.build import FIXED_UNITS, prefilter_spec, reference_configs
+    from varload.fmus.base import slave_class
+    from varload.fmus.build import FIXED_UNITS, prefilter_spec, reference_configs
 
     out = {}
     with tempfile.TemporaryDirectory() as tmp:

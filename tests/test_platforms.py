@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fmus.native import platforms as pl
-from study import hosts
+from varload.fmus.native import platforms as pl
+from varload.study import hosts
 
 REQUIRED = os.environ.get("VARLOAD_REQUIRE_CROSS") == "1"  # .ci/run: the cross runs may not skip
 SYSTEMS = ["scara_nominal", "scara_prefilter", "crane_nominal", "crane_prefilter"]
@@ -64,7 +64,7 @@ def test_platform_names_parse_with_fmi2_aliases_and_errors_name_the_choices():
 
 
 def test_a_missing_cross_toolchain_skips_its_platforms_with_how_to_install(native_dir, tmp_path, monkeypatch, capsys):
-    from study.cli import _cross_build
+    from varload.study.cli import _cross_build
 
     fmu = Path(shutil.copy(native_dir / "CranePlant.fmu", tmp_path))
     before = zipfile.ZipFile(fmu).namelist()
@@ -227,7 +227,7 @@ def _worst(a, b):
 def test_the_closed_loop_on_the_other_platform_equals_this_machines_run(
     cross_ssp, cross_units, request, tmp_path, system, target, version
 ):
-    from cosim.master import Master
+    from varload.cosim.master import Master
 
     need(hosts.runner(target)[1])
     env = request.getfixturevalue("wine_env") if target.endswith("windows") else None
@@ -262,7 +262,7 @@ def _messages(err: str) -> list[str]:
 @pytest.fixture(scope="module")
 def plant_alone(cross_units, tmp_path_factory):
     """ScaraPlant with only tau[1] connected (SSP wants a connection): nothing overwrites tau[2]."""
-    from cosim.ssp import SystemSpec, pack
+    from varload.cosim.ssp import SystemSpec, pack
 
     spec = SystemSpec(
         "plant_alone",
@@ -310,7 +310,7 @@ def test_bad_inputs_fail_with_the_same_message_as_on_this_machine(
 
 @pytest.mark.slow
 def test_varload_build_puts_every_platform_into_the_ssps_and_the_containers(cross_units, fmu_dir, tmp_path, capsys):
-    from study.cli import main
+    from varload.study.cli import main
 
     out = tmp_path / "build"
     designs = [a for system in ("scara", "crane") for a in ("--design", str(fmu_dir / f"{system}.json"))]

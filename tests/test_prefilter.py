@@ -8,17 +8,17 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from controllers.crane import CraneFeedback
-from controllers.prefilter.cover import cover_index, diagonal_scaling, fit_weight
-from controllers.prefilter.design import design, response_ss
-from controllers.prefilter.linearize import crane_model_loop, linearize
-from controllers.prefilter.synthesis import augmented_plant, closed_loop, gamma_lower_bound, synthesize
-from controllers.prefilter.weights import response, scara_weights
-from cosim.unit import Unit
-from fmus.build import build_unit, compile_shim, prefilter_spec
-from machines.grid import crane_grid, scara_grid
-from plants import scara
-from plants.crane import CraneParams
+from varload.controllers.crane import CraneFeedback
+from varload.controllers.prefilter.cover import cover_index, diagonal_scaling, fit_weight
+from varload.controllers.prefilter.design import design, response_ss
+from varload.controllers.prefilter.linearize import crane_model_loop, linearize
+from varload.controllers.prefilter.synthesis import augmented_plant, closed_loop, gamma_lower_bound, synthesize
+from varload.controllers.prefilter.weights import response, scara_weights
+from varload.cosim.unit import Unit
+from varload.fmus.build import build_unit, compile_shim, prefilter_spec
+from varload.machines.grid import crane_grid, scara_grid
+from varload.plants import scara
+from varload.plants.crane import CraneParams
 
 pytestmark = pytest.mark.xdist_group("prefilter")  # the designs (module fixtures, 20 s) once, in one xdist worker
 
@@ -56,9 +56,9 @@ def test_every_design_has_a_stable_offset_free_k(designs, default_designs, syste
 def test_additive_k_is_transparent_at_the_nominal_point_by_construction(default_designs):
     """Monolithic solve at p = p0: with K in the additive wiring and the kind-3 reference the
     crane's output equals the loop without K (eq 36) to the integration tolerance."""
-    from controllers.closed_loop import crane_loop
-    from controllers.linear import LinearFilter
-    from controllers.reference import NominalStart, crane_sinusoid
+    from varload.controllers.closed_loop import crane_loop
+    from varload.controllers.linear import LinearFilter
+    from varload.controllers.reference import NominalStart, crane_sinusoid
 
     fb = CraneFeedback()
     ref = NominalStart(crane_sinusoid(), [fb.lambda_x, fb.lambda_z], [[0.0, 2.0], [0, 0], [0, 0], [0, 0]])

@@ -6,11 +6,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from controllers.crane import CraneFeedback
-from controllers.gains import check_hurwitz, coefficients_from_poles
-from controllers.reference import ModelStep, Sinusoid, Step, crane_sinusoid
-from controllers.scara import ScaraFeedback
-from plants import ParameterError
+from varload.controllers.crane import CraneFeedback
+from varload.controllers.gains import check_hurwitz, coefficients_from_poles
+from varload.controllers.reference import ModelStep, Sinusoid, Step, crane_sinusoid
+from varload.controllers.scara import ScaraFeedback
+from varload.plants import ParameterError
 
 
 def central_difference(ref, t, order, h=1e-5):

@@ -7,8 +7,8 @@ import zipfile
 
 import pytest
 
-from cosim.archive import ArchiveError, safe_extract
-from study.cli import main
+from varload.cosim.archive import ArchiveError, safe_extract
+from varload.study.cli import main
 
 
 def make_zip(path, members):

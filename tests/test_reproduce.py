@@ -8,8 +8,8 @@ import re
 import numpy as np
 import pytest
 
-from cosim.batch import RunSpec, read_index, run_batch
-from study.cli import main
+from varload.cosim.batch import RunSpec, read_index, run_batch
+from varload.study.cli import main
 
 pytestmark = [
     pytest.mark.slow,  # the quick study and batch processes

@@ -8,7 +8,7 @@ from fmpy.util import write_csv as fmpy_write_csv
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from cosim.results import decimate, read_csv, samples_every, write_csv
+from varload.cosim.results import decimate, read_csv, samples_every, write_csv
 
 NAMES = ["time", "plant.q[1]", "feedback.F", "reference.y[2]"]
 

@@ -6,11 +6,11 @@ import json
 import numpy as np
 import pytest
 
-from cosim.batch import RunSpec, run_batch
-from cosim.master import Master
-from study.cli import main
-from study.robustness import read_table, sample, vertex_metrics
-from study.systems import WIRING_PARAMETERS
+from varload.cosim.batch import RunSpec, run_batch
+from varload.cosim.master import Master
+from varload.study.cli import main
+from varload.study.robustness import read_table, sample, vertex_metrics
+from varload.study.systems import WIRING_PARAMETERS
 
 pytestmark = [
     pytest.mark.slow,  # a robustness map of 2 x 6 runs
@@ -47,7 +47,7 @@ def scara_map(fmu_dir, tmp_path_factory):
 
 
 def test_sampling_stays_in_the_box_and_is_reproducible():
-    from plants import scara
+    from varload.plants import scara
 
     for method in ("sobol", "lhs", "random"):
         names, v = sample("scara", 37, method, seed=5)

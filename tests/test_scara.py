@@ -12,8 +12,8 @@ import itertools
 import numpy as np
 import pytest
 
-from plants import ParameterError, SingularityError, scara
-from plants.scara import UNCERTAIN, ScaraParams
+from varload.plants import ParameterError, SingularityError, scara
+from varload.plants.scara import UNCERTAIN, ScaraParams
 
 RNG = np.random.default_rng(20190912)
 STEP = 1e-30  # complex-step size: derivative exact to rounding, no cancellation

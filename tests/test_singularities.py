@@ -4,9 +4,9 @@ the vertex as failed and finishes the others."""
 
 import pytest
 
-from cosim.batch import RunSpec, read_index, run_batch
-from cosim.master import SimulationError, simulate
-from study.cli import main
+from varload.cosim.batch import RunSpec, read_index, run_batch
+from varload.cosim.master import SimulationError, simulate
+from varload.study.cli import main
 
 # eq 36 with offset 2.5 m: zr = 2.5 + A sin(w t); at A w^2 well above g the reference asks the
 # load to fall faster than free fall (the tension must go negative) ...

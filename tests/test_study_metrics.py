@@ -4,9 +4,9 @@
 import numpy as np
 import pytest
 
-from machines import MACHINES, SCARA_STEP
-from study import metrics
-from study.metrics import OUTPUTS
+from varload.machines import MACHINES, SCARA_STEP
+from varload.study import metrics
+from varload.study.metrics import OUTPUTS
 
 
 def m_step(t, a, t_step, w, xi):
@@ -105,7 +105,7 @@ def test_an_index_without_the_metrics_says_what_to_do():
     ],
 )
 def test_the_default_output_interval_divides_every_horizon(step, horizons, expected):
-    from study.reproduce import output_interval
+    from varload.study.reproduce import output_interval
 
     got = output_interval(step, horizons)
     assert got == pytest.approx(expected, rel=1e-12)
@@ -114,7 +114,7 @@ def test_the_default_output_interval_divides_every_horizon(step, horizons, expec
 
 
 def test_a_given_output_interval_is_checked():
-    from study.reproduce import output_interval
+    from varload.study.reproduce import output_interval
 
     assert output_interval(1e-3, [10.0], 5e-3) == 5e-3
     with pytest.raises(ValueError, match="not a positive multiple of the step"):

@@ -44,4 +44,8 @@ def test_installed_wheel_builds_and_reproduces_outside_the_checkout(tmp_path):
     assert (work / "b" / "ssp" / "scara_nominal.ssp").is_file()
     assert (work / "q" / "claims.csv").is_file() and "checkout" not in str(work)
     site = next((venv / "lib").glob("python3*/site-packages"))
-    assert (site / "ssp" / "scara_nominal" / "SystemStructure.ssd").is_file()
+    assert (site / "varload" / "ssp" / "scara_nominal" / "SystemStructure.ssd").is_file()
+    # one import namespace: the packages under varload/, none of them at the top of site-packages
+    packages = {"plants", "machines", "controllers", "fmus", "cosim", "study", "ssp"}
+    assert {p.name for p in (site / "varload").iterdir() if (p / "__init__.py").is_file()} == packages
+    assert not [p.name for p in site.iterdir() if p.name in packages]

@@ -21,8 +21,8 @@ import numpy as np
 import scipy
 import slycot
 
-import machines
-from controllers.systems import CONTROLS
+from varload import machines
+from varload.controllers.systems import CONTROLS
 
 from .cover import cover_index, diagonal_scaling, fit_weight, relative_error
 from .linearize import state_space_response

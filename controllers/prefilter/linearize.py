@@ -13,8 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import root
 
-from plants import crane as crane_model
-from plants import scara as scara_model
+from varload.plants import crane as crane_model
+from varload.plants import scara as scara_model
 
 
 def state_space_response(A, B, C, D, omega) -> np.ndarray:

@@ -27,8 +27,8 @@ from dataclasses import dataclass
 import control as ct
 import numpy as np
 
-import machines
-from machines import MACHINES
+from varload import machines
+from varload.machines import MACHINES
 
 
 def tf2(num, den) -> ct.TransferFunction:

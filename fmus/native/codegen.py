@@ -12,7 +12,7 @@ import re
 import sympy
 from sympy.printing.c import C99CodePrinter
 
-from plants.ops import Guard
+from varload.plants.ops import Guard
 
 from .trace import Call, Section, Traced
 

@@ -160,10 +160,10 @@ def _header(identifier: str, guid: str, variables, traced, me) -> tuple[str, str
 
 
 def _slave(unit_module: str, resources: Path):
-    from fmus.base import slave_class
+    from varload.fmus.base import slave_class
 
     cls = slave_class(f"{unit_module}.py")
-    return cls(instance_name="trace", resources=str(resources)), importlib.import_module(f"fmus.{unit_module}")
+    return cls(instance_name="trace", resources=str(resources)), importlib.import_module(f"varload.fmus.{unit_module}")
 
 
 def generate_sources(python_fmu: Path, unit_module: str, dest: Path, guid: str):
@@ -358,5 +358,5 @@ def _build(python_fmu: Path, unit_module: str, out_dir: Path, guid: str) -> Path
     return fmu
 
 
-if __name__ == "__main__":  # python -m fmus.native.fmi2 FMU MODULE OUT
+if __name__ == "__main__":  # python -m varload.fmus.native.fmi2 FMU MODULE OUT
     print(build_native(Path(sys.argv[1]), sys.argv[2], Path(sys.argv[3])))

@@ -260,7 +260,7 @@ def to_fmi3(native_fmu2: Path, out_dir: Path) -> Path:
     return fmu
 
 
-if __name__ == "__main__":  # python -m fmus.native.fmi3 NATIVE_FMU2... OUT
+if __name__ == "__main__":  # python -m varload.fmus.native.fmi3 NATIVE_FMU2... OUT
     import sys
 
     for path in sys.argv[1:-1]:

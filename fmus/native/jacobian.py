@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import sympy
 
-from plants.ops import Guard
+from varload.plants.ops import Guard
 
 from .trace import Call, Section, View
 

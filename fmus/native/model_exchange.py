@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import sympy
 
-from plants.ops import Guard
+from varload.plants.ops import Guard
 
 from . import jacobian
 

@@ -18,8 +18,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import sympy
 
-from controllers import linear
-from plants import ops
+from varload.controllers import linear
+from varload.plants import ops
 
 
 @dataclass(frozen=True)

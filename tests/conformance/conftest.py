@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from cosim.ssp import parameter_set_xml
+from varload.cosim.ssp import parameter_set_xml
 
 
 def require_host(name: str, module: str):

@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.archive import safe_extract
-from cosim.unit import Unit
+from varload.cosim.archive import safe_extract
+from varload.cosim.unit import Unit
 
 from .conftest import non_python_host_env
 

@@ -16,9 +16,9 @@ from fmpy.cross_check.validate_vendor_repo import validate_repo
 from fmpy.util import read_csv, read_ref_opt_file
 from fmpy.validation import validate_fmu
 
-from fmus.base import VERSION
-from study.cli import main
-from study.crosscheck import MAX_REF_VARIABLES, SOURCES, export_crosscheck
+from varload.fmus.base import VERSION
+from varload.study.cli import main
+from varload.study.crosscheck import MAX_REF_VARIABLES, SOURCES, export_crosscheck
 
 pytestmark = [
     pytest.mark.slow,  # fmpy's cross-check of every exported FMU

@@ -17,9 +17,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controllers.closed_loop import crane_loop, scara_loop
-from cosim.master import Master
-from study.systems import SYSTEMS, vertex_parameters
+from varload.controllers.closed_loop import crane_loop, scara_loop
+from varload.cosim.master import Master
+from varload.study.systems import SYSTEMS, vertex_parameters
 
 from .conftest import non_python_host_env, require_host, variant
 from .test_libcosim import CONTINUOUS_TOL, OUTPUTS, POINTS

@@ -8,11 +8,11 @@ continuous loop the Jacobi delay costs O(h), stated per system below.
 import numpy as np
 import pytest
 
-from controllers.closed_loop import crane_loop, scara_loop
-from cosim.master import Master
-from plants.crane import CraneParams
-from plants.scara import ScaraParams
-from study.systems import SYSTEMS, vertex_parameters
+from varload.controllers.closed_loop import crane_loop, scara_loop
+from varload.cosim.master import Master
+from varload.plants.crane import CraneParams
+from varload.plants.scara import ScaraParams
+from varload.study.systems import SYSTEMS, vertex_parameters
 
 from .conftest import require_host
 

@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.master import Master
-from fmus.native.fmi2 import CFLAGS
+from varload.cosim.master import Master
+from varload.fmus.native.fmi2 import CFLAGS
 
 pytestmark = [
     pytest.mark.slow,  # compiles four units twice (FMI 2 and 3), once more sanitized

@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.master import Master
-from study.systems import SYSTEMS, vertex_parameters
+from varload.cosim.master import Master
+from varload.study.systems import SYSTEMS, vertex_parameters
 
 from .conftest import non_python_host_env, variant
 from .test_libcosim import OUTPUTS, POINTS

@@ -35,11 +35,11 @@ import pytest
 from conftest import design_filter
 from lxml import etree
 
-from controllers.closed_loop import SCARA_STEP, crane_loop, scara_loop
-from controllers.crane import CraneFeedback
-from controllers.reference import ModelStep, NominalStart, crane_sinusoid
-from study.omsimulator_me import me_ssp
-from study.systems import DEFAULT_WIRING, SYSTEMS, machine_of, vertex_parameters
+from varload.controllers.closed_loop import SCARA_STEP, crane_loop, scara_loop
+from varload.controllers.crane import CraneFeedback
+from varload.controllers.reference import ModelStep, NominalStart, crane_sinusoid
+from varload.study.omsimulator_me import me_ssp
+from varload.study.systems import DEFAULT_WIRING, SYSTEMS, machine_of, vertex_parameters
 
 from .test_libcosim import OUTPUTS, POINTS
 from .test_omsimulator import omsimulator, read_result
@@ -89,7 +89,7 @@ def run_api(ssp, stop, h, out, prefix=()):
             *prefix,
             sys.executable,
             "-m",
-            "study.omsimulator_me",
+            "varload.study.omsimulator_me",
             str(ssp),
             repr(stop),
             str(out),
