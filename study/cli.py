@@ -13,6 +13,28 @@ from varload.plants import ParameterError, SingularityError
 from .vertices import METHODS
 
 
+def _number(kind, test, words):
+    """An argparse type: ``kind(text)`` that passes ``test``, else a one-line error saying ``words``."""
+
+    def parse(text: str):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not {'an integer' if kind is int else 'a number'}") from None
+        if not test(value):
+            raise argparse.ArgumentTypeError(f"{text}: must be {words}")
+        return value
+
+    parse.__name__ = kind.__name__  # argparse names the type in its messages
+    return parse
+
+
+# every command's numeric options, checked the same way before anything runs
+POSITIVE = _number(float, lambda v: v > 0 and v != float("inf"), "> 0 and finite")  # steps, times, tolerances
+COUNT = _number(int, lambda v: v >= 1, ">= 1")  # vertices, workers, orders
+SEED = _number(int, lambda v: v >= 0, ">= 0")
+
+
 def _reproduce(args) -> int:
     from .reproduce import run_study
 
@@ -243,8 +265,6 @@ def _robustness(args) -> int:
     from .robustness import run_map
 
     step = args.step if args.step is not None else 1e-2
-    if not step > 0:
-        raise ValueError(f"--step {step}: must be > 0")
     s = run_map(
         args.system,
         Path(args.out),
@@ -274,17 +294,17 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     rep = sub.add_parser("reproduce", help="the whole study: design, build, batch co-simulation, report")
     rep.add_argument("--out", default="out", help="output folder (default: out)")
-    rep.add_argument("--vertices", type=int, help="vertices per system (default 50; --quick: 5)")
-    rep.add_argument("--step", type=float, help="communication step in s (default 1e-2)")
+    rep.add_argument("--vertices", type=COUNT, help="vertices per system (default 50; --quick: 5)")
+    rep.add_argument("--step", type=POSITIVE, help="communication step in s (default 1e-2)")
     rep.add_argument(
         "--output-interval",
-        type=float,
+        type=POSITIVE,
         metavar="S",
         help="seconds between the samples saved per vertex, a multiple of --step (default: the "
         "largest multiple not above 10 ms; the metrics use every step)",
     )
     rep.add_argument("--quick", action="store_true", help="nominal + 4 corners, short horizons (4 s, 8 s)")
-    rep.add_argument("--workers", type=int, default=2, help="local worker processes (default 2)")
+    rep.add_argument("--workers", type=COUNT, default=2, help="local worker processes (default 2)")
     rep.add_argument("--scheduler", metavar="ADDRESS", help="dask.distributed scheduler instead of local workers")
     rep.add_argument("--no-progress", action="store_true")
     rep.add_argument("--resume", action="store_true", help="keep the runs OUT already has, do the missing ones")
@@ -297,18 +317,18 @@ def build_parser() -> argparse.ArgumentParser:
     rep.set_defaults(func=_reproduce)
     rob = sub.add_parser("robustness", help="K over many unseen vertices of the uncertainty box (a robustness map)")
     rob.add_argument("system", choices=list(MACHINES))
-    rob.add_argument("--vertices", type=int, default=2000, help="vertices (default 2000)")
+    rob.add_argument("--vertices", type=COUNT, default=2000, help="vertices (default 2000)")
     rob.add_argument("--method", choices=METHODS, default="sobol", help="sampling (default sobol)")
-    rob.add_argument("--seed", type=int, default=0, help="seed of the sampling (default 0)")
+    rob.add_argument("--seed", type=SEED, default=0, help="seed of the sampling (default 0)")
     rob.add_argument("--wiring", choices=list(WIRINGS), default=DEFAULT_WIRING, help="wiring with K (default additive)")
-    rob.add_argument("--step", type=float, help="communication step in s (default 1e-2)")
+    rob.add_argument("--step", type=POSITIVE, help="communication step in s (default 1e-2)")
     rob.add_argument("--out", default="out/robustness", help="output folder (default out/robustness)")
     rob.add_argument(
         "--build",
         metavar="DIR",
         help="folder with ssp/ (and error/ssp/) from varload reproduce; default OUT/build, made when missing",
     )
-    rob.add_argument("--workers", type=int, default=2, help="local worker processes (default 2)")
+    rob.add_argument("--workers", type=COUNT, default=2, help="local worker processes (default 2)")
     rob.add_argument("--scheduler", metavar="ADDRESS", help="dask.distributed scheduler instead of local workers")
     rob.add_argument("--no-progress", action="store_true")
     rob.add_argument("--resume", action="store_true", help="keep the runs OUT already has, do the missing ones")
@@ -370,7 +390,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="use the printed W1, W2 (eqs 19, 34; default: only for the SCARA's error wiring)",
     )
-    des.add_argument("--reduce", type=int, metavar="ORDER", help="also report balanced truncation per channel")
+    des.add_argument("--reduce", type=COUNT, metavar="ORDER", help="also report balanced truncation per channel")
     des.add_argument("--out", default="build/designs", help="folder (default build/designs)")
     des.add_argument("--no-plots", action="store_true")
     des.set_defaults(func=_design)
@@ -389,13 +409,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     lin.add_argument("machine", choices=list(MACHINES))
     lin.add_argument("--native", default="build/native", help="folder of the native FMUs (default: build/native)")
-    lin.add_argument("--vertices", type=int, default=50, help="first N vertices of the design grid (default: 50)")
-    lin.add_argument("--tolerance", type=float, default=1e-9, help="exit 1 above this difference (default: 1e-9)")
+    lin.add_argument("--vertices", type=COUNT, default=50, help="first N vertices of the design grid (default: 50)")
+    lin.add_argument("--tolerance", type=POSITIVE, default=1e-9, help="exit 1 above this difference (default: 1e-9)")
     lin.set_defaults(func=_linearise)
     run = sub.add_parser("run", help="co-simulate an .ssp with the varload master")
     run.add_argument("ssp", help="system, e.g. build/ssp/scara_nominal.ssp")
-    run.add_argument("--stop", type=float, default=None, help="stop time in s (default: the SSP's)")
-    run.add_argument("--step", type=float, default=1e-3, help="communication step in s (default 1e-3)")
+    run.add_argument("--stop", type=POSITIVE, default=None, help="stop time in s (default: the SSP's)")
+    run.add_argument("--step", type=POSITIVE, default=1e-3, help="communication step in s (default 1e-3)")
     run.add_argument("--set", action="append", metavar="UNIT.VAR=VALUE", help="parameter override (repeatable)")
     run.add_argument("--wiring", choices=list(WIRINGS), help="pre-filter wiring (the *_prefilter systems)")
     run.add_argument("--record", nargs="+", metavar="UNIT.VAR", help="variables to record (default: all outputs)")

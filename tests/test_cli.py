@@ -84,3 +84,29 @@ def test_parse_assignment_types():
     assert parse_assignment("prefilter.additive=false") == ("prefilter", "additive", False)
     assert parse_assignment("reference.kind=1") == ("reference", "kind", 1)
     assert parse_assignment("plant.Fv[2]=0.7") == ("plant", "Fv[2]", 0.7)
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["run", "x.ssp", "--step", "0"], "argument --step: 0: must be > 0"),
+        (["run", "x.ssp", "--stop", "-1"], "argument --stop: -1: must be > 0"),
+        (["run", "x.ssp", "--step", "inf"], "must be > 0 and finite"),
+        (["run", "x.ssp", "--step", "fast"], "'fast' is not a number"),
+        (["reproduce", "--vertices", "0"], "argument --vertices: 0: must be >= 1"),
+        (["reproduce", "--workers", "0"], "argument --workers: 0: must be >= 1"),
+        (["reproduce", "--output-interval", "-0.01"], "must be > 0"),
+        (["robustness", "crane", "--seed", "-1"], "argument --seed: -1: must be >= 0"),
+        (["robustness", "crane", "--vertices", "2.5"], "'2.5' is not an integer"),
+        (["design", "scara", "--reduce", "0"], "argument --reduce: 0: must be >= 1"),
+        (["linearise", "crane", "--tolerance", "0"], "argument --tolerance: 0: must be > 0"),
+    ],
+)
+def test_numeric_options_are_checked_before_anything_runs(argv, message, capsys):
+    """Every command refuses a step <= 0, a count < 1 and a non-number the same way: argparse's
+    usage and one error line, exit 2 (``varload run --step 0`` once ended in a ZeroDivisionError)."""
+    with pytest.raises(SystemExit) as stop:
+        main(argv)
+    err = capsys.readouterr().err
+    assert stop.value.code == 2 and message in err and "Traceback" not in err
+    assert err.strip().splitlines()[-1].startswith(f"varload {argv[0]}: error: ")
