@@ -19,6 +19,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from enum import IntEnum
+from pathlib import Path
 
 import numpy as np
 
@@ -156,6 +157,9 @@ class Machine:
     # every vertex of the grid studies: (file stem, title, ((column, label, reference column or None), ...))
     vertex_figures: tuple = ()
     colormap: str = "viridis"  # the vertices' colour, by the value of axes[0]
+    # (parameter, value) pairs that differ from the parameters class's defaults (a machine file's [nominal])
+    nominal_values: tuple[tuple[str, float], ...] = ()
+    file: object = None  # the machines.file.MachineFile this machine was read from; None: the paper's
 
     @property
     def reference_omega(self) -> float | None:
@@ -164,8 +168,19 @@ class Machine:
         return omega.pop() if len(omega) == 1 else None
 
     def base(self):
-        """The nominal parameters (the fixed ones of the tables, the uncertain at their nominal)."""
-        return self.params()
+        """The nominal parameters (the fixed ones of the tables, the uncertain at their nominal;
+        a machine file's values where it gives them)."""
+        return self.params(**dict(self.nominal_values))
+
+    def start_output(self) -> np.ndarray:
+        """The tracked outputs where the plant starts at rest: the reference at t = 0 (the
+        SCARA's joints before the step, the crane's load where eq 36 starts, (0, 2) m)."""
+        return self.reference.at(np.zeros(1))[0]
+
+    @property
+    def label(self) -> str:
+        """The machine as the report names it: ``scara``, or ``scara (arm.toml)`` from a file."""
+        return self.name if self.file is None else f"{self.name} ({Path(self.file.path).name})"
 
     def at(self, names, row):
         """The parameters object with ``names`` set to ``row`` (a vertex)."""
@@ -287,6 +302,21 @@ MACHINES = {
         stem="Crane",
     ),
 }
+
+
+def resolve(system: str | Machine) -> Machine:
+    """``system`` itself when it is a Machine (e.g. from a machine file, ``machines.file``), else
+    the paper's machine of that name.
+
+    Raises
+    ------
+    ValueError : a name that is no machine of ``MACHINES``
+    """
+    if isinstance(system, Machine):
+        return system
+    if system not in MACHINES:
+        raise ValueError(f"system {system!r}: expected one of {tuple(MACHINES)}")
+    return MACHINES[system]
 
 
 def fmi_name(parameter: str) -> str:

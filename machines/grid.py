@@ -2,7 +2,9 @@
 
 SCARA (Table 1, 5 parameters): the nominal point, the 32 corners and 17 seeded Latin-hypercube
 points (scipy.stats.qmc). Crane (Table 2): a 10 (m) x 5 (M) lattice, which holds the corners
-and the nominal point (m = 1, M = 0.3). Both reproducible: method and seed are recorded.
+and the nominal point (m = 1, M = 0.3). Both reproducible: method and seed are recorded. Each
+maker takes the box (``box``, default the paper's) and its size as keywords: a machine file's
+``[grid]`` table sets those (``machines.file``).
 """
 
 from __future__ import annotations
@@ -33,8 +35,8 @@ class Grid:
         return {"names": list(self.names), "values": self.values.tolist(), "method": self.method, "seed": self.seed}
 
 
-def scara_grid(n: int = 50, seed: int = DEFAULT_SEED) -> Grid:
-    box = scara.UNCERTAIN
+def scara_grid(n: int = 50, seed: int = DEFAULT_SEED, *, box=scara.UNCERTAIN) -> Grid:
+    """The nominal point, the 2^d corners of ``box`` and n - 1 - 2^d seeded Latin-hypercube points."""
     names = tuple(u.name for u in box)
     lo, hi = np.array([u.low for u in box]), np.array([u.high for u in box])
     rows = [np.array([u.nominal for u in box])]
@@ -46,8 +48,12 @@ def scara_grid(n: int = 50, seed: int = DEFAULT_SEED) -> Grid:
     return Grid(names, np.array(rows), "nominal + 32 corners + Latin hypercube", seed)
 
 
-def crane_grid(n_m: int = 10, n_M: int = 5) -> Grid:
-    m, M = crane.UNCERTAIN
+def crane_grid(n_m: int = 10, n_M: int = 5, *, box=crane.UNCERTAIN) -> Grid:
+    """An n_m (m) x n_M (M) lattice of ``box``, its nominal point and corners first; a nominal
+    point off the lattice is one vertex more (the paper's box has it on the lattice)."""
+    if n_m < 2 or n_M < 2:
+        raise ValueError(f"the crane lattice needs at least 2 x 2 points (its corners), got {n_m} x {n_M}")
+    m, M = box
     values = np.array([(a, b) for a in np.linspace(m.low, m.high, n_m) for b in np.linspace(M.low, M.high, n_M)])
     # nominal first, then the corners, as for the SCARA (a study of the first n vertices sees both)
     nominal = np.array([m.nominal, M.nominal])
@@ -55,9 +61,11 @@ def crane_grid(n_m: int = 10, n_M: int = 5) -> Grid:
     idx = []
     for point in first:
         k = int(np.argmin(np.abs(values - point).sum(axis=1)))
-        if not np.allclose(values[k], point):
-            raise ValueError(f"a {n_m} x {n_M} lattice misses the point {point.tolist()}")
+        if not np.allclose(values[k], point):  # only the nominal point can miss: linspace holds the corners
+            values = np.vstack([values, point])
+            k = len(values) - 1
         if k not in idx:
             idx.append(k)
+    extra = " + the nominal point" if len(values) > n_m * n_M else ""
     values = np.vstack([values[idx], np.delete(values, idx, axis=0)])
-    return Grid(("m", "M"), values, f"{n_m} x {n_M} lattice (nominal, corners first)", None)
+    return Grid(("m", "M"), values, f"{n_m} x {n_M} lattice{extra} (nominal, corners first)", None)
