@@ -51,13 +51,16 @@ class Plant:
     input_names: tuple[str, ...]
 
 
-def scara_plant(p: ScaraParams) -> Plant:
+def scara_plant(p: ScaraParams, q0=None) -> Plant:
+    x0 = np.zeros(scara.N_STATES)
+    if q0 is not None:  # at rest at q0
+        x0[:4] = q0
     return Plant(
         "scara",
         scara.N_STATES,
         lambda x, u: scara.rhs(x, u, p),
         lambda x: x[:4],
-        np.zeros(scara.N_STATES),
+        x0,
         machines.MACHINES["scara"].outputs,
         tuple(f"tau[{i}]" for i in range(1, 5)),
     )
@@ -268,12 +271,14 @@ def scara_loop(
     prefilter: LinearFilter | None = None,
     wiring: str = "additive",
     feedback: ScaraFeedback | None = None,
+    y0=None,
 ) -> ClosedLoop:
-    """SCARA closed loop; defaults: nominal plant and feedback, steps SCARA_STEP at t = 1 s."""
+    """SCARA closed loop; defaults: nominal plant and feedback, steps SCARA_STEP at t = 1 s, at
+    rest at q = 0 (``y0``: at rest there)."""
     p = ScaraParams() if p is None else p
     feedback = ScaraFeedback(p0 if p0 is not None else ScaraParams()) if feedback is None else feedback
     reference = Step(SCARA_STEP, t_step=1.0) if reference is None else reference
-    return ClosedLoop(scara_plant(p), feedback, reference, prefilter, wiring)
+    return ClosedLoop(scara_plant(p, y0), feedback, reference, prefilter, wiring)
 
 
 def crane_loop(
@@ -286,8 +291,11 @@ def crane_loop(
     feedback: CraneFeedback | None = None,
     xm0: float = 0.0,
     zm0: float = 2.0,
+    y0=None,
 ) -> ClosedLoop:
-    """Crane closed loop; defaults: nominal plant and feedback, the sinusoid of eq 36, idle at (0, 2)."""
+    """Crane closed loop; defaults: nominal plant and feedback, the sinusoid of eq 36, idle at (0, 2)
+    (``y0``: idle at (xm0, zm0) = y0)."""
+    xm0, zm0 = (xm0, zm0) if y0 is None else (float(y0[0]), float(y0[1]))
     p = CraneParams() if p is None else p
     feedback = CraneFeedback(p0 if p0 is not None else CraneParams()) if feedback is None else feedback
     reference = crane_sinusoid() if reference is None else reference

@@ -117,10 +117,11 @@ class Sinusoid:
         return out
 
 
-def crane_sinusoid(omega_x: float | None = None, omega_z: float | None = None) -> Sinusoid:
-    """The crane reference of eq 36 (``machines.MACHINES["crane"].reference``), starting from the
-    idle load position [0, 2]; its omega_x = omega_z = 2 rad/s unless given."""
-    ref = MACHINES["crane"].reference
+def crane_sinusoid(omega_x: float | None = None, omega_z: float | None = None, *, declared=None) -> Sinusoid:
+    """The crane reference of eq 36 (``machines.MACHINES["crane"].reference``, or ``declared``: a
+    machine file's ``machines.SineReference``), starting from the idle load position [0, 2]; its
+    omega_x = omega_z = 2 rad/s unless given."""
+    ref = MACHINES["crane"].reference if declared is None else declared
     omega_x, omega_z = (w0 if w is None else w for w0, w in zip(ref.omega, (omega_x, omega_z)))
     return Sinusoid(
         offset=list(ref.offset), amplitude=list(ref.amplitude), omega=[omega_x, omega_z], phase=list(ref.phase)

@@ -4,20 +4,21 @@
 ``CONTROLS["scara"]``: the computed-torque feedback (section 3.1), its monolithic closed loop,
 the model loop the design linearises, G0 of eq 7 and the design's weights. ``CONTROLS["crane"]``:
 the same for the flatness-based feedback (section 4.1). A third machine adds one ``Control``
-here beside its ``machines.Machine``.
+here beside its ``machines.Machine``. ``control_for(machine)`` gives the same control of another
+machine of that name (a machine file's, ``machines.file``): its feedback at that machine's p0.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
-from varload.machines import MACHINES, Machine
+from varload.machines import MACHINES, Machine, resolve
 
 from .closed_loop import ClosedLoop, crane_loop, scara_loop
 from .crane import CraneFeedback
 from .prefilter.linearize import LoopModel, crane_model_loop, scara_model_loop
-from .reference import ModelStep, NominalStart, crane_sinusoid
+from .reference import ModelStep, NominalStart, Step, crane_sinusoid
 from .scara import ScaraFeedback
 
 
@@ -30,42 +31,75 @@ class Control:
     loop: Callable[..., ClosedLoop]  # the monolithic closed loop (controllers.closed_loop)
     model_loop: Callable[..., LoopModel]  # (p, feedback, y*) -> the loop the design linearises
     gains: Callable[[object], list]  # feedback -> per channel (numerator, denominator) of G0, eq 7
-    weights: Callable[[str, bool], object]  # (wiring, paper_cover) -> the design's Weights
-    # feedback -> the reference of the additive wiring's monolithic loop (the Reference unit's kind)
-    additive_reference: Callable[[object], object]
+    weights: Callable[[Machine, str, bool], object]  # (machine, wiring, paper_cover) -> the design's Weights
+    # (machine, feedback) -> the reference of the additive wiring's monolithic loop (the Reference unit's kind)
+    additive_reference: Callable[[Machine, object], object]
+    # (machine, feedback) -> the reference of the loop without K (the paper's reference as a signal)
+    reference: Callable[[Machine, object], object]
 
     @property
     def name(self) -> str:
         return self.machine.name
 
+    def nominal_feedback(self):
+        """The feedback at the machine's nominal parameters p0, with its default gains."""
+        return self.feedback(self.machine.base())
+
     def G0(self, feedback=None) -> list:
         """G0 of eq 7 per channel (python-control), from the feedback's default gains."""
         import control as ct  # python-control's imports are slow: not in every process
 
-        return [ct.tf(num, den) for num, den in self.gains(self.feedback() if feedback is None else feedback)]
+        return [ct.tf(num, den) for num, den in self.gains(self.nominal_feedback() if feedback is None else feedback)]
 
     def design_weights(self, wiring: str, paper_cover: bool = False):
         """The weights the design uses in ``wiring`` (controllers/prefilter/weights.py)."""
-        return self.weights(wiring, paper_cover)
+        return self.weights(self.machine, wiring, paper_cover)
 
     def vertex_loops(self, params, operating_point) -> list:
         """The set-point linearised closed loops (``LinearLoop``) at each parameter object."""
         from .prefilter.linearize import linearize
 
-        fb = self.feedback()
+        fb = self.nominal_feedback()
         return [linearize(self.model_loop(p, fb, operating_point), operating_point) for p in params]
 
+    def nominal_loop(self, prefilter=None) -> ClosedLoop:
+        """The monolithic loop at the nominal vertex: without K (``prefilter`` None) on the
+        machine's reference, or with K in the additive wiring on its additive reference."""
+        fb = self.nominal_feedback()
+        ref = (self.reference if prefilter is None else self.additive_reference)(self.machine, fb)
+        return self.loop(
+            self.machine.base(),
+            feedback=fb,
+            prefilter=prefilter,
+            wiring="additive",
+            reference=ref,
+            y0=self.machine.start_output(),
+        )
 
-def _scara_weights(wiring, paper_cover):
+
+def control_for(machine: str | Machine) -> Control:
+    """The control of ``machine`` (a name: the paper's; a Machine, e.g. a machine file's)."""
+    machine = resolve(machine)
+    control = CONTROLS[machine.name]
+    return control if machine is control.machine else replace(control, machine=machine)
+
+
+def _scara_weights(machine, wiring, paper_cover):
     from .prefilter.weights import scara_system_weights  # python-control: imported by the design only
 
     return scara_system_weights(wiring, paper_cover)
 
 
-def _crane_weights(wiring, paper_cover):
+def _crane_weights(machine, wiring, paper_cover):
     from .prefilter.weights import crane_system_weights
 
-    return crane_system_weights(wiring, paper_cover)
+    # the additive We peaks at the machine's reference frequency (eq 36's 2 rad/s for the paper's)
+    return crane_system_weights(wiring, paper_cover, omega_r=machine.reference_omega)
+
+
+def _crane_start(machine):
+    """y and its derivatives 1..3 of a crane at rest where the machine's reference starts."""
+    return [list(machine.start_output()), [0.0, 0.0], [0.0, 0.0], [0.0, 0.0]]
 
 
 def _scara_gains(fb):
@@ -84,7 +118,8 @@ CONTROLS = {
         scara_model_loop,
         _scara_gains,
         _scara_weights,
-        lambda fb: ModelStep(MACHINES["scara"].reference.amplitude, MACHINES["scara"].reference.t_step),
+        lambda m, fb: ModelStep(m.reference.amplitude, m.reference.t_step),
+        lambda m, fb: Step(m.reference.amplitude, t_step=m.reference.t_step),
     ),
     "crane": Control(
         MACHINES["crane"],
@@ -93,6 +128,7 @@ CONTROLS = {
         crane_model_loop,
         _crane_gains,
         _crane_weights,
-        lambda fb: NominalStart(crane_sinusoid(), [fb.lambda_x, fb.lambda_z], [[0.0, 2.0], [0, 0], [0, 0], [0, 0]]),
+        lambda m, fb: NominalStart(crane_sinusoid(declared=m.reference), [fb.lambda_x, fb.lambda_z], _crane_start(m)),
+        lambda m, fb: crane_sinusoid(declared=m.reference),
     ),
 }

@@ -157,7 +157,7 @@ def markdown(rows: list[dict], verdicts=("pass", "**FAIL**")) -> list[str]:
 
 
 def continuous_response(
-    system: str,
+    system,
     design_file: Path | None,
     stop: float,
     dt: float,
@@ -168,22 +168,21 @@ def continuous_response(
 ) -> np.ndarray:
     """The continuous closed loop's outputs at the nominal vertex, sampled at k dt up to ``stop``
     (shape (samples, outputs)): the monolithic loop (controllers.closed_loop) with K of
-    ``design_file`` in the additive wiring (None: without K). Its distance to the co-simulation
+    ``design_file`` in the additive wiring (None: without K); ``system`` a name or a
+    ``machines.Machine`` (a machine file's p0, start and reference). Its distance to the co-simulation
     is what the step h costs. LSODA, because K's fast poles make the SCARA loop stiff; its
     agreement with DOP853 and its cost: docs/performance.md
     (``python benchmarks/continuous_tolerance.py out/build``)."""
     import json
 
     from varload.controllers.linear import LinearFilter
-    from varload.controllers.systems import CONTROLS
+    from varload.controllers.systems import control_for
 
-    control = CONTROLS[system]
-    K, ref = None, None
+    K = None
     if design_file is not None:
         d = json.loads(Path(design_file).read_text())
         K = LinearFilter(*(np.array(d["K"][k], dtype=float) for k in "ABCD"))
-        ref = control.additive_reference(control.feedback())
-    loop = control.loop(prefilter=K, wiring="additive", reference=ref)
+    loop = control_for(system).nominal_loop(K)
     return loop.simulate(stop, dt, rtol=rtol, atol=atol, method=method).y
 
 

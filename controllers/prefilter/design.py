@@ -22,7 +22,8 @@ import scipy
 import slycot
 
 from varload import machines
-from varload.controllers.systems import CONTROLS
+from varload.controllers.systems import CONTROLS, control_for
+from varload.machines import file as machine_file
 
 from .cover import cover_index, diagonal_scaling, fit_weight, relative_error
 from .linearize import state_space_response
@@ -53,11 +54,14 @@ class Design:
     d: np.ndarray | None = field(repr=False)
     loops: list = field(repr=False)
     checks: dict = field(default_factory=dict)
+    machine: machines.Machine | None = field(default=None, repr=False)  # what K is designed for
 
     def to_json(self) -> dict:
         w = self.weights
         return {
             "system": self.system,
+            # the machine file (None: the paper's machine), its fingerprint and every value used
+            "machine": machine_file.summary(self.machine or machines.MACHINES[self.system]),
             "wiring": self.checks.get("wiring"),
             "additive": self.checks.get("wiring") == "additive",  # the PreFilter FMU's default wiring
             "K": {k: np.atleast_2d(getattr(self.K, k)).tolist() for k in "ABCD"},
@@ -114,8 +118,9 @@ def design(
 
     Parameters
     ----------
-    system : {"scara", "crane"}
-        The plant of section 3 or 4.
+    system : {"scara", "crane"} or Machine
+        The plant of section 3 or 4: the paper's, or a ``machines.Machine`` (a machine file's,
+        ``machines.file.load``) whose nominal p0, box, grid, reference and operating points it uses.
     wiring : {"additive", "error"}
         The pre-filter wiring K is designed for: "additive" (default, ybar_r = r + K (r - y) with
         the flat feed-forward) or "error" (the paper's eqs 8-11, ybar_r = K (r - y));
@@ -146,11 +151,11 @@ def design(
     ArithmeticError
         No equilibrium with output y*, or no admissible gamma below 1e12.
     """
-    if system not in CONTROLS:
+    if not isinstance(system, machines.Machine) and system not in CONTROLS:
         raise ValueError(f"system {system!r}: expected one of {SYSTEMS}")
     if wiring not in machines.WIRINGS:
         raise ValueError(f"wiring {wiring!r}: expected one of {tuple(machines.WIRINGS)}")
-    control = CONTROLS[system]
+    control = control_for(system)
     machine = control.machine
     if paper_weights is None:
         paper_weights = machine.paper_cover[wiring]
@@ -258,7 +263,7 @@ def design(
             ),
         }
     checks["wall_time_s"] = time.perf_counter() - start
-    return Design(system, K, channels, weights, G0, omega, grid, y_star, E, d, loops, checks)
+    return Design(machine.name, K, channels, weights, G0, omega, grid, y_star, E, d, loops, checks, machine)
 
 
 def _second_order_parameters(M) -> tuple[float, float]:

@@ -132,12 +132,12 @@ def scara_system_weights(wiring: str, paper_cover: bool = False) -> Weights:
     return for_wiring(scara_weights(paper_cover), wiring, boost=lag(2.0, 1000.0))
 
 
-def crane_system_weights(wiring: str, paper_cover: bool = False) -> Weights:
+def crane_system_weights(wiring: str, paper_cover: bool = False, omega_r: float | None = None) -> Weights:
     """The crane design's weights in ``wiring`` (W1 None: fitted by the cover). Additive: We x
-    lag(1, 1000) x peak(2 rad/s), rho = 2000."""
-    return for_wiring(
-        crane_weights(paper_cover), wiring, boost=lag(1.0, 1000.0), extra=peak(CRANE_REFERENCE_OMEGA), rho=2000.0
-    )
+    lag(1, 1000) x peak(omega_r), rho = 2000; omega_r: the reference's frequency (default eq 36's
+    2 rad/s; a machine file's reference may move it)."""
+    omega_r = CRANE_REFERENCE_OMEGA if omega_r is None else omega_r
+    return for_wiring(crane_weights(paper_cover), wiring, boost=lag(1.0, 1000.0), extra=peak(omega_r), rho=2000.0)
 
 
 def response(tf: ct.TransferFunction, omega: np.ndarray) -> np.ndarray:
