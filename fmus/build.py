@@ -3,11 +3,14 @@
 Each FMU's resources hold a small entry module (``ENTRY``, below), the ``plants``,
 ``controllers`` and ``fmus`` packages it wraps (the same code the monolithic loop runs), a
 ``requirements.txt`` for the importing machine and, for the sized units, ``unit_config.json``;
-``documentation/index.html`` describes the unit (``fmus.documentation``).
+``documentation/index.html`` describes the unit (``fmus.documentation``). A machine file's
+machine (``machines.file``) gives its plant and feedback a ``unit_config.json`` too: their
+parameters' start values (p0) and the plant's start; the paper's machine builds them without.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
 import subprocess
@@ -25,7 +28,7 @@ from pythonfmu import FmuBuilder
 import varload
 from varload import controllers, machines, plants
 from varload.controllers.reference import crane_sinusoid
-from varload.machines import MACHINES, SCARA_STEP
+from varload.machines import MACHINES
 
 from .base import slave_class
 
@@ -75,50 +78,88 @@ class UnitSpec:
     config: dict | None = field(default=None)
 
 
-def reference_configs() -> list[UnitSpec]:
-    from varload.controllers.crane import CraneFeedback
+def _scara_reference(scara) -> UnitSpec:
     from varload.controllers.scara import ScaraFeedback
 
-    sine = crane_sinusoid()
-    scara_fb, crane_fb = ScaraFeedback(), CraneFeedback()  # kind 3 assumes the feedback's default lambda
-    scara, crane = MACHINES["scara"], MACHINES["crane"]
-    return [
-        UnitSpec(
-            "ScaraReference",
-            "varload_reference.py",
-            {
-                "model_name": "ScaraReference",
-                "system": "SCARA",
-                "order": scara.reference_order,
-                "kind": scara.reference_kind[None],
-                "amplitude": list(SCARA_STEP),
-                "t_step": 1.0,
-                "omega_m": scara.model.omega_m,
-                "xi_m": scara.model.xi_m,
-                "lambda": [[l2, l1] for l1, l2 in zip(scara_fb.lambda1.tolist(), scara_fb.lambda2.tolist())],
-                "units": CHANNEL_UNITS["scara"],
-            },
-        ),
-        UnitSpec(
-            "CraneReference",
-            "varload_reference.py",
-            {
-                "model_name": "CraneReference",
-                "system": "crane",
-                "order": crane.reference_order,
-                "kind": crane.reference_kind[None],
-                "amplitude": sine.amplitude.tolist(),
-                "offset": sine.offset.tolist(),
-                "omega": sine.omega.tolist(),
-                "phase": sine.phase.tolist(),
-                "t_step": 0.0,
-                "omega_m": crane.model.omega_m,
-                "xi_m": crane.model.xi_m,
-                "lambda": [crane_fb.lambda_x.tolist(), crane_fb.lambda_z.tolist()],
-                "units": CHANNEL_UNITS["crane"],
-            },
-        ),
-    ]
+    scara_fb = ScaraFeedback()  # kind 3 assumes the feedback's default lambda
+    return UnitSpec(
+        "ScaraReference",
+        "varload_reference.py",
+        {
+            "model_name": "ScaraReference",
+            "system": "SCARA",
+            "order": scara.reference_order,
+            "kind": scara.reference_kind[None],
+            "amplitude": list(scara.reference.amplitude),
+            "t_step": scara.reference.t_step,
+            "omega_m": scara.model.omega_m,
+            "xi_m": scara.model.xi_m,
+            "lambda": [[l2, l1] for l1, l2 in zip(scara_fb.lambda1.tolist(), scara_fb.lambda2.tolist())],
+            "units": CHANNEL_UNITS["scara"],
+        },
+    )
+
+
+def _crane_reference(crane) -> UnitSpec:
+    from varload.controllers.crane import CraneFeedback
+
+    sine = crane_sinusoid(declared=crane.reference)
+    crane_fb = CraneFeedback()  # kind 3 assumes the feedback's default lambda
+    return UnitSpec(
+        "CraneReference",
+        "varload_reference.py",
+        {
+            "model_name": "CraneReference",
+            "system": "crane",
+            "order": crane.reference_order,
+            "kind": crane.reference_kind[None],
+            "amplitude": sine.amplitude.tolist(),
+            "offset": sine.offset.tolist(),
+            "omega": sine.omega.tolist(),
+            "phase": sine.phase.tolist(),
+            "t_step": 0.0,
+            "omega_m": crane.model.omega_m,
+            "xi_m": crane.model.xi_m,
+            "lambda": [crane_fb.lambda_x.tolist(), crane_fb.lambda_z.tolist()],
+            "units": CHANNEL_UNITS["crane"],
+        },
+    )
+
+
+REFERENCES = {"scara": _scara_reference, "crane": _crane_reference}  # machine -> its Reference unit
+
+
+def reference_configs(machines: dict | None = None) -> list[UnitSpec]:
+    """The Reference unit of each machine of ``machines`` (default ``MACHINES``), its reference's values."""
+    return [REFERENCES[name](m) for name, m in (MACHINES if machines is None else machines).items()]
+
+
+def _values(machine) -> dict:
+    """What a plant and feedback of ``machine`` take at build time (fmus.config.machine_values)."""
+    p = machine.base()
+    return {
+        "parameters": {f.name: float(getattr(p, f.name)) for f in dataclasses.fields(p)},
+        "y0": [float(v) for v in machine.start_output()],
+    }
+
+
+def machine_units(machines: dict | None = None) -> list[UnitSpec]:
+    """The plant and feedback of each machine of ``machines`` (default ``MACHINES``): the
+    paper's units (``FIXED_UNITS``), or, where a machine file changes their start values
+    (nominal parameters, the plant's start), the same units configured with the file's."""
+    specs = []
+    for name, m in (MACHINES if machines is None else machines).items():
+        values = _values(m)
+        config = None
+        if values != _values(MACHINES[name]):  # the paper's values: the paper's units, byte for byte
+            source = {"path": m.file.path, "sha256": m.file.sha256} if m.file is not None else None
+            config = {**values, "machine": source}
+        for role in ("Plant", "Feedback"):
+            spec = next(s for s in FIXED_UNITS if s.model_name == f"{m.stem}{role}")
+            specs.append(
+                spec if config is None else dataclasses.replace(spec, config={"model_name": spec.model_name, **config})
+            )
+    return specs
 
 
 def prefilter_spec(design: dict) -> UnitSpec:
@@ -277,6 +318,7 @@ def build_all(
     native_dir: Path | None = None,
     fmi3_dir: Path | None = None,
     prefilters_only: bool = False,
+    machines: dict | None = None,
 ) -> list[Path]:
     """Build the fixed units, both references and one PreFilter per design file.
 
@@ -294,13 +336,18 @@ def build_all(
         Also write each native unit as FMI 3.0 there (needs ``native_dir``).
     prefilters_only : bool
         Build only the PreFilter units of ``designs`` (the other units exist already).
+    machines : dict, optional
+        {system: Machine} whose plant, feedback and reference units to build (default
+        ``MACHINES``, the paper's; a machine file's machine gives its own start values).
 
     Returns
     -------
     list of Path
         The FMUs written (the pythonfmu ones, then the native ones).
     """
-    specs = (FIXED_UNITS + reference_configs() if not prefilters_only else []) + design_specs(designs)
+    specs = (machine_units(machines) + reference_configs(machines) if not prefilters_only else []) + design_specs(
+        designs
+    )
     with tempfile.TemporaryDirectory(prefix="varload_shim_") as tmp:
         shim = compile_shim(Path(tmp) / "shim.so") if use_shim else None
         built = [build_unit(s, out_dir, shim) for s in specs]

@@ -22,10 +22,11 @@ Q_UNITS = [joint_unit(i, "rad", "m") for i in JOINTS]
 QD_UNITS = [joint_unit(i, "rad/s", "m/s") for i in JOINTS]
 
 
-def declare_scara_parameters(slave, tunable_uncertain: bool) -> None:
+def declare_scara_parameters(slave, tunable_uncertain: bool, p: ScaraParams | None = None) -> None:
     """The physical parameters of eqs 13-18 (shared by the plant and its feedback): masses and
-    lengths > 0, frictions and g >= 0 (as ``ScaraParams.validate``)."""
-    p = ScaraParams()
+    lengths > 0, frictions and g >= 0 (as ``ScaraParams.validate``); start values ``p`` (default
+    Table 1's)."""
+    p = ScaraParams() if p is None else p
     for name, unit, text in SCALARS:
         slave.parameter(
             name, getattr(p, name), unit, text, tunable=tunable_uncertain and name in UNCERTAIN, bound=POSITIVE

@@ -6,6 +6,7 @@ from pythonfmu import Boolean
 from varload.controllers.crane import CraneFeedback as FlatFeedback
 from varload.fmus.base import VarloadSlave, feedforward_rows
 from varload.fmus.bounds import POSITIVE
+from varload.fmus.config import machine_values
 from varload.fmus.integrate import rk4, substeps
 from varload.fmus.varload_crane_plant import BOUNDS, STATE_BOUNDS
 from varload.machines import CRANE_STATES, DERIVATIVE_SUFFIX
@@ -30,7 +31,8 @@ class CraneFeedback(VarloadSlave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        p0 = CraneParams()
+        values = machine_values(self.resources)  # a machine file's p0, {} for Table 2's
+        p0 = CraneParams(**values.get("parameters", {}))
         for name, attr, unit, text in [
             ("m0", "m", "kg", "nominal load mass"),
             ("M0", "M", "kg", "nominal cart mass"),
@@ -67,7 +69,7 @@ class CraneFeedback(VarloadSlave):
         )
         # start values at the idle load (0, 2) m, not zeros: a host may read F, T before it
         # propagates the inputs (libcosim does), and L = 0 is a singular point
-        idle = crane.idle_state(0.0, 2.0, p0)
+        idle = crane.idle_state(*values.get("y0", (0.0, 2.0)), p0)
         self.input_vector(
             "x_in",
             [n for n, _, _ in STATES],
@@ -77,6 +79,7 @@ class CraneFeedback(VarloadSlave):
             bound=STATE_BOUNDS,
         )
         ref0 = np.zeros(len(REF_NAMES))
+        ref0[0] = values.get("y0", (0.0,))[0]  # xr
         ref0[1] = idle[1]  # zr
         self.input_vector(
             "ref", REF_NAMES, [u for u in REF_UNITS for _ in (0, 1)], "load reference and its derivatives", start=ref0

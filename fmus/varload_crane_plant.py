@@ -4,6 +4,7 @@ import math
 
 from varload.fmus.base import VarloadSlave
 from varload.fmus.bounds import FINITE, NONNEGATIVE, POSITIVE, Bound
+from varload.fmus.config import machine_values
 from varload.fmus.integrate import rk4, substeps
 from varload.machines import CRANE_STATES, MACHINES
 from varload.plants import crane
@@ -34,11 +35,12 @@ class CranePlant(VarloadSlave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        p = CraneParams()
+        values = machine_values(self.resources)  # a machine file's start values, {} for Table 2's
+        p = CraneParams(**values.get("parameters", {}))
         uncertain = {u.name for u in crane.UNCERTAIN}
         for name, unit, text in PHYSICAL:
             self.parameter(name, getattr(p, name), unit, text, tunable=name in uncertain, bound=BOUNDS[name])
-        idle = crane.idle_state(0.0, 2.0, p)
+        idle = crane.idle_state(*values.get("y0", (0.0, 2.0)), p)  # at rest where the reference starts
         self.parameter_vector(
             "x0",
             idle,

@@ -6,8 +6,10 @@ from pythonfmu import Boolean
 from varload.controllers.scara import ScaraFeedback as ComputedTorque
 from varload.fmus.base import VarloadSlave, feedforward_rows
 from varload.fmus.bounds import POSITIVE
+from varload.fmus.config import machine_values
 from varload.fmus.scara_parameters import JOINTS, Q_UNITS, QD_UNITS, declare_scara_parameters, scara_params
 from varload.fmus.si_units import joint_unit
+from varload.plants.scara import ScaraParams
 
 SIGNALS = ("q", "qd", "yr", "yr_d", "yr_dd")
 FEEDFORWARD = (
@@ -35,7 +37,8 @@ class ScaraFeedback(VarloadSlave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        declare_scara_parameters(self, tunable_uncertain=False)
+        values = machine_values(self.resources)  # a machine file's p0, {} for Table 1's
+        declare_scara_parameters(self, tunable_uncertain=False, p=ScaraParams(**values.get("parameters", {})))
         default = ComputedTorque()
         # > 0: s^2 + lambda1 s + lambda2 is Hurwitz exactly then
         self.parameter_vector("lambda1", default.lambda1, "1/s", "tracking gain lambda1 of joint", bound=POSITIVE)

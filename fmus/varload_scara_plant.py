@@ -4,11 +4,13 @@ import numpy as np
 
 from varload.fmus.base import VarloadSlave
 from varload.fmus.bounds import POSITIVE
+from varload.fmus.config import machine_values
 from varload.fmus.integrate import rk4, substeps
 from varload.fmus.scara_parameters import JOINTS, Q_UNITS, QD_UNITS, declare_scara_parameters, scara_params
 from varload.fmus.si_units import joint_unit
 from varload.machines import MACHINES
 from varload.plants import scara
+from varload.plants.scara import ScaraParams
 
 
 class ScaraPlant(VarloadSlave):
@@ -22,8 +24,9 @@ class ScaraPlant(VarloadSlave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        declare_scara_parameters(self, tunable_uncertain=True)
-        self.parameter_vector("q0", np.zeros(4), Q_UNITS, "initial position of joint")
+        values = machine_values(self.resources)  # a machine file's start values, {} for Table 1's
+        declare_scara_parameters(self, tunable_uncertain=True, p=ScaraParams(**values.get("parameters", {})))
+        self.parameter_vector("q0", values.get("y0", np.zeros(4)), Q_UNITS, "initial position of joint")
         self.parameter_vector("qd0", np.zeros(4), QD_UNITS, "initial velocity of joint")
         self.parameter("max_substep", 1e-3, "s", "largest RK4 substep inside a communication step", bound=POSITIVE)
         self.input_vector(
