@@ -4,27 +4,32 @@ for ``varload reproduce``, ``varload robustness`` and ``varload build``.
 ``build/designs/<system>.json`` (the additive wiring, the SSPs' default) and
 ``<system>_error.json``; ``build/fmus`` (pythonfmu) and ``build/native`` (generated C);
 ``build/ssp/*.ssp`` and ``build/error/ssp/*.ssp`` (the pre-filter loops with the error wiring's K).
+Each stage takes the machines to build for (``{system: Machine}``, default the paper's
+``MACHINES``; a machine file's replaces its system's, ``machines.file``); a design file names the
+machine it was made for, and ``check_designs`` refuses one made for another.
 """
 
 from __future__ import annotations
 
 import functools
+import json
 import multiprocessing
 import shutil
 from pathlib import Path
 
 from varload.cosim.ssp import pack
 from varload.fmus.build import FMU_KINDS
-from varload.machines import MACHINES
+from varload.machines import MACHINES, Machine, resolve
+from varload.machines import file as machine_file
 
-from .systems import SOURCE_DIR, SYSTEMS
+from .systems import SOURCE_DIR, SYSTEMS, committed, machine_systems
 
 WIRING_ORDER = ("additive", "error")  # the default wiring's design first: its runs start while the other is made
 
 
-def design_into(system: str, wiring: str, path: Path) -> dict:
-    """Design K for ``system`` and ``wiring`` into the file ``path``; return the design's checks
-    (module-level: it runs in the main job's worker processes)."""
+def design_into(system: str | Machine, wiring: str, path: Path) -> dict:
+    """Design K for ``system`` (a name or a Machine) and ``wiring`` into the file ``path``; return
+    the design's checks (module-level: it runs in the main job's worker processes)."""
     from varload.controllers.prefilter.design import design  # python-control's imports are slow: not in every process
 
     d = design(system, wiring=wiring)
@@ -32,13 +37,55 @@ def design_into(system: str, wiring: str, path: Path) -> dict:
     return d.checks
 
 
-def pack_systems(units: Path, ssp_dir: Path, select=lambda spec: True) -> list[Path]:
-    """Pack each system of ``study.systems.SYSTEMS`` that ``select`` takes, with the FMUs in
-    ``units``, into ``ssp_dir/<system>.ssp``; the paths written."""
-    return [pack(spec, units, ssp_dir, sources=SOURCE_DIR) for spec in SYSTEMS.values() if select(spec)]
+def pack_systems(units: Path, ssp_dir: Path, select=lambda spec: True, machines: dict | None = None) -> list[Path]:
+    """Pack each system of ``machines`` (default ``MACHINES``: ``study.systems.SYSTEMS``) that
+    ``select`` takes, with the FMUs in ``units``, into ``ssp_dir/<system>.ssp``; the paths
+    written. The paper's systems come from the committed ``ssp/``, a machine file's from memory."""
+    specs = (
+        SYSTEMS.values() if machines is None else [s for m in machines.values() for s in machine_systems(m).values()]
+    )
+    return [
+        pack(spec, units, ssp_dir, sources=SOURCE_DIR if committed(spec) else None) for spec in specs if select(spec)
+    ]
 
 
-def prepare_build(build: Path, fmus: str = "native", ready=None, pool=None) -> tuple[dict, dict]:
+def design_machine(path: Path) -> str | None:
+    """The fingerprint (``machines.file.fingerprint``) of the machine a design file was made for;
+    None for a design that names none (made by hand, or before designs named their machine)."""
+    recorded = json.loads(Path(path).read_text()).get("machine")
+    return recorded.get("fingerprint") if isinstance(recorded, dict) else None
+
+
+def _which(path: str | None, system: str) -> str:
+    return path if path else f"the paper's {system}"
+
+
+def check_designs(designs, machines: dict) -> None:
+    """Refuse a design file made for another machine than the one built for its system.
+
+    Raises
+    ------
+    ValueError : a design whose machine (its values) differs from ``machines[its system]``
+    """
+    wrong = []
+    for path in designs:
+        data = json.loads(Path(path).read_text())
+        system, machine = data.get("system"), machines.get(data.get("system"))
+        made_for = design_machine(path)
+        if machine is None or made_for is None or made_for == machine_file.fingerprint(machine):
+            continue
+        ours = machine.file.path if machine.file else None
+        wrong.append(
+            f"{path} was designed for {_which((data['machine'].get('file') or {}).get('path'), system)}, not for "
+            f"{_which(ours, system)}: design it again (varload design {system}{f' --machine {ours}' if ours else ''})"
+        )
+    if wrong:
+        raise ValueError("\n".join(wrong))
+
+
+def prepare_build(
+    build: Path, fmus: str = "native", ready=None, pool=None, machines: dict | None = None
+) -> tuple[dict, dict]:
     """Design K for each system and wiring, build the FMUs and pack the SSPs under ``build``.
 
     Returns ({(system, wiring): design checks}, {wiring or None: folder of its .ssp files}); the
@@ -49,7 +96,10 @@ def prepare_build(build: Path, fmus: str = "native", ready=None, pool=None) -> t
     systems of a wiring are packed: None (without K) before any design, then "additive" and
     "error" (the main job starts their runs while the next design is made). ``pool``: a
     ``cosim.batch.worker_pool`` that makes the four designs while the units without K are built.
+    ``machines``: {system: Machine} to build for (default ``MACHINES``; only these are designed,
+    built and packed).
     """
+    machines = MACHINES if machines is None else {name: resolve(m) for name, m in machines.items()}
     if fmus not in FMU_KINDS:
         raise ValueError(f"fmus = {fmus!r}: expected one of {FMU_KINDS}")
     from varload.fmus.build import build_all
@@ -65,19 +115,21 @@ def prepare_build(build: Path, fmus: str = "native", ready=None, pool=None) -> t
             else f"{system}_{wiring}.json"
         )  # wiring keeps <system>.json
         for wiring in WIRING_ORDER
-        for system in MACHINES
+        for system in machines
     }
     # the four designs in the pool while the units without K are built here, or one by one below
-    designed = {key: later(pool, design_into, *key, path) for key, path in files.items()} if pool else {}
+    designed = (
+        {key: later(pool, design_into, machines[key[0]], key[1], path) for key, path in files.items()} if pool else {}
+    )
     native = build / "native" if fmus == "native" else None
-    build_all(build / "fmus", [], native_dir=native)  # every unit but K
-    pack_systems(native or build / "fmus", ssp_dirs[None], lambda spec: not spec.name.endswith("_prefilter"))
+    build_all(build / "fmus", [], native_dir=native, machines=machines)  # every unit but K
+    pack_systems(native or build / "fmus", ssp_dirs[None], lambda spec: not spec.name.endswith("_prefilter"), machines)
     if ready is not None:
         ready(None, ssp_dirs)
     for wiring in WIRING_ORDER:
-        for system in MACHINES:
+        for system, machine in machines.items():
             key = (system, wiring)
-            designs[key] = designed[key]() if key in designed else design_into(system, wiring, files[key])
+            designs[key] = designed[key]() if key in designed else design_into(machine, wiring, files[key])
         root = build if wiring == "additive" else build / wiring
         native = root / "native" if fmus == "native" else None
         if wiring != "additive":  # only K differs: the other units are the additive build's
@@ -86,8 +138,8 @@ def prepare_build(build: Path, fmus: str = "native", ready=None, pool=None) -> t
                 for fmu in (build / kind).glob("*.fmu"):
                     if not fmu.stem.endswith("PreFilter"):
                         shutil.copy2(fmu, root / kind / fmu.name)
-        build_all(root / "fmus", [files[s, wiring] for s in MACHINES], native_dir=native, prefilters_only=True)
-        pack_systems(native or root / "fmus", ssp_dirs[wiring], lambda spec: spec.name.endswith("_prefilter"))
+        build_all(root / "fmus", [files[s, wiring] for s in machines], native_dir=native, prefilters_only=True)
+        pack_systems(native or root / "fmus", ssp_dirs[wiring], lambda spec: spec.name.endswith("_prefilter"), machines)
         if ready is not None:
             ready(wiring, ssp_dirs)
     return designs, ssp_dirs

@@ -1,5 +1,6 @@
 """Figures of the study, like the paper's (SCARA Figs. 4-5, crane Figs. 8-12), each machine's as
-``machines.Machine.paper_figures`` and ``vertex_figures`` declare them."""
+``machines.Machine.paper_figures`` and ``vertex_figures`` declare them; ``machines``: the machines
+studied (default the paper's, ``MACHINES``; a machine file's colours its vertices over its box)."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from varload.machines import MACHINES
+from varload.machines import MACHINES, Machine, resolve
 
 from .metrics import load_runs
 
@@ -46,12 +47,12 @@ def _lines(ax, curves, colors, lw=0.7):
         ax.autoscale_view()
 
 
-def study_figures(out: Path, labels: list[str], loaded: dict | None = None) -> list[Path]:
+def study_figures(out: Path, labels: list[str], loaded: dict | None = None, machines: dict | None = None) -> list[Path]:
     """Every vertex of the grid studies ``labels`` (one row each), in each machine's
     ``vertex_figures``, coloured by its first axis; ``loaded``: {label: runs} already read."""
     matplotlib, plt = _mpl()
     written = []
-    for system, machine in MACHINES.items():
+    for system, machine in (MACHINES if machines is None else machines).items():
         studies = [lb for lb in labels if lb.startswith(f"{system}_")]
         colour = next(u for u in machine.uncertain if u.name == machine.axes[0])
         norm, cmap = matplotlib.colors.Normalize(colour.low, colour.high), plt.get_cmap(machine.colormap)
@@ -91,11 +92,11 @@ def study_figures(out: Path, labels: list[str], loaded: dict | None = None) -> l
     return written
 
 
-def representative(system: str, rows: list[dict]) -> list[int]:
+def representative(system: str | Machine, rows: list[dict]) -> list[int]:
     """Five representative vertices: the nominal one and the four extreme corners of the
     machine's two axes (SCARA: payload low/high x friction low/high, every friction at the same
     relative bound; crane: m low/high x M low/high)."""
-    machine = MACHINES[system]
+    machine = resolve(system)
     names = list(machine.axes)
     vals = np.array([[float(r[n]) for n in names] for r in rows])
     picks = [0]
@@ -112,16 +113,16 @@ def representative(system: str, rows: list[dict]) -> list[int]:
     return picks
 
 
-def representative_figures(out: Path, loaded: dict | None = None) -> list[Path]:
+def representative_figures(out: Path, loaded: dict | None = None, machines: dict | None = None) -> list[Path]:
     """The paper's figures for five representative vertices: top without K, bottom with K
     (default wiring), the same axes (SCARA Figs. 4-5, crane Figs. 8-12); ``loaded`` as above."""
     matplotlib, plt = _mpl()
     written = []
-    for system, machine in MACHINES.items():
+    for system, machine in (MACHINES if machines is None else machines).items():
         pair = [_runs(out, f"{system}_{kind}", loaded) for kind in ("nominal", "additive")]
         if not pair[0] or not pair[1]:
             continue
-        picks = representative(system, [row for row, _ in pair[0]])
+        picks = representative(machine, [row for row, _ in pair[0]])
         names = list(machine.axes)
         figs = machine.paper_figures
         for fname, qs in figs:
@@ -145,7 +146,7 @@ def representative_figures(out: Path, loaded: dict | None = None) -> list[Path]:
             for c in range(len(qs)):
                 axes[1, c].set_xlabel("time (s)")
             axes[0, 0].legend(fontsize=7)
-            fig.suptitle(f"{system}: five representative vertices", fontsize=10)
+            fig.suptitle(f"{machine.label}: five representative vertices", fontsize=10)
             fig.tight_layout()
             written.append(out / f"{fname}.png")
             fig.savefig(written[-1], dpi=90)

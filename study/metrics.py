@@ -7,7 +7,8 @@ themselves, and takes them from the saved samples.
 
 Errors are taken against the paper's reference itself (``machines.Machine.target``: the SCARA's steps,
 eq 36 for the crane) from the settling window on (``machines.Machine.settle``), and against
-M(s)'s response to it (eq 20) over the whole run.
+M(s)'s response to it (eq 20) over the whole run. ``system`` is a machine's name (the paper's)
+or a ``machines.Machine`` (a machine file's: its reference and window).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import numpy as np
 
 from varload.cosim.batch import read_index
 from varload.cosim.results import read_csv
-from varload.machines import MACHINES, ReferenceModel
+from varload.machines import MACHINES, Machine, ReferenceModel, resolve
 
 OUTPUTS = {name: [f"plant.{o}" for o in m.outputs] for name, m in MACHINES.items()}  # the tracked outputs' columns
 # what the study records: the tracked outputs, then what the figures show
@@ -26,9 +27,14 @@ RECORD = {name: OUTPUTS[name] + list(m.record) for name, m in MACHINES.items()}
 SETTLE = {name: m.settle for name, m in MACHINES.items()}  # s: after the SCARA step / the crane's start-up
 
 
-def target(system: str, t: np.ndarray) -> np.ndarray:
+def target(system: str | Machine, t: np.ndarray) -> np.ndarray:
     """The paper's reference of ``system`` at the sample times, shape (len(t), outputs)."""
-    return MACHINES[system].target(t)
+    return resolve(system).target(t)
+
+
+def outputs(system: str | Machine) -> list[str]:
+    """The tracked outputs' columns of ``system``."""
+    return OUTPUTS[resolve(system).name]
 
 
 METRICS = ("worst", "ms", "bias", "end", "worst_M", "ms_M")  # per output, in each run's index row
@@ -63,18 +69,19 @@ def model_response(t: np.ndarray, r: np.ndarray, model: ReferenceModel) -> np.nd
 _TARGETS: dict = {}  # (system, time grid) -> (reference, M's response): the same for every vertex
 
 
-def _targets(system: str, t: np.ndarray):
-    key = (system, t.size, float(t[0]), float(t[-1]))
+def _targets(system: str | Machine, t: np.ndarray):
+    machine = resolve(system)
+    key = (machine.name, machine.reference, machine.model, t.size, float(t[0]), float(t[-1]))
     if key not in _TARGETS:
-        ref = target(system, t)
-        model = MACHINES[system].model
+        ref = machine.target(t)
+        model = machine.model
         if len(_TARGETS) >= 8:  # a study has a handful of grids (systems x horizons x steps)
             _TARGETS.clear()
         _TARGETS[key] = ref, np.column_stack([model_response(t, ref[:, k], model) for k in range(ref.shape[1])])
     return _TARGETS[key]
 
 
-def vertex_metrics(system: str, result) -> dict:
+def vertex_metrics(system: str | Machine, result) -> dict:
     """One run's metrics per output (module-level: it runs on the workers as ``reduce``).
 
     worst, ms, bias: max |e|, mean e^2 and mean e from the settling window on, e = y - the paper's
@@ -82,10 +89,10 @@ def vertex_metrics(system: str, result) -> dict:
     the whole run.
     """
     t = np.asarray(result["time"])
-    keep = t >= SETTLE[system] - 1e-9
+    keep = t >= resolve(system).settle - 1e-9
     ref, m_resp = _targets(system, t)
     out = {}
-    for k, name in enumerate(OUTPUTS[system]):
+    for k, name in enumerate(outputs(system)):
         y = np.asarray(result[name])
         e, e_m = (y - ref[:, k]), y - m_resp[:, k]
         values = (
@@ -123,33 +130,33 @@ def value(row: dict, metric: str, output: str) -> float:
         ) from None
 
 
-def per_run(rows: list[dict], system: str, metric: str) -> dict[str, np.ndarray]:
+def per_run(rows: list[dict], system: str | Machine, metric: str) -> dict[str, np.ndarray]:
     """{output: that metric of every run}, in the rows' order; a failed run counts as inf."""
-    return {name: np.array([value(r, metric, name) for r in rows]) for name in OUTPUTS[system]}
+    return {name: np.array([value(r, metric, name) for r in rows]) for name in outputs(system)}
 
 
-def spread(runs, system: str, at: float | None = None) -> dict[str, float]:
+def spread(runs, system: str | Machine, at: float | None = None) -> dict[str, float]:
     """Per output: the largest spread across the finished runs' saved samples from the settling
     window on (or at the sample nearest ``at``)."""
     ok = [r for _, r in runs if r is not None]
     if len(ok) < 2:
-        return {name: 0.0 for name in OUTPUTS[system]}
+        return {name: 0.0 for name in outputs(system)}
     t = ok[0]["time"]
-    pick = [int(np.argmin(np.abs(t - at)))] if at is not None else t >= SETTLE[system] - 1e-9
-    return {name: float(np.ptp(np.array([r[name][pick] for r in ok]), axis=0).max()) for name in OUTPUTS[system]}
+    pick = [int(np.argmin(np.abs(t - at)))] if at is not None else t >= resolve(system).settle - 1e-9
+    return {name: float(np.ptp(np.array([r[name][pick] for r in ok]), axis=0).max()) for name in outputs(system)}
 
 
-def summary(system: str, runs) -> dict:
+def summary(system: str | Machine, runs) -> dict:
     """Per output over the finished runs of one study: worst and RMS error to the reference and
     to M, spread, and the SCARA's offset at the end / the crane's bias; ``vertices_ok``."""
     rows = [row for row, res in runs if row.get("status") == "ok"]
     if not rows:
         return {"vertices_ok": 0}
     res = {}
-    machine = MACHINES[system]
+    machine = resolve(system)
     # a step settles: its spread at the window's start and its end offset; a sinusoid moves on: its bias
     spreads, at_settle = spread(runs, system), spread(runs, system, at=machine.settle) if machine.steps else {}
-    for name in OUTPUTS[system]:
+    for name in outputs(system):
         get = {m: np.array([value(r, m, name) for r in rows]) for m in METRICS}
         entry = {
             "worst_to_reference": float(get["worst"].max()),
@@ -168,7 +175,7 @@ def summary(system: str, runs) -> dict:
     return res
 
 
-def per_vertex(runs, system: str) -> dict:
+def per_vertex(runs, system: str | Machine) -> dict:
     """What the claims need of one study (``claims.check``, ``claims.offset_rows``): per output
     the worst error after the window and the end error of every run (inf for a failed run), and
     the spread across the vertices; ``keys`` and the number ``failed``.
@@ -180,6 +187,6 @@ def per_vertex(runs, system: str) -> dict:
     if res["failed"] == len(rows):
         return res
     worst, end, spreads = per_run(rows, system, "worst"), per_run(rows, system, "end"), spread(runs, system)
-    for name in OUTPUTS[system]:
+    for name in outputs(system):
         res[name] = {"worst": worst[name], "end": end[name], "spread": spreads[name]}
     return res

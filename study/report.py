@@ -1,17 +1,23 @@
-"""The study's report stage: ``report.md`` from the summary the main job writes to ``metrics.json``."""
+"""The study's report stage: ``report.md`` from the summary the main job writes to ``metrics.json``,
+for the machines studied (default the paper's; a machine file's is named with its values)."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from varload.machines import MACHINES
+import numpy as np
 
+from varload.machines import MACHINES, Machine, resolve
+
+from .machine_report import machines_section
 from .metrics import OUTPUTS
 
 
-def wiring_sentence(system: str, studies: dict) -> str:
+def wiring_sentence(system: str | Machine, studies: dict) -> str:
     """Which wiring tracks a machine's sinusoid (the crane's eq 36), from the numbers, and why."""
-    outputs, machine = OUTPUTS[system], MACHINES[system]
+    machine = resolve(system)
+    system = machine.name
+    outputs = OUTPUTS[system]
     a, e = studies.get(f"{system}_additive", {}), studies.get(f"{system}_error", {})
     if any(o not in a or o not in e for o in outputs):
         return f"{system.capitalize()} wirings: not enough finished runs to compare."
@@ -23,11 +29,16 @@ def wiring_sentence(system: str, studies: dict) -> str:
         f"{system.capitalize()}: the **{better}** wiring tracks the {machine.reference_omega:g} rad/s sinusoid "
         f"of eq 36 (RMS error in {' plus '.join(o.split('.')[-1] for o in outputs)} {rb:.3g} m from "
         f"t = {machine.settle:g} s, against {rw:.3g} m with the {worse} wiring; the RMS of the sinusoid "
-        "itself is 0.71 m per axis). In the additive wiring the feedback keeps r's derivatives (the flat "
+        f"itself is {_sine_rms(machine)} m per axis). In the additive wiring the feedback keeps r's derivatives (the flat "
         "feed-forward of eq 32), so the nominal loop tracks exactly and K only corrects the mismatch; in the "
         "error wiring of eqs 8-11 the feedback sees only ybar_r = K (r - y), the loop follows M(s), and M's "
         f"{machine.model.omega_m:g} rad/s bandwidth cannot follow {machine.reference_omega:g} rad/s."
     )
+
+
+def _sine_rms(machine: Machine) -> str:
+    """The RMS of the sinusoid's oscillation per axis (0.71 m for eq 36's 1 m amplitude)."""
+    return " / ".join(dict.fromkeys(f"{a / np.sqrt(2):.2g}" for a in machine.reference.amplitude))
 
 
 UNIT_KINDS = {
@@ -36,9 +47,11 @@ UNIT_KINDS = {
 }
 
 
-def write_report(out: Path, summary: dict, claim_lines=()) -> Path:
-    """``out/report.md``: the claims, the designs, the tracking table and the wirings' reading."""
-    windows = "t = " + " / ".join(f"{m.settle:g} s ({name})" for name, m in MACHINES.items())
+def write_report(out: Path, summary: dict, claim_lines=(), machines: dict | None = None) -> Path:
+    """``out/report.md``: the machines, the claims, the designs, the tracking table and the
+    wirings' reading; ``machines``: those studied (default the paper's ``MACHINES``)."""
+    machines = MACHINES if machines is None else machines
+    windows = "t = " + " / ".join(f"{m.settle:g} s ({name})" for name, m in machines.items())
     lines = [
         "# varload: reproduction of Wang & Kiss (2019)",
         "",
@@ -53,6 +66,7 @@ def write_report(out: Path, summary: dict, claim_lines=()) -> Path:
         + ", ".join(f"{k} {v:.3g}" for k, v in summary.get("continuous_deviation", {}).items())
         + ".",
         "",
+        *machines_section(machines, out / "build" / "designs"),
         "## The paper's claims, measured",
         "",
         "Default wiring of both systems: additive (ybar_r = r + K (r - y) with the flat feed-forward; "
@@ -98,25 +112,27 @@ def write_report(out: Path, summary: dict, claim_lines=()) -> Path:
         for f in m.get("failed", []):
             vertex = ", ".join(f"{k}={v}" for k, v in f.get("vertex", {}).items())
             lines.append(f"| {label} | **failed {f['key']}** ({vertex}) | {f['message'][:160]} | | | | | | |")
-    sines = [name for name, m in MACHINES.items() if not m.steps]
-    lines += ["", *(wiring_sentence(name, summary["studies"]) for name in sines), ""]
+    sines = [name for name, m in machines.items() if not m.steps]
+    lines += ["", *(wiring_sentence(machines[name], summary["studies"]) for name in sines), ""]
     so = {k: v["So_at_reference_frequency"] for k, v in summary["designs"].items() if "So_at_reference_frequency" in v}
     for name in (n for n in sines if f"{n}_error" in so and f"{n}_additive" in so):
         from varload.controllers.prefilter.weights import response
 
         e, a = so[f"{name}_error"], so[f"{name}_additive"]
-        model = MACHINES[name].model
+        machine = machines[name]
+        model = machine.model
         one_minus_m = abs(1 - response(model.transfer_function(), [e["omega"]])[0])
+        jw, size, amp = f"{e['omega']:g}j", len(machine.grid().values), f"{max(machine.reference.amplitude):g} m"
         lines += [
-            f"Why the crane's default is the additive wiring (a bound, from the linearised loops of the 50 "
+            f"Why the crane's default is the additive wiring (a bound, from the linearised loops of the {size} "
             f"vertices): in the error wiring the tracking error is So r, and the paper's model-matching "
-            f"objective T ~ M (omega_m = {model.omega_m:g} rad/s, |1 - M(2j)| = {one_minus_m:.3f}) keeps |So(2j)| between {e['min']:.3f} "
-            f"and {e['max']:.3f} at the vertices, so the 1 m sinusoid of eq 36 leaves an error of about 1 m "
+            f"objective T ~ M (omega_m = {model.omega_m:g} rad/s, |1 - M({jw})| = {one_minus_m:.3f}) keeps |So({jw})| between {e['min']:.3f} "
+            f"and {e['max']:.3f} at the vertices, so the {amp} sinusoid of eq 36 leaves an error of about {amp} "
             f"whatever K meets that objective -- more than the loop without K. In the additive wiring "
-            f"the error is So e_0 with |So(2j)| between {a['min']:.3f} and {a['max']:.3f}.",
+            f"the error is So e_0 with |So({jw})| between {a['min']:.3f} and {a['max']:.3f}.",
             "",
         ]
-    figures = ", ".join(f"`{stem}.png`" for m in MACHINES.values() for stem, _ in m.paper_figures)
+    figures = ", ".join(f"`{stem}.png`" for m in machines.values() for stem, _ in m.paper_figures)
     lines += [
         "",
         f"The paper's figures, at five representative vertices: {figures} (SCARA Figs. 4-5, crane "

@@ -3,7 +3,9 @@
 Four designs (each machine in both wirings) -> the FMUs and SSPs (``study.build``) -> every
 vertex of each study (``STUDIES``: the design grid, unseen vertices, long nominal runs) with and
 without the pre-filter (``study.vertices``, ``cosim.batch``) -> metrics (``study.metrics``), the
-paper's claims (``study.claims``), figures and ``report.md`` (``study.report``).
+paper's claims (``study.claims``), figures and ``report.md`` (``study.report``). ``run_study``
+takes the machines to study (default the paper's two; ``varload reproduce --machine FILE``: a
+machine file's, ``machines.file``).
 """
 
 from __future__ import annotations
@@ -21,7 +23,8 @@ import numpy as np
 
 from varload.cosim.batch import RunSpec, run_batch, worker_pool
 from varload.cosim.results import samples_every
-from varload.machines import MACHINES, ReferenceKind
+from varload.machines import MACHINES, Machine, ReferenceKind
+from varload.machines import file as machine_file
 
 from . import claims
 from .build import later, prepare_build
@@ -45,7 +48,7 @@ class Study:
     extra: tuple = ()  # further (unit, variable, value) overrides
 
 
-def _studies() -> list[Study]:
+def _studies(machines: dict[str, Machine] = MACHINES) -> list[Study]:
     """Per machine, on the design grid: without K, K in each wiring (and, where the additive
     wiring shapes the reference by M(s), the same loop with K disabled: K's own share); then on
     unseen vertices without and with K; then the long nominal runs of the step references."""
@@ -54,7 +57,7 @@ def _studies() -> list[Study]:
         return f"{name}_prefilter" if wiring else f"{name}_nominal"
 
     grid, unseen = [], []
-    for name, m in MACHINES.items():
+    for name, m in machines.items():
         for w in (None, "additive", "error"):
             grid.append(Study(f"{name}_{w or 'nominal'}", name, ssp(name, w), w))
             if w == "additive" and m.reference_kind[w] == ReferenceKind.MODEL_STEP:
@@ -66,7 +69,7 @@ def _studies() -> list[Study]:
         ]
     long = [
         Study(f"{name}_{w}_60s", name, ssp(name, w), w, "nominal")
-        for name, m in MACHINES.items()
+        for name, m in machines.items()
         if m.steps
         for w in ("additive", "error")
     ]
@@ -120,6 +123,7 @@ class Settings:
     progress: bool
     resume: bool
     fmus: str
+    machines: dict | None = None  # system -> the Machine studied (None: MACHINES)
 
     def count(self, st: Study) -> int:
         """How many runs a study makes here (0: skipped)."""
@@ -137,7 +141,8 @@ def run_one_study(st: Study, ssp_dirs: dict, out: Path, s: Settings, pool=None, 
     count = s.count(st)
     if count == 0 or (cancel is not None and cancel.is_set()):
         return None
-    names, specs = _study_specs(st, count, s.step, s.interval)
+    machine = (s.machines or MACHINES)[st.system]
+    names, specs = _study_specs(st, count, s.step, s.interval, machine)
     rows = run_batch(
         ssp_dirs[st.wiring] / f"{st.ssp}.ssp",
         specs,
@@ -149,7 +154,7 @@ def run_one_study(st: Study, ssp_dirs: dict, out: Path, s: Settings, pool=None, 
         scheduler=s.scheduler,
         progress=s.progress,
         resume=s.resume,
-        reduce=functools.partial(vertex_metrics, st.system),
+        reduce=functools.partial(vertex_metrics, machine),
         output_interval=s.interval,
         pool=pool,
         cancel=cancel,
@@ -173,29 +178,37 @@ def run_study(
     resume: bool = False,
     fmus: str = "native",
     interval: float | None = None,
+    machines: dict[str, Machine] | None = None,
 ) -> dict:
     """The whole study into ``out``; returns the summary written to ``out/metrics.json``.
 
+    ``machines``: {system: Machine} to study (default the paper's ``MACHINES``; a machine file's
+    machine, ``machines.file.load``, studies the user's: its designs, units, vertices and claims).
     ``interval``: seconds between the samples saved per vertex (default ``output_interval``);
     the metrics see every step wherever it is. With local workers, each wiring's studies start
     as soon as its systems are packed (while the next design is made), each as a future of its
     own; with dask or one worker they run after the build, in this thread.
     """
     t_start = time.perf_counter()
-    horizons = horizons or {name: m.stop_time for name, m in MACHINES.items()}
+    machines = MACHINES if machines is None else machines
+    studies_of = _studies(machines) if machines is not MACHINES else STUDIES
+    horizons = horizons or {name: m.stop_time for name, m in machines.items()}
     # a bad interval fails here, before any work
     interval = output_interval(step, [*horizons.values(), *([LONG_HORIZON] if long_runs else [])], interval)
-    s = Settings(n_vertices, n_unseen, step, horizons, long_runs, interval, workers, scheduler, progress, resume, fmus)
+    s = Settings(
+        n_vertices, n_unseen, step, horizons, long_runs, interval, workers, scheduler, progress, resume, fmus, machines
+    )
     build = out / "build"
     stopping = threading.Event()  # set when the main thread fails: the studies' batches stop waiting
     with worker_pool(workers) if scheduler is None and workers > 1 else contextlib.nullcontext() as pool:
         # one thread per study, each mostly waiting: the pool's queue never runs dry between batches
-        runner = concurrent.futures.ThreadPoolExecutor(len(STUDIES))
+        runner = concurrent.futures.ThreadPoolExecutor(len(studies_of))
         studies: dict[str, object] = {}  # label -> future of run_one_study (or its value, run here)
         deferred = []  # dask or one worker: (study, ssp_dirs) run after the build, in this thread
         # the continuous loops at the nominal vertex (what the step costs): without K at once, with K per design
         continuous = {
-            f"{m}_nominal": later(pool, claims.continuous_response, m, None, horizons[m], interval) for m in MACHINES
+            f"{m}_nominal": later(pool, claims.continuous_response, machine, None, horizons[m], interval)
+            for m, machine in machines.items()
         }
 
         def ready(wiring, ssp_dirs):  # prepare_build: the systems of ``wiring`` are packed
@@ -206,19 +219,24 @@ def run_study(
                 continuous.update(
                     {
                         f"{m}_additive": later(
-                            pool, claims.continuous_response, m, build / "designs" / f"{m}.json", horizons[m], interval
+                            pool,
+                            claims.continuous_response,
+                            machine,
+                            build / "designs" / f"{m}.json",
+                            horizons[m],
+                            interval,
                         )
-                        for m in MACHINES
+                        for m, machine in machines.items()
                     }
                 )
-            for st in (st for st in STUDIES if st.wiring == wiring):
+            for st in (st for st in studies_of if st.wiring == wiring):
                 if pool is not None:  # local workers: the runs go on while the main thread designs and builds
                     studies[st.label] = runner.submit(run_one_study, st, dict(ssp_dirs), out, s, pool, stopping)
                 else:
                     deferred.append((st, dict(ssp_dirs)))
 
         try:
-            designs, _ = prepare_build(build, fmus, ready, pool)
+            designs, _ = prepare_build(build, fmus, ready, pool, machines)
             results = {st.label: run_one_study(st, dirs, out, s, pool, stopping) for st, dirs in deferred}
             results.update({label: job.result() for label, job in studies.items()})  # an error surfaces here
         except BaseException:  # a failed design, build or study, Ctrl-C: every batch stops (its finished runs
@@ -228,8 +246,8 @@ def run_study(
         finally:
             runner.shutdown(wait=True)
         results = {label: r for label, r in results.items() if r is not None}
-        summary, data, loaded = _summarise(s, designs, results, continuous)
-        rows, info = _claim_rows(designs, data, horizons)
+        summary, data, loaded = _summarise(s, designs, results, continuous, studies_of)
+        rows, info = _claim_rows(designs, data, horizons, machines)
         claims.write(rows + info, out / "claims.csv")
         summary["claims"] = {"total": len(rows), "failed": [r for r in rows if not r["pass"]]}
         summary["wall_time_s"] = time.perf_counter() - t_start
@@ -249,22 +267,25 @@ def run_study(
                 if info
                 else []
             ),
+            machines,
         )
         # the figures: the paper's five vertices in a worker (from the saved files), every vertex here
         pictures = (
-            later(pool, representative_figures, out)
+            later(pool, representative_figures, out, None, machines)
             if pool is not None
-            else functools.partial(representative_figures, out, loaded)
+            else functools.partial(representative_figures, out, loaded, machines)
         )
-        study_figures(out, [st.label for st in STUDIES if st.vertices == "grid" and st.label in loaded], loaded)
+        grids = [st.label for st in studies_of if st.vertices == "grid" and st.label in loaded]
+        study_figures(out, grids, loaded, machines)
         pictures()
     return summary
 
 
-def _summarise(s: Settings, designs: dict, results: dict, continuous: dict) -> tuple[dict, dict, dict]:
+def _summarise(s: Settings, designs: dict, results: dict, continuous: dict, studies=STUDIES) -> tuple[dict, dict, dict]:
     """(the summary without its claims, each study's per-vertex data for the claims, each study's
-    saved runs), the studies in ``STUDIES``' order whichever finished first."""
-    system_of = {st.label: st.system for st in STUDIES}
+    saved runs), the studies in ``studies``' order whichever finished first."""
+    machines = s.machines or MACHINES
+    system_of = {st.label: st.system for st in studies}
     # what the communication step costs, at the nominal vertex
     deviation = {
         label: claims.deviation(system_of[label], results[label][2][0][1], job())
@@ -281,18 +302,20 @@ def _summarise(s: Settings, designs: dict, results: dict, continuous: dict) -> t
             "workers": s.workers,
             "fmus": s.fmus,
         },
+        # each machine studied: its file (None: the paper's), fingerprint and every value used
+        "machines": {name: machine_file.summary(m) for name, m in machines.items()},
         "designs": {f"{m}_{w}": _design_summary(c) for (m, w), c in designs.items()},
         "studies": {},
         "continuous_deviation": deviation,
     }
     data, loaded = {}, {}
-    for st in STUDIES:
+    for st in studies:
         if st.label not in results:
             continue
         names, rows, runs = results[st.label]
         loaded[st.label] = runs
-        data[st.label] = per_vertex(runs, st.system)
-        summary["studies"][st.label] = metrics_summary(st.system, runs)
+        data[st.label] = per_vertex(runs, machines[st.system])
+        summary["studies"][st.label] = metrics_summary(machines[st.system], runs)
         summary["studies"][st.label]["failed"] = [
             {"key": r["key"], "message": r["message"], "vertex": {n: r.get(n) for n in names}}
             for r in rows
@@ -317,9 +340,11 @@ def _design_summary(c: dict) -> dict:
     return {k: c[k] for k in keys if k in c}
 
 
-def _study_specs(st: Study, count: int, step: float, interval: float) -> tuple[list[str], list[RunSpec]]:
-    """The vertex names and one RunSpec per vertex of a study."""
-    names, params = study_vertices(st.system, count, st.vertices)
+def _study_specs(
+    st: Study, count: int, step: float, interval: float, machine: Machine | None = None
+) -> tuple[list[str], list[RunSpec]]:
+    """The vertex names and one RunSpec per vertex of a study (of ``machine``, default the paper's)."""
+    names, params = study_vertices(machine or st.system, count, st.vertices)
     wiring = WIRING_PARAMETERS[st.ssp][st.wiring] if st.wiring else {}
     # the step and the files' interval in the metadata too: --resume redoes a run made with others
     return names, run_specs(
@@ -332,10 +357,10 @@ def _study_specs(st: Study, count: int, step: float, interval: float) -> tuple[l
     )
 
 
-def _claim_rows(designs: dict, data: dict, horizons: dict) -> tuple[list[dict], list[dict]]:
+def _claim_rows(designs: dict, data: dict, horizons: dict, machines=MACHINES) -> tuple[list[dict], list[dict]]:
     """(the paper's claims, the information rows on K's own share) from the studies' data."""
     rows = []
-    for system, machine in MACHINES.items():
+    for system, machine in machines.items():
         for wiring in ("additive", "error"):
             rows += claims.design_rows(system, wiring, designs[system, wiring])
         if machine.steps:  # a step reference: K leaves no offset of its own
@@ -349,7 +374,7 @@ def _claim_rows(designs: dict, data: dict, horizons: dict) -> tuple[list[dict], 
                 system, data[f"{system}_unseen_nominal"], data[f"{system}_unseen_additive"], where="unseen vertices"
             )
     info = []  # K's own share: the same M-filtered reference and wiring, K disabled
-    for system in MACHINES:
+    for system in machines:
         if f"{system}_additive_noK" in data:
             info += claims.check(
                 system,

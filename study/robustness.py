@@ -7,7 +7,8 @@ it) and ``dev``, the vertex's largest distance from the nominal vertex's traject
 the spread). Outputs: ``robustness.csv`` (a row per vertex), ``summary.json`` and ``summary.md``
 (percentiles, share of vertices K improves, the worst vertex found), ``robustness_map.png``
 (worst error over the two most influential parameters, without and with K on one colour scale)
-and ``robustness_cdf.png``.
+and ``robustness_cdf.png``. The map is of the paper's machine or of a machine file's
+(``machines.file``: its box, window, reference and the K designed for it).
 """
 
 from __future__ import annotations
@@ -21,23 +22,25 @@ from pathlib import Path
 import numpy as np
 
 from varload.cosim.batch import RunSpec, read_index, run_batch
-from varload.machines import MACHINES
+from varload.machines import MACHINES, Machine, resolve
+from varload.machines import file as machine_file
 
 from .claims import write as write_table
-from .metrics import OUTPUTS, RECORD, SETTLE, target
-from .systems import SYSTEMS, WIRING_PARAMETERS
+from .metrics import OUTPUTS, RECORD, target
+from .systems import WIRING_PARAMETERS
 from .vertices import run_specs, sample
 
 PERCENTILES = (50, 90, 99, 100)
 
 
-def vertex_metrics(system: str, nominal: dict, result) -> dict:
+def vertex_metrics(system: str | Machine, nominal: dict, result) -> dict:
     """The metrics of one run (module-level and partial-friendly: it runs on the workers)."""
     t = result["time"]
-    keep = t >= SETTLE[system] - 1e-9
-    tr = target(system, t)
+    machine = resolve(system)
+    keep = t >= machine.settle - 1e-9
+    tr = target(machine, t)
     out = {}
-    for k, name in enumerate(OUTPUTS[system]):
+    for k, name in enumerate(OUTPUTS[machine.name]):
         e = result[name] - tr[:, k]
         short = name.split(".")[-1]
         out[f"worst_{short}"] = float(np.abs(e[keep]).max())
@@ -47,8 +50,8 @@ def vertex_metrics(system: str, nominal: dict, result) -> dict:
     return out
 
 
-def _specs(system: str, ssp: str, names, values, wiring: dict, step: float) -> list[RunSpec]:
-    machine = MACHINES[system]
+def _specs(system: str | Machine, ssp: str, names, values, wiring: dict, step: float) -> list[RunSpec]:
+    machine = resolve(system)
     return run_specs(
         ssp,
         [machine.at(names, row) for row in values],
@@ -60,7 +63,7 @@ def _specs(system: str, ssp: str, names, values, wiring: dict, step: float) -> l
 
 
 def run_map(
-    system: str,
+    system: str | Machine,
     out: Path,
     *,
     n: int = 2000,
@@ -76,13 +79,17 @@ def run_map(
     fmus: str = "native",
 ) -> dict:
     """Run the map into ``out``; returns the summary (also ``out/summary.json``). ``fmus``: the
-    kind of unit a build made here holds (a given ``build`` keeps what it has)."""
+    kind of unit a build made here holds (a given ``build`` keeps what it has). ``system``: a
+    name (the paper's machine) or a Machine (a machine file's: its box is sampled, and a given
+    ``build`` must hold designs made for it)."""
     from varload.cosim.master import Master
 
-    from .build import prepare_build
+    from .build import check_designs, prepare_build
 
-    if system not in OUTPUTS:
+    if not isinstance(system, Machine) and system not in OUTPUTS:
         raise ValueError(f"system {system!r}: expected one of {sorted(OUTPUTS)}")
+    machine = resolve(system)
+    system = machine.name
     if wiring not in WIRING_PARAMETERS[f"{system}_prefilter"]:
         raise ValueError(f"--wiring {wiring!r}: expected one of {sorted(WIRING_PARAMETERS[f'{system}_prefilter'])}")
     start = time.perf_counter()
@@ -93,9 +100,12 @@ def run_map(
         "with": build / ("ssp" if wiring == "additive" else "error/ssp") / f"{system}_prefilter.ssp",
     }
     if not all(p.is_file() for p in ssp.values()):
-        prepare_build(build, fmus)
-    names, values = sample(system, n, method, seed)
-    horizon = SYSTEMS[f"{system}_nominal"].stop_time
+        prepare_build(build, fmus, machines={**MACHINES, system: machine})
+    # the K in the build's SSP is the design file's: it must be made for this machine
+    designs = [build / "designs" / f"{stem}.json" for stem in (system, f"{system}_error")]
+    check_designs([d for d in designs if d.is_file()], {system: machine})
+    names, values = sample(machine, n, method, seed)
+    horizon = machine.stop_time
     record = [r for r in RECORD[system] if r.startswith("plant.")]
     batches = {
         "without": (f"{system}_nominal", {}),
@@ -103,12 +113,12 @@ def run_map(
     }
     rows = {}
     for kind, (name, wire) in batches.items():
-        specs = _specs(system, name, names, values, wire, step)
-        nominal_over = _specs(system, name, names, [[_nominal(system, nm) for nm in names]], wire, step)[0].parameters
+        specs = _specs(machine, name, names, values, wire, step)
+        nominal_over = _specs(machine, name, names, [[machine.nominal(nm) for nm in names]], wire, step)[0].parameters
         with Master(ssp[kind], nominal_over, record) as m:  # the nominal trajectory, for each vertex's dev
             nom = m.run(horizon, step)
         nominal = {r: np.asarray(nom[r]) for r in record}
-        reduce = functools.partial(vertex_metrics, system, nominal)
+        reduce = functools.partial(vertex_metrics, machine, nominal)
         rows[kind] = run_batch(
             ssp[kind],
             specs,
@@ -128,6 +138,7 @@ def run_map(
     summary = summarise(system, names, table)
     summary["settings"] = {
         "system": system,
+        "machine": machine_file.summary(machine),
         "vertices": n,
         "method": method,
         "seed": seed,
@@ -140,10 +151,6 @@ def run_map(
     (out / "summary.md").write_text(markdown(summary))
     figures(system, names, table, out)
     return summary
-
-
-def _nominal(system: str, name: str) -> float:
-    return MACHINES[system].nominal(name)
 
 
 def merge(system: str, names, without: list[dict], with_k: list[dict]) -> list[dict]:
@@ -207,10 +214,23 @@ def summarise(system: str, names, table: list[dict]) -> dict:
 
 def markdown(summary: dict) -> str:
     s = summary.get("settings", {})
+    source = (s.get("machine") or {}).get("file")
     lines = [
         f"# Robustness map: {s.get('system')}, {summary['vertices']} vertices ({s.get('method')}, seed "
         f"{s.get('seed')}), {s.get('wiring')} wiring, h = {s.get('step')} s",
         "",
+        *(
+            [
+                f"Machine file `{source['path']}` (sha256 {source['sha256']}); what differs from the paper's: "
+                + ", ".join(
+                    f"{k} = {v['machine']} (paper {v['paper']})" for k, v in s["machine"]["differs_from_paper"].items()
+                )
+                + ".",
+                "",
+            ]
+            if source
+            else []
+        ),
         f"Finished {summary['finished']} of {summary['vertices']}; worst |error| to the paper's reference "
         "after the settling window, percentiles over the vertices.",
         "",

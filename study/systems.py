@@ -1,7 +1,8 @@
 """The four closed loops (docs/design.md) as plain data: units, wiring, parameter sets.
 
 ``ssp/`` holds these as SSP 1.0 sources (written by ``python -m varload.study.systems``); ``varload build``
-packs them with the FMUs into ``build/ssp/*.ssp``.
+packs them with the FMUs into ``build/ssp/*.ssp``. ``machine_systems(machine)`` gives a machine
+file's two loops (its nominal values in the .ssv files, its horizon), packed from memory.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from pathlib import Path
 from varload.cosim.ssp import SystemSpec, source_files
 from varload.machines import CRANE_STATES as CRANE_STATE_DECL
 from varload.machines import DEFAULT_WIRING as MACHINE_DEFAULT_WIRING
-from varload.machines import DERIVATIVE_SUFFIX, MACHINES, fmi_name, parameter_name
+from varload.machines import DERIVATIVE_SUFFIX, MACHINES, Machine, fmi_name, parameter_name, resolve
 from varload.machines import WIRINGS as MACHINE_WIRINGS
 from varload.plants import scara
 
@@ -113,17 +114,17 @@ def _with_wiring(name: str, params: dict) -> dict:
     return out
 
 
-# per machine: the feedback's nominal parameters, the connections
-# and the description (without K, and what K adds)
+# per machine: the feedback's nominal parameters (from the plant's uncertain ones at their
+# nominal), the connections and the description (without K, and what K adds)
 _LOOPS = {
     "scara": (
-        lambda: dict(SCARA_UNCERTAIN),
+        dict,
         _scara_connections,
         "SCARA: steps at t = 1 s through the computed-torque feedback (nominal p0) to the arm",
         ", with the H-infinity pre-filter K(s) between reference and feedback",
     ),
     "crane": (
-        lambda: {"m0": CRANE_UNCERTAIN["m"], "M0": CRANE_UNCERTAIN["M"]},
+        lambda uncertain: {"m0": uncertain["m"], "M0": uncertain["M"]},
         _crane_connections,
         "2-D crane: the sinusoid of eq 36 through the dynamic flatness-based feedback (nominal p0)",
         ", with the H-infinity pre-filter K(s)",
@@ -131,15 +132,16 @@ _LOOPS = {
 }
 
 
-def _system(machine: str, prefilter: bool) -> SystemSpec:
-    nominal, connections, text, with_k = _LOOPS[machine]
-    stem = MACHINES[machine].stem
-    name = f"{machine}_prefilter" if prefilter else f"{machine}_nominal"
+def _system(machine: str | Machine, prefilter: bool) -> SystemSpec:
+    m = resolve(machine)
+    nominal, connections, text, with_k = _LOOPS[m.name]
+    stem = m.stem
+    name = f"{m.name}_prefilter" if prefilter else f"{m.name}_nominal"
     components = {"reference": f"{stem}Reference", "feedback": f"{stem}Feedback", "plant": f"{stem}Plant"}
-    uncertain = UNCERTAIN[machine]
+    uncertain = _nominal_uncertain(m.uncertain, _fv)
     params = {
-        "reference": {"kind": MACHINES[machine].reference_kind[None]},
-        "feedback": {**nominal(), "feedforward": True},
+        "reference": {"kind": m.reference_kind[None]},
+        "feedback": {**nominal(dict(uncertain)), "feedforward": True},
         "plant": dict(uncertain),
     }
     if prefilter:
@@ -151,11 +153,21 @@ def _system(machine: str, prefilter: bool) -> SystemSpec:
         components,
         connections(prefilter),
         params,
-        stop_time=MACHINES[machine].stop_time,
+        stop_time=m.stop_time,
     )
 
 
 SYSTEMS = {s.name: s for s in (_system(m, k) for m in MACHINES for k in (False, True))}
+
+
+def machine_systems(machine: str | Machine) -> dict[str, SystemSpec]:
+    """{name: SystemSpec} of a machine's two loops (the paper's: those of ``SYSTEMS``)."""
+    return {s.name: s for s in (_system(machine, k) for k in (False, True))}
+
+
+def committed(spec: SystemSpec) -> bool:
+    """Whether ``spec`` is one of the paper's systems, whose SSP sources ``ssp/`` holds."""
+    return SYSTEMS.get(spec.name) == spec
 
 
 def vertex_parameters(system: str, params) -> dict[str, dict[str, float]]:

@@ -13,7 +13,7 @@ from collections.abc import Callable
 import numpy as np
 
 from varload.cosim.batch import RunSpec
-from varload.machines import MACHINES
+from varload.machines import Machine, resolve
 
 from .systems import substep_overrides, vertex_parameters
 
@@ -21,8 +21,9 @@ METHODS = ("sobol", "lhs", "random")
 UNSEEN_SEED = 14  # the main job's unseen vertices: a Sobol set with its own seed, none on the design grid
 
 
-def sample(system: str, n: int, method: str = "sobol", seed: int = 0) -> tuple[tuple[str, ...], np.ndarray]:
-    """n points of the uncertainty box of Tables 1-2 (names, values of shape (n, parameters)).
+def sample(system: str | Machine, n: int, method: str = "sobol", seed: int = 0) -> tuple[tuple[str, ...], np.ndarray]:
+    """n points of the uncertainty box of Tables 1-2, or of a machine file's (``system`` a
+    Machine): names, values of shape (n, parameters).
 
     Examples
     --------
@@ -36,7 +37,7 @@ def sample(system: str, n: int, method: str = "sobol", seed: int = 0) -> tuple[t
         raise ValueError(f"--vertices {n}: need at least 1")
     if method not in METHODS:
         raise ValueError(f"--method {method!r}: expected one of {METHODS}")
-    machine = MACHINES[system]
+    machine = resolve(system)
     lo, hi = machine.bounds
     d = len(machine.uncertain)
     if method == "sobol":
@@ -49,16 +50,16 @@ def sample(system: str, n: int, method: str = "sobol", seed: int = 0) -> tuple[t
     return tuple(u.name for u in machine.uncertain), qmc.scale(unit, lo, hi)
 
 
-def study_vertices(system: str, n: int, which: str = "grid"):
+def study_vertices(system: str | Machine, n: int, which: str = "grid"):
     """(names, parameter objects): the design grid's first n vertices (``grid``), the nominal
-    one (``nominal``) or n unseen Sobol vertices (``unseen``, seed UNSEEN_SEED)."""
-    machine = MACHINES[system]
+    one (``nominal``) or n unseen Sobol vertices (``unseen``, seed UNSEEN_SEED) of the machine."""
+    machine = resolve(system)
     grid = machine.grid()
     if which == "grid":
         return grid.names, grid.params(machine.base())[:n]
     if which == "nominal":
         return grid.names, grid.params(machine.base())[:1]
-    _, values = sample(system, n, "sobol", UNSEEN_SEED)
+    _, values = sample(machine, n, "sobol", UNSEEN_SEED)
     return grid.names, [machine.at(grid.names, row) for row in values]
 
 
