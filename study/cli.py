@@ -36,12 +36,15 @@ SEED = _number(int, lambda v: v >= 0, ">= 0")
 
 
 def _reproduce(args) -> int:
+    from varload.machines.file import load_all
+
     from .reproduce import run_study
 
+    machines = load_all(args.machine) or None  # the machine files' machines, checked before any work
     quick = args.quick
     n = args.vertices if args.vertices is not None else (5 if quick else 50)
     step = args.step if args.step is not None else 1e-2
-    horizons = {name: m.quick_stop_time for name, m in MACHINES.items()} if quick else None
+    horizons = {name: m.quick_stop_time for name, m in (machines or MACHINES).items()} if quick else None
     summary = run_study(
         Path(args.out),
         n_vertices=n,
@@ -55,6 +58,7 @@ def _reproduce(args) -> int:
         resume=args.resume,
         fmus=args.fmus,
         interval=args.output_interval,
+        machines=machines,
     )
     print((Path(args.out) / "report.md").read_text())
     print(f"written: {args.out}/report.md, metrics.json, figures; {summary['wall_time_s']:.0f} s")
@@ -63,7 +67,9 @@ def _reproduce(args) -> int:
 
 def _build(args) -> int:
     from varload.fmus.build import build_all
+    from varload.machines.file import load_all
 
+    machines = {**MACHINES, **load_all(args.machine)}  # a machine file's replaces the paper's of its system
     out = Path(args.out)
     if args.platforms:  # a misspelt platform stops here, not after the build
         from varload.fmus.native.platforms import parse
@@ -78,17 +84,25 @@ def _build(args) -> int:
     for d in designs:
         if not d.is_file():
             raise OSError(f"design file {d} does not exist")
-    from .build import pack_systems
+    from .build import check_designs, pack_systems
 
+    check_designs(designs, machines)  # K made for another machine than the one built: refused
     native = out / "native" if args.fmus == "native" else None
     if args.platforms and native is None:
         print("note: --platforms is for the native units; --fmus python builds pythonfmu's own binaries only")
     paths = build_all(
-        out / "fmus", designs, use_shim=not args.no_shim, native_dir=native, fmi3_dir=out / "fmi3" if native else None
+        out / "fmus",
+        designs,
+        use_shim=not args.no_shim,
+        native_dir=native,
+        fmi3_dir=out / "fmi3" if native else None,
+        machines=machines,
     )
     status = _cross_build(args, [p for p in paths if p.parent in (native, out / "fmi3")]) if native else 0
     built = {p.stem for p in paths}
-    for ssp in pack_systems(native or out / "fmus", out / "ssp", lambda spec: set(spec.components.values()) <= built):
+    for ssp in pack_systems(
+        native or out / "fmus", out / "ssp", lambda spec: set(spec.components.values()) <= built, machines
+    ):
         paths.append(ssp)
         if not args.no_containers:
             from .containers import build as build_container
@@ -227,12 +241,16 @@ def plot_result(result, path: Path, title: str) -> None:
 def _design(args) -> int:
     from varload.controllers.prefilter.design import design
     from varload.controllers.prefilter.plots import plot_design
+    from varload.machines.file import load
 
-    d = design(args.system, wiring=args.wiring, paper_weights=args.paper_weights, reduce_to=args.reduce)
+    from .machine_report import rs_note, why_not_robust
+
+    machine = load(args.machine, args.system) if args.machine else args.system  # checked before the design
+    d = design(machine, wiring=args.wiring, paper_weights=args.paper_weights, reduce_to=args.reduce)
     suffix = ("_error" if args.wiring == "error" else "") + ("_paper" if args.paper_weights else "")
     path = d.save(Path(args.out) / f"{args.system}{suffix}.json")
     c = d.checks
-    print(f"{args.system} pre-filter ({c['weights']}), {c['vertices']} vertices, {c['wall_time_s']:.2f} s")
+    print(f"{d.machine.label} pre-filter ({c['weights']}), {c['vertices']} vertices, {c['wall_time_s']:.2f} s")
     print(f"  {'channel':>8s} {'gamma_lb':>10s} {'gamma_opt':>10s} {'gamma':>10s} {'RS index':>9s}")
     for k in range(len(c["gamma_per_channel"])):
         print(
@@ -248,6 +266,9 @@ def _design(args) -> int:
         f"  cover index max {c['cover_index_max']:.4f} (all vertices covered: {c['all_vertices_covered']}), "
         f"every vertex loop with K stable: {c['vertex_loops_stable']}"
     )
+    reasons = why_not_robust(d.to_json(), d.machine.outputs)
+    for line in [*reasons, rs_note(d.to_json())] if reasons else []:
+        print(f"  RS index >= 1: {line}")
     if "reduced" in c:
         r = c["reduced"]
         print(
@@ -262,11 +283,13 @@ def _design(args) -> int:
 
 
 def _robustness(args) -> int:
+    from varload.machines.file import load
+
     from .robustness import run_map
 
     step = args.step if args.step is not None else 1e-2
     s = run_map(
-        args.system,
+        load(args.machine, args.system) if args.machine else args.system,
         Path(args.out),
         n=args.vertices,
         method=args.method,
@@ -314,6 +337,12 @@ def build_parser() -> argparse.ArgumentParser:
         default="native",
         help="the units the systems hold: native (generated C, default) or python (pythonfmu)",
     )
+    rep.add_argument(
+        "--machine",
+        action="append",
+        metavar="FILE",
+        help="study this machine file's machine instead of the paper's two (repeatable, one per system; docs/machines.md)",
+    )
     rep.set_defaults(func=_reproduce)
     rob = sub.add_parser("robustness", help="K over many unseen vertices of the uncertainty box (a robustness map)")
     rob.add_argument("system", choices=list(MACHINES))
@@ -337,6 +366,9 @@ def build_parser() -> argparse.ArgumentParser:
         choices=FMU_KINDS,
         default="native",
         help="units of the build made when --build has none: native (default) or python",
+    )
+    rob.add_argument(
+        "--machine", metavar="FILE", help="map this machine file's box with the K designed for it (docs/machines.md)"
     )
     rob.set_defaults(func=_robustness)
     bld = sub.add_parser(
@@ -375,6 +407,13 @@ def build_parser() -> argparse.ArgumentParser:
         "and their FMI 3.0 twins in OUT/fmi3; default) or python (OUT/fmus/*.fmu, "
         "pythonfmu; built either way)",
     )
+    bld.add_argument(
+        "--machine",
+        action="append",
+        metavar="FILE",
+        help="build this machine file's plant, feedback, reference and systems instead of the paper's "
+        "(repeatable, one per system; a --design must be made for it; docs/machines.md)",
+    )
     bld.set_defaults(func=_build)
     des = sub.add_parser("design", help="design the H-infinity pre-filter (writes OUT/<system>.json)")
     des.add_argument("system", choices=list(MACHINES))
@@ -393,6 +432,9 @@ def build_parser() -> argparse.ArgumentParser:
     des.add_argument("--reduce", type=COUNT, metavar="ORDER", help="also report balanced truncation per channel")
     des.add_argument("--out", default="build/designs", help="folder (default build/designs)")
     des.add_argument("--no-plots", action="store_true")
+    des.add_argument(
+        "--machine", metavar="FILE", help="design for this machine file's machine (its p0, box, grid; docs/machines.md)"
+    )
     des.set_defaults(func=_design)
     cc = sub.add_parser("export-crosscheck", help="the FMUs in the FMI Cross-Check layout under DIR")
     cc.add_argument(
