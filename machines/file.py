@@ -22,6 +22,8 @@ the design's operating points and the claims' windows::
 Every problem of a file is found before anything is designed and reported at once, each with its
 key and value (``MachineFileError``). The set of uncertain parameters is the machine's own (the
 units' tunable parameters and the grid follow it): a file changes their ranges, not which they are.
+A file that changes the grid, p0 or an operating point has every wiring's cover fitted: the
+printed W1, W2 of eq 19 cover the paper's grid only.
 """
 
 from __future__ import annotations
@@ -44,6 +46,7 @@ from . import MACHINES, Machine
 TOP_LEVEL = ("system", "description", "settle", "stop_time", "quick_stop_time")
 TABLES = ("nominal", "uncertain", "grid", "reference", "operating_point")
 WINDOWS = ("settle", "quick_stop_time", "stop_time")  # s, in this order: settle < quick_stop_time <= stop_time
+COVER_INPUTS = ("nominal", "uncertain", "grid", "operating_point")  # what the design's cover W1 depends on
 
 
 class MachineFileError(ValueError):
@@ -331,7 +334,7 @@ def load(path, system: str | None = None) -> Machine:
         problems.append(f"{given}: {err}")
     if problems:
         raise MachineFileError(path, problems)
-    return dataclasses.replace(
+    machine = dataclasses.replace(
         base,
         uncertain=uncertain,
         grid=maker,
@@ -341,6 +344,12 @@ def load(path, system: str | None = None) -> Machine:
         file=MachineFile(str(path), hashlib.sha256(raw).hexdigest(), data),
         **windows,
     )
+    # the printed W1, W2 (eq 19) cover the paper's grid about the paper's p0 only: another grid,
+    # p0 or operating point is covered by the fitted cover in every wiring
+    mine, paper = describe(machine), describe(base)
+    if any(mine[k] != paper[k] for k in COVER_INPUTS):
+        machine = dataclasses.replace(machine, paper_cover=dict.fromkeys(base.paper_cover, False))
+    return machine
 
 
 def load_all(paths, system: str | None = None) -> dict[str, Machine]:
@@ -375,6 +384,7 @@ def describe(machine: Machine) -> dict:
             for f in dataclasses.fields(machine.reference)
         },
         "operating_point": {w: [float(v) for v in y] for w, y in machine.operating_point.items()},
+        "paper_cover": dict(machine.paper_cover),  # per wiring: the printed W1, W2 (else fitted)
         **{k: float(getattr(machine, k)) for k in WINDOWS},
     }
 

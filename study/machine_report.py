@@ -129,6 +129,7 @@ def machines_section(machines: dict, designs_dir: Path) -> list[str]:
             + (f", {what}" if what else "")
             + f"; differs from the paper's in {changed or 'nothing'}. Every value used: `metrics.json`, machines."
         )
+    notes = []
     for name, m in machines.items():
         for stem, wiring in ((name, "additive"), (f"{name}_error", "error")):
             path = Path(designs_dir) / f"{stem}.json"
@@ -138,5 +139,6 @@ def machines_section(machines: dict, designs_dir: Path) -> list[str]:
             reasons = why_not_robust(design, m.outputs)
             if reasons:
                 lines += ["", f"Why the {m.label} {wiring} design's RS index is not below 1:", ""]
-                lines += [f"- {r}" for r in reasons] + ["", rs_note(design)]
-    return [*lines, ""]
+                lines += [f"- {r}" for r in reasons]
+                notes.append(rs_note(design))
+    return [*lines, *(["", *dict.fromkeys(notes)] if notes else []), ""]
