@@ -77,10 +77,13 @@ def test_the_designs_are_the_files_and_their_claims_are_computed(study):
                     assert worst["pass"] == str(bool(wb.max() < wa.max()))
                     share = by[name, output, "share of vertices whose worst error K lowers", where]
                     assert float(share["value"]) == pytest.approx(np.mean(wb < wa), abs=1e-12)
-    # the vertices are the files' boxes: SCARA m4 over [1, 8], crane m over [0.5, 3]
+    # the vertices are the files' boxes: SCARA m4 over [1, 8] (the grid's first corners vary the
+    # frictions, the unseen vertices the payload), crane m over [0.5, 3]
     scara = [float(r["m4"]) for r, _ in load(out / "scara_nominal")]
+    unseen = [float(r["m4"]) for r, _ in load(out / "scara_unseen_nominal")]
     crane = [float(r["m"]) for r, _ in load(out / "crane_nominal")]
-    assert scara[0] == 1.0 and {1.0, 8.0} <= set(scara) and crane[0] == 0.5 and {0.5, 3.0} <= set(crane)
+    assert scara == [1.0] * 5 and min(unseen) >= 1.0 and max(unseen) <= 8.0 and max(unseen) > 4.0  # beyond Table 1
+    assert crane[0] == 0.5 and {0.5, 3.0} <= set(crane)
 
 
 def test_the_units_and_systems_hold_the_files_values(study):
