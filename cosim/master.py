@@ -24,8 +24,8 @@ import numpy as np
 
 from .archive import safe_extract
 from .orders import ORDERS
-from .ssp import read_system
-from .unit import Unit, UnitError
+from .ssp import read_system, single_system
+from .unit import Unit, UnitError, open_unit
 
 
 class AlgebraicLoopError(ValueError):
@@ -86,11 +86,15 @@ class Master:
     Parameters
     ----------
     ssp : str or Path
-        The ``.ssp`` archive (SSP 1.0: SystemStructure.ssd, its FMUs and parameter sets).
+        The ``.ssp`` archive (SSP 1.0: SystemStructure.ssd, its FMUs and parameter sets) of FMI
+        2.0 or 3.0 co-simulation FMUs, or one such ``.fmu`` (a system of one unit, named by its
+        model identifier).
     parameters : dict, optional
-        ``{unit: {variable: value}}`` applied after the SSP's own parameter sets.
+        ``{unit: {variable: value}}`` applied after the SSP's own parameter sets; for one FMU
+        also ``{variable: value}``.
     record : list of str, optional
-        ``"unit.variable"`` outputs (or connected inputs) to record; default every output.
+        ``"unit.variable"`` outputs (or connected inputs) to record, for one FMU ``"variable"``;
+        default every output.
 
     Raises
     ------
@@ -112,6 +116,7 @@ class Master:
 
     def __init__(self, ssp, parameters: dict | None = None, record: list[str] | None = None):
         self.ssp = Path(ssp)
+        self.single: str | None = None  # the unit's name when ``ssp`` is one FMU
         self._stack = ExitStack()
         try:
             self._open(parameters or {}, record)
@@ -122,17 +127,21 @@ class Master:
     def _open(self, parameters, record):
         if not self.ssp.is_file():
             raise FileNotFoundError(f"{self.ssp}: no such file")
-        folder = Path(self._stack.enter_context(tempfile.TemporaryDirectory(prefix="varload_ssp_")))
-        safe_extract(self.ssp, folder)
-        try:
-            self.description = desc = read_system(self.ssp, folder)
-        except (ValueError, FileNotFoundError):
-            raise
-        except Exception as err:  # fmpy's reader raises plain Exception (schema, XML syntax)
-            raise ValueError(f"{self.ssp}: {err}") from None
+        if self.ssp.suffix.lower() == ".fmu":  # one FMU: a system of one unit, no connections
+            self.description = desc = single_system(self.ssp)
+            self.single = next(iter(desc.components))
+        else:
+            folder = Path(self._stack.enter_context(tempfile.TemporaryDirectory(prefix="varload_ssp_")))
+            safe_extract(self.ssp, folder)
+            try:
+                self.description = desc = read_system(self.ssp, folder)
+            except (ValueError, FileNotFoundError):
+                raise
+            except Exception as err:  # fmpy's reader raises plain Exception (schema, XML syntax)
+                raise ValueError(f"{self.ssp}: {err}") from None
         self.units: dict[str, Unit] = {}
         for name, path in desc.components.items():
-            unit = Unit(path, name)
+            unit = open_unit(path, name)
             self._stack.callback(unit.free)
             self.units[name] = unit
         self._set_parameters(parameters)
@@ -140,6 +149,8 @@ class Master:
         self.set_record(record)
 
     def _set_parameters(self, parameters: dict) -> None:
+        if self.single is not None and not all(isinstance(v, dict) for v in parameters.values()):
+            parameters = {self.single: parameters}  # one FMU: {variable: value} is enough
         for name in parameters:
             if name not in self.units:
                 raise ValueError(
@@ -227,12 +238,13 @@ class Master:
         self.feeds = feeds
 
     def set_record(self, record: list[str] | None) -> None:
-        """What ``run`` records: ``["unit.variable", ...]`` outputs or connected inputs (None: all outputs)."""
+        """What ``run`` records: ``["unit.variable", ...]`` outputs or connected inputs (None: all
+        outputs); for one FMU the plain variable names, as fmpy names them."""
         if record is None:
-            record = [f"{n}.{v.name}" for n in self.units for v in self.outputs[n]]
+            record = [v.name if self.single else f"{n}.{v.name}" for n in self.units for v in self.outputs[n]]
         self.columns, slots = [], []
         for name in record:
-            unit, _, var = name.partition(".")
+            unit, var = (self.single, name) if self.single else name.partition(".")[::2]
             if unit not in self.units:
                 raise ValueError(f"cannot record {name!r}: no unit {unit!r}")
             if (unit, var) in self.slot:
@@ -388,6 +400,8 @@ class Master:
         """The C Gauss-Seidel loop for these units, or None (then the Python loop runs)."""
         from .kernel import GaussSeidelKernel, library
 
+        if not all(u.kernel_ok for u in self.units.values()):
+            return None  # an FMI 3.0 unit: the kernel calls fmi2 functions
         lib = library()
         return GaussSeidelKernel(self, lib) if lib is not None else None
 

@@ -193,6 +193,7 @@ class SystemDescription:
     connections: tuple[tuple[str, str, str, str], ...]
     parameters: dict[str, dict[str, object]]
     stop_time: float | None
+    step_size: float | None = None  # the SSD's fixed-step master annotation, or the FMU's default
 
 
 def _value(parameter):
@@ -239,6 +240,28 @@ def read_system(ssp: Path, extracted: Path) -> SystemDescription:
                 raise ValueError(f"{ssp.name}: connection refers to unknown component {unit!r}")
         connections.append((c.startElement, c.startConnector, c.endElement, c.endConnector))
     # fmpy's reader skips DefaultExperiment: read it here
-    exp = ET.parse(extracted / "SystemStructure.ssd").getroot().find("ssd:DefaultExperiment", NS)
+    root = ET.parse(extracted / "SystemStructure.ssd").getroot()
+    exp = root.find("ssd:DefaultExperiment", NS)
     stop = None if exp is None or exp.get("stopTime") is None else float(exp.get("stopTime"))
-    return SystemDescription(system.name, components, tuple(connections), parameters, stop)
+    step = None  # OMSimulator's annotation is the one SSP tools write for a fixed step
+    for master in root.iter(f"{{{NS['oms']}}}FixedStepMaster"):
+        step = float(master.get("stepSize")) if master.get("stepSize") else None
+    return SystemDescription(system.name, components, tuple(connections), parameters, stop, step)
+
+
+def single_system(fmu: Path) -> SystemDescription:
+    """One FMU as a system of one unit (named by its co-simulation model identifier), no
+    connections, the FMU's own DefaultExperiment stop time."""
+    from fmpy import read_model_description
+
+    try:
+        md = read_model_description(str(fmu))
+    except Exception as err:  # fmpy's reader raises plain Exception (schema, XML syntax, not a zip)
+        raise ValueError(f"{fmu.name} has no valid modelDescription.xml: {err}") from None
+    if md.coSimulation is None:
+        raise ValueError(f"{fmu.name} is not a co-simulation FMU (the master steps co-simulation units)")
+    exp = md.defaultExperiment
+    stop = None if exp is None or exp.stopTime is None else float(exp.stopTime)
+    step = None if exp is None or exp.stepSize is None else float(exp.stepSize)
+    name = md.coSimulation.modelIdentifier
+    return SystemDescription(fmu.stem, {name: fmu}, (), {name: {}}, stop, step)

@@ -24,9 +24,9 @@ STATUS = ["OK", "Warning", "Discard", "Error", "Fatal", "Pending"]
 class UnitError(RuntimeError):
     """An FMU call failed; the message names the unit, the call, the time and the FMU's log."""
 
-    def __init__(self, unit: str, call: str, status: int | None, time: float | None, log: list[str]):
+    def __init__(self, unit: str, call: str, status: int | None, time: float | None, log: list[str], api: str = "fmi2"):
         self.unit, self.call, self.status, self.time, self.log = unit, call, status, time, log
-        what = f"fmi2{call}" + (f" returned fmi2{STATUS[status]}" if status is not None else " failed")
+        what = f"{api}{call}" + (f" returned {api}{STATUS[status]}" if status is not None else " failed")
         when = f" at t = {time!r} s" if time is not None else ""
         detail = ("; FMU log: " + " | ".join(log[-5:])) if log else ""
         super().__init__(f"unit '{unit}': {what}{when}{detail}")
@@ -62,38 +62,35 @@ class Unit:
             plant.get(["x[1]", "x[2]"])
     """
 
-    def __init__(self, path, name: str, *, logging_on: bool = True):
+    api = "fmi2"  # the prefix of the FMI functions, in every message
+    kernel_ok = True  # whether cosim.kernel's C loop (fmi2 signatures) may call this unit
+
+    def __init__(self, path, name: str, *, logging_on: bool = True, _extracted=None):
         self.name = name
         self.path = Path(path)
-        if not self.path.is_file():
-            raise FileNotFoundError(f"unit '{name}': {self.path} does not exist")
-        self._dir = tempfile.mkdtemp(prefix="varload_fmu_")
-        try:
-            safe_extract(self.path, self._dir)
-            self.md = read_model_description(self._dir)
-        except Exception as err:
-            shutil.rmtree(self._dir, ignore_errors=True)
-            if isinstance(err, ValueError):
-                raise
-            raise ValueError(f"unit '{name}': {self.path.name} has no valid modelDescription.xml: {err}") from None
+        self._dir, self.md = _extracted if _extracted is not None else _extract(self.path, name)
         self.variables = {v.name: v for v in self.md.modelVariables}
         self.messages: list[tuple[int, str]] = []
         self.time: float | None = None
-        self._callbacks = fmi2CallbackFunctions()
-        self._logger = fmi2CallbackLoggerTYPE(self._on_log)  # kept: ctypes must not collect it
-        self._callbacks.logger = self._logger
-        self._fmu = None
         try:
-            self._fmu = FMU2Slave(
-                guid=self.md.guid,
-                unzipDirectory=self._dir,
-                modelIdentifier=self.md.coSimulation.modelIdentifier,
-                instanceName=name,
-            )
-            self._call("Instantiate", self._fmu.instantiate, callbacks=self._callbacks, loggingOn=logging_on)
+            self._instantiate(logging_on)
         except BaseException:
             self.free()
             raise
+
+    def _instantiate(self, logging_on: bool) -> None:
+        if self.md.coSimulation is None:
+            raise ValueError(f"unit '{self.name}': {self.path.name} is not a co-simulation FMU")
+        self._callbacks = fmi2CallbackFunctions()
+        self._logger = fmi2CallbackLoggerTYPE(self._on_log)  # kept: ctypes must not collect it
+        self._callbacks.logger = self._logger
+        self._fmu = FMU2Slave(
+            guid=self.md.guid,
+            unzipDirectory=self._dir,
+            modelIdentifier=self.md.coSimulation.modelIdentifier,
+            instanceName=self.name,
+        )
+        self._call("Instantiate", self._fmu.instantiate, callbacks=self._callbacks, loggingOn=logging_on)
 
     def _on_log(self, env, instance, status, category, message):
         self.messages.append((status, message.decode("utf-8", "replace")))
@@ -105,9 +102,9 @@ class Unit:
         try:
             return fn(*args, **kwargs)
         except FMICallException as err:
-            raise UnitError(self.name, what, err.status, self.time, self.log_text(1)) from None
+            raise UnitError(self.name, what, err.status, self.time, self.log_text(1), self.api) from None
         except Exception as err:  # fmpy raises plain Exception when instantiation fails
-            raise UnitError(self.name, what, None, self.time, self.log_text(1) + [str(err)]) from None
+            raise UnitError(self.name, what, None, self.time, self.log_text(1) + [str(err)], self.api) from None
 
     def refs(self, names) -> list[int]:
         try:
@@ -313,7 +310,7 @@ class Unit:
 
     def free(self) -> None:
         """Terminate (when possible), free the instance and remove the extracted folder."""
-        fmu, self._fmu = self._fmu, None
+        fmu, self._fmu = getattr(self, "_fmu", None), None
         try:
             if fmu is not None and getattr(fmu, "component", None) is not None:
                 try:
@@ -332,3 +329,44 @@ class Unit:
     def __exit__(self, *exc):
         self.free()
         return False
+
+
+def _extract(path: Path, name: str):
+    """(folder, model description) of the FMU at ``path``, unpacked into a new temporary folder."""
+    if not path.is_file():
+        raise FileNotFoundError(f"unit '{name}': {path} does not exist")
+    folder = tempfile.mkdtemp(prefix="varload_fmu_")
+    try:
+        safe_extract(path, folder)
+        return folder, read_model_description(folder)
+    except Exception as err:
+        shutil.rmtree(folder, ignore_errors=True)
+        if isinstance(err, ValueError):
+            raise
+        raise ValueError(f"unit '{name}': {path.name} has no valid modelDescription.xml: {err}") from None
+
+
+def open_unit(path, name: str, *, logging_on: bool = True) -> Unit:
+    """The unit for the FMU at ``path``: ``Unit`` for FMI 2.0, ``cosim.unit3.Unit3`` for FMI 3.0.
+
+    Raises
+    ------
+    FileNotFoundError
+        The FMU does not exist.
+    ValueError
+        No valid modelDescription.xml, not co-simulation, or an FMI version other than 2.0 / 3.0.
+    UnitError
+        Instantiation failed (the FMU's log is in the message).
+    """
+    path = Path(path)
+    folder, md = _extract(path, name)
+    if md.fmiVersion.startswith("3."):
+        from .unit3 import Unit3
+
+        cls = Unit3
+    elif md.fmiVersion == "2.0":
+        cls = Unit
+    else:
+        shutil.rmtree(folder, ignore_errors=True)
+        raise ValueError(f"unit '{name}': {path.name} is FMI {md.fmiVersion}; the master runs FMI 2.0 and 3.0")
+    return cls(path, name, logging_on=logging_on, _extracted=(folder, md))

@@ -423,6 +423,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--plot", help="PNG file with the recorded signals")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
     run.set_defaults(func=_run)
+    from .batch_command import add_parser as add_batch
+
+    add_batch(sub, POSITIVE, COUNT)
     return parser
 
 

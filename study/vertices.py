@@ -13,6 +13,7 @@ from collections.abc import Callable
 import numpy as np
 
 from varload.cosim.batch import RunSpec
+from varload.cosim.sampling import sample_box
 from varload.machines import MACHINES
 
 from .systems import substep_overrides, vertex_parameters
@@ -30,23 +31,13 @@ def sample(system: str, n: int, method: str = "sobol", seed: int = 0) -> tuple[t
     >>> names, values.shape, bool((values[:, 0] >= 1.0).all() and (values[:, 0] <= 1.6).all())
     (('m', 'M'), (4, 2), True)
     """
-    from scipy.stats import qmc
-
     if n < 1:
         raise ValueError(f"--vertices {n}: need at least 1")
     if method not in METHODS:
         raise ValueError(f"--method {method!r}: expected one of {METHODS}")
     machine = MACHINES[system]
     lo, hi = machine.bounds
-    d = len(machine.uncertain)
-    if method == "sobol":
-        m = int(np.ceil(np.log2(n)))
-        unit = qmc.Sobol(d=d, seed=seed).random_base2(m)[:n]  # a power-of-2 prefix keeps its balance
-    elif method == "lhs":
-        unit = qmc.LatinHypercube(d=d, seed=seed).random(n)
-    else:
-        unit = np.random.default_rng(seed).random((n, d))
-    return tuple(u.name for u in machine.uncertain), qmc.scale(unit, lo, hi)
+    return tuple(u.name for u in machine.uncertain), sample_box(lo, hi, n, method, seed)
 
 
 def study_vertices(system: str, n: int, which: str = "grid"):
