@@ -25,7 +25,8 @@ import numpy as np
 from .archive import safe_extract
 from .orders import ORDERS
 from .ssp import read_system, single_system
-from .unit import Unit, UnitError, open_unit
+from .unit import Unit, UnitError
+from .unit3 import open_unit
 
 
 class AlgebraicLoopError(ValueError):

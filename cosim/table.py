@@ -311,7 +311,7 @@ def _check(header: list[str], rows: list[list], system: SystemVariables, source:
     seen: dict[str, int] = {}
     for i, k in enumerate(keys):
         if not _KEY.match(k) or k.endswith(".failed"):
-            problems.append(f"row {i}: key {k!r} is not a file name (letters, digits, . _ -; not ending .failed)")
+            problems.append(f"row {i}: key {k!r} is not a file name (letters, digits, . _ - and not ending in .failed)")
         if k in seen:
             problems.append(f"row {i}: key {k!r} is already row {seen[k]}'s")
         seen.setdefault(k, i)

@@ -344,29 +344,3 @@ def _extract(path: Path, name: str):
         if isinstance(err, ValueError):
             raise
         raise ValueError(f"unit '{name}': {path.name} has no valid modelDescription.xml: {err}") from None
-
-
-def open_unit(path, name: str, *, logging_on: bool = True) -> Unit:
-    """The unit for the FMU at ``path``: ``Unit`` for FMI 2.0, ``cosim.unit3.Unit3`` for FMI 3.0.
-
-    Raises
-    ------
-    FileNotFoundError
-        The FMU does not exist.
-    ValueError
-        No valid modelDescription.xml, not co-simulation, or an FMI version other than 2.0 / 3.0.
-    UnitError
-        Instantiation failed (the FMU's log is in the message).
-    """
-    path = Path(path)
-    folder, md = _extract(path, name)
-    if md.fmiVersion.startswith("3."):
-        from .unit3 import Unit3
-
-        cls = Unit3
-    elif md.fmiVersion == "2.0":
-        cls = Unit
-    else:
-        shutil.rmtree(folder, ignore_errors=True)
-        raise ValueError(f"unit '{name}': {path.name} is FMI {md.fmiVersion}; the master runs FMI 2.0 and 3.0")
-    return cls(path, name, logging_on=logging_on, _extracted=(folder, md))

@@ -1,4 +1,5 @@
-"""One FMI 3.0 co-simulation instance behind the same interface as ``cosim.unit.Unit``.
+"""One FMI 3.0 co-simulation instance behind the same interface as ``cosim.unit.Unit``, and
+``open_unit``, which opens either by the FMU's FMI version.
 
 The master, the batch and the tests drive an FMI 3.0 unit exactly as an FMI 2.0 one: the
 methods below map the FMI 2.0 calls of ``Unit`` onto fmpy's FMU3Slave (fmi3GetFloat64 takes the
@@ -10,11 +11,13 @@ unit runs the Python loop (``kernel_ok`` False).
 from __future__ import annotations
 
 import ctypes
+import shutil
+from pathlib import Path
 
 import numpy as np
 from fmpy.fmi3 import FMU3Slave, fmi3Boolean, fmi3Float64, fmi3ValueReference
 
-from .unit import Unit, UnitError
+from .unit import Unit, UnitError, _extract
 
 # fmi3 type names of the modelDescription -> (setter, Python conversion)
 _SETTERS = {
@@ -178,3 +181,27 @@ class Unit3(Unit):
 
     def deserialize(self, data: bytes):
         return self._call("DeserializeFMUState", self._fmu.deserializeFMUState, data)
+
+
+def open_unit(path, name: str, *, logging_on: bool = True) -> Unit:
+    """The unit for the FMU at ``path``: ``cosim.unit.Unit`` for FMI 2.0, ``Unit3`` for FMI 3.0.
+
+    Raises
+    ------
+    FileNotFoundError
+        The FMU does not exist.
+    ValueError
+        No valid modelDescription.xml, not co-simulation, or an FMI version other than 2.0 / 3.0.
+    UnitError
+        Instantiation failed (the FMU's log is in the message).
+    """
+    path = Path(path)
+    folder, md = _extract(path, name)
+    if md.fmiVersion.startswith("3."):
+        cls = Unit3
+    elif md.fmiVersion == "2.0":
+        cls = Unit
+    else:
+        shutil.rmtree(folder, ignore_errors=True)
+        raise ValueError(f"unit '{name}': {path.name} is FMI {md.fmiVersion}; the master runs FMI 2.0 and 3.0")
+    return cls(path, name, logging_on=logging_on, _extracted=(folder, md))
