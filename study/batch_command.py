@@ -9,6 +9,8 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+from varload.cosim.orders import ORDERS
+
 
 def add_parser(sub, POSITIVE, COUNT) -> None:
     """The ``batch`` subcommand (``POSITIVE``, ``COUNT``: the CLI's checked number types)."""
@@ -48,6 +50,12 @@ def add_parser(sub, POSITIVE, COUNT) -> None:
     bat.add_argument(
         "--output-interval", type=POSITIVE, metavar="S", help="seconds between saved samples (default: every step)"
     )
+    bat.add_argument(
+        "--order",
+        choices=list(ORDERS),
+        default="gauss-seidel",
+        help="the master's step order (default gauss-seidel; sequential: as a container FMU of the same system)",
+    )
     bat.add_argument("--no-save", action="store_true", help="metrics only: no per-run CSV")
     bat.add_argument("--no-progress", action="store_true")
     bat.set_defaults(func=run)
@@ -75,6 +83,7 @@ def run(args) -> int:
             resume=args.resume,
             save=not args.no_save,
             output_interval=args.output_interval,
+            order=args.order,
             progress=not args.no_progress,
         )
     except KeyboardInterrupt:

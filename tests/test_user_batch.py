@@ -442,3 +442,57 @@ def test_system_variables_of_a_varload_ssp(native_ssp_dir, native_dir):
     assert "plant.xm" in sv.outputs
     fmu = system_variables(native_dir / "CranePlant.fmu")
     assert fmu.single == "CranePlant" and "xm" in fmu.outputs and fmu.variables["m"].why_not_settable() is None
+
+
+@pytest.mark.slow  # 2 systems x 20 rows, each through our batch twice and a plain fmpy loop
+@pytest.mark.xdist_group("containers")  # the worker that builds the container FMUs (test_containers)
+@pytest.mark.parametrize(
+    "name, columns, lo, hi, stop",
+    [
+        ("crane_prefilter", ["plant.m", "plant.M"], [1.0, 0.2], [1.6, 0.4], 6.0),
+        ("scara_prefilter", ["plant.m4", "plant.Fv[1]"], [2.0, 0.4], [4.0, 0.8], 4.0),
+    ],
+)
+def test_twenty_rows_equal_a_plain_fmpy_loop_over_the_container_fmu(
+    native_ssp_dir, native_container_dir, tmp_path, name, columns, lo, hi, stop
+):
+    """What a user does by hand: fmpy's simulate_fmu over the system's container FMU, row by
+    row. Our batch on the .ssp in the container's order, and on the container FMU itself, give
+    the same numbers bit for bit (the container steps its units at its own fixed h)."""
+    from fmpy import simulate_fmu
+
+    from varload.cosim.container import STEP_SIZE
+
+    points = sample_box(lo, hi, 20, "sobol", 1)
+    table = pd.DataFrame(points, columns=columns)
+    container = native_container_dir / f"{name}.fmu"
+    ssp_runs = varload.batch(
+        native_ssp_dir / f"{name}.ssp",
+        table,
+        tmp_path / "ssp",
+        stop=stop,
+        step=STEP_SIZE,
+        order="sequential",
+        progress=False,
+    )
+    fmu_runs = varload.batch(container, table, tmp_path / "fmu", stop=stop, step=STEP_SIZE, progress=False)
+    assert list(ssp_runs["status"]) == list(fmu_runs["status"]) == ["ok"] * 20
+    compared = 0
+    for i in range(20):
+        theirs = simulate_fmu(
+            str(container),
+            stop_time=stop,
+            step_size=STEP_SIZE,
+            output_interval=STEP_SIZE,
+            start_values=dict(zip(columns, points[i])),
+        )
+        for folder in ("ssp", "fmu"):
+            ours = read_csv(tmp_path / folder / f"run{i:04d}.csv")
+            shared = [c for c in ours.dtype.names if c in theirs.dtype.names]
+            assert len(ours) == len(theirs) and len(shared) >= 4
+            for c in shared:
+                assert np.abs(ours[c] - theirs[c]).max() <= 1e-12, (folder, i, c)
+            compared += len(shared)
+    assert compared > 200
+    moved = ssp_runs[f"plant.{'xm' if name.startswith('crane') else 'q[1]'}:max"]
+    assert moved.max() - moved.min() > 1e-4  # the rows are different runs
