@@ -163,3 +163,44 @@ def test_a_killed_worker_loses_no_finished_result(cluster, ssp_dir, tmp_path):
         if r["status"] == "ok":
             assert (out / r["file"]).stat().st_size > 0
     assert sum(r["status"] == "ok" for r in rows) >= killed["at"]
+
+
+def test_varload_batch_on_the_cluster_equals_the_local_batch_byte_for_byte(cluster, native_ssp_dir, tmp_path, capsys):
+    """The user's command, `varload batch --scheduler ADDRESS`, on a cluster started by dask's own
+    command line: every result file and every column of runs.csv but the wall times equal the
+    local batch's, byte for byte."""
+    from varload.study.cli import main
+
+    client, _, _ = cluster
+    table = tmp_path / "loads.csv"
+    rows = [f"m{i:02d},{1.0 + 0.6 * i / 19!r},{0.2 + 0.01 * i!r}" for i in range(20)]
+    table.write_text("key,plant.m,plant.M\n" + "\n".join(rows) + "\n")
+    common = [
+        "batch",
+        str(native_ssp_dir / "crane_prefilter.ssp"),
+        "--parameters",
+        str(table),
+        "--stop",
+        "3",
+        "--step",
+        "0.01",
+        "--record",
+        "plant.xm",
+        "plant.zm",
+        "--track",
+        "plant.xm=reference.y[1]",
+        "--no-progress",
+    ]
+    assert main([*common, "--out", str(tmp_path / "local"), "--workers", "2"]) == 0
+    assert main([*common, "--out", str(tmp_path / "dask"), "--scheduler", client.scheduler.address]) == 0
+    assert "20 runs, 20 ok, 0 failed" in capsys.readouterr().out
+
+    def without_seconds(path):
+        lines = [line.split(",") for line in path.read_text().splitlines()]
+        at = lines[0].index("seconds")
+        return [line[:at] + line[at + 1 :] for line in lines]
+
+    assert without_seconds(tmp_path / "local" / "runs.csv") == without_seconds(tmp_path / "dask" / "runs.csv")
+    for i in range(20):
+        name = f"m{i:02d}.csv"
+        assert (tmp_path / "local" / name).read_bytes() == (tmp_path / "dask" / name).read_bytes(), name
