@@ -248,6 +248,10 @@ def _design(args) -> int:
         f"  cover index max {c['cover_index_max']:.4f} (all vertices covered: {c['all_vertices_covered']}), "
         f"every vertex loop with K stable: {c['vertex_loops_stable']}"
     )
+    from varload.controllers.prefilter.mu import describe
+
+    for line in describe(c):
+        print(f"  {line}")
     if "reduced" in c:
         r = c["reduced"]
         print(

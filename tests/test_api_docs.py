@@ -7,6 +7,7 @@ import re
 
 import pytest
 
+from varload.controllers.prefilter import mu
 from varload.controllers.prefilter.design import design
 from varload.cosim.batch import run_batch
 from varload.cosim.master import Master
@@ -25,6 +26,11 @@ API = [
     (Unit.step, Unit.step, ("Raises",)),
     (run_batch, run_batch, ("Returns",)),
     (design, design, ("Returns", "Raises")),
+    (mu.analyse, mu.analyse, ("Returns",)),
+    (mu.analyse_design, mu.analyse_design, ("Returns",)),
+    (mu.mu_upper_bound, mu.mu_upper_bound, ("Returns", "Raises")),
+    (mu.channel_interconnection, mu.channel_interconnection, ("Returns",)),
+    (mu.describe, mu.describe, ("Returns",)),
     (VarloadSlave.__init__, VarloadSlave, ()),
     (VarloadSlave.parameter, VarloadSlave.parameter, ()),
     (VarloadSlave.parameter_vector, VarloadSlave.parameter_vector, ()),

@@ -24,6 +24,7 @@ import slycot
 from varload import machines
 from varload.controllers.systems import CONTROLS
 
+from . import mu
 from .cover import cover_index, diagonal_scaling, fit_weight, relative_error
 from .linearize import state_space_response
 from .synthesis import ChannelDesign, augmented_plant, gamma_lower_bound, hinf_norm, synthesize
@@ -137,7 +138,8 @@ def design(
     Returns
     -------
     Design
-        K, the weights, per-channel syntheses and ``checks`` (gamma, RS index, K stable, cover).
+        K, the weights, per-channel syntheses and ``checks`` (gamma, RS index, K stable, cover;
+        "mu" and "mu_curve": mu_RS and mu_RP over frequency, ``mu.analyse``).
 
     Raises
     ------
@@ -257,8 +259,10 @@ def design(
                 max(np.max(np.abs(response_ss(red[k], omega) - response_ss(channels[k].K, omega))) for k in range(n))
             ),
         }
+    result = Design(system, K, channels, weights, G0, omega, grid, y_star, E, d, loops, checks)
+    checks.update(mu.analyse(mu.Problem.from_design(result), omega, G).checks())  # mu_RS, mu_RP: mu.py
     checks["wall_time_s"] = time.perf_counter() - start
-    return Design(system, K, channels, weights, G0, omega, grid, y_star, E, d, loops, checks)
+    return result
 
 
 def _second_order_parameters(M) -> tuple[float, float]:

@@ -1,4 +1,5 @@
-"""Figures of a design: the cover against the data, and T against M per channel."""
+"""Figures of a design: the cover against the data, T against M per channel, and mu_RS, mu_RP
+against frequency (``plot_mu``, from the design's ``checks``)."""
 
 from __future__ import annotations
 
@@ -56,4 +57,51 @@ def plot_design(d: Design, folder: Path) -> list[Path]:
     out.append(folder / f"{d.system}_T_vs_M.png")
     fig.savefig(out[-1], dpi=100)
     plt.close(fig)
+    if "mu_curve" in d.checks:
+        title = f"{d.system}, {d.checks['wiring']} wiring ({d.checks['weights']})"
+        out.append(plot_mu(d.checks, title, folder / f"{d.system}_{d.checks['wiring']}_mu.png"))
     return out
+
+
+def plot_mu(checks: dict, title: str, path: Path) -> Path:
+    """mu_RS, mu_RP (upper bounds), the vertices' lower bound on mu_RP and the nominal
+    performance against frequency, from a design's ``checks`` ("mu", "mu_curve"; JSON's None is
+    a frequency whose bound could not be computed, marked on the axis). Returns ``path``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    curve, mu = checks["mu_curve"], checks["mu"]
+
+    def values(key):
+        return np.array([np.nan if v is None else v for v in curve[key] or []], float)
+
+    w = values("omega")
+    fig, ax = plt.subplots(figsize=(7.0, 4.0))
+    ax.semilogx(
+        w, values("mu_RS"), "b", lw=1.4, label=f"mu_RS (peak {mu['rs_peak']:.3f} at {mu['rs_peak_omega']:.3g} rad/s)"
+    )
+    ax.semilogx(
+        w, values("mu_RP"), "r", lw=1.4, label=f"mu_RP (peak {mu['rp_peak']:.3f} at {mu['rp_peak_omega']:.3g} rad/s)"
+    )
+    if curve.get("mu_RP_vertex_lower_bound"):
+        ax.semilogx(w, values("mu_RP_vertex_lower_bound"), "r:", lw=1, label="mu_RP lower bound, the vertices' loops")
+    ax.semilogx(w, values("nominal_performance"), "g--", lw=1, label="nominal performance sigma(N22)")
+    if "rs_index" in checks:
+        ax.axhline(checks["rs_index"], color="b", ls=":", lw=0.8, label=f"RS index {checks['rs_index']:.3f}")
+    ax.axhline(1.0, color="k", lw=0.8)
+    for f in mu.get("failures", []):
+        ax.axvline(f["omega"], color="m", lw=0.8)
+    if mu.get("failures"):
+        ax.plot([], [], color="m", lw=0.8, label=f"bound not computed ({len(mu['failures'])})")
+    ax.set_xlabel("frequency (rad/s)")
+    ax.set_ylabel("mu upper bound (performance rows / gamma_k)")
+    ax.set_title(title, fontsize=9)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
