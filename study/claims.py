@@ -2,9 +2,15 @@
 from every step (``study.metrics``, in its index.csv row), the spread from the saved samples.
 
 Per system and output, in each system's default wiring against the loop without K:
-K stable and RS index < 1 (every design), no offset of K's own (SCARA, every wiring),
+K stable, RS index < 1 and mu_RS peak < 1 (every design), no offset of K's own (SCARA, every wiring),
 transparency at the nominal point, smaller worst error and spread over the vertices, and the
 share of vertices whose worst error K lowers -- on the design grid and on unseen vertices.
+
+``performance_rows`` are information, not claims of the paper: each design's robust performance
+(mu_RP, ``controllers.prefilter.mu``) and the vertices' own lower bound on it.
+
+Every function here is pure over plain data (a design's ``checks``, ``metrics.per_vertex``'s
+dicts): ``tests/test_claims_logic.py`` puts each limit between two crafted inputs.
 
 The tracking error is taken against the paper's reference itself (SCARA: the step of section
 3.2; crane: eq 36), from the settling window on, whatever reference signal a wiring feeds.
@@ -22,6 +28,7 @@ from .metrics import OUTPUTS
 OFFSET_LIMIT = 1e-3  # rad or m: |q_i(end) - step_i| with K
 IMPROVED_SHARE = 0.9
 TRANSPARENT = (1.1, 1e-3)  # with K <= max(1.1 x, x + 1e-3) at p = p0
+MU_LIMIT = 1.0  # mu_RS (robust stability over the cover), mu_RP (robust performance at gamma_k)
 
 
 def _row(system, output, claim, value, limit, passed, where=""):
@@ -115,7 +122,62 @@ def design_rows(system: str, label: str, checks: dict) -> list[dict]:
             checks["rs_index"] < 1,
             label,
         ),
+        _mu_row(
+            system,
+            label,
+            checks.get("mu"),
+            "rs",
+            "mu_RS",
+            f"mu_RS peak, the cover's full complex block ({label} design)",
+            "stable for every plant of the cover",
+        ),
     ]
+
+
+def _mu_row(system, label, mu, key, bound, claim, meaning):
+    """A mu peak against MU_LIMIT; failed when the analysis is missing or a frequency of the bound
+    could not be computed (named in the limit)."""
+    if mu is None:
+        return _row(system, "all", claim, float("nan"), f"< {MU_LIMIT:g} (mu not computed)", False, label)
+    peak, where = float(mu[f"{key}_peak"]), float(mu[f"{key}_peak_omega"])
+    failed = [f for f in mu.get("failures", []) if f["bound"] == bound]
+    limit = f"< {MU_LIMIT:g}: {meaning} (peak at {where:.4g} rad/s, {mu['frequencies']} frequencies"
+    if failed:
+        limit += f"; not computed at {len(failed)}: " + ", ".join(f"{f['omega']:.4g} rad/s" for f in failed)
+    return _row(system, "all", claim, peak, limit + ")", peak < MU_LIMIT and not failed, label)
+
+
+def performance_rows(system: str, label: str, checks: dict) -> list[dict]:
+    """Information rows on a design's robust performance: the mu_RP peak (the cover's block and
+    the performance block, each channel's outputs divided by its gamma_k) and the vertices' own
+    lower bound on it, each against 1 (met: every plant of the cover / every vertex keeps each
+    channel's weighted performance below its gamma_k)."""
+    mu = checks.get("mu")
+    rows = [
+        _mu_row(
+            system,
+            label,
+            mu,
+            "rp",
+            "mu_RP",
+            f"mu_RP peak, cover block + performance block / gamma_k ({label} design)",
+            "||z_k|| < gamma_k ||y_r|| for every plant of the cover",
+        )
+    ]
+    if mu is not None and "rp_vertex_lower_bound_peak" in mu:
+        peak = float(mu["rp_vertex_lower_bound_peak"])
+        rows.append(
+            _row(
+                system,
+                "all",
+                f"mu_RP lower bound from the vertices' own loops ({label} design)",
+                peak,
+                f"< {MU_LIMIT:g}: no vertex misses gamma_k (peak at {mu['rp_vertex_lower_bound_peak_omega']:.4g} rad/s)",
+                peak < MU_LIMIT,
+                label,
+            )
+        )
+    return rows
 
 
 def offset_rows(system: str, label: str, data: dict, horizon: float) -> list[dict]:

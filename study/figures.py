@@ -151,3 +151,15 @@ def representative_figures(out: Path, loaded: dict | None = None) -> list[Path]:
             fig.savefig(written[-1], dpi=90)
             plt.close(fig)
     return written
+
+
+def mu_figures(out: Path, designs: dict) -> list[Path]:
+    """``out/<system>_<wiring>_mu.png`` per design: mu_RS and mu_RP against frequency (``designs``:
+    (system, wiring) -> the design's checks, with its "mu" and "mu_curve")."""
+    from varload.controllers.prefilter.plots import plot_mu
+
+    return [
+        plot_mu(c, f"{system}, {wiring} wiring ({c['weights']})", out / f"{system}_{wiring}_mu.png")
+        for (system, wiring), c in designs.items()
+        if "mu_curve" in c
+    ]

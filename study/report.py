@@ -36,6 +36,37 @@ UNIT_KINDS = {
 }
 
 
+def mu_cells(mu: dict | None) -> str:
+    """The design table's three mu cells (peak and its frequency; upper bounds, then the vertices' lower bound)."""
+    if mu is None:
+        return "not computed | not computed | not computed"
+    lower = mu.get("rp_vertex_lower_bound_peak")
+    return f"{mu['rs_peak']:.4f} ({mu['rs_peak_omega']:.3g}) | {mu['rp_peak']:.4f} ({mu['rp_peak_omega']:.3g}) | " + (
+        "" if lower is None else f"{lower:.4f} ({mu['rp_vertex_lower_bound_peak_omega']:.3g})"
+    )
+
+
+def mu_sentences(designs: dict) -> list[str]:
+    """What the mu columns are, and every bound that could not be computed, by name and frequency."""
+    lines = [
+        "mu: structured singular value upper bounds (slycot ab13md) on each design's own interconnection, "
+        "the cover's full complex Delta (mu_RS) plus a full performance block on the weighted outputs, each "
+        "channel's divided by its gamma_k (mu_RP); `<system>_<wiring>_mu.png` shows them against frequency "
+        "(docs/robustness.md)."
+    ]
+    for name, c in designs.items():
+        failed = (c.get("mu") or {}).get("failures", [])
+        if failed:
+            lines.append(
+                f"{name}: {len(failed)} mu bounds not computed: "
+                + "; ".join(f"{f['bound']} at {f['omega']:.6g} rad/s ({f['reason']})" for f in failed)
+                + "."
+            )
+    if len(lines) == 1:
+        lines[0] += " Every bound was computed at every frequency."
+    return lines
+
+
 def write_report(out: Path, summary: dict, claim_lines=()) -> Path:
     """``out/report.md``: the claims, the designs, the tracking table and the wirings' reading."""
     windows = "t = " + " / ".join(f"{m.settle:g} s ({name})" for name, m in MACHINES.items())
@@ -64,15 +95,17 @@ def write_report(out: Path, summary: dict, claim_lines=()) -> Path:
         "",
         "## Pre-filter designs",
         "",
-        "| design | weights | gamma | RS index (paper) | K order | K stable (max pole) | grid covered | vertex loops stable |",
-        "|---|---|---|---|---|---|---|---|",
+        "| design | weights | gamma | RS index (paper) | K order | K stable (max pole) | grid covered | vertex loops stable "
+        "| mu_RS peak (rad/s) | mu_RP peak (rad/s) | mu_RP vertex lower bound |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for s, c in summary["designs"].items():
         lines.append(
             f"| {s} | {c['weights']} | {c['gamma']:.0f} | {c['rs_index']:.4f} ({MACHINES[s.split('_')[0]].paper_rs_index}) | "
             f"{c['K_order']} | {c['K_stable']} ({c['K_max_pole_real']:.2g}) | {c['all_vertices_covered']} | "
-            f"{c['vertex_loops_stable']} |"
+            f"{c['vertex_loops_stable']} | {mu_cells(c.get('mu'))} |"
         )
+    lines += ["", *mu_sentences(summary["designs"])]
     lines += [
         "",
         "## Tracking over the vertices",

@@ -25,7 +25,7 @@ from varload.machines import MACHINES, ReferenceKind
 
 from . import claims
 from .build import later, prepare_build
-from .figures import representative_figures, study_figures
+from .figures import mu_figures, representative_figures, study_figures
 from .metrics import RECORD, load_runs, per_vertex, vertex_metrics
 from .metrics import summary as metrics_summary
 from .report import write_report
@@ -229,8 +229,8 @@ def run_study(
             runner.shutdown(wait=True)
         results = {label: r for label, r in results.items() if r is not None}
         summary, data, loaded = _summarise(s, designs, results, continuous)
-        rows, info = _claim_rows(designs, data, horizons)
-        claims.write(rows + info, out / "claims.csv")
+        rows, info, robust = _claim_rows(designs, data, horizons)
+        claims.write(rows + info + robust, out / "claims.csv")
         summary["claims"] = {"total": len(rows), "failed": [r for r in rows if not r["pass"]]}
         summary["wall_time_s"] = time.perf_counter() - t_start
         (out / "metrics.json").write_text(json.dumps(summary, indent=1) + "\n")
@@ -248,8 +248,19 @@ def run_study(
                 + claims.markdown(info, verdicts=("met", "not met"))
                 if info
                 else []
-            ),
+            )
+            + [
+                "",
+                "Robust performance of each design (structured singular value over the cover, "
+                "docs/robustness.md; information, not a claim of the paper): mu_RP < 1 means every plant "
+                "of the cover keeps each channel's weighted outputs below the gamma_k its K was built for; "
+                "the vertices' own loops give a lower bound on mu_RP (>= 1: a grid vertex itself reaches "
+                "gamma_k).",
+                "",
+            ]
+            + claims.markdown(robust, verdicts=("met", "not met")),
         )
+        mu_figures(out, designs)
         # the figures: the paper's five vertices in a worker (from the saved files), every vertex here
         pictures = (
             later(pool, representative_figures, out)
@@ -313,6 +324,7 @@ def _design_summary(c: dict) -> dict:
         "vertex_loops_stable",
         "weights",
         "So_at_reference_frequency",
+        "mu",  # the peaks and failures; the curves (mu_curve) stay in the design file
     )
     return {k: c[k] for k in keys if k in c}
 
@@ -332,12 +344,14 @@ def _study_specs(st: Study, count: int, step: float, interval: float) -> tuple[l
     )
 
 
-def _claim_rows(designs: dict, data: dict, horizons: dict) -> tuple[list[dict], list[dict]]:
-    """(the paper's claims, the information rows on K's own share) from the studies' data."""
-    rows = []
+def _claim_rows(designs: dict, data: dict, horizons: dict) -> tuple[list[dict], list[dict], list[dict]]:
+    """(the paper's claims, the information rows on K's own share, the information rows on the
+    designs' robust performance) from the designs' checks and the studies' data."""
+    rows, robust = [], []
     for system, machine in MACHINES.items():
         for wiring in ("additive", "error"):
             rows += claims.design_rows(system, wiring, designs[system, wiring])
+            robust += claims.performance_rows(system, wiring, designs[system, wiring])
         if machine.steps:  # a step reference: K leaves no offset of its own
             for label in (f"{system}_additive", f"{system}_error", f"{system}_additive_60s", f"{system}_error_60s"):
                 h = LONG_HORIZON if label.endswith("60s") else horizons[system]
@@ -357,4 +371,4 @@ def _claim_rows(designs: dict, data: dict, horizons: dict) -> tuple[list[dict], 
                 data[f"{system}_additive"],
                 where="K alone: vs r = M y_r with K disabled (information)",
             )
-    return rows, info
+    return rows, info, robust

@@ -13,6 +13,8 @@ from scipy.optimize import minimize_scalar
 from varload.controllers.prefilter import mu
 from varload.controllers.prefilter.design import design, response_ss
 from varload.controllers.prefilter.weights import response
+from varload.study import claims
+from varload.study.report import mu_sentences
 
 pytestmark = pytest.mark.xdist_group("mu")  # the four designs once, in one xdist worker
 
@@ -160,6 +162,17 @@ def test_mu_rp_against_d_scaling_and_the_vertices(designs, key):
     assert c["mu"]["nominal_peak"] < 1 and np.all(nominal <= rp * (1 + 1e-9))
 
 
+def test_the_verdicts_are_the_numbers(designs):
+    """The claims' rows follow the peaks: every mu_RS < 1 (a claim); mu_RP (information) met in the
+    error wirings, not in the additive ones, whose vertices themselves exceed gamma_k."""
+    for key, d in designs.items():
+        mu_rs = claims.design_rows(key[0], key[1], d.checks)[-1]
+        rp, lower = claims.performance_rows(key[0], key[1], d.checks)
+        assert mu_rs["pass"] and float(mu_rs["value"]) < 1
+        assert rp["pass"] == (d.checks["mu"]["rp_peak"] < 1) == (key[1] == "error"), key
+        assert lower["pass"] == (key[1] == "error"), key
+
+
 def test_design_file_holds_the_curves_as_strict_json(designs, tmp_path):
     d = designs["crane", "additive"]
 
@@ -197,6 +210,9 @@ def test_a_bound_that_cannot_be_computed_is_named_with_its_frequency(designs, mo
     assert checks["mu_curve"]["mu_RP"][1] is None
     lines = mu.describe(checks)
     assert any("mu_RP bound not computed at 1 of 4 frequencies: 1 rad/s (info = 6" in line for line in lines), lines
+    rp = claims.performance_rows("crane", "additive", checks)[0]
+    assert not rp["pass"] and "not computed at 1: 1 rad/s" in rp["limit"]
+    assert any("mu_RP at 1 rad/s (info = 6" in line for line in mu_sentences({"crane_additive": checks}))
     from varload.controllers.prefilter.plots import plot_mu
 
     assert plot_mu(checks, "a failed bound", tmp_path / "mu.png").stat().st_size > 10_000
