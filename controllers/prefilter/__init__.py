@@ -2,5 +2,6 @@
 
 ``grid`` (vertices), ``linearize`` (set-point linearisation), ``cover`` (W1, W2 as ucover
 does), ``weights`` (M, We, Wu and the printed W1, W2), ``synthesis`` (augmented plant,
-H-infinity per channel), ``design`` (the pipeline and its checks).
+H-infinity per channel), ``mu`` (robust stability and performance by the structured singular
+value), ``design`` (the pipeline and its checks).
 """

@@ -96,7 +96,7 @@ def plot_mu(checks: dict, title: str, path: Path) -> Path:
     if mu.get("failures"):
         ax.plot([], [], color="m", lw=0.8, label=f"bound not computed ({len(mu['failures'])})")
     ax.set_xlabel("frequency (rad/s)")
-    ax.set_ylabel("mu upper bound (performance rows / gamma_k)")
+    ax.set_ylabel("structured singular value (z rows / gamma_k)")
     ax.set_title(title, fontsize=9)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7)
