@@ -61,7 +61,6 @@ class BatchOptions:
     resume : skip keys the index lists as ok with the same metadata (a changed vertex, step or
         output interval in ``meta`` is run again)
     progress : show a tqdm bar
-    index : file name of the batch's index in its folder (``varload.batch``'s: runs.csv)
 
     Raises
     ------
@@ -82,7 +81,6 @@ class BatchOptions:
     output_interval: float | None = None
     resume: bool = False
     progress: bool = True
-    index: str = "index.csv"
 
     def __post_init__(self):
         samples_every(self.step, self.output_interval)  # an interval off the step grid fails here, before any run

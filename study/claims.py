@@ -1,5 +1,5 @@
 """The paper's claims about K(s), checked on the study's runs: each run's metrics
-from every step (``study.metrics``, in its index.csv row), the spread from the saved samples.
+from every step (``study.metrics``, in its runs.csv row), the spread from the saved samples.
 
 Per system and output, in each system's default wiring against the loop without K:
 K stable, RS index < 1 and mu_RS peak < 1 (every design), no offset of K's own (SCARA, every wiring),

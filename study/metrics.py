@@ -1,7 +1,7 @@
 """The main job's tracking metrics: per run where the run ran, then over the vertices.
 
 ``vertex_metrics`` is the batch's ``reduce``: it sees every step of a run (whatever the output
-interval of the saved files) and puts its numbers in the run's ``index.csv`` row. ``summary``
+interval of the saved files) and puts its numbers in the run's ``runs.csv`` row. ``summary``
 combines the rows of one study; only the spread across vertices needs the trajectories
 themselves, and takes them from the saved samples.
 
@@ -35,7 +35,7 @@ METRICS = ("worst", "ms", "bias", "end", "worst_M", "ms_M")  # per output, in ea
 
 
 def column(metric: str, output: str) -> str:
-    """The index.csv column of one run's metric, e.g. ``worst(plant.q[1])``."""
+    """The runs.csv column of one run's metric, e.g. ``worst(plant.q[1])``."""
     return f"{metric}({output})"
 
 

@@ -75,7 +75,7 @@ def write_report(out: Path, summary: dict, claim_lines=()) -> Path:
         "",
         f"Vertices: {summary['settings']['vertices']}, communication step {summary['settings']['step']} s, "
         f"units: {UNIT_KINDS[summary['settings'].get('fmus', 'python')]}, horizons {summary['settings']['horizons']}; wall time {summary['wall_time_s']:.0f} s. "
-        "Numbers: `metrics.json`; runs: one folder per study with `index.csv` (each run's metrics, "
+        "Numbers: `metrics.json`; runs: one folder per study with `runs.csv` (each run's metrics, "
         "from every step) and a CSV per vertex (a sample every "
         f"{summary['settings'].get('output_interval', summary['settings']['step']):g} s).",
         "",

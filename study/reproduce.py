@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from varload.cosim.batch import RunSpec, run_batch, worker_pool
+from varload.cosim.batch import RunSpec, batch, worker_pool
 from varload.cosim.results import samples_every
 from varload.machines import MACHINES, ReferenceKind
 
@@ -138,22 +138,22 @@ def run_one_study(st: Study, ssp_dirs: dict, out: Path, s: Settings, pool=None, 
     if count == 0 or (cancel is not None and cancel.is_set()):
         return None
     names, specs = _study_specs(st, count, s.step, s.interval)
-    rows = run_batch(
+    rows = batch(
         ssp_dirs[st.wiring] / f"{st.ssp}.ssp",
         specs,
         out / st.label,
         stop=s.stop(st),
         step=s.step,
         record=RECORD[st.system],
+        metrics=(functools.partial(vertex_metrics, st.system),),
         workers=s.workers,
         scheduler=s.scheduler,
         progress=s.progress,
         resume=s.resume,
-        reduce=functools.partial(vertex_metrics, st.system),
         output_interval=s.interval,
         pool=pool,
         cancel=cancel,
-    )
+    ).to_dict("records")
     if cancel is not None and cancel.is_set():
         return None
     return names, rows, load_runs(out / st.label)
@@ -222,7 +222,7 @@ def run_study(
             results = {st.label: run_one_study(st, dirs, out, s, pool, stopping) for st, dirs in deferred}
             results.update({label: job.result() for label, job in studies.items()})  # an error surfaces here
         except BaseException:  # a failed design, build or study, Ctrl-C: every batch stops (its finished runs
-            stopping.set()  # are in its index.csv), then the pool's workers are ended
+            stopping.set()  # are in its runs.csv), then the pool's workers are ended
             runner.shutdown(wait=True, cancel_futures=True)
             raise
         finally:

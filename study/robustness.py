@@ -1,7 +1,7 @@
 """The robustness map (``varload robustness``): K judged over thousands of vertices of
 the uncertainty box that the design never saw, each run without and with K.
 
-Per vertex and output (the report's metrics, computed where the run ran, ``run_batch(reduce=)``):
+Per vertex and output (the report's metrics, computed where the run ran, ``cosim.batch.batch(metrics=)``):
 ``worst`` |error| to the paper's reference after the settling window, ``bias`` (mean error after
 it) and ``dev``, the vertex's largest distance from the nominal vertex's trajectory (its share of
 the spread). Outputs: ``robustness.csv`` (a row per vertex), ``summary.json`` and ``summary.md``
@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from varload.cosim.batch import RunSpec, read_index, run_batch
+from varload.cosim.batch import RunSpec, batch, read_index
 from varload.machines import MACHINES
 
 from .claims import write as write_table
@@ -109,20 +109,20 @@ def run_map(
             nom = m.run(horizon, step)
         nominal = {r: np.asarray(nom[r]) for r in record}
         reduce = functools.partial(vertex_metrics, system, nominal)
-        rows[kind] = run_batch(
+        rows[kind] = batch(
             ssp[kind],
             specs,
             out / kind,
             stop=horizon,
             step=step,
             record=record,
+            metrics=(reduce,),
             workers=workers,
             scheduler=scheduler,
             progress=progress,
             resume=resume,
-            reduce=reduce,
             save=False,
-        )
+        ).to_dict("records")
     table = merge(system, names, rows["without"], rows["with"])
     write_table(table, out / "robustness.csv")
     summary = summarise(system, names, table)

@@ -49,7 +49,7 @@ def test_output_interval_saves_every_kth_sample_and_reduce_sees_every_step(any_s
             assert np.array_equal(saved[name], full[name][::5]), name
         assert rows[spec.key]["samples"] == 101
         assert rows[spec.key]["worst_q1"] == float(np.abs(full["plant.q[1]"]).max())
-    index = {r["key"]: r for r in read_index(tmp_path)}  # the metrics are in index.csv, exactly
+    index = {r["key"]: r for r in read_index(tmp_path)}  # the metrics are in runs.csv, exactly
     assert float(index["heavy"]["worst_q1"]) == rows["heavy"]["worst_q1"]
 
 
@@ -66,7 +66,7 @@ def test_save_false_keeps_the_index_only(any_ssp_dir, tmp_path):
         save=False,
     )
     assert [r["status"] for r in rows] == ["ok", "ok"] and all(r["file"] == "" for r in rows)
-    assert sorted(p.name for p in tmp_path.glob("*.csv")) == ["index.csv"]
+    assert sorted(p.name for p in tmp_path.glob("*.csv")) == ["runs.csv"]
 
 
 def test_an_output_interval_off_the_step_grid_fails_before_any_run(any_ssp_dir, tmp_path):

@@ -95,7 +95,7 @@ def test_summary_equals_numpy_on_the_csv(scara_map):
 
 def test_resume_reuses_every_finished_run(scara_map, fmu_dir):
     before = (scara_map / "robustness.csv").read_text()
-    stamp = {p: p.stat().st_mtime_ns for p in (scara_map / "with").glob("index.csv")}
+    stamp = {p: p.stat().st_mtime_ns for p in (scara_map / "with").glob("runs.csv")}
     assert (
         main(
             [
@@ -146,4 +146,4 @@ def test_a_failed_run_is_kept_with_its_message(ssp_dir, tmp_path):
     }
     assert rows["good"]["status"] == "ok" and rows["good"]["file"] == "" and "worst_q[3]" in rows["good"]
     assert rows["bad"]["status"] == "failed" and "m4 = -1.0" in rows["bad"]["message"]
-    assert sorted(p.name for p in tmp_path.glob("*.csv")) == ["index.csv"]  # no CSV per run with save=False
+    assert sorted(p.name for p in tmp_path.glob("*.csv")) == ["runs.csv"]  # no CSV per run with save=False

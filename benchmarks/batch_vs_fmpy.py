@@ -1,0 +1,157 @@
+"""Runs per second of ``varload.batch`` against the fmpy + dask loops a user would write, on the
+native crane and SCARA pre-filter systems: a table of ROWS Sobol points of the uncertainty box.
+
+- ours, 2 local workers: ``varload.batch(build/ssp/<system>.ssp, table, workers=2, save=False)``;
+- ours, 2 dask workers: the same with ``scheduler=`` a LocalCluster of 2 single-threaded processes;
+- fmpy simulate_fmu + dask: one ``fmpy.simulate_fmu`` task per row on the system's container FMU
+  (``build/systems/<system>.fmu``), the pattern of a plain sweep (issue text: "a hand-written
+  loop over simulate_fmu");
+- fmpy reuse + dask: fmpy's examples/parameter_variation.py pattern, one FMU2Slave per chunk of
+  rows, reset between rows, the step loop in Python.
+
+Every run records the same outputs at every step and computes min / max / mean / RMS / final of
+each where it ran. Horizon: the machine's study horizon, h = 10 ms (the study's step). Needs a
+build: ``varload design scara && varload design crane && varload build``.
+
+    python benchmarks/batch_vs_fmpy.py [--build build] [--rows 1000] [--out benchmarks/results/batch_vs_fmpy.json]
+"""
+
+import argparse
+import json
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+import varload
+from varload.cosim.metrics import Metrics
+from varload.cosim.sampling import sample_box
+from varload.machines import MACHINES, fmi_name
+
+SYSTEMS = {"crane_prefilter": "crane", "scara_prefilter": "scara"}
+STEP = 1e-2
+
+
+def table_for(machine, rows: int) -> pd.DataFrame:
+    lo, hi = machine.bounds
+    names = [f"plant.{fmi_name(u.name)}" for u in machine.uncertain]
+    return pd.DataFrame(sample_box(lo, hi, rows, "sobol", 0), columns=names)
+
+
+def stats(columns, values) -> dict:
+    """The metrics our batch computes (``cosim.metrics.Metrics``), on a (steps, outputs) array."""
+    result = np.rec.fromarrays([np.zeros(len(values)), *values.T], names=["time", *columns])
+    return Metrics()(result)
+
+
+def fmpy_simulate(fmu: str, start: dict, outputs, stop: float) -> dict:
+    from fmpy import simulate_fmu
+
+    r = simulate_fmu(fmu, stop_time=stop, step_size=STEP, output_interval=STEP, start_values=start, output=outputs)
+    return stats(outputs, np.column_stack([r[c] for c in outputs]))
+
+
+def fmpy_reuse(fmu: str, starts: list[dict], outputs, stop: float) -> list[dict]:
+    """fmpy's parameter_variation.py: one instance per chunk, reset per row, Python step loop."""
+    import fmpy
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    md = read_model_description(fmu)
+    unzip = extract(fmu)
+    refs = {v.name: v.valueReference for v in md.modelVariables}
+    slave = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier)
+    slave.instantiate()
+    out_vrs = [refs[c] for c in outputs]
+    results = []
+    for start in starts:
+        slave.reset()
+        slave.setupExperiment()
+        slave.setReal([refs[k] for k in start], list(start.values()))
+        slave.enterInitializationMode()
+        slave.exitInitializationMode()
+        n = int(round(stop / STEP))
+        values = [slave.getReal(out_vrs)]
+        for k in range(n):  # t = k h, not t += h: the same grid as ours
+            slave.doStep(currentCommunicationPoint=k * STEP, communicationStepSize=STEP)
+            values.append(slave.getReal(out_vrs))
+        results.append(stats(outputs, np.array(values)))
+    slave.terminate()
+    slave.fmi2FreeInstance(slave.component)
+    fmpy.freeLibrary(slave.dll._handle)
+    return results
+
+
+def timed(fn) -> float:
+    t0 = time.perf_counter()
+    fn()
+    return time.perf_counter() - t0
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--build", default="build")
+    ap.add_argument("--rows", type=int, default=1000)
+    ap.add_argument("--chunks", type=int, default=20, help="chunks of the fmpy reuse pattern (its n_chunks)")
+    ap.add_argument("--out", default="benchmarks/results/batch_vs_fmpy.json")
+    args = ap.parse_args()
+    from distributed import Client, LocalCluster
+
+    build = Path(args.build)
+    report = {"rows": args.rows, "step": STEP, "systems": {}}
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        client = Client(cluster)
+        for system, name in SYSTEMS.items():
+            machine = MACHINES[name]
+            stop = machine.stop_time
+            outputs = [f"plant.{o}" for o in machine.outputs]
+            table = table_for(machine, args.rows)
+            ssp, fmu = str(build / "ssp" / f"{system}.ssp"), str(build / "systems" / f"{system}.fmu")
+            starts = table.to_dict("records")
+            times = {}
+            with tempfile.TemporaryDirectory() as out:
+                kw = dict(stop=stop, step=STEP, record=outputs, save=False, progress=False)
+                runs = varload.batch(ssp, table, Path(out) / "a", workers=2, **kw)  # warm-up and check
+                assert (runs["status"] == "ok").all(), runs["message"].iloc[0]
+                times["ours_local_2"] = timed(lambda: varload.batch(ssp, table, Path(out) / "b", workers=2, **kw))
+                times["ours_dask_2"] = timed(lambda: varload.batch(ssp, table, Path(out) / "c", scheduler=client, **kw))
+            times["fmpy_simulate_dask_2"] = timed(
+                lambda: client.gather(
+                    client.map(
+                        fmpy_simulate,
+                        [fmu] * len(starts),
+                        starts,
+                        [outputs] * len(starts),
+                        [stop] * len(starts),
+                        pure=False,
+                    )
+                )
+            )
+            chunks = [starts[i :: args.chunks] for i in range(args.chunks)]
+            times["fmpy_reuse_dask_2"] = timed(
+                lambda: client.gather(
+                    client.map(
+                        fmpy_reuse,
+                        [fmu] * len(chunks),
+                        chunks,
+                        [outputs] * len(chunks),
+                        [stop] * len(chunks),
+                        pure=False,
+                    )
+                )
+            )
+            rate = {k: args.rows / v for k, v in times.items()}
+            report["systems"][system] = {"horizon_s": stop, "seconds": times, "runs_per_s": rate}
+            print(f"{system}: {args.rows} rows, {stop:g} s at h = {STEP} s")
+            for k, v in rate.items():
+                print(f"  {k:22s} {v:7.1f} runs/s   ours local / this: {rate['ours_local_2'] / v:5.2f}")
+        client.close()
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(report, indent=1))
+    print(f"written: {args.out}")
+
+
+if __name__ == "__main__":
+    main()
