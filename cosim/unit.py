@@ -25,11 +25,17 @@ class UnitError(RuntimeError):
     """An FMU call failed; the message names the unit, the call, the time and the FMU's log."""
 
     def __init__(self, unit: str, call: str, status: int | None, time: float | None, log: list[str], api: str = "fmi2"):
-        self.unit, self.call, self.status, self.time, self.log = unit, call, status, time, log
+        self.unit, self.call, self.status, self.time, self.log, self.api = unit, call, status, time, log, api
         what = f"{api}{call}" + (f" returned {api}{STATUS[status]}" if status is not None else " failed")
         when = f" at t = {time!r} s" if time is not None else ""
         detail = ("; FMU log: " + " | ".join(log[-5:])) if log else ""
         super().__init__(f"unit '{unit}': {what}{when}{detail}")
+
+
+def with_values(err: UnitError, values: dict) -> UnitError:
+    """``err`` with the values of the refused set call appended to its log (and so to its message)."""
+    given = ", ".join(f"{n} = {v!r}" for n, v in values.items())
+    return UnitError(err.unit, err.call, err.status, err.time, [*err.log, f"values set: {given}"], err.api)
 
 
 class Unit:
@@ -136,15 +142,18 @@ class Unit:
             vrs, vals = by_type.setdefault(var.type, ([], []))
             vrs.append(var.valueReference)
             vals.append(value)
-        for kind, (vrs, vals) in by_type.items():
-            if kind == "Real":
-                self._call("SetReal", self._fmu.setReal, vrs, [float(v) for v in vals])
-            elif kind == "Integer":
-                self._call("SetInteger", self._fmu.setInteger, vrs, [int(v) for v in vals])
-            elif kind == "Boolean":
-                self._call("SetBoolean", self._fmu.setBoolean, vrs, [bool(v) for v in vals])
-            else:
-                raise TypeError(f"unit '{self.name}': cannot set variables of type {kind}")
+        try:
+            for kind, (vrs, vals) in by_type.items():
+                if kind == "Real":
+                    self._call("SetReal", self._fmu.setReal, vrs, [float(v) for v in vals])
+                elif kind == "Integer":
+                    self._call("SetInteger", self._fmu.setInteger, vrs, [int(v) for v in vals])
+                elif kind == "Boolean":
+                    self._call("SetBoolean", self._fmu.setBoolean, vrs, [bool(v) for v in vals])
+                else:
+                    raise TypeError(f"unit '{self.name}': cannot set variables of type {kind}")
+        except UnitError as err:  # the FMU may not say which value it refused: say it here
+            raise with_values(err, values) from None
 
     def reader(self, vrs):
         """A function returning the Real values of ``vrs`` as a numpy array: one fmi2GetReal

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 from fmpy.fmi3 import FMU3Slave, fmi3Boolean, fmi3Float64, fmi3ValueReference
 
-from .unit import Unit, UnitError, _extract
+from .unit import Unit, UnitError, _extract, with_values
 
 # fmi3 type names of the modelDescription -> (setter, Python conversion)
 _SETTERS = {
@@ -77,11 +77,14 @@ class Unit3(Unit):
             vrs, vals = by_type.setdefault(var.type, ([], []))
             vrs.append(var.valueReference)
             vals.append(value)
-        for kind, (vrs, vals) in by_type.items():
-            if kind not in _SETTERS:
-                raise TypeError(f"unit '{self.name}': cannot set variables of type {kind}")
-            call, method, convert = _SETTERS[kind]
-            self._call(call, getattr(self._fmu, method), vrs, [convert(v) for v in vals])
+        try:
+            for kind, (vrs, vals) in by_type.items():
+                if kind not in _SETTERS:
+                    raise TypeError(f"unit '{self.name}': cannot set variables of type {kind}")
+                call, method, convert = _SETTERS[kind]
+                self._call(call, getattr(self._fmu, method), vrs, [convert(v) for v in vals])
+        except UnitError as err:  # the FMU may not say which value it refused: say it here
+            raise with_values(err, values) from None
 
     def reader(self, vrs):
         """A function returning the Float64 values of ``vrs`` (one fmi3GetFloat64 call)."""

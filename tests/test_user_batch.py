@@ -3,6 +3,7 @@ cosim/table.py, cosim/metrics.py), against closed forms, a hand-written loop and
 
 import math
 import zipfile
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -496,3 +497,55 @@ def test_twenty_rows_equal_a_plain_fmpy_loop_over_the_container_fmu(
     assert compared > 200
     moved = ssp_runs[f"plant.{'xm' if name.startswith('crane') else 'q[1]'}:max"]
     assert moved.max() - moved.min() > 1e-4  # the rows are different runs
+
+
+GAIN = """
+from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
+
+
+class Gain(Fmi2Slave):
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self._k, self.u = 1.0, 0.0
+        self.register_variable(Real("k", causality=Fmi2Causality.parameter, variability=Fmi2Variability.tunable,
+                                    getter=lambda: self._k, setter=self._set_k))
+        self.register_variable(Real("u", causality=Fmi2Causality.input))
+        self.register_variable(Real("y", causality=Fmi2Causality.output, getter=lambda: self._k * self.u))
+
+    def _set_k(self, k):
+        if k < 0:
+            raise ValueError("refused")  # says nothing of the value: the master must
+        self._k = k
+
+    def do_step(self, t, h):
+        return True
+"""
+
+
+def test_a_unit_that_refuses_a_value_silently_gets_it_named(tmp_path):
+    """An FMU whose setter fails without naming the value (pythonfmu: fmi2Fatal): the failed row
+    names the values of the refused call. The user's command in a process of its own: pythonfmu's
+    fatal path corrupts the interpreter hosting the unit (in-process it crashes at a later
+    garbage collection; the batch's default local workers keep that out of the caller)."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "gain.py"
+    script.write_text(GAIN)
+    fmu = tmp_path / "Gain.fmu"
+    build = f"from pythonfmu import FmuBuilder; FmuBuilder.build_FMU({str(script)!r}, dest={str(fmu)!r})"
+    subprocess.run([sys.executable, "-c", build], check=True, cwd=tmp_path)
+    (tmp_path / "t.csv").write_text("k,u\n2,1\n-1,1\n3,2\n")
+    command = [str(Path(sys.executable).with_name("varload")), "batch", str(fmu), "--parameters", "t.csv"]
+    done = subprocess.run(
+        [*command, "--stop", "0.1", "--step", "0.05", "--out", "out", "--no-progress"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+    )
+    assert done.returncode == 1, done.stderr[-2000:]  # 1: some runs failed
+    runs = pd.read_csv(tmp_path / "out" / "runs.csv", keep_default_na=False)
+    assert list(runs["status"])[1] == "failed"
+    message = runs["message"][1]
+    assert "fmi2SetReal returned fmi2Fatal" in message and "values set: k = -1.0, u = 1.0" in message
+    assert float(runs["y:final"][0]) == 2.0  # the row before ran
