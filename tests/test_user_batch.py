@@ -549,3 +549,34 @@ def test_a_unit_that_refuses_a_value_silently_gets_it_named(tmp_path):
     message = runs["message"][1]
     assert "fmi2SetReal returned fmi2Fatal" in message and "values set: k = -1.0, u = 1.0" in message
     assert float(runs["y:final"][0]) == 2.0  # the row before ran
+
+
+def test_the_users_metrics_function_runs_in_the_workers(oscillator, tmp_path, monkeypatch):
+    """``--metrics module:function``: imported where the run runs (spawned workers get this
+    process's sys.path), on every step of the result, its values in the run's row."""
+    (tmp_path / "user_metrics.py").write_text(
+        "import os\n\ndef crossing(result):\n"
+        "    t, x = result['time'], result['x']\n"
+        "    i = next(k for k in range(len(x)) if x[k] <= 0)\n"
+        "    return {'first_zero': float(t[i]), 'pid': os.getpid()}\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    runs = varload.batch(
+        oscillator,
+        {"k": [1.0, 4.0]},
+        tmp_path / "out",
+        stop=2.0,
+        step=0.001,
+        workers=2,
+        metrics=["user_metrics:crossing"],
+        save=False,
+        progress=False,
+    )
+    assert list(runs["status"]) == ["ok", "ok"]
+    # x = cos(w t) first reaches 0 at pi / (2 w), on the 1 ms grid
+    assert runs["first_zero"][0] == pytest.approx(math.pi / 2, abs=1e-3)
+    assert runs["first_zero"][1] == pytest.approx(math.pi / 4, abs=1e-3)
+    assert "x:max" not in runs.columns  # the user's metrics only: stats not asked for
+    import os
+
+    assert os.getpid() not in set(runs["pid"])  # computed in the workers
