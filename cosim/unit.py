@@ -50,6 +50,8 @@ class Unit:
     logging_on : bool
         Passed to fmi2Instantiate; pythonfmu drops *every* message, errors included, when it is
         false, so it is on by default and the messages are kept in ``messages``.
+    _extracted : tuple, optional
+        (folder, model description) of the FMU already unpacked (``open_unit``), else unpacked here.
 
     Raises
     ------
