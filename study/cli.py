@@ -269,6 +269,10 @@ def _design(args) -> int:
     reasons = why_not_robust(d.to_json(), d.machine.outputs)
     for line in [*reasons, rs_note(d.to_json())] if reasons else []:
         print(f"  RS index >= 1: {line}")
+    from varload.controllers.prefilter.mu import describe
+
+    for line in describe(c):
+        print(f"  {line}")
     if "reduced" in c:
         r = c["reduced"]
         print(
@@ -465,6 +469,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--plot", help="PNG file with the recorded signals")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
     run.set_defaults(func=_run)
+    from .batch_command import add_parser as add_batch
+
+    add_batch(sub, POSITIVE, COUNT)
     return parser
 
 

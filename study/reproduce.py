@@ -21,14 +21,14 @@ from pathlib import Path
 
 import numpy as np
 
-from varload.cosim.batch import RunSpec, run_batch, worker_pool
+from varload.cosim.batch import RunSpec, batch, worker_pool
 from varload.cosim.results import samples_every
 from varload.machines import MACHINES, Machine, ReferenceKind
 from varload.machines import file as machine_file
 
 from . import claims
 from .build import later, prepare_build
-from .figures import representative_figures, study_figures
+from .figures import mu_figures, representative_figures, study_figures
 from .metrics import RECORD, load_runs, per_vertex, vertex_metrics
 from .metrics import summary as metrics_summary
 from .report import write_report
@@ -143,22 +143,22 @@ def run_one_study(st: Study, ssp_dirs: dict, out: Path, s: Settings, pool=None, 
         return None
     machine = (s.machines or MACHINES)[st.system]
     names, specs = _study_specs(st, count, s.step, s.interval, machine)
-    rows = run_batch(
+    rows = batch(
         ssp_dirs[st.wiring] / f"{st.ssp}.ssp",
         specs,
         out / st.label,
         stop=s.stop(st),
         step=s.step,
         record=RECORD[st.system],
+        metrics=(functools.partial(vertex_metrics, machine),),
         workers=s.workers,
         scheduler=s.scheduler,
         progress=s.progress,
         resume=s.resume,
-        reduce=functools.partial(vertex_metrics, machine),
         output_interval=s.interval,
         pool=pool,
         cancel=cancel,
-    )
+    ).to_dict("records")
     if cancel is not None and cancel.is_set():
         return None
     return names, rows, load_runs(out / st.label)
@@ -240,15 +240,15 @@ def run_study(
             results = {st.label: run_one_study(st, dirs, out, s, pool, stopping) for st, dirs in deferred}
             results.update({label: job.result() for label, job in studies.items()})  # an error surfaces here
         except BaseException:  # a failed design, build or study, Ctrl-C: every batch stops (its finished runs
-            stopping.set()  # are in its index.csv), then the pool's workers are ended
+            stopping.set()  # are in its runs.csv), then the pool's workers are ended
             runner.shutdown(wait=True, cancel_futures=True)
             raise
         finally:
             runner.shutdown(wait=True)
         results = {label: r for label, r in results.items() if r is not None}
         summary, data, loaded = _summarise(s, designs, results, continuous, studies_of)
-        rows, info = _claim_rows(designs, data, horizons, machines)
-        claims.write(rows + info, out / "claims.csv")
+        rows, info, robust = _claim_rows(designs, data, horizons, machines)
+        claims.write(rows + info + robust, out / "claims.csv")
         summary["claims"] = {"total": len(rows), "failed": [r for r in rows if not r["pass"]]}
         summary["wall_time_s"] = time.perf_counter() - t_start
         (out / "metrics.json").write_text(json.dumps(summary, indent=1) + "\n")
@@ -266,9 +266,20 @@ def run_study(
                 + claims.markdown(info, verdicts=("met", "not met"))
                 if info
                 else []
-            ),
+            )
+            + [
+                "",
+                "Robust performance of each design (structured singular value over the cover, "
+                "docs/robustness.md; information, not a claim of the paper): mu_RP < 1 means every plant "
+                "of the cover keeps each channel's weighted outputs below the gamma_k its K was built for; "
+                "the vertices' own loops give a lower bound on mu_RP (>= 1: a grid vertex itself reaches "
+                "gamma_k).",
+                "",
+            ]
+            + claims.markdown(robust, verdicts=("met", "not met")),
             machines,
         )
+        mu_figures(out, designs)
         # the figures: the paper's five vertices in a worker (from the saved files), every vertex here
         pictures = (
             later(pool, representative_figures, out, None, machines)
@@ -336,6 +347,7 @@ def _design_summary(c: dict) -> dict:
         "vertex_loops_stable",
         "weights",
         "So_at_reference_frequency",
+        "mu",  # the peaks and failures; the curves (mu_curve) stay in the design file
     )
     return {k: c[k] for k in keys if k in c}
 
@@ -357,12 +369,16 @@ def _study_specs(
     )
 
 
-def _claim_rows(designs: dict, data: dict, horizons: dict, machines=MACHINES) -> tuple[list[dict], list[dict]]:
-    """(the paper's claims, the information rows on K's own share) from the studies' data."""
-    rows = []
+def _claim_rows(
+    designs: dict, data: dict, horizons: dict, machines=MACHINES
+) -> tuple[list[dict], list[dict], list[dict]]:
+    """(the paper's claims, the information rows on K's own share, the information rows on the
+    designs' robust performance) from the designs' checks and the studies' data."""
+    rows, robust = [], []
     for system, machine in machines.items():
         for wiring in ("additive", "error"):
             rows += claims.design_rows(system, wiring, designs[system, wiring])
+            robust += claims.performance_rows(system, wiring, designs[system, wiring])
         if machine.steps:  # a step reference: K leaves no offset of its own
             for label in (f"{system}_additive", f"{system}_error", f"{system}_additive_60s", f"{system}_error_60s"):
                 h = LONG_HORIZON if label.endswith("60s") else horizons[system]
@@ -382,4 +398,4 @@ def _claim_rows(designs: dict, data: dict, horizons: dict, machines=MACHINES) ->
                 data[f"{system}_additive"],
                 where="K alone: vs r = M y_r with K disabled (information)",
             )
-    return rows, info
+    return rows, info, robust
