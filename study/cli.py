@@ -228,8 +228,18 @@ def _design(args) -> int:
     from varload.controllers.prefilter.design import design
     from varload.controllers.prefilter.plots import plot_design
 
-    d = design(args.system, wiring=args.wiring, paper_weights=args.paper_weights, reduce_to=args.reduce)
+    d = design(
+        args.system,
+        wiring=args.wiring,
+        paper_weights=args.paper_weights,
+        reduce_to=args.reduce,
+        method=args.method,
+        order=args.order,
+    )
     suffix = ("_error" if args.wiring == "error" else "") + ("_paper" if args.paper_weights else "")
+    suffix += ("" if args.method == "paper" else f"_{args.method}") + (
+        "" if args.order is None else f"_order{args.order}"
+    )
     path = d.save(Path(args.out) / f"{args.system}{suffix}.json")
     c = d.checks
     print(f"{args.system} pre-filter ({c['weights']}), {c['vertices']} vertices, {c['wall_time_s']:.2f} s")
@@ -257,6 +267,22 @@ def _design(args) -> int:
         print(
             f"  reduced to order {r['order']}: RS index {r['rs_index']:.4f}, vertex loops stable: "
             f"{r['vertex_loops_stable']}, largest change of K(jw) {r['max_response_change']:.3g}"
+        )
+    if "method" in c:
+        m = c["method"]
+        print(
+            f"  method {m['method']}: objective per channel (worst error after the window over the vertices' "
+            f"linear loops / the paper K's) {', '.join(f'{v:.3f}' for v in m['objective_per_channel'])}; "
+            f"slowest vertex loop {m['decay_rate_min']:.3f} 1/s (paper K {m['paper_K_decay_rate_min']:.3f}); "
+            f"{len(m['candidates'])} candidates, {m['seconds']:.1f} s"
+        )
+        for f in m["candidates_failed"]:
+            print(f"  method {m['method']}: channel {f['channel']} candidate gain {f['gain']:g}: {f['outcome']}")
+    if "order" in c:
+        o = c["order"]
+        print(
+            f"  K reduced to {o['order_per_channel']} states per channel (from {o['full_order_per_channel']}): "
+            + ("keeps every design check" if not o["lost"] else "LOSES " + "; ".join(o["lost"]))
         )
     print(f"written: {path}")
     if not args.no_plots:
@@ -395,6 +421,21 @@ def build_parser() -> argparse.ArgumentParser:
         help="use the printed W1, W2 (eqs 19, 34; default: only for the SCARA's error wiring)",
     )
     des.add_argument("--reduce", type=COUNT, metavar="ORDER", help="also report balanced truncation per channel")
+    des.add_argument(
+        "--method",
+        choices=["paper", "multimodel"],
+        default="paper",
+        help="paper (default: the cover + H-infinity per channel, the paper's weights) or multimodel (the same "
+        "syntheses, each channel's performance weight chosen on the 50 vertex loops; additive wiring; "
+        "writes OUT/<system>_multimodel.json)",
+    )
+    des.add_argument(
+        "--order",
+        type=COUNT,
+        metavar="N",
+        help="K itself reduced to N states per channel (balanced truncation; the checks it loses are printed; "
+        "writes OUT/<system>..._orderN.json)",
+    )
     des.add_argument("--out", default="build/designs", help="folder (default build/designs)")
     des.add_argument("--no-plots", action="store_true")
     des.set_defaults(func=_design)

@@ -31,6 +31,7 @@ from .synthesis import ChannelDesign, augmented_plant, gamma_lower_bound, hinf_n
 from .weights import Weights, coefficients, integral_weight, response
 
 SYSTEMS = tuple(CONTROLS)
+METHODS = ("paper", "multimodel")
 WI_FACTOR = 1.0  # error wiring: wi = WI_FACTOR gamma_0 omega_m / (2 xi_m), see weights.py
 UNITY = ct.ss([], [], [], [[1.0]])
 
@@ -110,6 +111,8 @@ def design(
     grid=None,
     suboptimal: float = 1.05,
     reduce_to: int | None = None,
+    method: str = "paper",
+    order: int | None = None,
 ) -> Design:
     """Run the pipeline for ``system`` and return the checked design.
 
@@ -134,6 +137,15 @@ def design(
         K is built at this factor times the smallest verified gamma.
     reduce_to : int, optional
         Balanced truncation of each channel's K to this order (its effect is in ``checks``).
+    method : {"paper", "multimodel"}
+        "paper": the paper's method (the cover, one H-infinity synthesis per channel with the
+        fixed weights). "multimodel": the same syntheses with each channel's performance weight
+        chosen on the vertex loops themselves (``multimodel.tune``; additive wiring only); its
+        record is ``checks["method"]``.
+    order : int, optional
+        K itself replaced by the balanced truncation of each channel to this many states
+        (``checks["order"]`` names every check the reduced K loses; the design is still
+        returned: the caller reports them).
 
     Returns
     -------
@@ -150,6 +162,10 @@ def design(
     """
     if system not in CONTROLS:
         raise ValueError(f"system {system!r}: expected one of {SYSTEMS}")
+    if method not in METHODS:
+        raise ValueError(f"method {method!r}: expected one of {METHODS}")
+    if method != "paper" and wiring != "additive":
+        raise ValueError(f"method {method!r} is for the additive wiring only (the error wiring: method 'paper')")
     if wiring not in machines.WIRINGS:
         raise ValueError(f"wiring {wiring!r}: expected one of {tuple(machines.WIRINGS)}")
     control = CONTROLS[system]
@@ -203,6 +219,36 @@ def design(
             wi.append(coefficients(Wi))
         channels.append(ch)
         rs.append(robust_stability_index(G0[k], ch.K, weights.W1[k], W2k))
+    method_record = None
+    if method == "multimodel":
+        from . import multimodel  # the vertex loops choose each channel's performance weight
+
+        provisional = Design(system, None, channels, weights, G0, omega, grid, y_star, E, d, loops)
+        provisional.checks["gamma_lower_bound_per_channel"] = lower
+        channels, We, method_record = multimodel.tune(provisional)
+        weights = Weights(weights.M, We, weights.Wu, weights.W1, weights.W2, weights.Wi, weights.rho, weights.wiring)
+        rs = [robust_stability_index(G0[k], ch.K, weights.W1[k], None) for k, ch in enumerate(channels)]
+    order_record = None
+    if order is not None:
+        full = [ch.K for ch in channels]
+        channels = [
+            ChannelDesign(_balred(ch.K, order), ch.gamma_opt, ch.gamma, ch.achieved, ch.rcond, ch.K_stable)
+            for ch in channels
+        ]
+        rs = [
+            robust_stability_index(G0[k], ch.K, weights.W1[k], None if weights.W2 is None else weights.W2[k])
+            for k, ch in enumerate(channels)
+        ]
+        order_record = {
+            "order_per_channel": order,
+            "full_order_per_channel": [int(K.nstates) for K in full],
+            "max_response_change": float(
+                max(
+                    np.max(np.abs(response_ss(ch.K, omega) - response_ss(ct.ss(K), omega)))
+                    for ch, K in zip(channels, full)
+                )
+            ),
+        }
     K = ct.append(*[ch.K for ch in channels]) if n > 1 else channels[0].K
     K = ct.ss(K.A, K.B, K.C, K.D)
 
@@ -259,10 +305,26 @@ def design(
                 max(np.max(np.abs(response_ss(red[k], omega) - response_ss(channels[k].K, omega))) for k in range(n))
             ),
         }
+    if method_record is not None:
+        checks["method"] = method_record
     result = Design(system, K, channels, weights, G0, omega, grid, y_star, E, d, loops, checks)
     checks.update(mu.analyse(mu.Problem.from_design(result), omega, G).checks())  # mu_RS, mu_RP: mu.py
+    if order_record is not None:
+        lost = [name for name in ("K_stable", "vertex_loops_stable", "nominal_closed_loop_stable") if not checks[name]]
+        lost += [f"rs_index {checks['rs_index']:.4g} >= 1"] if checks["rs_index"] >= 1 else []
+        lost += [f"mu_RS peak {checks['mu']['rs_peak']:.4g} >= 1"] if checks["mu"]["rs_peak"] >= 1 else []
+        checks["order"] = order_record | {"lost": lost}
     checks["wall_time_s"] = time.perf_counter() - start
     return result
+
+
+def _balred(K, order: int) -> ct.StateSpace:
+    """Balanced truncation of a SISO K to ``order`` states (its minimal realisation first)."""
+    K = ct.minreal(ct.ss(K), verbose=False)
+    if K.nstates <= order:
+        return ct.ss(K.A, K.B, K.C, K.D)
+    R = ct.balred(K, order)
+    return ct.ss(R.A, R.B, R.C, R.D)
 
 
 def _second_order_parameters(M) -> tuple[float, float]:
