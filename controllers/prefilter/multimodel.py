@@ -147,6 +147,20 @@ def lower_bound_at(G_w: np.ndarray, G0_w: np.ndarray, W1_w: np.ndarray, k: int, 
     return best
 
 
+def _stable(sys) -> bool:
+    return bool(sys.nstates == 0 or np.all(np.linalg.eigvals(sys.A).real < 0))
+
+
+def robust_stability_index(G0, K, W1) -> float:
+    """||W1 T0||_inf = ||W1 G0 K So||_inf of one channel (W2 = I): design.robust_stability_index
+    (this module is imported by design.py, so it computes its own)."""
+    from .synthesis import hinf_norm
+
+    G0, K = ct.ss(G0), ct.ss(K)
+    So = ct.feedback(ct.ss([], [], [], [[1.0]]), G0 * K)
+    return hinf_norm(G0 * K * So * ct.ss(W1))
+
+
 def _peak(omega: float, xz: float, xp: float) -> ct.TransferFunction:
     return ct.tf([1.0, 2 * xz * omega, omega**2], [1.0, 2 * xp * omega, omega**2])
 
@@ -175,7 +189,6 @@ def tune(d, settings: Settings | None = None):
     """
     from varload.controllers.systems import CONTROLS
 
-    from .design import _stable, robust_stability_index
     from .synthesis import augmented_plant, synthesize
 
     settings = settings or Settings()
@@ -221,7 +234,7 @@ def tune(d, settings: Settings | None = None):
                 except ArithmeticError as err:
                     candidates.append(entry | {"outcome": f"synthesis failed: {err}"})
                     continue
-                rs = robust_stability_index(d.G0[k], ch.K, w.W1[k], None)
+                rs = robust_stability_index(d.G0[k], ch.K, w.W1[k])
                 entry |= {"gamma": ch.gamma, "rs_index": rs, "K_stable": _stable(ch.K), "K_order": int(ch.K.nstates)}
                 if not entry["K_stable"] or rs > settings.rs_max:
                     candidates.append(entry | {"outcome": "rejected: K unstable or RS index above rs_max"})
