@@ -26,7 +26,9 @@ in the time domain:
   exactly as the paper's method does (``synthesis.synthesize``);
 - **constraints** checked per candidate: K stable, the RS index over the paper's cover at most
   ``rs_max`` (so the RS and mu_RS claims keep their meaning), every vertex loop with K stable
-  with a decay rate of at least ``decay`` 1/s, and no other channel's objective above max(1, its current value) + ``coupling``.
+  with a decay rate of at least ``decay`` 1/s, the pre-filter's output |K e| on the vertices at
+  most ``effort`` times the paper K's (a high-gain zm channel drove the crane's rope slack in
+  the co-simulation at 2 of 64 unseen vertices although every linear model was stable), and no other channel's objective above max(1, its current value) + ``coupling``.
 
 Certificates (``checks["multimodel"]``): the objective per channel on the 50 design vertices
 (an exact evaluation of the chosen K on the linear models, not a bound), the per-vertex decay
@@ -61,6 +63,7 @@ class Settings:
     gains: tuple = (0.7, 1.0, 1.4, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0, 128.0, 256.0)  # c
     peaks: tuple = ((0.5, 0.05), (0.5, 0.02), (1.0, 0.05), (0.25, 0.05), (1.0, 0.1), (1.0, 0.2), (2.0, 0.4))  # (xz, xp)
     sweeps: int = 1
+    effort: float = 2.0  # |K e| over the horizon, at most this times the paper K's (per channel and signal)
     coupling: float = 0.01  # another channel's objective may rise by this much (the SCARA's coupled joints)
 
 
@@ -90,13 +93,19 @@ class _Evaluator:
         Acl = np.block([[A - B @ Dk @ C, B @ Ck], [-Bk @ C, Ak]])
         Bcl = np.vstack([B @ Dk, Bk])
         Ccl = np.hstack([-C, np.zeros((C.shape[0], nk))])
+        self._u = (np.hstack([-Dk @ C, Ck]), Dk)  # u = K e = [-D_K C, C_K] z + D_K e0
         return Acl, Bcl, Ccl, n + nk
 
     def evaluate(self, K: ct.StateSpace, decay: float):
         """(worst |e| after the window per vertex, channel, signal, excited channel: shape
-        (V, p_out, S, p_in), slowest decay rate per vertex); all vertices stepped at once."""
+        (V, p_out, S, p_in), slowest decay rate per vertex); all vertices stepped at once.
+        ``self.effort`` is then the largest |K e| over the whole horizon, same shape."""
         V, (S, T, p) = len(self.loops), self.signals.shape
-        parts = [self.closed(K, lp) for lp in self.loops]
+        parts, us = [], []
+        for lp in self.loops:
+            parts.append(self.closed(K, lp))
+            us.append(self._u)
+        self.effort = np.full((V, p, S, p), np.inf)
         N = parts[0][3]
         Acl = np.array([q[0] for q in parts])
         rates = -np.linalg.eigvals(Acl).real.max(axis=1)
@@ -111,6 +120,8 @@ class _Evaluator:
         M = expm(big * self.dt)  # batched: one call for every vertex
         Ad, Bd = M[:, :N, :N], M[:, :N, N:]
         Cc = np.array([parts[i][2] for i in idx])
+        Cu = np.array([us[i][0] for i in idx])
+        Du = us[0][1]
         # every (signal, excited channel) as one column: U[j] is (p, S p)
         U = np.zeros((T, p, S * p))
         for s in range(S):
@@ -119,11 +130,14 @@ class _Evaluator:
         BU = Bd[None] @ U[:, None]  # (T, V, N, S p)
         X = np.zeros((Ad.shape[0], N, S * p))
         worst = np.zeros((Ad.shape[0], p, S * p))
+        effort = np.zeros((Ad.shape[0], p, S * p))
         for j in range(T):
             if self.keep[j]:
                 worst = np.maximum(worst, np.abs(Cc @ X + U[j][None]))
+            effort = np.maximum(effort, np.abs(Cu @ X + (Du @ U[j])[None]))
             X = Ad @ X + BU[j]
         out[ok] = worst.reshape(-1, p, S, p)
+        self.effort[ok] = effort.reshape(-1, p, S, p)
         return out, rates
 
 
@@ -206,12 +220,14 @@ def tune(d, settings: Settings | None = None):
         Kd = ct.append(*Ks) if n > 1 else Ks[0]
         Kd = ct.ss(Kd.A, Kd.B, Kd.C, Kd.D)
         vals, rates = ev.evaluate(Kd, settings.decay)
+        score.effort = ev.effort[:, diag, :, diag].max(axis=1)
         return vals[:, diag, :, diag].max(axis=1), rates  # (p, S) worst over the vertices
 
     current = [ch for ch in d.channels]
     current_We = list(w.We)
     paper_vals, paper_rates = score([ct.ss(ch.K) for ch in current])
     ref = np.maximum(paper_vals, 1e-12)
+    paper_effort = np.maximum(score.effort, 1e-12)
     old_peak = _peak(w_r, 0.5, 0.05) if w_r is not None else None
     candidates = []
     settings_per_channel = [{"gain": 1.0, "peak": [0.5, 0.05] if w_r is not None else None} for _ in range(n)]
@@ -247,6 +263,11 @@ def tune(d, settings: Settings | None = None):
                 if not np.all(np.isfinite(vals)) or rates.min() < settings.decay:
                     candidates.append(entry | {"outcome": "rejected: a vertex loop decays slower than decay"})
                     continue
+                effort = (score.effort / paper_effort).max(axis=1)
+                entry["effort_ratio_per_channel"] = effort.tolist()
+                if effort.max() > settings.effort:
+                    candidates.append(entry | {"outcome": "rejected: |K e| above effort x the paper K's"})
+                    continue
                 others = [j for j in range(n) if j != k]
                 if others and ratio[others].max() > max(1.0, ratio_now[others].max()) + settings.coupling:
                     candidates.append(entry | {"outcome": "rejected: another channel gets worse than the paper K"})
@@ -262,6 +283,7 @@ def tune(d, settings: Settings | None = None):
                     current[k], current_We[k], ratio_now = ch, We, ratio
                     settings_per_channel[k] = {"gain": c, "peak": None if pk is None else list(pk)}
     vals, rates = score([ct.ss(ch.K) for ch in current])
+    effort = (score.effort / paper_effort).max(axis=1)
     record = {
         "method": "multimodel",
         "settings": asdict(settings),
@@ -270,6 +292,7 @@ def tune(d, settings: Settings | None = None):
         "window over the vertices, divided by the paper K's",
         "objective_per_channel": (vals / ref).max(axis=1).tolist(),
         "objective_per_channel_and_signal": (vals / ref).tolist(),
+        "effort_ratio_per_channel": effort.tolist(),
         "paper_K_decay_rate_min": float(paper_rates.min()),
         "decay_rate_min": float(rates.min()),
         "chosen": settings_per_channel,
