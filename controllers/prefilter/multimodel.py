@@ -27,7 +27,7 @@ in the time domain:
 - **constraints** checked per candidate: K stable, the RS index over the paper's cover at most
   ``rs_max`` (so the RS and mu_RS claims keep their meaning), every vertex loop with K stable
   with a decay rate of at least ``decay`` 1/s, the pre-filter's output |K e| on the vertices at
-  most ``effort`` times the paper K's (a high-gain zm channel drove the crane's rope slack in
+  most ``effort`` times the paper K's (``EFFORT_LIMIT``: the crane only) (a high-gain zm channel drove the crane's rope slack in
   the co-simulation at 2 of 64 unseen vertices although every linear model was stable), and no other channel's objective above max(1, its current value) + ``coupling``.
 
 Certificates (``checks["multimodel"]``): the objective per channel on the 50 design vertices
@@ -49,6 +49,10 @@ from scipy.linalg import expm
 
 from .weights import response
 
+# |K e| on the vertex loops at most this times the paper K's, per system: the crane's rope must stay
+# taut (T_L > 0), which no linear model sees (a 32x zm weight, stable on every linear model, drove
+# the rope slack at 2 of 64 unseen vertices); the SCARA's model has no such limit (no torque bound)
+EFFORT_LIMIT = {"crane": 2.0}
 _DEBUG = __import__("os").environ.get("VARLOAD_MM_DEBUG") == "1"
 
 
@@ -63,7 +67,7 @@ class Settings:
     gains: tuple = (0.7, 1.0, 1.4, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0, 128.0, 256.0)  # c
     peaks: tuple = ((0.5, 0.05), (0.5, 0.02), (1.0, 0.05), (0.25, 0.05), (1.0, 0.1), (1.0, 0.2), (2.0, 0.4))  # (xz, xp)
     sweeps: int = 1
-    effort: float = 2.0  # |K e| over the horizon, at most this times the paper K's (per channel and signal)
+    effort: float | None = None  # |K e| over the horizon, at most this times the paper K's (None: EFFORT_LIMIT)
     coupling: float = 0.01  # another channel's objective may rise by this much (the SCARA's coupled joints)
 
 
@@ -228,6 +232,7 @@ def tune(d, settings: Settings | None = None):
     paper_vals, paper_rates = score([ct.ss(ch.K) for ch in current])
     ref = np.maximum(paper_vals, 1e-12)
     paper_effort = np.maximum(score.effort, 1e-12)
+    effort_limit = settings.effort if settings.effort is not None else EFFORT_LIMIT.get(d.system)
     old_peak = _peak(w_r, 0.5, 0.05) if w_r is not None else None
     candidates = []
     settings_per_channel = [{"gain": 1.0, "peak": [0.5, 0.05] if w_r is not None else None} for _ in range(n)]
@@ -265,7 +270,7 @@ def tune(d, settings: Settings | None = None):
                     continue
                 effort = (score.effort / paper_effort).max(axis=1)
                 entry["effort_ratio_per_channel"] = effort.tolist()
-                if effort.max() > settings.effort:
+                if effort_limit is not None and effort.max() > effort_limit:
                     candidates.append(entry | {"outcome": "rejected: |K e| above effort x the paper K's"})
                     continue
                 others = [j for j in range(n) if j != k]
@@ -286,7 +291,7 @@ def tune(d, settings: Settings | None = None):
     effort = (score.effort / paper_effort).max(axis=1)
     record = {
         "method": "multimodel",
-        "settings": asdict(settings),
+        "settings": asdict(settings) | {"effort": effort_limit},
         "models": f"{len(d.loops)} set-point linearised vertex loops",
         "objective": "per channel: max over the reference's derivatives 0..2 of the worst |e| after the settling "
         "window over the vertices, divided by the paper K's",
