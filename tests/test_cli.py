@@ -99,6 +99,8 @@ def test_parse_assignment_types():
         (["robustness", "crane", "--seed", "-1"], "argument --seed: -1: must be >= 0"),
         (["robustness", "crane", "--vertices", "2.5"], "'2.5' is not an integer"),
         (["design", "scara", "--reduce", "0"], "argument --reduce: 0: must be >= 1"),
+        (["design", "scara", "--order", "0"], "argument --order: 0: must be >= 1"),
+        (["design", "scara", "--method", "systune"], "argument --method: invalid choice: 'systune'"),
         (["linearise", "crane", "--tolerance", "0"], "argument --tolerance: 0: must be > 0"),
     ],
 )
