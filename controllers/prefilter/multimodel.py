@@ -19,18 +19,18 @@ in the time domain:
   paper K's own (0.5: half of today's K on the linear models);
 - **search**: the performance weight We_k times F(s) = c (s^2 + 2 xz w s + w^2) / (s^2 + 2 xp w
   s + w^2) / peak_k(s), i.e. a gain c and, at the reference frequency w of a periodic reference
-  (the crane's eq 36), the peak's damping pair (xz, xp) in place of the paper's (0.5, 0.05): the
-  paper's peak puts K's poles at -0.1 +/- 2j, an envelope too slow to settle by 5 s. Without a
-  periodic reference (the SCARA) F = c. A grid over those settings, one channel at a time
+  (the crane's eq 36), the peak's damping pair (xz, xp) in place of the paper's (0.5, 0.05) (a
+  sharper or a broader internal model of the reference's frequency). Without a periodic
+  reference (the SCARA) F = c. A grid over those settings, one channel at a time
   (coordinate search, the other channels at their current K), each candidate synthesised
   exactly as the paper's method does (``synthesis.synthesize``);
 - **constraints** checked per candidate: K stable, the RS index over the paper's cover at most
   ``rs_max`` (so the RS and mu_RS claims keep their meaning), every vertex loop with K stable
   with a decay rate of at least ``decay`` 1/s, the pre-filter's output |K e| on the vertices at
-  most ``effort`` times the paper K's (``EFFORT_LIMIT``: the crane only) (a high-gain zm channel drove the crane's rope slack in
-  the co-simulation at 2 of 64 unseen vertices although every linear model was stable), and no other channel's objective above max(1, its current value) + ``coupling``.
+  most ``effort`` times the paper K's (``EFFORT_LIMIT``: the crane only, whose rope must stay
+  taut), and no other channel's objective above max(1, its current value) + ``coupling``.
 
-Certificates (``checks["multimodel"]``): the objective per channel on the 50 design vertices
+Certificates (``checks["method"]`` of the design): the objective per channel on the 50 design vertices
 (an exact evaluation of the chosen K on the linear models, not a bound), the per-vertex decay
 rate, every candidate tried with its outcome (a failed synthesis by name), and for a periodic
 reference a frequency-wise relaxation at w: the smallest max_i |So_i,kk(j w)| any K with
@@ -53,7 +53,6 @@ from .weights import response
 # taut (T_L > 0), which no linear model sees (a 32x zm weight, stable on every linear model, drove
 # the rope slack at 2 of 64 unseen vertices); the SCARA's model has no such limit (no torque bound)
 EFFORT_LIMIT = {"crane": 2.0}
-_DEBUG = __import__("os").environ.get("VARLOAD_MM_DEBUG") == "1"
 
 
 @dataclass(frozen=True)
@@ -279,8 +278,6 @@ def tune(d, settings: Settings | None = None):
                     continue
                 better = ratio[k] < ratio_now[k] - 1e-9
                 candidates.append(entry | {"outcome": "chosen so far" if better else "feasible, not better"})
-                if _DEBUG:
-                    print(entry, flush=True)
                 if better:
                     for e in candidates:
                         if e["channel"] == k + 1 and e["outcome"] == "chosen so far" and e is not candidates[-1]:
