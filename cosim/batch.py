@@ -147,7 +147,10 @@ def batch(
             RunSpec(k, table.overrides(i), {**table.as_dict(i), "settings": settings}) for i, k in enumerate(table.keys)
         ]
     ssp = SspBytes(system.name, system.read_bytes()) if scheduler is not None else system
-    executor = pick_executor(workers, scheduler=scheduler, pool=pool, cancel=cancel)
+    # a worker is replaced after 200 runs only where a pythonfmu unit may leak; native units do not,
+    # and a replaced worker pays its imports again (docs/batch.md, "Speed")
+    recycle = 200 if variables.python_units else None
+    executor = pick_executor(workers, recycle, scheduler=scheduler, pool=pool, cancel=cancel)
     try:
         run_batch(ssp, specs, out, options, executor=executor)
     finally:  # also when interrupted: the finished rows as a table

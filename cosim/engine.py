@@ -62,7 +62,9 @@ def _done(row: dict | None, spec: RunSpec) -> bool:
     return all(row.get(k) == ("" if v is None else str(v)) for k, v in spec.meta.items())
 
 
-def pick_executor(workers: int = 2, maxtasksperchild: int = 200, scheduler=None, pool=None, cancel=None) -> Executor:
+def pick_executor(
+    workers: int = 2, maxtasksperchild: int | None = 200, scheduler=None, pool=None, cancel=None
+) -> Executor:
     """The executor ``run_batch``'s keywords name: ``Dask`` for a scheduler, ``InProcess`` for one
     worker and no pool, else ``LocalPool`` (its own pool of ``workers``, or ``pool``)."""
     if scheduler is not None:

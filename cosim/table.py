@@ -25,6 +25,7 @@ import difflib
 import math
 import re
 import tempfile
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -81,6 +82,7 @@ class SystemVariables:
     outputs: tuple  # recordable columns: every output
     stop_time: float | None
     step_size: float | None
+    python_units: bool = False  # a unit runs Python in its host (pythonfmu: resources/slavemodule.txt)
 
     def column(self, unit: str, name: str) -> str:
         return name if self.single else f"{unit}.{name}"
@@ -120,8 +122,10 @@ def system_variables(path) -> SystemVariables:
                 raise ValueError(f"{path}: {err}") from None
         fed = {(dst, inp): f"{src}.{out}" for src, out, dst, inp in desc.connections}
         single = next(iter(desc.components)) if suffix == ".fmu" else None
-        variables, outputs = {}, []
+        variables, outputs, python_units = {}, [], False
         for unit, fmu in desc.components.items():
+            with zipfile.ZipFile(fmu) as z:
+                python_units |= "resources/slavemodule.txt" in z.namelist()
             for v in read_model_description(str(fmu)).modelVariables:
                 column = v.name if single else f"{unit}.{v.name}"
                 variables[column] = Variable(
@@ -129,7 +133,7 @@ def system_variables(path) -> SystemVariables:
                 )
                 if v.causality == "output":
                     outputs.append(column)
-    return SystemVariables(path, single, variables, tuple(outputs), desc.stop_time, desc.step_size)
+    return SystemVariables(path, single, variables, tuple(outputs), desc.stop_time, desc.step_size, python_units)
 
 
 @dataclass(frozen=True)

@@ -441,6 +441,7 @@ def test_system_variables_of_a_varload_ssp(native_ssp_dir, native_dir):
     assert sv.variables["plant.m"].why_not_settable() is None
     assert "fed by" in sv.variables["plant.F"].why_not_settable()
     assert "plant.xm" in sv.outputs
+    assert not sv.python_units  # native units: the batch's local workers are never replaced
     fmu = system_variables(native_dir / "CranePlant.fmu")
     assert fmu.single == "CranePlant" and "xm" in fmu.outputs and fmu.variables["m"].why_not_settable() is None
 
@@ -580,3 +581,8 @@ def test_the_users_metrics_function_runs_in_the_workers(oscillator, tmp_path, mo
     import os
 
     assert os.getpid() not in set(runs["pid"])  # computed in the workers
+
+
+def test_a_system_of_pythonfmu_units_is_known_as_one(ssp_dir):
+    """pythonfmu units leak per instance: for them alone the local workers are recycled."""
+    assert system_variables(ssp_dir / "crane_nominal.ssp").python_units
