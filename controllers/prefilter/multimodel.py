@@ -73,7 +73,7 @@ class Settings:
 def _signals(control, t: np.ndarray, derivatives: int) -> np.ndarray:
     """The reference's derivatives per channel: shape (derivatives + 1, len(t), p), each scaled to
     a peak of 1 (the objective is a ratio: only the shape matters)."""
-    ref = control.additive_reference(control.feedback())
+    ref = control.additive_reference(control.machine, control.nominal_feedback())
     r = np.array([ref.evaluate(float(tk), derivatives) for tk in t])  # (T, d + 1, p)
     r = np.moveaxis(r, 1, 0)
     peak = np.maximum(np.abs(r).max(axis=1, keepdims=True), 1e-12)
