@@ -124,10 +124,11 @@ class Unit3(Unit):
         raw, instance = self._fmu.dll.fmi3DoStep, self._fmu.component
         event, terminate, early, last = fmi3Boolean(), fmi3Boolean(), fmi3Boolean(), fmi3Float64()
         refs = [ctypes.byref(x) for x in (event, terminate, early, last)]
+        no_state_before = fmi3Boolean(True)  # made once: step is the step loop's hot path
 
         def step(t: float, h: float) -> None:
             self.time = t
-            status = raw(instance, t, h, fmi3Boolean(True), *refs)
+            status = raw(instance, t, h, no_state_before, *refs)
             if status > 1:
                 raise UnitError(self.name, "DoStep", status, t, self.log_text(1), "fmi3")
             if terminate.value:
