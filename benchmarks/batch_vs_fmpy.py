@@ -2,7 +2,10 @@
 native crane and SCARA pre-filter systems: a table of ROWS Sobol points of the uncertainty box.
 
 - ours, 2 local workers: ``varload.batch(build/ssp/<system>.ssp, table, workers=2, save=False)``;
-- ours, 2 dask workers: the same with ``scheduler=`` a LocalCluster of 2 single-threaded processes;
+- ours, 2 dask workers: the same with ``scheduler=`` a LocalCluster of 2 single-threaded processes
+  (several runs to a task, ``cosim.executors.dask_chunk``);
+- ours, 2 started local workers: ``pool=`` a ``worker_pool(2)`` started (and warmed by 20 rows)
+  before the timer, as the dask cluster is: what a notebook that keeps its pool sees;
 - fmpy simulate_fmu + dask: one ``fmpy.simulate_fmu`` task per row on the system's container FMU
   (``build/systems/<system>.fmu``), the pattern of a plain sweep (issue text: "a hand-written
   loop over simulate_fmu");
@@ -26,6 +29,7 @@ import numpy as np
 import pandas as pd
 
 import varload
+from varload.cosim.executors import worker_pool
 from varload.cosim.metrics import Metrics
 from varload.cosim.sampling import sample_box
 from varload.machines import MACHINES, fmi_name
@@ -117,6 +121,11 @@ def main():
                 assert (runs["status"] == "ok").all(), runs["message"].iloc[0]
                 times["ours_local_2"] = timed(lambda: varload.batch(ssp, table, Path(out) / "b", workers=2, **kw))
                 times["ours_dask_2"] = timed(lambda: varload.batch(ssp, table, Path(out) / "c", scheduler=client, **kw))
+                with worker_pool(2) as pool:  # started before the timer, as the dask cluster is
+                    varload.batch(ssp, table.iloc[:20], Path(out) / "d", pool=pool, **kw)
+                    times["ours_local_2_started"] = timed(
+                        lambda: varload.batch(ssp, table, Path(out) / "e", pool=pool, **kw)
+                    )
             times["fmpy_simulate_dask_2"] = timed(
                 lambda: client.gather(
                     client.map(

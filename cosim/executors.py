@@ -9,7 +9,7 @@ progress bar.
 - ``InProcess``: one run after the other in the calling process (its masters freed at the end).
 - ``LocalPool``: ``multiprocessing.Pool`` processes, its own or a shared ``worker_pool``; finds
   a run whose worker died, and stops waiting once ``cancel`` is set.
-- ``Dask``: a dask.distributed scheduler; nothing assumes a shared file system: the .ssp is
+- ``Dask``: a dask.distributed scheduler, several runs to a task; nothing assumes a shared file system: the .ssp is
   broadcast by content (one transfer per worker), a worker keeps it in its own temporary folder
   under its SHA-256 (``runs.cached_ssp``), and the result array comes back here, where the file
   is written. A worker needs varload installed and nothing else. A run whose worker dies is
@@ -176,20 +176,41 @@ class LocalPool:
                 yield row
 
 
+def dask_chunk(runs: int, threads: int) -> int:
+    """Runs per dask task: about eight tasks per worker thread, at most ``MAX_CHUNK`` runs each.
+
+    A task per run costs the scheduler and the client milliseconds each (on two cores that
+    took a fifth of the rate, docs/batch.md "Speed"); eight per thread keep the load balanced
+    and the progress bar moving, and the cap bounds what a lost worker takes with it.
+
+    Examples
+    --------
+    >>> dask_chunk(1000, 2), dask_chunk(20, 2), dask_chunk(1, 4), dask_chunk(10**6, 8)
+    (25, 1, 1, 25)
+    """
+    return max(1, min(MAX_CHUNK, runs // (8 * max(1, threads))))
+
+
+MAX_CHUNK = 25
+
+
 class Dask:
-    """The runs on a dask.distributed scheduler; the .ssp travels by content and the results come
-    back here, where their files are written.
+    """The runs on a dask.distributed scheduler, several to a task (``dask_chunk``); the .ssp
+    travels by content and the results come back here, where their files are written.
 
     Parameters
     ----------
     scheduler : address of a dask.distributed scheduler, or a ``distributed.Client`` (used, not
         closed; a client made from an address is closed when the batch ends)
+    chunk : runs per task (default ``dask_chunk`` of the runs and the cluster's threads)
     """
 
     by_content = True
 
-    def __init__(self, scheduler):
-        self.scheduler = scheduler
+    def __init__(self, scheduler, chunk: int | None = None):
+        if chunk is not None and chunk < 1:
+            raise ValueError(f"chunk = {chunk}: runs per dask task must be >= 1")
+        self.scheduler, self.chunk = scheduler, chunk
 
     def rows(self, ssp, specs: list[RunSpec], out_dir: Path, options: BatchOptions) -> Iterator[dict]:
         from distributed import Client, as_completed
@@ -198,16 +219,18 @@ class Dask:
         client = self.scheduler if isinstance(self.scheduler, Client) else Client(self.scheduler)
         try:
             shipped = client.scatter(payload, broadcast=True, hash=False)  # once per worker
-            futures = {client.submit(run_remote, shipped, s, options, pure=False): s for s in specs}
+            size = self.chunk or dask_chunk(len(specs), sum(client.nthreads().values()))
+            chunks = [specs[i : i + size] for i in range(0, len(specs), size)]
+            futures = {client.submit(run_remote, shipped, c, options, pure=False): c for c in chunks}
             for fut in as_completed(futures):
-                spec = futures[fut]
                 try:
-                    row, result = fut.result()
-                except Exception as err:  # e.g. KilledWorker: recorded, the rest go on
-                    row, result = failed_row(spec, f"dask: {type(err).__name__}: {err}"), None
-                if result is not None:
-                    write_csv(Path(out_dir) / row["file"], result)
-                yield row
+                    done = fut.result()
+                except Exception as err:  # e.g. KilledWorker: each run of the task recorded, the rest go on
+                    done = [(failed_row(s, f"dask: {type(err).__name__}: {err}"), None) for s in futures[fut]]
+                for row, result in done:
+                    if result is not None:
+                        write_csv(Path(out_dir) / row["file"], result)
+                    yield row
         finally:
             if client is not self.scheduler:
                 client.close()

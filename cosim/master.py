@@ -259,6 +259,8 @@ class Master:
 
     # -- running -----------------------------------------------------------------------------
     def _prepare_calls(self):
+        if getattr(self, "_read", None) is not None:  # made once: a reset keeps every unit's instance
+            return
         self._read, self._write_early, self._write_late = {}, {}, {}
         for n, u in self.units.items():
             outs = self.outputs[n]
@@ -403,8 +405,10 @@ class Master:
 
         if not all(u.kernel_ok for u in self.units.values()):
             return None  # an FMI 3.0 unit: the kernel calls fmi2 functions
-        lib = library()
-        return GaussSeidelKernel(self, lib) if lib is not None else None
+        if getattr(self, "_c_kernel", None) is None:  # made once: a reset keeps the instances and slots
+            lib = library()
+            self._c_kernel = GaussSeidelKernel(self, lib) if lib is not None else None
+        return self._c_kernel
 
     def _result(self, data: np.ndarray) -> np.ndarray:
         dtype = [("time", np.float64)] + [(c, np.float64) for c in self.columns]

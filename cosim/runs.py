@@ -144,9 +144,11 @@ def run_one(ssp: str, spec: RunSpec, out_dir: str, options: BatchOptions) -> dic
     return row
 
 
-def run_remote(payload: SspBytes, spec: RunSpec, options: BatchOptions):
-    """A dask task: the .ssp from its bytes (cached on this worker by hash), (row, result) back."""
-    return simulate(str(cached_ssp(payload)), spec, options)
+def run_remote(payload: SspBytes, specs: list[RunSpec], options: BatchOptions) -> list[tuple]:
+    """A dask task: the .ssp from its bytes (cached on this worker by hash), then each spec in
+    turn on this process's reused master; a (row, result) per spec back, a failed run a row."""
+    path = str(cached_ssp(payload))
+    return [simulate(path, spec, options) for spec in specs]
 
 
 def cached_ssp(payload: SspBytes, folder: Path | None = None) -> Path:

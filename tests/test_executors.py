@@ -107,11 +107,21 @@ def test_dask_by_content_with_a_client_and_by_address(reference, ssp, tmp_path):
     ):
         with Client(cluster) as client:
             payload = SspBytes(ssp.name, ssp.read_bytes())
-            assert_same_as_reference(reference, *run(Dask(client), payload, tmp_path / "client"), tmp_path / "client")
+            # the three runs in one task: the refused one is its own failed row, the others ok
+            three = Dask(client, chunk=3)
+            assert_same_as_reference(reference, *run(three, payload, tmp_path / "client"), tmp_path / "client")
             assert client.status == "running"  # the caller's client: not closed
         assert_same_as_reference(
             reference, *run(Dask(cluster.scheduler_address), ssp, tmp_path / "address"), tmp_path / "address"
         )
+
+
+def test_dask_chunk_is_refused_below_one_and_sized_by_the_threads():
+    from varload.cosim.executors import MAX_CHUNK, dask_chunk
+
+    with pytest.raises(ValueError, match="chunk = 0: runs per dask task must be >= 1"):
+        Dask("tcp://localhost:1", chunk=0)
+    assert [dask_chunk(n, 2) for n in (15, 16, 31, 32, 400, 401, 10**6)] == [1, 1, 1, 2, 25, 25, MAX_CHUNK]
 
 
 def test_run_batch_takes_options_and_an_executor_or_the_keywords(reference, ssp, tmp_path):
