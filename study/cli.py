@@ -10,6 +10,11 @@ from varload.fmus.build import FMU_KINDS
 from varload.machines import DEFAULT_WIRING, MACHINES, WIRINGS
 from varload.plants import ParameterError, SingularityError
 
+from .build_command import build as _build
+from .build_command import export_crosscheck as _export_crosscheck
+from .run_command import linearise as _linearise
+from .run_command import parse_assignment as parse_assignment
+from .run_command import run as _run
 from .vertices import METHODS
 
 
@@ -63,179 +68,6 @@ def _reproduce(args) -> int:
     print((Path(args.out) / "report.md").read_text())
     print(f"written: {args.out}/report.md, metrics.json, figures; {summary['wall_time_s']:.0f} s")
     return 0
-
-
-def _build(args) -> int:
-    from varload.fmus.build import build_all
-    from varload.machines.file import load_all
-
-    machines = {**MACHINES, **load_all(args.machine)}  # a machine file's replaces the paper's of its system
-    out = Path(args.out)
-    if args.platforms:  # a misspelt platform stops here, not after the build
-        from varload.fmus.native.platforms import parse
-
-        parse(args.platforms)
-    # default: the fitted designs varload design writes (scara.json, crane.json), not *_paper.json
-    designs = (
-        [Path(d) for d in args.design]
-        if args.design
-        else [p for p in (out / "designs" / "scara.json", out / "designs" / "crane.json") if p.is_file()]
-    )
-    for d in designs:
-        if not d.is_file():
-            raise OSError(f"design file {d} does not exist")
-    from .build import check_designs, pack_systems
-
-    check_designs(designs, machines)  # K made for another machine than the one built: refused
-    native = out / "native" if args.fmus == "native" else None
-    if args.platforms and native is None:
-        print("note: --platforms is for the native units; --fmus python builds pythonfmu's own binaries only")
-    paths = build_all(
-        out / "fmus",
-        designs,
-        use_shim=not args.no_shim,
-        native_dir=native,
-        fmi3_dir=out / "fmi3" if native else None,
-        machines=machines,
-    )
-    status = _cross_build(args, [p for p in paths if p.parent in (native, out / "fmi3")]) if native else 0
-    built = {p.stem for p in paths}
-    for ssp in pack_systems(
-        native or out / "fmus", out / "ssp", lambda spec: set(spec.components.values()) <= built, machines
-    ):
-        paths.append(ssp)
-        if not args.no_containers:
-            from .containers import build as build_container
-
-            paths.append(build_container(ssp, out / "systems"))
-    for p in paths:
-        print(f"  {p}  ({p.stat().st_size // 1024} KiB)")
-    if not designs:
-        print(
-            f"note: no pre-filter design in {out / 'designs'}: the PreFilter FMUs and the *_prefilter "
-            "systems were not built (give --design FILE, e.g. from `varload design scara`)"
-        )
-    return status
-
-
-def _cross_build(args, native: list[Path]) -> int:
-    """Add the other platforms' binaries to the ``native`` FMUs; 1 if a platform named
-    in ``--platforms`` could not be built, else 0 (the default set skips what has no toolchain)."""
-    from varload.fmus.native import platforms as pl
-
-    named = pl.parse(args.platforms) if args.platforms else []
-    wanted = named or list(pl.PLATFORMS)
-    failed = pl.cross_build(native, wanted)
-    for t in wanted:
-        if t in failed:
-            word = "failed" if t in named else "skipped"
-            print(f"{word} {t}: {failed[t]}", file=sys.stderr if t in named else sys.stdout)
-    built = [t for t in wanted if t not in failed]
-    print(f"platforms: {', '.join(built)} ({len(native)} native FMUs)")
-    return 1 if any(t in failed for t in named) else 0
-
-
-def _export_crosscheck(args) -> int:
-    from .crosscheck import export_crosscheck
-
-    build = Path(args.build)
-    if not (build / "fmus").is_dir():
-        raise OSError(f"{build / 'fmus'} does not exist: run `varload build --out {build}` first")
-    # the native units where they were built (their FMI 3.0 twins beside them), else pythonfmu's
-    units = build / "native" if (build / "native").is_dir() else build / "fmus"
-    fmi3 = build / "fmi3" if (build / "fmi3").is_dir() else None
-    folders, missing = export_crosscheck(units, build / "ssp", Path(args.dir), fmi3)
-    for f in folders:
-        print(f"  {f}")
-    for m in missing:
-        print(f"note: not exported, {m}")
-    if not folders:
-        raise OSError(f"nothing to export from {build}")
-    return 0
-
-
-def parse_assignment(text: str) -> tuple[str, str, object]:
-    """``unit.variable=value`` -> (unit, variable, value); true/false, integers, floats."""
-    target, sep, raw = text.partition("=")
-    unit, dot, var = target.partition(".")
-    if not (sep and dot and unit and var and raw):
-        raise ValueError(f"--set {text!r}: expected UNIT.VARIABLE=VALUE, e.g. plant.m4=4")
-    low = raw.strip().lower()
-    if low in ("true", "false"):
-        return unit, var, low == "true"
-    try:
-        return unit, var, int(raw)
-    except ValueError:
-        pass
-    try:
-        return unit, var, float(raw)
-    except ValueError:
-        raise ValueError(f"--set {text!r}: {raw!r} is not a number or true/false") from None
-
-
-def _run(args) -> int:
-    from fmpy.util import write_csv
-
-    from varload.cosim.master import Master, SimulationError
-
-    from .systems import WIRING_PARAMETERS
-
-    ssp = Path(args.ssp)
-    if not ssp.is_file():
-        raise OSError(f"{ssp}: no such file")
-    params: dict = {}
-    if args.wiring:
-        system = ssp.stem
-        if system not in WIRING_PARAMETERS:
-            raise ValueError(f"--wiring applies to {', '.join(WIRING_PARAMETERS)}, not {system}")
-        for unit, values in WIRING_PARAMETERS[system][args.wiring].items():
-            params.setdefault(unit, {}).update(values)
-    for text in args.set or []:
-        unit, var, value = parse_assignment(text)
-        params.setdefault(unit, {})[var] = value
-    with Master(ssp, params, record=args.record) as master:
-        try:
-            result = master.run(args.stop, args.step, progress=not args.no_progress)
-            failure = None
-        except SimulationError as err:
-            result, failure = err.result, err
-    if args.out:
-        tmp = Path(args.out).with_suffix(".csv.tmp")
-        write_csv(tmp, result)
-        tmp.replace(args.out)
-        print(f"written: {args.out} ({len(result)} points{', up to the failure' if failure else ''})")
-    if args.plot:
-        plot_result(result, Path(args.plot), f"{ssp.stem}" + (f" ({args.wiring} wiring)" if args.wiring else ""))
-        print(f"written: {args.plot}")
-    if failure is not None:
-        raise failure
-    last = result[-1]
-    shown = [c for c in result.dtype.names[1:] if c.startswith("plant.")][:8]
-    print(f"t = {last['time']:g} s: " + ", ".join(f"{c} = {last[c]:.6g}" for c in shown))
-    return 0
-
-
-def plot_result(result, path: Path, title: str) -> None:
-    """One panel per unit with its recorded outputs against time."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    by_unit: dict[str, list[str]] = {}
-    for c in result.dtype.names[1:]:
-        by_unit.setdefault(c.split(".")[0], []).append(c)
-    fig, axes = plt.subplots(len(by_unit), 1, figsize=(9, 2.6 * len(by_unit)), sharex=True, squeeze=False)
-    for ax, (unit, cols) in zip(axes[:, 0], by_unit.items()):
-        for c in cols[:12]:
-            ax.plot(result["time"], result[c], lw=0.9, label=c.split(".", 1)[1])
-        ax.set_ylabel(unit)
-        ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=7, ncol=4, loc="upper right")
-    axes[-1, 0].set_xlabel("time (s)")
-    fig.suptitle(title)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
 
 
 def _design(args) -> int:
@@ -514,27 +346,6 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_batch(sub, POSITIVE, COUNT)
     return parser
-
-
-def _linearise(args) -> int:
-    from .linearise import compare
-
-    native = Path(args.native)
-    if not (native / f"{MACHINES[args.machine].stem}Plant.fmu").is_file():
-        raise OSError(
-            f"{native}: no {MACHINES[args.machine].stem}Plant.fmu (varload build --out DIR writes DIR/native)"
-        )
-    machine = MACHINES[args.machine]
-    vertices = list(machine.grid().params(machine.base()))[: args.vertices]
-    worst = 0.0
-    for wiring, y_star in MACHINES[args.machine].operating_point.items():
-        d = compare(args.machine, native, vertices, y_star)
-        print(
-            f"{args.machine} {wiring} y* = {list(y_star)}: {len(vertices)} vertices, largest |A, B, C from the "
-            f"FMUs' directional derivatives - central differences| / max(1, |entry|) = {d:.2e}"
-        )
-        worst = max(worst, d)
-    return 0 if worst <= args.tolerance else 1
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -64,7 +64,7 @@ def test_platform_names_parse_with_fmi2_aliases_and_errors_name_the_choices():
 
 
 def test_a_missing_cross_toolchain_skips_its_platforms_with_how_to_install(native_dir, tmp_path, monkeypatch, capsys):
-    from varload.study.cli import _cross_build
+    from varload.study.build_command import cross_build as _cross_build
 
     fmu = Path(shutil.copy(native_dir / "CranePlant.fmu", tmp_path))
     before = zipfile.ZipFile(fmu).namelist()
