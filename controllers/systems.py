@@ -62,11 +62,13 @@ class Control:
         fb = self.nominal_feedback()
         return [linearize(self.model_loop(p, fb, operating_point), operating_point) for p in params]
 
-    def nominal_loop(self, prefilter=None) -> ClosedLoop:
+    def nominal_loop(self, prefilter=None, additive: bool | None = None) -> ClosedLoop:
         """The monolithic loop at the nominal vertex: without K (``prefilter`` None) on the
-        machine's reference, or with K in the additive wiring on its additive reference."""
+        machine's reference, or with K in the additive wiring on its additive reference;
+        ``additive`` True without K: that wiring's reference with K disabled."""
         fb = self.nominal_feedback()
-        ref = (self.reference if prefilter is None else self.additive_reference)(self.machine, fb)
+        additive = prefilter is not None if additive is None else additive
+        ref = (self.additive_reference if additive else self.reference)(self.machine, fb)
         return self.loop(
             self.machine.base(),
             feedback=fb,

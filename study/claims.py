@@ -3,8 +3,10 @@ from every step (``study.metrics``, in its runs.csv row), the spread from the sa
 
 Per system and output, in each system's default wiring against the loop without K:
 K stable, RS index < 1 and mu_RS peak < 1 (every design), no offset of K's own (SCARA, every wiring),
-transparency at the nominal point, smaller worst error and spread over the vertices, and the
-share of vertices whose worst error K lowers -- on the design grid and on unseen vertices.
+transparency at the nominal point (K does nothing in the continuous loop, and adds nothing to the
+sampled loop's own sampling error: ``transparency_rows``), smaller worst error and spread over the
+vertices, and the share of vertices whose worst error K lowers -- on the design grid and on unseen
+vertices.
 
 ``performance_rows`` are information, not claims of the paper: each design's robust performance
 (mu_RP, ``controllers.prefilter.mu``) and the vertices' own lower bound on it.
@@ -27,7 +29,10 @@ from .metrics import OUTPUTS
 
 OFFSET_LIMIT = 1e-3  # rad or m: |q_i(end) - step_i| with K
 IMPROVED_SHARE = 0.9
-TRANSPARENT = (1.1, 1e-3)  # with K <= max(1.1 x, x + 1e-3) at p = p0
+# rad or m: K's own effect at p0 in the continuous loop, whole horizon. K's input r - y is zero
+# there, so what is left is the solver's (rtol 1e-11): 1e-6 is far above that and far below the
+# smallest sampling error of the main job (7.8e-5 rad, SCARA with K at h = 1 ms)
+TRANSPARENT = 1e-6
 MU_LIMIT = 1.0  # mu_RS (robust stability over the cover), mu_RP (robust performance at gamma_k)
 
 
@@ -44,27 +49,13 @@ def _row(system, output, claim, value, limit, passed, where=""):
 
 
 def check(system: str, without: dict, with_k: dict, *, where: str) -> list[dict]:
-    """Transparency (vertex 0 is the nominal one), worst error, spread and share improved."""
+    """Worst error, spread and share improved (transparency at p0: ``transparency_rows``)."""
     rows = []
     for out in OUTPUTS[system]:
         if out not in without or out not in with_k:
             rows.append(_row(system, out, "runs finished", 0, "all", False, where))
             continue
         a, b = without[out], with_k[out]
-        if where == "design grid":
-            x, y = a["worst"][0], b["worst"][0]
-            lim = max(TRANSPARENT[0] * x, x + TRANSPARENT[1])
-            rows.append(
-                _row(
-                    system,
-                    out,
-                    "nominal worst error with K (transparent)",
-                    y,
-                    f"<= {lim:.4g} (without K {x:.4g})",
-                    y <= lim,
-                    where,
-                )
-            )
         rows.append(
             _row(
                 system,
@@ -223,6 +214,7 @@ def continuous_response(
     design_file: Path | None,
     stop: float,
     dt: float,
+    k_enabled: bool = True,
     *,
     method: str = "LSODA",
     rtol: float = 1e-11,
@@ -230,9 +222,9 @@ def continuous_response(
 ) -> np.ndarray:
     """The continuous closed loop's outputs at the nominal vertex, sampled at k dt up to ``stop``
     (shape (samples, outputs)): the monolithic loop (controllers.closed_loop) with K of
-    ``design_file`` in the additive wiring (None: without K); ``system`` a name or a
-    ``machines.Machine`` (a machine file's p0, start and reference). Its distance to the co-simulation
-    is what the step h costs. LSODA, because K's fast poles make the SCARA loop stiff; its
+    ``design_file`` in the additive wiring (None: without K; ``k_enabled`` False: that wiring's
+    reference with K disabled, no design read); ``system`` a name or a ``machines.Machine`` (a
+    machine file's p0, start and reference). Its distance to the co-simulation is what the step h costs. LSODA, because K's fast poles make the SCARA loop stiff; its
     agreement with DOP853 and its cost: docs/performance.md
     (``python benchmarks/continuous_tolerance.py out/build``)."""
     import json
@@ -241,16 +233,89 @@ def continuous_response(
     from varload.controllers.systems import control_for
 
     K = None
-    if design_file is not None:
+    if design_file is not None and k_enabled:
         d = json.loads(Path(design_file).read_text())
         K = LinearFilter(*(np.array(d["K"][k], dtype=float) for k in "ABCD"))
-    loop = control_for(system).nominal_loop(K)
+    loop = control_for(system).nominal_loop(K, additive=design_file is not None or not k_enabled)
     return loop.simulate(stop, dt, rtol=rtol, atol=atol, method=method).y
 
 
-def deviation(system: str, result, continuous: np.ndarray) -> float:
-    """max |y(co-simulation) - y(continuous loop)| over the samples both have (``result``'s
-    saved samples, ``continuous`` from ``continuous_response`` at the same interval)."""
-    y = np.array([result[o] for o in OUTPUTS[system]]).T
+def deviations(system: str, result, continuous: np.ndarray) -> dict[str, float]:
+    """Per output, max |y(co-simulation) - y(continuous loop)| over the samples both have
+    (``result``'s saved samples, or another ``continuous_response``; ``continuous`` from
+    ``continuous_response`` at the same interval)."""
+    y = result if result.dtype.names is None else np.array([result[o] for o in OUTPUTS[system]]).T
     n = min(len(y), len(continuous))
-    return float(np.abs(y[:n] - continuous[:n]).max())
+    return {o: float(d) for o, d in zip(OUTPUTS[system], np.abs(y[:n] - continuous[:n]).max(axis=0))}
+
+
+def deviation(system: str, result, continuous: np.ndarray) -> float:
+    """The largest of ``deviations`` over the outputs."""
+    return max(deviations(system, result, continuous).values())
+
+
+def nominal_distances(system: str, sampled_without, sampled_with, continuous_without, continuous_with) -> dict:
+    """What ``transparency_rows`` reads, at the nominal vertex: {"effect": K's own effect in the
+    continuous loop, "without" / "with": each sampled loop's distance from the continuous loop
+    without K}, each {output: max over the whole horizon}; a sampled run that failed (None) leaves
+    its entry empty.
+
+    "Without K" is the additive wiring's loop with K disabled, on the same reference (SCARA: M y_r,
+    which the plain step's loop does not follow, T0 != M): ``continuous_response(..., k_enabled=False)``
+    and, sampled, the study of it or a loop whose continuous trajectory is the same (the crane's
+    without K: its additive reference is what that loop does from rest)."""
+    return {
+        "effect": deviations(system, continuous_with, continuous_without),
+        **{
+            key: {} if run is None else deviations(system, run, continuous_without)
+            for key, run in (("without", sampled_without), ("with", sampled_with))
+        },
+    }
+
+
+def transparency_rows(system: str, nominal: dict, where: str = "nominal vertex") -> list[dict]:
+    """K transparent at p0 (additive wiring), per output, from ``nominal_distances``.
+
+    What the paper means: at p = p0 the plant is the nominal model, K's input r - y is
+    identically zero, so K does nothing and cannot degrade nominal tracking. Claimed as
+
+    - the continuous loop: K's own effect, max over the whole horizon of |y with K - y without K|,
+      at most ``TRANSPARENT`` (the solver's tolerance, not K);
+    - the sampled loop (the co-simulation at step h): its distance from the continuous loop
+      without K is with K at most what it is without K. There K's input is the sampling error,
+      and K may only lower it; comparing the two sampled loops' errors to the paper's reference
+      instead set K against how the sampling error happens to fall on the start-up transient.
+
+    A K with an output of its own at p0 (an initial state, an offset) fails the first; a K that
+    amplifies the sampling error fails the second. The error wiring has no such claim: there K's
+    output is the whole reference the feedback sees (eqs 8-11).
+    """
+    rows = []
+    for out in OUTPUTS[system]:
+        if not all(out in nominal.get(k, {}) for k in ("effect", "without", "with")):
+            rows.append(_row(system, out, "runs finished (nominal vertex)", 0, "all", False, where))
+            continue
+        effect, a, b = nominal["effect"][out], nominal["without"][out], nominal["with"][out]
+        rows.append(
+            _row(
+                system,
+                out,
+                "K's own effect at p0, continuous loop (transparent)",
+                effect,
+                f"<= {TRANSPARENT:g} (max |y with K - y without K| over the horizon)",
+                effect <= TRANSPARENT,
+                where,
+            )
+        )
+        rows.append(
+            _row(
+                system,
+                out,
+                "nominal distance from the continuous loop with K, sampled loop",
+                b,
+                f"<= {a:.4g} (without K: the sampling error)",
+                b <= a,
+                where,
+            )
+        )
+    return rows

@@ -9,6 +9,7 @@ import numpy as np
 
 from varload.machines import MACHINES, Machine, resolve
 
+from . import claims
 from .machine_report import machines_section
 from .metrics import OUTPUTS
 
@@ -40,6 +41,16 @@ def _sine_rms(machine: Machine) -> str:
     """The RMS of the sinusoid's oscillation per axis (0.71 m for eq 36's 1 m amplitude)."""
     return " / ".join(dict.fromkeys(f"{a / np.sqrt(2):.2g}" for a in machine.reference.amplitude))
 
+
+TRANSPARENCY_TEXT = (
+    "Transparency (nominal vertex, additive wiring): at p = p0 the plant is the nominal model, K's input "
+    "r - y is identically zero, so K does nothing and cannot degrade nominal tracking. Claimed against the "
+    "same loop with K disabled, over the whole horizon: in the continuous loop (monolithic solve) K's own "
+    f"effect max |y with K - y without K| is at most {claims.TRANSPARENT:g} (what is left is the solver's error); "
+    "in the sampled loop at this step the nominal run with K is no farther from that continuous loop than the "
+    "run without K: K's input there is the sampling error, which K may lower but not add to. The error wiring "
+    "has no such claim: there K's output is the whole reference the feedback sees (eqs 8-11)."
+)
 
 UNIT_KINDS = {
     "native": "native FMUs (C generated from plants/ and controllers/, build/native)",
@@ -104,6 +115,8 @@ def write_report(out: Path, summary: dict, claim_lines=(), machines: dict | None
         "SCARA r = M y_r, crane r = eq 36 as the nominal loop follows it from rest), against the loop "
         "without K (the paper's Figs. 4 and 8-12, top). Errors to the paper's reference (the steps, eq 36) "
         f"from {windows}. `claims.csv` holds the same rows.",
+        "",
+        TRANSPARENCY_TEXT,
         "",
         *claim_lines,
         "",

@@ -205,10 +205,12 @@ def run_study(
         runner = concurrent.futures.ThreadPoolExecutor(len(studies_of))
         studies: dict[str, object] = {}  # label -> future of run_one_study (or its value, run here)
         deferred = []  # dask or one worker: (study, ssp_dirs) run after the build, in this thread
-        # the continuous loops at the nominal vertex (what the step costs): without K at once, with K per design
+        # the continuous loops at the nominal vertex (what the step costs): without K (and the additive
+        # wiring's with K disabled, K's transparency) at once, with K per design
         continuous = {
-            f"{m}_nominal": later(pool, claims.continuous_response, machine, None, horizons[m], interval)
+            f"{m}_{label}": later(pool, claims.continuous_response, machine, None, horizons[m], interval, enabled)
             for m, machine in machines.items()
+            for label, enabled in (("nominal", True), ("additive_noK", False))
         }
 
         def ready(wiring, ssp_dirs):  # prepare_build: the systems of ``wiring`` are packed
@@ -247,7 +249,7 @@ def run_study(
             runner.shutdown(wait=True)
         results = {label: r for label, r in results.items() if r is not None}
         summary, data, loaded = _summarise(s, designs, results, continuous, studies_of)
-        rows, info, robust = _claim_rows(designs, data, horizons, machines)
+        rows, info, robust = _claim_rows(designs, data, horizons, machines, summary["transparency"])
         claims.write(rows + info + robust, out / "claims.csv")
         summary["claims"] = {"total": len(rows), "failed": [r for r in rows if not r["pass"]]}
         summary["wall_time_s"] = time.perf_counter() - t_start
@@ -297,11 +299,26 @@ def _summarise(s: Settings, designs: dict, results: dict, continuous: dict, stud
     saved runs), the studies in ``studies``' order whichever finished first."""
     machines = s.machines or MACHINES
     system_of = {st.label: st.system for st in studies}
+    nominal_run = {label: r[2][0][1] for label, r in results.items()}  # vertex 0 is the nominal one
+    solved = {label: job() for label, job in continuous.items()}
     # what the communication step costs, at the nominal vertex
     deviation = {
-        label: claims.deviation(system_of[label], results[label][2][0][1], job())
-        for label, job in continuous.items()
-        if label in results and results[label][2][0][1] is not None
+        label: claims.deviation(system_of[label], nominal_run[label], y)
+        for label, y in solved.items()
+        if nominal_run.get(label) is not None
+    }
+    # K transparent at p0 (claims.transparency_rows) against the additive loop with K disabled: the SCARA's
+    # study of it, or the loop without K where the wiring has none (the crane: the same continuous trajectory)
+    transparency = {
+        m: claims.nominal_distances(
+            m,
+            nominal_run.get(f"{m}_additive_noK", nominal_run.get(f"{m}_nominal")),
+            nominal_run.get(f"{m}_additive"),
+            solved[f"{m}_additive_noK"],
+            solved[f"{m}_additive"],
+        )
+        for m in machines
+        if f"{m}_additive" in solved
     }
     summary = {
         "settings": {
@@ -318,6 +335,7 @@ def _summarise(s: Settings, designs: dict, results: dict, continuous: dict, stud
         "designs": {f"{m}_{w}": _design_summary(c) for (m, w), c in designs.items()},
         "studies": {},
         "continuous_deviation": deviation,
+        "transparency": transparency,
     }
     data, loaded = {}, {}
     for st in studies:
@@ -370,10 +388,12 @@ def _study_specs(
 
 
 def _claim_rows(
-    designs: dict, data: dict, horizons: dict, machines=MACHINES
+    designs: dict, data: dict, horizons: dict, machines=MACHINES, transparency=None
 ) -> tuple[list[dict], list[dict], list[dict]]:
     """(the paper's claims, the information rows on K's own share, the information rows on the
-    designs' robust performance) from the designs' checks and the studies' data."""
+    designs' robust performance) from the designs' checks, the studies' data and ``transparency``
+    ({system: claims.nominal_distances}; a system without it fails its transparency rows)."""
+    transparency = transparency or {}
     rows, robust = [], []
     for system, machine in machines.items():
         for wiring in ("additive", "error"):
@@ -384,6 +404,7 @@ def _claim_rows(
                 h = LONG_HORIZON if label.endswith("60s") else horizons[system]
                 if label in data and h >= machine.stop_time:  # the claim is about the full horizon and 60 s
                     rows += claims.offset_rows(system, label, data[label], h)
+        rows += claims.transparency_rows(system, transparency.get(system, {}))
         rows += claims.check(system, data[f"{system}_nominal"], data[f"{system}_additive"], where="design grid")
         if f"{system}_unseen_additive" in data:
             rows += claims.check(

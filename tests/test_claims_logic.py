@@ -30,7 +30,6 @@ def rows_of(rows, claim, output=CRANE[0]):
 SHARE = "share of vertices whose worst error K lowers"
 WORST = "worst error over the vertices with K"
 SPREAD = "spread over the vertices with K"
-NOMINAL = "nominal worst error with K (transparent)"
 
 
 def share_row(without, with_k):
@@ -87,28 +86,80 @@ def test_spread_with_k_must_be_strictly_smaller(factor, passed):
     assert rows_of(claims.check("crane", a, b, where="unseen vertices"), SPREAD)["pass"] is passed
 
 
-# --- check: transparency at the nominal vertex -----------------------------------------------
+# --- transparency_rows: K transparent at the nominal vertex ------------------------------------
+
+EFFECT = "K's own effect at p0, continuous loop (transparent)"
+SAMPLED = "nominal distance from the continuous loop with K, sampled loop"
 
 
-@pytest.mark.parametrize(
-    "x, limit",
-    [(1.0, 1.1), (1e-3, 2e-3)],  # max(1.1 x, x + 1e-3): the relative branch, the absolute one
-    ids=["relative", "absolute"],
-)
+def nominal(effect=1e-9, without=0.03, with_k=0.01, outputs=CRANE):
+    """claims.nominal_distances' dict for crafted distances (the same for every output)."""
+    return {k: dict.fromkeys(outputs, v) for k, v in (("effect", effect), ("without", without), ("with", with_k))}
+
+
 @pytest.mark.parametrize("factor, passed", [(1 - HAIR, True), (1.0, True), (1 + HAIR, False)])
-def test_transparency_at_the_nominal_vertex(x, limit, factor, passed):
-    a = np.array([x, 5.0, 5.0])
-    b = np.array([limit * factor, 0.1, 0.1])
-    row = rows_of(claims.check("crane", data(a), data(b), where="design grid"), NOMINAL)
-    assert row["pass"] is passed, row
+def test_transparency_in_the_continuous_loop_at_the_limit_is_inclusive(factor, passed):
+    assert claims.TRANSPARENT == 1e-6
+    rows = claims.transparency_rows("crane", nominal(effect=claims.TRANSPARENT * factor))
+    assert rows_of(rows, EFFECT, CRANE[0])["pass"] is passed and rows_of(rows, EFFECT, CRANE[1])["pass"] is passed
+    assert rows_of(rows, SAMPLED)["pass"]  # the other row does not follow
 
 
-def test_transparency_looks_at_vertex_0_only_and_only_on_the_design_grid():
-    a = np.array([1.0, 1.0, 1.0])
-    assert not rows_of(claims.check("crane", data(a), data([1.2, 0.1, 0.1]), where="design grid"), NOMINAL)["pass"]
-    assert rows_of(claims.check("crane", data(a), data([1.0, 9.0, 0.1]), where="design grid"), NOMINAL)["pass"]
-    unseen = claims.check("crane", data(a), data([9.0, 0.1, 0.1]), where="unseen vertices")
-    assert not [r for r in unseen if r["claim"] == NOMINAL]
+@pytest.mark.parametrize("factor, passed", [(1 - HAIR, True), (1.0, True), (1 + HAIR, False)])
+def test_sampled_loop_with_k_no_farther_from_the_continuous_one_than_without(factor, passed):
+    """The limit is the loop's own sampling error without K, 0.033 m (the crane at h = 10 ms)."""
+    row = rows_of(claims.transparency_rows("crane", nominal(without=0.033, with_k=0.033 * factor)), SAMPLED)
+    assert row["pass"] is passed and "<= 0.033 (without K" in row["limit"]
+    assert rows_of(claims.transparency_rows("crane", nominal(without=0.033, with_k=0.033 * factor)), EFFECT)["pass"]
+
+
+def test_transparency_fails_for_a_k_with_an_output_of_its_own_at_p0():
+    """The claim computed from real loops: the crane's continuous nominal loop without K, and with a
+    stable first-order K (-1/s, unit gain) that starts from a nonzero state: its input r - y is zero
+    at p0, yet its output 1e-3 exp(-t) moves the loop. The same K from rest is transparent."""
+    from varload.controllers.linear import LinearFilter
+    from varload.controllers.systems import control_for
+
+    control = control_for("crane")
+
+    def run(k):
+        return control.nominal_loop(k).simulate(3.0, 0.05, rtol=1e-10, atol=1e-12).y
+
+    a, b = -np.eye(2), np.eye(2)
+    without = run(None)
+    still = run(LinearFilter(a, b, np.eye(2), np.zeros((2, 2))))
+    moving = run(LinearFilter(a, b, np.eye(2), np.zeros((2, 2)), x0=np.array([1e-3, 1e-3])))
+    # no sampled runs here (the continuous ones stand in): the effect rows are the ones to read
+    good = claims.nominal_distances("crane", without, still, without, still)
+    bad = claims.nominal_distances("crane", without, moving, without, moving)
+    assert all(r["pass"] for r in claims.transparency_rows("crane", good) if r["claim"] == EFFECT), good
+    assert max(good["effect"].values()) < 1e-8  # the solver's tolerance: K does nothing
+    assert not any(r["pass"] for r in claims.transparency_rows("crane", bad) if r["claim"] == EFFECT), bad
+    assert max(bad["effect"].values()) > 1e-5  # a clear miss, not a hair
+
+
+def test_a_missing_nominal_run_fails_transparency_by_output():
+    partial = nominal()
+    del partial["with"][CRANE[1]]
+    rows = claims.transparency_rows("crane", partial)
+    assert rows_of(rows, EFFECT, CRANE[0])["pass"] and rows_of(rows, SAMPLED, CRANE[0])["pass"]
+    assert not rows_of(rows, "runs finished (nominal vertex)", CRANE[1])["pass"]
+    assert not any(r["pass"] for r in claims.transparency_rows("crane", {}))
+
+
+def test_nominal_distances_are_per_output_maxima_over_the_horizon():
+    t = np.linspace(0.0, 1.0, 11)
+    c0 = np.c_[t, 2 * t]
+    ck = c0 + np.c_[np.zeros_like(t), np.where(t == 0.0, 5e-7, 0.0)]  # K's effect at t = 0, not after a window
+    s0 = np.zeros(11, dtype=[(o, float) for o in CRANE])
+    s0[CRANE[0]], s0[CRANE[1]] = t + 0.02 * t, 2 * t - 0.01
+    sk = s0.copy()
+    sk[CRANE[0]] = t - 0.005 * t
+    d = claims.nominal_distances("crane", s0, sk, c0, ck)
+    assert d["effect"] == pytest.approx({CRANE[0]: 0.0, CRANE[1]: 5e-7}, abs=1e-15)
+    assert d["without"] == pytest.approx({CRANE[0]: 0.02, CRANE[1]: 0.01}, rel=1e-12)
+    assert d["with"] == pytest.approx({CRANE[0]: 0.005, CRANE[1]: 0.01}, rel=1e-12)
+    assert claims.nominal_distances("crane", None, sk, c0, ck)["without"] == {}
 
 
 def test_an_output_without_runs_fails_and_the_others_are_checked():
@@ -218,6 +269,7 @@ def study_data(unseen=True, long_runs=True):
 
 
 DESIGN_KEYS = [(s, w) for s in OUTPUTS for w in ("additive", "error")]
+TRANSPARENCY = {s: nominal(outputs=OUTPUTS[s]) for s in OUTPUTS}
 
 
 @pytest.mark.parametrize("hair, offsets", [(0.0, True), (HAIR, False)])
@@ -226,7 +278,7 @@ def test_offset_claims_need_the_full_horizon(hair, offsets):
     runs always; the crane (a sinusoid) never."""
     designs = {k: design_checks(mu=mu_checks()) for k in DESIGN_KEYS}
     horizons = {"scara": 10.0 * (1 - hair), "crane": 20.0}
-    rows, info, robust = _claim_rows(designs, study_data(), horizons)
+    rows, info, robust = _claim_rows(designs, study_data(), horizons, transparency=TRANSPARENCY)
     offset = [r for r in rows if r["claim"].startswith("own offset")]
     where = {r["where"] for r in offset}
     assert where == ({"scara_additive", "scara_error"} if offsets else set()) | {
@@ -251,3 +303,16 @@ def test_every_design_gets_its_claims_and_its_robust_performance_rows():
     assert [r["where"] for r in robust if not r["pass"]] == ["additive"]  # mu_RP is information: not in rows
     assert not {r["where"] for r in rows} & {"unseen vertices"}
     assert {r["where"] for r in info} == {"K alone: vs r = M y_r with K disabled (information)"}
+
+
+def test_transparency_is_claimed_per_system_and_output_and_fails_without_its_measurement():
+    designs = {k: design_checks(mu=mu_checks()) for k in DESIGN_KEYS}
+    horizons = {"scara": 10.0, "crane": 20.0}
+    rows, _, _ = _claim_rows(designs, study_data(), horizons, transparency=TRANSPARENCY)
+    for s in OUTPUTS:
+        for claim in (EFFECT, SAMPLED):
+            assert [r["output"] for r in rows if r["system"] == s and r["claim"] == claim] == OUTPUTS[s]
+    assert all(r["pass"] for r in rows)
+    rows, _, _ = _claim_rows(designs, study_data(), horizons, transparency={"scara": TRANSPARENCY["scara"]})
+    assert {r["system"] for r in rows if not r["pass"]} == {"crane"}
+    assert {r["claim"] for r in rows if not r["pass"]} == {"runs finished (nominal vertex)"}

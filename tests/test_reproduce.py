@@ -107,13 +107,33 @@ def test_claims_table_equals_a_recomputation_and_the_paper_claims_hold(study):
                 worst = by[system, name, "worst error over the vertices with K", where]
                 assert float(worst["value"]) == pytest.approx(wb.max(), rel=1e-5)
                 assert wb.max() < wa.max() and np.mean(wb < wa) >= 0.9, (system, name, where, wa, wb)
-                if where == "design grid":  # vertex 0 is the nominal point
-                    assert wb[0] <= max(1.1 * wa[0], wa[0] + 1e-3), (system, name, wa[0], wb[0])
+    check_transparency(out, s, by)
     for system in ("scara", "crane"):
         for wiring in ("additive", "error"):
             assert by[system, "all", f"K stable ({wiring} design)", wiring]["pass"] == "True"
             assert float(by[system, "all", f"RS index ||W2 G0 K So W1|| ({wiring} design)", wiring]["value"]) < 1
     assert not s["claims"]["failed"], s["claims"]["failed"]
+
+
+def check_transparency(out, summary, by):
+    """K transparent at p0, from the nominal runs' CSVs and the continuous loop with K disabled
+    solved here by DOP853 (the claims' is LSODA): with K the sampled loop is no farther from it than
+    without K; the continuous loop with K (not solved here: 40 s for the stiff SCARA) within 1e-6."""
+    from varload.controllers.systems import control_for
+    from varload.study.metrics import OUTPUTS
+
+    interval = summary["settings"]["output_interval"]
+    for system, baseline in (("scara", "scara_additive_noK"), ("crane", "crane_nominal")):
+        loop = control_for(system).nominal_loop(None, additive=True)
+        c0 = loop.simulate(summary["settings"]["horizons"][system], interval, rtol=1e-10, atol=1e-11).y
+        a, b = load(out / baseline)[0], load(out / f"{system}_additive")[0]
+        for j, name in enumerate(OUTPUTS[system]):
+            d0, dk = np.abs(a[name] - c0[:, j]).max(), np.abs(b[name] - c0[:, j]).max()
+            row = by[system, name, "nominal distance from the continuous loop with K, sampled loop", "nominal vertex"]
+            assert float(row["value"]) == pytest.approx(dk, rel=1e-4) and f"<= {d0:.4g} " in row["limit"]
+            assert dk <= d0 and row["pass"] == "True", (system, name, d0, dk)
+            effect = by[system, name, "K's own effect at p0, continuous loop (transparent)", "nominal vertex"]
+            assert float(effect["value"]) <= 1e-6 and effect["pass"] == "True"
 
 
 def test_figures_exist(study):
