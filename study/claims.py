@@ -224,8 +224,9 @@ def continuous_response(
     (shape (samples, outputs)): the monolithic loop (controllers.closed_loop) with K of
     ``design_file`` in the additive wiring (None: without K; ``k_enabled`` False: that wiring's
     reference with K disabled, no design read); ``system`` a name or a ``machines.Machine`` (a
-    machine file's p0, start and reference). Its distance to the co-simulation is what the step h costs. LSODA, because K's fast poles make the SCARA loop stiff; its
-    agreement with DOP853 and its cost: docs/performance.md
+    machine file's p0, start and reference). Its distance to the co-simulation is what the step h
+    costs. LSODA, because K's fast poles make the SCARA loop stiff; its agreement with DOP853 and
+    its cost: docs/performance.md
     (``python benchmarks/continuous_tolerance.py out/build``)."""
     import json
 
