@@ -30,8 +30,8 @@ from .metrics import OUTPUTS
 OFFSET_LIMIT = 1e-3  # rad or m: |q_i(end) - step_i| with K
 IMPROVED_SHARE = 0.9
 # rad or m: K's own effect at p0 in the continuous loop, whole horizon. K's input r - y is zero
-# there, so what is left is the solver's (rtol 1e-11): 1e-6 is far above that and far below the
-# smallest sampling error of the main job (7.8e-5 rad, SCARA with K at h = 1 ms)
+# there, so what is left is the solver's error: 4.6e-10 at most (`varload reproduce`, crane xm),
+# 2000x below; a K started from a state of 1e-3 moves y by more than 1e-5 (tests/test_claims_logic.py)
 TRANSPARENT = 1e-6
 MU_LIMIT = 1.0  # mu_RS (robust stability over the cover), mu_RP (robust performance at gamma_k)
 
