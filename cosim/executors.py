@@ -34,6 +34,7 @@ from typing import Protocol
 
 from .results import write_csv
 from .runs import RUNNING, BatchOptions, RunSpec, SspBytes, close_masters, failed_row, run_one, run_remote
+from .threads import one_blas_thread
 
 
 class Executor(Protocol):
@@ -70,11 +71,9 @@ class InProcess:
 
 
 def _worker_setup() -> None:
-    """Pool initializer: one BLAS thread per worker (with as many workers as cores, OpenBLAS's
-    spinning thread pools slow the small matrix work of a run down many times; docs/performance.md,
-    "Batch throughput")."""
-    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(var, "1")
+    """Pool initializer: one BLAS thread per worker (``cosim.threads``; ``worker_pool`` sets it
+    before the spawn too: a spawned worker has imported numpy by the time its initializer runs)."""
+    one_blas_thread()
 
 
 def worker_pool(workers: int = 2, maxtasksperchild: int = 200):
@@ -82,6 +81,7 @@ def worker_pool(workers: int = 2, maxtasksperchild: int = 200):
     ``LocalPool(pool=...)`` (a context manager: ``with worker_pool(2) as pool: ...``);
     ``pool.apply_async`` runs other work in it."""
     ctx = multiprocessing.get_context("spawn")  # no inherited FMU libraries or threads
+    one_blas_thread()  # in the environment the workers inherit: their imports load numpy before _worker_setup
     return ctx.Pool(processes=workers, maxtasksperchild=maxtasksperchild, initializer=_worker_setup)
 
 

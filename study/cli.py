@@ -6,11 +6,15 @@ import argparse
 import sys
 from pathlib import Path
 
-from varload.fmus.build import FMU_KINDS
-from varload.machines import DEFAULT_WIRING, MACHINES, WIRINGS
-from varload.plants import ParameterError, SingularityError
+from varload.cosim.threads import one_blas_thread
 
-from .vertices import METHODS
+one_blas_thread()  # before numpy's first import: a multimodel design ran 5-9x slower with OpenBLAS's threads
+
+from varload.fmus.build import FMU_KINDS  # noqa: E402
+from varload.machines import DEFAULT_WIRING, MACHINES, WIRINGS  # noqa: E402
+from varload.plants import ParameterError, SingularityError  # noqa: E402
+
+from .vertices import METHODS  # noqa: E402
 
 
 def _number(kind, test, words):
@@ -33,6 +37,19 @@ def _number(kind, test, words):
 POSITIVE = _number(float, lambda v: v > 0 and v != float("inf"), "> 0 and finite")  # steps, times, tolerances
 COUNT = _number(int, lambda v: v >= 1, ">= 1")  # vertices, workers, orders
 SEED = _number(int, lambda v: v >= 0, ">= 0")
+
+
+def _methods(text: str) -> tuple[str, ...]:
+    """An argparse type: comma-separated design methods of ``study.build.METHODS``, the paper's always among them."""
+    from .build import METHODS
+
+    names = tuple(dict.fromkeys(n.strip() for n in text.split(",") if n.strip()))
+    unknown = [n for n in names if n not in METHODS]
+    if unknown or "paper" not in names:
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: expected comma-separated methods of {','.join(METHODS)}, paper among them"
+        )
+    return names
 
 
 def _reproduce(args) -> int:
@@ -59,6 +76,7 @@ def _reproduce(args) -> int:
         fmus=args.fmus,
         interval=args.output_interval,
         machines=machines,
+        methods=args.methods,
     )
     print((Path(args.out) / "report.md").read_text())
     print(f"written: {args.out}/report.md, metrics.json, figures; {summary['wall_time_s']:.0f} s")
@@ -372,6 +390,15 @@ def build_parser() -> argparse.ArgumentParser:
         action="append",
         metavar="FILE",
         help="study this machine file's machine instead of the paper's two (repeatable, one per system; docs/machines.md)",
+    )
+    rep.add_argument(
+        "--methods",
+        type=_methods,
+        default=("paper", "multimodel"),
+        metavar="LIST",
+        help="design methods whose K are studied and reported (default paper,multimodel: the paper's four "
+        "designs and, beside them, the multimodel K of each machine and the SCARA's at 4 states per channel; "
+        "paper alone is the paper's study only)",
     )
     rep.set_defaults(func=_reproduce)
     rob = sub.add_parser("robustness", help="K over many unseen vertices of the uncertainty box (a robustness map)")

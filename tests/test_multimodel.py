@@ -81,3 +81,32 @@ def test_multimodel_crane_beats_the_paper_K_on_its_own_objective():
     assert d.checks["K_stable"] and d.checks["vertex_loops_stable"]
     assert d.checks["rs_index"] < m["settings"]["rs_max"] + 1e-6
     assert m["decay_rate_min"] >= m["settings"]["decay"]
+
+
+def test_evaluator_matches_scipy_dlsim_on_a_coupled_loop_with_dynamic_K():
+    # a coupled 2x2 vertex loop and a 2-state diagonal K: every (signal, excited channel) against
+    # scipy's own zero-order-hold discretisation and dlsim of the closed loop (independent code)
+    from scipy.signal import cont2discrete, dlsim
+
+    A = np.array([[-1.0, 0.4, 0.0], [-0.3, -2.0, 0.5], [0.1, 0.0, -0.7]])
+    B = np.array([[1.0, 0.2], [0.1, 1.0], [0.0, 0.3]])
+    C = np.array([[1.0, 0.0, 0.2], [0.0, 1.0, 0.1]])
+    loop = LinearLoop(A, B, C, np.zeros(3), np.zeros(2))
+    K = ct.append(ct.ss(ct.tf([2.0, 1.0], [1.0, 3.0])), ct.ss(ct.tf([0.5], [1.0, 0.8])))
+    K = ct.ss(K.A, K.B, K.C, K.D)
+    dt, settle = 0.05, 1.5
+    t = np.arange(0.0, 6.0 + dt / 2, dt)
+    sig = np.stack([np.sin(1.3 * t), np.cos(0.7 * t) * np.exp(-0.1 * t)], axis=-1)[None]  # (1, T, 2)
+    ev = mm._Evaluator([loop], t, sig, settle)
+    vals, rates = ev.evaluate(K, 0.0)
+    assert rates[0] > 0
+    Acl, Bcl, Ccl, _ = ev.closed(K, loop)
+    Cu, Du = ev._u
+    sysd = cont2discrete((Acl, Bcl, np.vstack([Ccl, Cu]), np.vstack([np.eye(2), Du])), dt, method="zoh")
+    keep = t >= settle - 1e-9
+    for k in range(2):
+        u = np.zeros((t.size, 2))
+        u[:, k] = sig[0, :, k]
+        _, y, _ = dlsim(sysd[:4] + (dt,), u, t)
+        assert np.allclose(vals[0, :, 0, k], np.abs(y[keep, :2]).max(axis=0), rtol=1e-10, atol=1e-13)
+        assert np.allclose(ev.effort[0, :, 0, k], np.abs(y[:, 2:]).max(axis=0), rtol=1e-10, atol=1e-13)
