@@ -3,7 +3,8 @@ for ``varload reproduce``, ``varload robustness`` and ``varload build``.
 
 ``build/designs/<system>.json`` (the additive wiring, the SSPs' default) and
 ``<system>_error.json``; ``build/fmus`` (pythonfmu) and ``build/native`` (generated C);
-``build/ssp/*.ssp`` and ``build/error/ssp/*.ssp`` (the pre-filter loops with the error wiring's K).
+``build/ssp/*.ssp`` and ``build/error/ssp/*.ssp`` (the pre-filter loops with the error wiring's K);
+a ``Variant`` (another method's K, additive wiring) ``designs/<system>_<name>.json`` and ``<name>/``.
 Each stage takes the machines to build for (``{system: Machine}``, default the paper's
 ``MACHINES``; a machine file's replaces its system's, ``machines.file``); a design file names the
 machine it was made for, and ``check_designs`` refuses one made for another.
@@ -15,6 +16,7 @@ import functools
 import json
 import multiprocessing
 import shutil
+from dataclasses import dataclass
 from pathlib import Path
 
 from varload.cosim.ssp import pack
@@ -27,12 +29,45 @@ from .systems import SOURCE_DIR, SYSTEMS, committed, machine_systems
 WIRING_ORDER = ("additive", "error")  # the default wiring's design first: its runs start while the other is made
 
 
-def design_into(system: str | Machine, wiring: str, path: Path) -> dict:
-    """Design K for ``system`` (a name or a Machine) and ``wiring`` into the file ``path``; return
-    the design's checks (module-level: it runs in the main job's worker processes)."""
+@dataclass(frozen=True)
+class Variant:
+    """A design the main job makes beside the paper's: ``varload design --method METHOD [--order N]``
+    in the additive wiring (the multimodel method's only one), into ``designs/<system>_<name>.json``,
+    its units and systems into ``<name>/`` (only K differs from the additive build's)."""
+
+    name: str
+    method: str
+    order: int | None = None
+    systems: tuple | None = None  # the machines it is made for (None: every one)
+
+
+# the multimodel K, and its 4-state-per-channel reduction where it keeps its claims (the SCARA's;
+# the crane's loses stability at 4 per channel: docs/design.md)
+VARIANTS = (Variant("multimodel", "multimodel"), Variant("multimodel_order4", "multimodel", 4, ("scara",)))
+METHODS = ("paper", *dict.fromkeys(v.method for v in VARIANTS))  # varload reproduce --methods
+
+
+def variants_for(methods) -> tuple:
+    """The VARIANTS of ``methods`` (the paper's own designs are always made).
+
+    Raises
+    ------
+    ValueError : a method none of METHODS names
+    """
+    unknown = sorted(set(methods) - set(METHODS))
+    if unknown:
+        raise ValueError(f"--methods {','.join(unknown)}: expected some of {','.join(METHODS)}")
+    return tuple(v for v in VARIANTS if v.method in methods)
+
+
+def design_into(
+    system: str | Machine, wiring: str, path: Path, method: str = "paper", order: int | None = None
+) -> dict:
+    """Design K for ``system`` (a name or a Machine), ``wiring``, ``method`` and ``order`` into the
+    file ``path``; return the design's checks (module-level: it runs in the main job's worker processes)."""
     from varload.controllers.prefilter.design import design  # python-control's imports are slow: not in every process
 
-    d = design(system, wiring=wiring)
+    d = design(system, wiring=wiring, method=method, order=order)
     d.save(path)
     return d.checks
 
@@ -84,20 +119,21 @@ def check_designs(designs, machines: dict) -> None:
 
 
 def prepare_build(
-    build: Path, fmus: str = "native", ready=None, pool=None, machines: dict | None = None
+    build: Path, fmus: str = "native", ready=None, pool=None, machines: dict | None = None, variants=()
 ) -> tuple[dict, dict]:
     """Design K for each system and wiring, build the FMUs and pack the SSPs under ``build``.
 
-    Returns ({(system, wiring): design checks}, {wiring or None: folder of its .ssp files}); the
-    additive (default) design is ``designs/<system>.json`` and its systems ``ssp/``, the error
-    wiring's ``designs/<system>_error.json`` and ``error/ssp/``. ``fmus`` ("native" or "python")
-    is the kind of unit the SSPs hold (the pythonfmu units are built either way: the native ones
-    are generated from them). ``ready(wiring, ssp_dirs)``, if given, is called as soon as the
-    systems of a wiring are packed: None (without K) before any design, then "additive" and
-    "error" (the main job starts their runs while the next design is made). ``pool``: a
-    ``cosim.batch.worker_pool`` that makes the four designs while the units without K are built.
-    ``machines``: {system: Machine} to build for (default ``MACHINES``; only these are designed,
-    built and packed).
+    Returns ({(system, wiring or variant name): design checks}, {wiring, variant name or None:
+    folder of its .ssp files}); the additive (default) design is ``designs/<system>.json`` and its
+    systems ``ssp/``, the error wiring's ``designs/<system>_error.json`` and ``error/ssp/``, a
+    ``Variant``'s ``designs/<system>_<name>.json`` and ``<name>/ssp/``. ``fmus`` ("native" or
+    "python") is the kind of unit the SSPs hold (the pythonfmu units are built either way: the
+    native ones are generated from them). ``ready(key, ssp_dirs)``, if given, is called as soon as
+    the systems of a wiring or variant are packed: None (without K) before any design, then
+    "additive", "error" and each variant's name (the main job starts their runs while the next
+    design is made). ``pool``: a ``cosim.batch.worker_pool`` that makes the designs while the units
+    without K are built. ``machines``: {system: Machine} to build for (default ``MACHINES``; only
+    these are designed, built and packed). ``variants``: the ``Variant`` designs to make too.
     """
     machines = MACHINES if machines is None else {name: resolve(m) for name, m in machines.items()}
     if fmus not in FMU_KINDS:
@@ -105,43 +141,57 @@ def prepare_build(
     from varload.fmus.build import build_all
 
     designs, ssp_dirs = {}, {None: build / "ssp", "additive": build / "ssp", "error": build / "error" / "ssp"}
-    files = {
-        (system, wiring): build
-        / "designs"
-        / (
-            f"{system}.json"
-            if wiring == "additive"
-            # the default
-            else f"{system}_{wiring}.json"
-        )  # wiring keeps <system>.json
+    # (system, key) -> (design file, wiring, method, order); the additive wiring keeps <system>.json
+    jobs = {
+        (system, wiring): (
+            build / "designs" / (f"{system}.json" if wiring == "additive" else f"{system}_{wiring}.json"),
+            wiring,
+            "paper",
+            None,
+        )
         for wiring in WIRING_ORDER
         for system in machines
     }
-    # the four designs in the pool while the units without K are built here, or one by one below
+    for v in variants:
+        ssp_dirs[v.name] = build / v.name / "ssp"
+        jobs |= {
+            (system, v.name): (build / "designs" / f"{system}_{v.name}.json", "additive", v.method, v.order)
+            for system in machines
+            if v.systems is None or system in v.systems
+        }
+    # every design in the pool while the units without K are built here, or one by one below
     designed = (
-        {key: later(pool, design_into, machines[key[0]], key[1], path) for key, path in files.items()} if pool else {}
+        {
+            key: later(pool, design_into, machines[key[0]], wiring, path, method, order)
+            for key, (path, wiring, method, order) in jobs.items()
+        }
+        if pool
+        else {}
     )
     native = build / "native" if fmus == "native" else None
     build_all(build / "fmus", [], native_dir=native, machines=machines)  # every unit but K
     pack_systems(native or build / "fmus", ssp_dirs[None], lambda spec: not spec.name.endswith("_prefilter"), machines)
     if ready is not None:
         ready(None, ssp_dirs)
-    for wiring in WIRING_ORDER:
-        for system, machine in machines.items():
-            key = (system, wiring)
-            designs[key] = designed[key]() if key in designed else design_into(machine, wiring, files[key])
-        root = build if wiring == "additive" else build / wiring
+    for key in (*WIRING_ORDER, *(v.name for v in variants)):
+        ours = {system: machine for system, machine in machines.items() if (system, key) in jobs}
+        for system, machine in ours.items():
+            path, wiring, method, order = jobs[system, key]
+            designs[system, key] = (
+                designed[system, key]() if designed else design_into(machine, wiring, path, method, order)
+            )
+        root = build if key == "additive" else build / key
         native = root / "native" if fmus == "native" else None
-        if wiring != "additive":  # only K differs: the other units are the additive build's
+        if key != "additive":  # only K differs: the other units are the additive build's
             for kind in ("fmus", "native") if native else ("fmus",):
                 (root / kind).mkdir(parents=True, exist_ok=True)
                 for fmu in (build / kind).glob("*.fmu"):
                     if not fmu.stem.endswith("PreFilter"):
                         shutil.copy2(fmu, root / kind / fmu.name)
-        build_all(root / "fmus", [files[s, wiring] for s in machines], native_dir=native, prefilters_only=True)
-        pack_systems(native or root / "fmus", ssp_dirs[wiring], lambda spec: spec.name.endswith("_prefilter"), machines)
+        build_all(root / "fmus", [jobs[s, key][0] for s in ours], native_dir=native, prefilters_only=True)
+        pack_systems(native or root / "fmus", ssp_dirs[key], lambda spec: spec.name.endswith("_prefilter"), ours)
         if ready is not None:
-            ready(wiring, ssp_dirs)
+            ready(key, ssp_dirs)
     return designs, ssp_dirs
 
 

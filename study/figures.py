@@ -18,6 +18,8 @@ TITLES = {
     "error": "with K, error wiring (eqs 8-11)",
     "additive": "with K, additive wiring",
     "additive_noK": "r = M y_r, feed-forward, K disabled",
+    "multimodel": "with the multimodel K, additive wiring",  # study.build.VARIANTS
+    "multimodel_order4": "with the multimodel K at 4 states per channel, additive wiring",
 }
 
 
@@ -160,7 +162,9 @@ def mu_figures(out: Path, designs: dict) -> list[Path]:
     from varload.controllers.prefilter.plots import plot_mu
 
     return [
-        plot_mu(c, f"{system}, {wiring} wiring ({c['weights']})", out / f"{system}_{wiring}_mu.png")
+        plot_mu(
+            c, f"{system}, {TITLES.get(wiring, wiring + ' wiring')} ({c['weights']})", out / f"{system}_{wiring}_mu.png"
+        )
         for (system, wiring), c in designs.items()
         if "mu_curve" in c
     ]

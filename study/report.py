@@ -78,6 +78,44 @@ def mu_sentences(designs: dict) -> list[str]:
     return lines
 
 
+def method_cell(c: dict) -> str:
+    """The design table's method cell: the method, and a reduced K's order per channel."""
+    order = c.get("order")
+    return c.get("method", "paper") + ("" if order is None else f", {order['order_per_channel']} states per channel")
+
+
+def method_sentences(designs: dict) -> list[str]:
+    """What each design beside the paper's chose and what it cost (``multimodel.tune``'s record),
+    and every check a reduced K lost, by name and number."""
+    lines = []
+    for name, c in designs.items():
+        m = c.get("method_settings")
+        if m is not None:
+            chosen = "; ".join(
+                f"channel {k + 1}: gain {ch['gain']:g}"
+                + ("" if ch["peak"] is None else f", peak (xz, xp) = {tuple(ch['peak'])}")
+                for k, ch in enumerate(m["chosen"])
+            )
+            lines.append(
+                f"{name}: the paper's cover and syntheses, each channel's performance weight chosen on the vertex loops "
+                f"(controllers/prefilter/multimodel.py; RS index <= {m['rs_max']:g}, decay >= {m['decay']:g} 1/s"
+                + ("" if m["effort"] is None else f", |K e| <= {m['effort']:g} x the paper K's")
+                + f"): {chosen}; worst linear-model error over the paper K's per channel "
+                + " / ".join(f"{v:.3f}" for v in m["objective_per_channel"])
+                + f"; {m['candidates']} candidates ({m['candidates_failed']} syntheses failed), "
+                f"{c.get('wall_time_s', float('nan')):.1f} s."
+            )
+        lost = (c.get("order") or {}).get("lost")
+        if lost:
+            lines.append(f"{name}: the reduced K loses {', '.join(lost)}.")
+        elif c.get("order") is not None:
+            lines.append(
+                f"{name}: the reduced K keeps K stable, the vertex loops' and the nominal loop's stability, RS index and "
+                f"mu_RS < 1 (largest absolute change of a channel's response {c['order']['max_response_change']:.3g})."
+            )
+    return [""] + lines if lines else []
+
+
 def write_report(out: Path, summary: dict, claim_lines=(), machines: dict | None = None) -> Path:
     """``out/report.md``: the machines, the claims, the designs, the tracking table and the
     wirings' reading; ``machines``: those studied (default the paper's ``MACHINES``)."""
@@ -103,23 +141,27 @@ def write_report(out: Path, summary: dict, claim_lines=(), machines: dict | None
         "Default wiring of both systems: additive (ybar_r = r + K (r - y) with the flat feed-forward; "
         "SCARA r = M y_r, crane r = eq 36 as the nominal loop follows it from rest), against the loop "
         "without K (the paper's Figs. 4 and 8-12, top). Errors to the paper's reference (the steps, eq 36) "
-        f"from {windows}. `claims.csv` holds the same rows.",
+        f"from {windows}. `claims.csv` holds the same rows. The paper's method gives the designs named "
+        "by their wiring; a row whose 'where' names another design (`multimodel`, `multimodel_order4`: "
+        "the weights chosen on the vertex loops, docs/design.md) is the same claim for that design's K, "
+        "additive wiring.",
         "",
         *claim_lines,
         "",
         "## Pre-filter designs",
         "",
-        "| design | weights | gamma | RS index (paper) | K order | K stable (max pole) | grid covered | vertex loops stable "
-        "| mu_RS peak (rad/s) | mu_RP peak (rad/s) | mu_RP vertex lower bound |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| design | method | weights | gamma | RS index (paper) | K order | K stable (max pole) | grid covered "
+        "| vertex loops stable | mu_RS peak (rad/s) | mu_RP peak (rad/s) | mu_RP vertex lower bound | design time (s) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for s, c in summary["designs"].items():
         lines.append(
-            f"| {s} | {c['weights']} | {c['gamma']:.0f} | {c['rs_index']:.4f} ({MACHINES[s.split('_')[0]].paper_rs_index}) | "
+            f"| {s} | {method_cell(c)} | {c['weights']} | {c['gamma']:.0f} | "
+            f"{c['rs_index']:.4f} ({MACHINES[s.split('_')[0]].paper_rs_index}) | "
             f"{c['K_order']} | {c['K_stable']} ({c['K_max_pole_real']:.2g}) | {c['all_vertices_covered']} | "
-            f"{c['vertex_loops_stable']} | {mu_cells(c.get('mu'))} |"
+            f"{c['vertex_loops_stable']} | {mu_cells(c.get('mu'))} | {c.get('wall_time_s', float('nan')):.1f} |"
         )
-    lines += ["", *mu_sentences(summary["designs"])]
+    lines += ["", *mu_sentences(summary["designs"]), *method_sentences(summary["designs"])]
     lines += [
         "",
         "## Tracking over the vertices",

@@ -1,6 +1,8 @@
 """The main job (``varload reproduce``): the paper's study by batch co-simulation.
 
-Four designs (each machine in both wirings) -> the FMUs and SSPs (``study.build``) -> every
+Four designs by the paper's method (each machine in both wirings) and, beside them, the other
+methods' (``study.build.VARIANTS``: the multimodel K, additive wiring; ``methods``) -> the FMUs
+and SSPs (``study.build``) -> every
 vertex of each study (``STUDIES``: the design grid, unseen vertices, long nominal runs) with and
 without the pre-filter (``study.vertices``, ``cosim.batch``) -> metrics (``study.metrics``), the
 paper's claims (``study.claims``), figures and ``report.md`` (``study.report``). ``run_study``
@@ -27,7 +29,7 @@ from varload.machines import MACHINES, Machine, ReferenceKind
 from varload.machines import file as machine_file
 
 from . import claims
-from .build import later, prepare_build
+from .build import METHODS, VARIANTS, later, prepare_build, variants_for
 from .figures import mu_figures, representative_figures, study_figures
 from .metrics import RECORD, load_runs, per_vertex, vertex_metrics
 from .metrics import summary as metrics_summary
@@ -46,12 +48,19 @@ class Study:
     wiring: str | None  # the pre-filter wiring, and so the design (build/<wiring>/ssp for "error")
     vertices: str = "grid"  # grid | unseen | nominal (one run, long horizon)
     extra: tuple = ()  # further (unit, variable, value) overrides
+    design: str | None = None  # a build.Variant's name (build/<design>/ssp): K of another method, additive wiring
+
+    @property
+    def key(self) -> str | None:
+        """The build's key of its systems: the variant's name, else the wiring (None: without K)."""
+        return self.design or self.wiring
 
 
-def _studies(machines: dict[str, Machine] = MACHINES) -> list[Study]:
+def _studies(machines: dict[str, Machine] = MACHINES, variants=VARIANTS) -> list[Study]:
     """Per machine, on the design grid: without K, K in each wiring (and, where the additive
-    wiring shapes the reference by M(s), the same loop with K disabled: K's own share); then on
-    unseen vertices without and with K; then the long nominal runs of the step references."""
+    wiring shapes the reference by M(s), the same loop with K disabled: K's own share) and each
+    variant's K (``build.VARIANTS`` made for it, additive wiring); then on unseen vertices without
+    and with each additive K; then the long nominal runs of the step references."""
 
     def ssp(name, wiring):
         return f"{name}_prefilter" if wiring else f"{name}_nominal"
@@ -64,14 +73,22 @@ def _studies(machines: dict[str, Machine] = MACHINES) -> list[Study]:
                 grid.append(
                     Study(f"{name}_additive_noK", name, ssp(name, w), w, extra=(("prefilter", "enabled", False),))
                 )
+        ours = [v.name for v in variants if v.systems is None or name in v.systems]
+        grid += [Study(f"{name}_{v}", name, ssp(name, "additive"), "additive", design=v) for v in ours]
         unseen += [
             Study(f"{name}_unseen_{w or 'nominal'}", name, ssp(name, w), w, "unseen") for w in (None, "additive")
-        ]
+        ] + [Study(f"{name}_unseen_{v}", name, ssp(name, "additive"), "additive", "unseen", design=v) for v in ours]
     long = [
         Study(f"{name}_{w}_60s", name, ssp(name, w), w, "nominal")
         for name, m in machines.items()
         if m.steps
         for w in ("additive", "error")
+    ] + [
+        Study(f"{name}_{v.name}_60s", name, ssp(name, "additive"), "additive", "nominal", design=v.name)
+        for name, m in machines.items()
+        if m.steps
+        for v in variants
+        if v.systems is None or name in v.systems
     ]
     return grid + unseen + long
 
@@ -144,7 +161,7 @@ def run_one_study(st: Study, ssp_dirs: dict, out: Path, s: Settings, pool=None, 
     machine = (s.machines or MACHINES)[st.system]
     names, specs = _study_specs(st, count, s.step, s.interval, machine)
     rows = batch(
-        ssp_dirs[st.wiring] / f"{st.ssp}.ssp",
+        ssp_dirs[st.key] / f"{st.ssp}.ssp",
         specs,
         out / st.label,
         stop=s.stop(st),
@@ -179,8 +196,12 @@ def run_study(
     fmus: str = "native",
     interval: float | None = None,
     machines: dict[str, Machine] | None = None,
+    methods=METHODS,
 ) -> dict:
     """The whole study into ``out``; returns the summary written to ``out/metrics.json``.
+
+    ``methods``: the design methods whose K are studied (``build.METHODS``, default every one: the
+    paper's designs and, beside them, each ``build.VARIANTS`` of the others).
 
     ``machines``: {system: Machine} to study (default the paper's ``MACHINES``; a machine file's
     machine, ``machines.file.load``, studies the user's: its designs, units, vertices and claims).
@@ -191,7 +212,8 @@ def run_study(
     """
     t_start = time.perf_counter()
     machines = MACHINES if machines is None else machines
-    studies_of = _studies(machines) if machines is not MACHINES else STUDIES
+    variants = variants_for(methods)  # an unknown method fails here, before any work
+    studies_of = _studies(machines, variants) if machines is not MACHINES or variants != VARIANTS else STUDIES
     horizons = horizons or {name: m.stop_time for name, m in machines.items()}
     # a bad interval fails here, before any work
     interval = output_interval(step, [*horizons.values(), *([LONG_HORIZON] if long_runs else [])], interval)
@@ -211,11 +233,11 @@ def run_study(
             for m, machine in machines.items()
         }
 
-        def ready(wiring, ssp_dirs):  # prepare_build: the systems of ``wiring`` are packed
+        def ready(key, ssp_dirs):  # prepare_build: the systems of ``key`` (a wiring or a variant) are packed
             for job in studies.values():  # a study that failed stops the build as well
                 if job.done():
                     job.result()
-            if wiring == "additive":
+            if key == "additive":
                 continuous.update(
                     {
                         f"{m}_additive": later(
@@ -229,14 +251,14 @@ def run_study(
                         for m, machine in machines.items()
                     }
                 )
-            for st in (st for st in studies_of if st.wiring == wiring):
+            for st in (st for st in studies_of if st.key == key):
                 if pool is not None:  # local workers: the runs go on while the main thread designs and builds
                     studies[st.label] = runner.submit(run_one_study, st, dict(ssp_dirs), out, s, pool, stopping)
                 else:
                     deferred.append((st, dict(ssp_dirs)))
 
         try:
-            designs, _ = prepare_build(build, fmus, ready, pool, machines)
+            designs, _ = prepare_build(build, fmus, ready, pool, machines, variants)
             results = {st.label: run_one_study(st, dirs, out, s, pool, stopping) for st, dirs in deferred}
             results.update({label: job.result() for label, job in studies.items()})  # an error surfaces here
         except BaseException:  # a failed design, build or study, Ctrl-C: every batch stops (its finished runs
@@ -247,7 +269,7 @@ def run_study(
             runner.shutdown(wait=True)
         results = {label: r for label, r in results.items() if r is not None}
         summary, data, loaded = _summarise(s, designs, results, continuous, studies_of)
-        rows, info, robust = _claim_rows(designs, data, horizons, machines)
+        rows, info, robust = _claim_rows(designs, data, horizons, machines, variants)
         claims.write(rows + info + robust, out / "claims.csv")
         summary["claims"] = {"total": len(rows), "failed": [r for r in rows if not r["pass"]]}
         summary["wall_time_s"] = time.perf_counter() - t_start
@@ -348,8 +370,24 @@ def _design_summary(c: dict) -> dict:
         "weights",
         "So_at_reference_frequency",
         "mu",  # the peaks and failures; the curves (mu_curve) stay in the design file
+        "wall_time_s",
     )
-    return {k: c[k] for k in keys if k in c}
+    summary = {k: c[k] for k in keys if k in c}
+    m = c.get("method")  # the multimodel record; its candidates stay in the design file
+    summary["method"] = "paper" if m is None else m["method"]
+    if m is not None:
+        summary["method_settings"] = {
+            "chosen": m["chosen"],
+            "rs_max": m["settings"]["rs_max"],
+            "decay": m["settings"]["decay"],
+            "effort": m["settings"]["effort"],
+            "candidates": len(m["candidates"]),
+            "candidates_failed": len(m["candidates_failed"]),
+            "objective_per_channel": m["objective_per_channel"],
+        }
+    if "order" in c:  # --order N: the reduced K and every check it loses, by name
+        summary["order"] = c["order"]
+    return summary
 
 
 def _study_specs(
@@ -370,25 +408,38 @@ def _study_specs(
 
 
 def _claim_rows(
-    designs: dict, data: dict, horizons: dict, machines=MACHINES
+    designs: dict, data: dict, horizons: dict, machines=MACHINES, variants=()
 ) -> tuple[list[dict], list[dict], list[dict]]:
     """(the paper's claims, the information rows on K's own share, the information rows on the
-    designs' robust performance) from the designs' checks and the studies' data."""
+    designs' robust performance) from the designs' checks and the studies' data; each variant's K
+    (``build.Variant``) gets every claim of the additive design, its rows named by the variant."""
     rows, robust = [], []
     for system, machine in machines.items():
-        for wiring in ("additive", "error"):
-            rows += claims.design_rows(system, wiring, designs[system, wiring])
-            robust += claims.performance_rows(system, wiring, designs[system, wiring])
+        ours = [v.name for v in variants if (system, v.name) in designs]
+        for key in ("additive", "error", *ours):
+            rows += claims.design_rows(system, key, designs[system, key])
+            robust += claims.performance_rows(system, key, designs[system, key])
         if machine.steps:  # a step reference: K leaves no offset of its own
-            for label in (f"{system}_additive", f"{system}_error", f"{system}_additive_60s", f"{system}_error_60s"):
-                h = LONG_HORIZON if label.endswith("60s") else horizons[system]
-                if label in data and h >= machine.stop_time:  # the claim is about the full horizon and 60 s
-                    rows += claims.offset_rows(system, label, data[label], h)
-        rows += claims.check(system, data[f"{system}_nominal"], data[f"{system}_additive"], where="design grid")
-        if f"{system}_unseen_additive" in data:
-            rows += claims.check(
-                system, data[f"{system}_unseen_nominal"], data[f"{system}_unseen_additive"], where="unseen vertices"
+            for key in ("additive", "error", *ours):
+                for label in (f"{system}_{key}", f"{system}_{key}_60s"):
+                    h = LONG_HORIZON if label.endswith("60s") else horizons[system]
+                    if label in data and h >= machine.stop_time:  # the claim is about the full horizon and 60 s
+                        rows += claims.offset_rows(system, label, data[label], h)
+        for key in ("additive", *ours):
+            named = "" if key == "additive" else f", {key} design"  # the paper design's rows keep their names
+            rows += _named(
+                claims.check(system, data[f"{system}_nominal"], data[f"{system}_{key}"], where="design grid"), named
             )
+            if f"{system}_unseen_{key}" in data:
+                rows += _named(
+                    claims.check(
+                        system,
+                        data[f"{system}_unseen_nominal"],
+                        data[f"{system}_unseen_{key}"],
+                        where="unseen vertices",
+                    ),
+                    named,
+                )
     info = []  # K's own share: the same M-filtered reference and wiring, K disabled
     for system in machines:
         if f"{system}_additive_noK" in data:
@@ -399,3 +450,8 @@ def _claim_rows(
                 where="K alone: vs r = M y_r with K disabled (information)",
             )
     return rows, info, robust
+
+
+def _named(rows: list[dict], suffix: str) -> list[dict]:
+    """``rows`` with ``suffix`` on their "where" (which design's K the claim is about)."""
+    return [r | {"where": r["where"] + suffix} for r in rows]

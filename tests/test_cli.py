@@ -96,6 +96,8 @@ def test_parse_assignment_types():
         (["reproduce", "--vertices", "0"], "argument --vertices: 0: must be >= 1"),
         (["reproduce", "--workers", "0"], "argument --workers: 0: must be >= 1"),
         (["reproduce", "--output-interval", "-0.01"], "must be > 0"),
+        (["reproduce", "--methods", "multimodel"], "paper among them"),
+        (["reproduce", "--methods", "paper,systune"], "expected comma-separated methods of paper,multimodel"),
         (["robustness", "crane", "--seed", "-1"], "argument --seed: -1: must be >= 0"),
         (["robustness", "crane", "--vertices", "2.5"], "'2.5' is not an integer"),
         (["design", "scara", "--reduce", "0"], "argument --reduce: 0: must be >= 1"),

@@ -194,11 +194,10 @@ def test_per_channel_gamma_equals_mimo_gamma(designs):
     assert abs(mimo.gamma_opt - per_channel) <= 0.01 * per_channel
 
 
-def test_prefilter_fmu_reproduces_the_design_frequency_response(designs, tmp_path):
-    d = designs[("crane", False)]
-    path = d.save(tmp_path / "crane.json")
-    fmu = build_unit(prefilter_spec(json.loads(path.read_text())), tmp_path, compile_shim(tmp_path / "shim.so"))
-    n, p = d.K.nstates, 2
+def fmu_response_error(fmu, K, omega) -> float:
+    """Largest |K_fmu(j w) - K(j w)| over ``omega`` and every channel pair, relative to max(1, |K|):
+    the PreFilter unit's own A, B, C, D parameters read back through FMI (tests/test_reproduce.py too)."""
+    n, p = K.nstates, K.ninputs
     with Unit(fmu, "K") as u:
         u.initialize()
 
@@ -206,12 +205,20 @@ def test_prefilter_fmu_reproduces_the_design_frequency_response(designs, tmp_pat
             return u.get([f"{name}[{i},{j}]" for i in range(1, r + 1) for j in range(1, c + 1)]).reshape(r, c)
 
         A, B, C, D = get("A", n, n), get("B", n, p), get("C", p, n), get("D", p, p)
-    w = d.omega
+    worst = 0.0
     for i in range(p):
         for j in range(p):
-            ref = response_ss(ct.ss(d.K.A, d.K.B[:, [j]], d.K.C[[i]], d.K.D[i, j]), w)
-            got = response_ss(ct.ss(A, B[:, [j]], C[[i]], D[i, j]), w)
-            assert np.abs(got - ref).max() <= 1e-9 * max(1.0, np.abs(ref).max())
+            ref = response_ss(ct.ss(K.A, K.B[:, [j]], K.C[[i]], K.D[i, j]), omega)
+            got = response_ss(ct.ss(A, B[:, [j]], C[[i]], D[i, j]), omega)
+            worst = max(worst, float(np.abs(got - ref).max() / max(1.0, np.abs(ref).max())))
+    return worst
+
+
+def test_prefilter_fmu_reproduces_the_design_frequency_response(designs, tmp_path):
+    d = designs[("crane", False)]
+    path = d.save(tmp_path / "crane.json")
+    fmu = build_unit(prefilter_spec(json.loads(path.read_text())), tmp_path, compile_shim(tmp_path / "shim.so"))
+    assert fmu_response_error(fmu, d.K, d.omega) <= 1e-9
 
 
 def test_design_file_records_what_a_reader_needs(designs, tmp_path):

@@ -213,15 +213,82 @@ def test_a_killed_worker_is_reported_and_the_others_are_kept(ssp_dir, tmp_path):
 
 def test_one_worker_runs_the_studies_after_the_build_with_the_same_results(study, tmp_path):
     """``--workers 1`` takes run_study's other path (no pool: every study after the build, in
-    the main thread); its first two vertices equal the pooled quick study's, metric by metric."""
+    the main thread); its first two vertices equal the pooled quick study's, metric by metric
+    (the paper's designs alone: the path is the same for the multimodel ones)."""
     out, _ = study
-    assert (
-        main(["reproduce", "--quick", "--workers", "1", "--vertices", "2", "--out", str(tmp_path), "--no-progress"])
-        == 0
-    )
+    argv = ["reproduce", "--quick", "--workers", "1", "--vertices", "2", "--methods", "paper", "--out", str(tmp_path)]
+    assert main([*argv, "--no-progress"]) == 0
+    assert not (tmp_path / "scara_multimodel").exists()  # --methods paper: the paper's designs alone
     for label in ("scara_additive", "crane_additive", "crane_unseen_nominal"):
         pooled, serial = read_index(out / label)[:2], read_index(tmp_path / label)[:2]
         assert len(serial) == 2
         for a, b in zip(pooled, serial):
             metrics = [k for k in a if "(" in k]  # the metric columns, e.g. worst(plant.q[1])
             assert metrics and all(a[k] == b[k] for k in metrics), label
+
+
+# the designs beside the paper's (study.build.VARIANTS) and the systems each is made for
+VARIANTS = {"multimodel": ("scara", "crane"), "multimodel_order4": ("scara",)}
+
+
+def test_report_has_the_multimodel_rows_and_every_claim_the_paper_k_passes_passes(study):
+    import csv
+
+    out, summary = study
+    rows = list(csv.DictReader((out / "claims.csv").open()))
+    report = (out / "report.md").read_text()
+
+    def paper_where(r):  # the additive paper design's rows: its design rows, its studies
+        s = r["system"]
+        return r["where"] in ("additive", "design grid", "unseen vertices", f"{s}_additive", f"{s}_additive_60s")
+
+    def variant_key(r, variant):  # a variant's row keyed as the paper design's, or None if not the variant's
+        s, where = r["system"], r["where"]
+        if where == variant or where in (f"{s}_{variant}", f"{s}_{variant}_60s"):
+            where = where.replace(variant, "additive")
+        elif where.endswith(f", {variant} design"):
+            where = where[: -len(f", {variant} design")]
+        else:
+            return None
+        return (s, r["output"], r["claim"].replace(f"({variant} design)", "(additive design)"), where)
+
+    paper = {(r["system"], r["output"], r["claim"], r["where"]): r["pass"] for r in rows if paper_where(r)}
+    assert sum(k[3] == "unseen vertices" for k in paper) == 18  # 4 SCARA + 2 crane outputs x 3 claims
+    for variant, systems in VARIANTS.items():
+        ours = {variant_key(r, variant): r["pass"] for r in rows if variant_key(r, variant) is not None}
+        expected = {k: v for k, v in paper.items() if k[0] in systems}
+        assert set(ours) == set(expected), set(expected) ^ set(ours)  # every claim, no other
+        # every claim the paper K passes passes (the quick study: none fails for either)
+        assert [k for k, v in expected.items() if v == "True" and ours[k] != "True"] == []
+        for system in systems:
+            assert f"| {system}_{variant} | multimodel" in report
+            assert summary["designs"][f"{system}_{variant}"]["method"] == "multimodel"
+    # the reduced K is reported with its order and what it keeps; the crane's is not made (it loses stability)
+    assert summary["designs"]["scara_multimodel_order4"]["order"]["order_per_channel"] == 4
+    assert summary["designs"]["scara_multimodel_order4"]["order"]["lost"] == []
+    assert "crane_multimodel_order4" not in summary["designs"]
+
+
+def test_multimodel_design_files_record_the_method_and_their_fmus_equal_them(study):
+    import control as ct
+    from test_prefilter import fmu_response_error
+
+    out, summary = study
+    build = out / "build"
+    for variant, systems in VARIANTS.items():
+        for system in systems:
+            data = json.loads((build / "designs" / f"{system}_{variant}.json").read_text())
+            c = data["checks"]
+            m = c["method"]
+            assert m["method"] == "multimodel" and data["additive"] is True
+            assert set(m["settings"]) >= {"rs_max", "decay", "gains", "peaks", "sweeps", "effort", "coupling"}
+            assert len(m["objective_per_channel"]) == len(m["chosen"]) == (4 if system == "scara" else 2)
+            assert max(m["objective_per_channel"]) < 1.0  # beats the paper K on the 50 vertex loops
+            assert c["rs_index"] < 1 and c["mu"]["rs_peak"] < 1 and c["K_stable"]
+            assert summary["designs"][f"{system}_{variant}"]["rs_index"] == c["rs_index"]
+            K = ct.ss(*(np.array(data["K"][k], dtype=float) for k in "ABCD"))
+            assert K.nstates == c["K_order"] == (16 if variant.endswith("order4") else K.nstates)
+            omega = np.logspace(-3, 3, 200)
+            for kind in ("fmus", "native"):  # pythonfmu's and the native unit the systems hold
+                fmu = build / variant / kind / f"{system.capitalize()}PreFilter.fmu"
+                assert fmu_response_error(fmu, K, omega) <= 1e-9

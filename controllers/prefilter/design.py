@@ -10,6 +10,7 @@ Examples
 
 from __future__ import annotations
 
+import importlib
 import json
 import math
 import time
@@ -32,7 +33,10 @@ from .synthesis import ChannelDesign, augmented_plant, gamma_lower_bound, hinf_n
 from .weights import Weights, coefficients, integral_weight, response
 
 SYSTEMS = tuple(CONTROLS)
-METHODS = ("paper", "multimodel")
+# a method beside the paper's -> its module here, whose tune(paper design) returns (channels, We per
+# channel, record): the paper's syntheses re-made with the weights it chooses (one row per method)
+TUNERS = {"multimodel": "multimodel"}
+METHODS = ("paper", *TUNERS)
 WI_FACTOR = 1.0  # error wiring: wi = WI_FACTOR gamma_0 omega_m / (2 xi_m), see weights.py
 UNITY = ct.ss([], [], [], [[1.0]])
 
@@ -225,14 +229,13 @@ def design(
         channels.append(ch)
         rs.append(robust_stability_index(G0[k], ch.K, weights.W1[k], W2k))
     method_record = None
-    if method == "multimodel":
-        from . import multimodel  # the vertex loops choose each channel's performance weight
-
+    if method != "paper":  # the method chooses each channel's performance weight (TUNERS)
+        tune = importlib.import_module(f".{TUNERS[method]}", __package__).tune
         provisional = Design(
             machine.name, None, channels, weights, G0, omega, grid, y_star, E, d, loops, machine=machine
         )
         provisional.checks["gamma_lower_bound_per_channel"] = lower
-        channels, We, method_record = multimodel.tune(provisional)
+        channels, We, method_record = tune(provisional)
         weights = Weights(weights.M, We, weights.Wu, weights.W1, weights.W2, weights.Wi, weights.rho, weights.wiring)
         rs = [robust_stability_index(G0[k], ch.K, weights.W1[k], None) for k, ch in enumerate(channels)]
     order_record = None
