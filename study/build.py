@@ -60,16 +60,20 @@ def variants_for(methods) -> tuple:
     return tuple(v for v in VARIANTS if v.method in methods)
 
 
-def design_into(
-    system: str | Machine, wiring: str, path: Path, method: str = "paper", order: int | None = None
-) -> dict:
-    """Design K for ``system`` (a name or a Machine), ``wiring``, ``method`` and ``order`` into the
-    file ``path``; return the design's checks (module-level: it runs in the main job's worker processes)."""
+def design_into(system: str | Machine, wiring: str, method: str, files) -> list[dict]:
+    """Design K for ``system`` (a name or a Machine), ``wiring`` and ``method`` at each (order, path)
+    of ``files`` (order None: full) into its file; return each design's checks (module-level: it
+    runs in the main job's worker processes). A method's search runs once: the designs after the
+    first re-make its choice (``design(tuned=...)``) and only reduce K."""
     from varload.controllers.prefilter.design import design  # python-control's imports are slow: not in every process
 
-    d = design(system, wiring=wiring, method=method, order=order)
-    d.save(path)
-    return d.checks
+    out, tuned = [], None
+    for order, path in files:
+        d = design(system, wiring=wiring, method=method, order=order, tuned=tuned)
+        d.save(path)
+        out.append(d.checks)
+        tuned = d.checks.get("method")
+    return out
 
 
 def pack_systems(units: Path, ssp_dir: Path, select=lambda spec: True, machines: dict | None = None) -> list[Path]:
@@ -159,15 +163,17 @@ def prepare_build(
             for system in machines
             if v.systems is None or system in v.systems
         }
-    # every design in the pool while the units without K are built here, or one by one below
-    designed = (
-        {
-            key: later(pool, design_into, machines[key[0]], wiring, path, method, order)
-            for key, (path, wiring, method, order) in jobs.items()
-        }
-        if pool
-        else {}
-    )
+    # one task per system, wiring and method (a method's orders share its search, the full order first),
+    # in the pool while the units without K are built here, or one by one below
+    tasks = {}  # (system, wiring, method), the paper's (system, wiring) -> [(key, order, path)]
+    for key, (path, wiring, method, order) in sorted(jobs.items(), key=lambda kv: kv[1][3] is not None):
+        tasks.setdefault((key[0], wiring, method) if method != "paper" else key, []).append((key, order, path))
+    designed = {}
+    for members in tasks.values():
+        (system, _), (_, wiring, method, _) = members[0][0], jobs[members[0][0]]
+        made = later(pool, design_into, machines[system], wiring, method, [(o, p) for _, o, p in members])
+        made = functools.cache(made) if pool is None else made  # without a pool: made once, when first asked
+        designed |= {key: functools.partial(_nth, made, i) for i, (key, _, _) in enumerate(members)}
     native = build / "native" if fmus == "native" else None
     build_all(build / "fmus", [], native_dir=native, machines=machines)  # every unit but K
     pack_systems(native or build / "fmus", ssp_dirs[None], lambda spec: not spec.name.endswith("_prefilter"), machines)
@@ -175,11 +181,7 @@ def prepare_build(
         ready(None, ssp_dirs)
     for key in (*WIRING_ORDER, *(v.name for v in variants)):
         ours = {system: machine for system, machine in machines.items() if (system, key) in jobs}
-        for system, machine in ours.items():
-            path, wiring, method, order = jobs[system, key]
-            designs[system, key] = (
-                designed[system, key]() if designed else design_into(machine, wiring, path, method, order)
-            )
+        designs |= {(system, key): designed[system, key]() for system in ours}
         root = build if key == "additive" else build / key
         native = root / "native" if fmus == "native" else None
         if key != "additive":  # only K differs: the other units are the additive build's
@@ -193,6 +195,11 @@ def prepare_build(
         if ready is not None:
             ready(key, ssp_dirs)
     return designs, ssp_dirs
+
+
+def _nth(get, i: int):
+    """The ``i``-th of the list ``get()`` returns (one design task's checks per order)."""
+    return get()[i]
 
 
 LATER_TIMEOUT = 900.0  # s: a job in the pool (the continuous check, figures) that gives no result by then failed

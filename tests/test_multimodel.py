@@ -81,6 +81,11 @@ def test_multimodel_crane_beats_the_paper_K_on_its_own_objective():
     assert d.checks["K_stable"] and d.checks["vertex_loops_stable"]
     assert d.checks["rs_index"] < m["settings"]["rs_max"] + 1e-6
     assert m["decay_rate_min"] >= m["settings"]["decay"]
+    # its choice re-made without the search (what the main job's reduced design does) is the same K, bit for bit
+    again = design("crane", method="multimodel", tuned=m)
+    assert again.checks["method"]["replayed"] and again.checks["method"]["chosen"] == m["chosen"]
+    for k in "ABCD":
+        np.testing.assert_array_equal(getattr(again.K, k), getattr(d.K, k))
 
 
 def test_evaluator_matches_scipy_dlsim_on_a_coupled_loop_with_dynamic_K():

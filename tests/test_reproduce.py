@@ -266,6 +266,13 @@ def test_report_has_the_multimodel_rows_and_every_claim_the_paper_k_passes_passe
     # the reduced K is reported with its order and what it keeps; the crane's is not made (it loses stability)
     assert summary["designs"]["scara_multimodel_order4"]["order"]["order_per_channel"] == 4
     assert summary["designs"]["scara_multimodel_order4"]["order"]["lost"] == []
+    # the reduced design re-made the full one's choice instead of searching again
+    full, reduced = (
+        json.loads((out / "build" / "designs" / f"scara_{v}.json").read_text())["checks"]["method"]
+        for v in ("multimodel", "multimodel_order4")
+    )
+    assert reduced["replayed"] and reduced["chosen"] == full["chosen"] and "replayed" not in full
+    assert reduced["search_seconds"] == full["seconds"]
     assert "crane_multimodel_order4" not in summary["designs"]
 
 

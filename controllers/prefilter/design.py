@@ -121,6 +121,7 @@ def design(
     reduce_to: int | None = None,
     method: str = "paper",
     order: int | None = None,
+    tuned: dict | None = None,
 ) -> Design:
     """Run the pipeline for ``system`` and return the checked design.
 
@@ -151,6 +152,10 @@ def design(
         fixed weights). "multimodel": the same syntheses with each channel's performance weight
         chosen on the vertex loops themselves (``multimodel.tune``; additive wiring only); its
         record is ``checks["method"]``.
+    tuned : dict, optional
+        ``checks["method"]`` of an earlier design of ``method`` with the same other arguments but
+        ``order``: its choice of weights is re-synthesised without the search (the same K; the
+        main job's reduced design reuses its full design's search).
     order : int, optional
         K itself replaced by the balanced truncation of each channel to this many states
         (``checks["order"]`` names every check the reduced K loses; the design is still
@@ -235,7 +240,7 @@ def design(
             machine.name, None, channels, weights, G0, omega, grid, y_star, E, d, loops, machine=machine
         )
         provisional.checks["gamma_lower_bound_per_channel"] = lower
-        channels, We, method_record = tune(provisional)
+        channels, We, method_record = tune(provisional) if tuned is None else tune(provisional, replay=tuned)
         weights = Weights(weights.M, We, weights.Wu, weights.W1, weights.W2, weights.Wi, weights.rho, weights.wiring)
         rs = [robust_stability_index(G0[k], ch.K, weights.W1[k], None) for k, ch in enumerate(channels)]
     order_record = None

@@ -182,7 +182,37 @@ def _peak(omega: float, xz: float, xp: float) -> ct.TransferFunction:
     return ct.tf([1.0, 2 * xz * omega, omega**2], [1.0, 2 * xp * omega, omega**2])
 
 
-def tune(d, settings: Settings | None = None):
+def _weight(We, c: float, pk, w_r):
+    """We times F (module docstring): the gain ``c`` and, for a periodic reference, the peak pair ``pk``
+    in place of the paper's (0.5, 0.05)."""
+    F = ct.tf([c], [1.0])
+    if pk is None:
+        return We * F
+    return ct.minreal(We * (F * _peak(w_r, *pk) / _peak(w_r, 0.5, 0.05)), verbose=False)
+
+
+def _replay(d, record: dict):
+    """The channels and We of an earlier search's choice (``record["chosen"]``) on the same paper
+    design ``d``, each re-synthesised as the search did (the same K), and that search's record."""
+    from varload.controllers.systems import control_for
+
+    from .synthesis import augmented_plant, synthesize
+
+    start = time.perf_counter()
+    w = d.weights
+    w_r = control_for(d.machine if d.machine is not None else d.system).machine.reference_omega
+    channels, We = list(d.channels), list(w.We)
+    for k, ch in enumerate(record["chosen"]):
+        if ch["gain"] == 1.0 and ch["peak"] in (None, [0.5, 0.05]):  # the paper's own weight: its K
+            continue
+        We[k] = _weight(w.We[k], ch["gain"], ch["peak"], w_r)
+        P = augmented_plant(d.G0[k], w.W1[k], None, w.M[k], We[k], w.Wu[k], rho=w.rho)
+        channels[k] = synthesize(P, d.checks["gamma_lower_bound_per_channel"][k])
+    replayed = {"search_seconds": record["seconds"], "seconds": time.perf_counter() - start}
+    return channels, We, record | replayed | {"replayed": "the choice of the search recorded here, re-synthesised"}
+
+
+def tune(d, settings: Settings | None = None, replay: dict | None = None):
     """Choose each channel's performance weight of the paper-method design ``d`` by the vertex
     loops (module docstring) and return the new channels and the method's record.
 
@@ -192,6 +222,9 @@ def tune(d, settings: Settings | None = None):
         The paper-method design (vertex loops, G0, cover W1, weights, K per channel).
     settings : Settings, optional
         The method's settings.
+    replay : dict, optional
+        The record of an earlier search on the same design: its choice is re-synthesised without
+        the search (the same K; the main job's reduced K reuses the full one's search).
 
     Returns
     -------
@@ -208,6 +241,8 @@ def tune(d, settings: Settings | None = None):
 
     from .synthesis import augmented_plant, synthesize
 
+    if replay is not None:
+        return _replay(d, replay)
     settings = settings or Settings()
     start = time.perf_counter()
     control = control_for(d.machine if d.machine is not None else d.system)  # a machine file's too
@@ -232,7 +267,6 @@ def tune(d, settings: Settings | None = None):
     ref = np.maximum(paper_vals, 1e-12)
     paper_effort = np.maximum(score.effort, 1e-12)
     effort_limit = settings.effort if settings.effort is not None else EFFORT_LIMIT.get(d.system)
-    old_peak = _peak(w_r, 0.5, 0.05) if w_r is not None else None
     candidates = []
     settings_per_channel = [{"gain": 1.0, "peak": [0.5, 0.05] if w_r is not None else None} for _ in range(n)]
     ratio_now = np.ones(n)
@@ -242,10 +276,7 @@ def tune(d, settings: Settings | None = None):
             for c, pk in options:
                 if c == settings_per_channel[k]["gain"] and (pk is None or list(pk) == settings_per_channel[k]["peak"]):
                     continue
-                F = ct.tf([c], [1.0])
-                if pk is not None:
-                    F = F * _peak(w_r, *pk) / old_peak
-                We = ct.minreal(w.We[k] * F, verbose=False) if pk is not None else w.We[k] * F
+                We = _weight(w.We[k], c, pk, w_r)
                 entry = {"sweep": sweep, "channel": k + 1, "gain": c, "peak": None if pk is None else list(pk)}
                 args = (d.G0[k], w.W1[k], None, w.M[k], We, w.Wu[k])
                 try:
