@@ -260,7 +260,8 @@ def test_report_has_the_multimodel_rows_and_every_claim_the_paper_k_passes_passe
 
     def paper_where(r):  # the additive paper design's rows: its design rows, its studies
         s = r["system"]
-        return r["where"] in ("additive", "design grid", "unseen vertices", f"{s}_additive", f"{s}_additive_60s")
+        where = ("additive", "design grid", "unseen vertices", "nominal vertex", f"{s}_additive", f"{s}_additive_60s")
+        return r["where"] in where
 
     def variant_key(r, variant):  # a variant's row keyed as the paper design's, or None if not the variant's
         s, where = r["system"], r["where"]
