@@ -191,7 +191,9 @@ def prepare_build(
                     if not fmu.stem.endswith("PreFilter"):
                         shutil.copy2(fmu, root / kind / fmu.name)
         build_all(root / "fmus", [jobs[s, key][0] for s in ours], native_dir=native, prefilters_only=True)
-        pack_systems(native or root / "fmus", ssp_dirs[key], lambda spec: spec.name.endswith("_prefilter"), ours)
+        # a variant's folder gets the systems without K too: `varload robustness --build build/<variant>` maps it
+        with_k = (lambda spec: spec.name.endswith("_prefilter")) if key in WIRING_ORDER else (lambda spec: True)
+        pack_systems(native or root / "fmus", ssp_dirs[key], with_k, ours)
         if ready is not None:
             ready(key, ssp_dirs)
     return designs, ssp_dirs

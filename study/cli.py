@@ -244,7 +244,7 @@ def build_parser() -> argparse.ArgumentParser:
     rob.add_argument(
         "--build",
         metavar="DIR",
-        help="folder with ssp/ (and error/ssp/) from varload reproduce; default OUT/build, made when missing",
+        help="folder with ssp/ (and error/ssp/) from varload build / reproduce (out/build/multimodel: that K); refused when it lacks them; default OUT/build, made when missing",
     )
     rob.add_argument("--workers", type=COUNT, default=2, help="local worker processes (default 2)")
     rob.add_argument("--scheduler", metavar="ADDRESS", help="dask.distributed scheduler instead of local workers")
@@ -254,7 +254,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--fmus",
         choices=FMU_KINDS,
         default="native",
-        help="units of the build made when --build has none: native (default) or python",
+        help="units of the build made in OUT/build when --build is not given: native (default) or python",
     )
     rob.add_argument(
         "--machine", metavar="FILE", help="map this machine file's box with the K designed for it (docs/machines.md)"

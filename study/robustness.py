@@ -94,12 +94,19 @@ def run_map(
         raise ValueError(f"--wiring {wiring!r}: expected one of {sorted(WIRING_PARAMETERS[f'{system}_prefilter'])}")
     start = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
-    build = Path(build) if build is not None else out / "build"
+    given = build is not None
+    build = Path(build) if given else out / "build"
     ssp = {
         "without": build / "ssp" / f"{system}_nominal.ssp",
         "with": build / ("ssp" if wiring == "additive" else "error/ssp") / f"{system}_prefilter.ssp",
     }
-    if not all(p.is_file() for p in ssp.values()):
+    missing = [str(p) for p in ssp.values() if not p.is_file()]
+    if missing and given:  # never built over: the folder's K is the one asked for
+        raise OSError(
+            f"build {build} has no {' and no '.join(missing)}: give a folder that `varload build --out DIR` "
+            "or `varload reproduce` made (DIR, or DIR/<variant> for a variant's K), or no --build"
+        )
+    if missing:
         prepare_build(build, fmus, machines={**MACHINES, system: machine})
     # the K in the build's SSP is the design file's: it must be made for this machine
     designs = [build / "designs" / f"{stem}.json" for stem in (system, f"{system}_error")]

@@ -147,3 +147,14 @@ def test_a_failed_run_is_kept_with_its_message(ssp_dir, tmp_path):
     assert rows["good"]["status"] == "ok" and rows["good"]["file"] == "" and "worst_q[3]" in rows["good"]
     assert rows["bad"]["status"] == "failed" and "m4 = -1.0" in rows["bad"]["message"]
     assert sorted(p.name for p in tmp_path.glob("*.csv")) == ["runs.csv"]  # no CSV per run with save=False
+
+
+def test_a_given_build_without_the_systems_is_refused_not_built_over(tmp_path, capsys):
+    variant = tmp_path / "multimodel"
+    (variant / "ssp").mkdir(parents=True)
+    (variant / "ssp" / "scara_prefilter.ssp").write_bytes(b"not read")  # K's system, not the one without K
+    argv = ["robustness", "scara", "--vertices", "2", "--out", str(tmp_path / "map"), "--build", str(variant)]
+    assert main([*argv, "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert f"build {variant} has no {variant / 'ssp' / 'scara_nominal.ssp'}" in err
+    assert sorted(p.name for p in variant.rglob("*")) == ["scara_prefilter.ssp", "ssp"]  # nothing made there
