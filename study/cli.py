@@ -298,7 +298,8 @@ def _design(args) -> int:
             f"{len(m['candidates'])} candidates, {m['seconds']:.1f} s"
         )
         for f in m["candidates_failed"]:
-            print(f"  method {m['method']}: channel {f['channel']} candidate gain {f['gain']:g}: {f['outcome']}")
+            what = f"gain {f['gain']:g}" if "gain" in f else f["start"]  # multimodel's gains, minimax's starts
+            print(f"  method {m['method']}: channel {f['channel']} candidate {what}: {f['outcome']}")
     if "order" in c:
         o = c["order"]
         print(
@@ -462,11 +463,12 @@ def build_parser() -> argparse.ArgumentParser:
     des.add_argument("--reduce", type=COUNT, metavar="ORDER", help="also report balanced truncation per channel")
     des.add_argument(
         "--method",
-        choices=["paper", "multimodel"],
+        choices=["paper", "multimodel", "minimax"],
         default="paper",
-        help="paper (default: the cover + H-infinity per channel, the paper's weights) or multimodel (the same "
-        "syntheses, each channel's performance weight chosen on the 50 vertex loops; additive wiring; "
-        "writes OUT/<system>_multimodel.json)",
+        help="paper (default: the cover + H-infinity per channel, the paper's weights), multimodel (the same "
+        "syntheses, each channel's performance weight chosen on the 50 vertex loops) or minimax (a K of two "
+        "second-order sections per channel tuned for the worst vertex loop); additive wiring; "
+        "writes OUT/<system>_METHOD.json",
     )
     des.add_argument(
         "--order",

@@ -32,7 +32,7 @@ from .synthesis import ChannelDesign, augmented_plant, gamma_lower_bound, hinf_n
 from .weights import Weights, coefficients, integral_weight, response
 
 SYSTEMS = tuple(CONTROLS)
-METHODS = ("paper", "multimodel")
+METHODS = ("paper", "multimodel", "minimax")
 WI_FACTOR = 1.0  # error wiring: wi = WI_FACTOR gamma_0 omega_m / (2 xi_m), see weights.py
 UNITY = ct.ss([], [], [], [[1.0]])
 
@@ -142,11 +142,13 @@ def design(
         K is built at this factor times the smallest verified gamma.
     reduce_to : int, optional
         Balanced truncation of each channel's K to this order (its effect is in ``checks``).
-    method : {"paper", "multimodel"}
+    method : {"paper", "multimodel", "minimax"}
         "paper": the paper's method (the cover, one H-infinity synthesis per channel with the
         fixed weights). "multimodel": the same syntheses with each channel's performance weight
         chosen on the vertex loops themselves (``multimodel.tune``; additive wiring only); its
-        record is ``checks["method"]``.
+        record is ``checks["method"]``. "minimax": a fixed-structure K (two second-order sections
+        per channel) tuned on the vertex loops for the worst case (``minimax.tune``; additive
+        wiring only), the RS index over the cover recorded, not imposed.
     order : int, optional
         K itself replaced by the balanced truncation of each channel to this many states
         (``checks["order"]`` names every check the reduced K loses; the design is still
@@ -225,15 +227,21 @@ def design(
         channels.append(ch)
         rs.append(robust_stability_index(G0[k], ch.K, weights.W1[k], W2k))
     method_record = None
-    if method == "multimodel":
-        from . import multimodel  # the vertex loops choose each channel's performance weight
-
+    if method != "paper":
         provisional = Design(
             machine.name, None, channels, weights, G0, omega, grid, y_star, E, d, loops, machine=machine
         )
         provisional.checks["gamma_lower_bound_per_channel"] = lower
+    if method == "multimodel":
+        from . import multimodel  # the vertex loops choose each channel's performance weight
+
         channels, We, method_record = multimodel.tune(provisional)
         weights = Weights(weights.M, We, weights.Wu, weights.W1, weights.W2, weights.Wi, weights.rho, weights.wiring)
+    if method == "minimax":
+        from . import minimax  # a fixed-structure K tuned on the vertex loops, the cover not imposed
+
+        channels, method_record = minimax.tune(provisional)
+    if method != "paper":
         rs = [robust_stability_index(G0[k], ch.K, weights.W1[k], None) for k, ch in enumerate(channels)]
     order_record = None
     if order is not None:

@@ -1,0 +1,289 @@
+"""Direct multi-model design of a fixed-structure K (``varload design SYSTEM --method minimax``).
+
+The paper's method and ``multimodel`` judge K through the cover: the RS index over it bounds
+how much gain K may have. The cover is only a sufficient condition. This method drops it and
+tunes a low-order K on the vertex loops themselves, as MATLAB's systune does on a multi-model
+problem:
+
+- **models and signals**: those of ``multimodel`` (its ``_Evaluator`` and ``_signals``, reused):
+  the 50 set-point linearised vertex loops G_i, each channel excited alone by the reference's
+  derivatives of order 0 .. ``derivatives`` (peak 1), e = So_i e_0 simulated exactly with a
+  zero-order hold at ``dt``. The crane's vertex loops are diagonal (the off-diagonal responses
+  are below 1e-20), so each channel is a SISO problem of its own;
+- **structure**: per channel ``sections`` second-order sections in parallel plus a feed-through,
+  D + sum_j (c0_j w_j^2 + c1_j w_j s) / (s^2 + 2 z_j w_j s + w_j^2), with w_j = exp(.) and
+  z_j = exp(.), so every K of the search is stable (2 ``sections`` states per channel);
+- **objective**: the minimax, over the vertices and signals, of the worst |e| after the settling
+  window divided by the paper K's worst for that signal (0.5: half of today's K on the linear
+  models), solved in epigraph form (min t, t >= f_j) by SLSQP (``epigraph``);
+- **constraints**: every vertex loop decays at ``decay`` 1/s or faster, and |K e| over the horizon
+  at most ``effort`` times the paper K's (``multimodel.EFFORT_LIMIT``: the crane's rope stays
+  taut); optionally the RS index over the paper's cover at most ``rs_max`` (None: not imposed);
+- **starts**: the paper K's balanced truncation to the structure (poles paired into sections,
+  numerators by linear least squares on its frequency response) and a resonator at the
+  reference frequency; the best feasible result is kept, every start recorded.
+
+The result is an exact evaluation of the chosen K on the linear models, not a bound:
+``benchmarks/crane_bound.py`` computes what no LTI K can beat on them.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass
+
+import control as ct
+import numpy as np
+from scipy.optimize import least_squares, minimize
+
+from . import multimodel as mm
+from .linearize import LinearLoop
+from .weights import response
+
+
+@dataclass(frozen=True)
+class Settings:
+    """The method's settings (recorded in the design file)."""
+
+    sections: int = 2  # second-order sections per channel: 2 sections = 4 states (the crane: 8 in all)
+    decay: float = 0.3  # 1/s: every vertex loop's slowest pole, at least this fast (multimodel's)
+    dt: float = 0.05  # s: the linear simulation's step (multimodel's)
+    derivatives: int = 2  # signals: the reference's derivatives 0 .. derivatives
+    effort: float | None = None  # |K e| at most this times the paper K's (None: multimodel.EFFORT_LIMIT)
+    rs_max: float | None = None  # RS index over the paper's cover at most this (None: not imposed)
+    maxiter: int = 30  # SLSQP iterations per start
+
+
+def structured(x: np.ndarray, sections: int) -> ct.StateSpace:
+    """The SISO K of parameters ``x`` = [D, (ln w, ln z, c0, c1) per section] (module docstring)."""
+    n = 2 * sections
+    A, B, C = np.zeros((n, n)), np.zeros((n, 1)), np.zeros((1, n))
+    for j in range(sections):
+        lw, lz, c0, c1 = x[1 + 4 * j : 5 + 4 * j]
+        w, z = np.exp(lw), np.exp(lz)
+        A[2 * j : 2 * j + 2, 2 * j : 2 * j + 2] = [[0.0, 1.0], [-w * w, -2.0 * z * w]]
+        B[2 * j + 1, 0] = 1.0
+        C[0, 2 * j : 2 * j + 2] = [c0 * w * w, c1 * w]
+    return ct.ss(A, B, C, [[x[0]]])
+
+
+def fit(K: ct.StateSpace, sections: int, omega: np.ndarray) -> np.ndarray:
+    """Parameters of ``structured`` whose poles are those of K's balanced truncation to 2 ``sections``
+    states (paired: complex pairs, then real poles by size) and whose numerators fit K(jw) by
+    linear least squares (relative error)."""
+    n = 2 * sections
+    Kr = ct.balred(ct.minreal(ct.ss(K), verbose=False), n) if ct.ss(K).nstates > n else ct.ss(K)
+    poles = np.linalg.eigvals(np.atleast_2d(Kr.A)) if Kr.nstates else np.array([])
+    poles = -np.abs(poles.real) + 1j * poles.imag  # mirrored into the left half plane if need be
+    pairs, real = [], sorted(p.real for p in poles if abs(p.imag) < 1e-9)
+    pairs += [(p, p.conjugate()) for p in poles if p.imag > 1e-9]
+    pairs += [(real[i], real[i + 1]) for i in range(0, len(real) - 1, 2)]
+    pairs += [(-1.0, -1.0)] * (sections - len(pairs))  # fewer states than sections: dummies
+    x = np.zeros(1 + 4 * sections)
+    for j, (p1, p2) in enumerate(pairs[:sections]):
+        w = np.sqrt(max(abs(p1 * p2), 1e-8))
+        x[1 + 4 * j : 3 + 4 * j] = np.log(w), np.log(max(-(p1 + p2).real / (2 * w), 1e-4))
+    target = mm.response_ss(ct.ss(K), omega)
+    cols = [np.ones_like(target)]  # K(jw) is linear in D and each section's (c0, c1)
+    for j in range(sections):
+        for i in range(2):
+            e = np.zeros_like(x)
+            e[1 + 4 * j : 3 + 4 * j] = x[1 + 4 * j : 3 + 4 * j]
+            e[3 + 4 * j + i] = 1.0
+            cols.append(mm.response_ss(structured(e, sections), omega))
+    M = np.array(cols).T / np.abs(target)[:, None]
+    coef = np.linalg.lstsq(
+        np.vstack([M.real, M.imag]), np.r_[(target / np.abs(target)).real, (target / np.abs(target)).imag], rcond=None
+    )[0]
+    x[0] = coef[0]
+    for j in range(sections):
+        x[3 + 4 * j : 5 + 4 * j] = coef[1 + 2 * j : 3 + 2 * j]
+
+    def log_ratio(z):  # then poles and numerators together, on the log of the response
+        r = np.log(mm.response_ss(structured(z, sections), omega) / target)
+        return np.r_[r.real, r.imag]
+
+    return least_squares(log_ratio, x).x
+
+
+def epigraph(objectives, constraints, x0: np.ndarray, maxiter: int = 40) -> tuple[np.ndarray, float]:
+    """min over x of max_j objectives(x)_j subject to constraints(x) >= 0, as min t over (x, t) with
+    t - objectives(x) >= 0 (SLSQP, finite-difference gradients).
+
+    Parameters
+    ----------
+    objectives, constraints : callable
+        x -> 1-D array (finite everywhere: a caller maps an unstable loop to a large value).
+    x0 : numpy.ndarray
+        The start.
+    maxiter : int
+        SLSQP's iteration limit.
+
+    Returns
+    -------
+    (numpy.ndarray, float)
+        The best x found and max_j objectives(x)_j there.
+    """
+    cache = {}
+
+    def both(z):
+        key = z[:-1].tobytes()
+        if key not in cache:
+            if len(cache) > 256:  # SLSQP's finite differences revisit each point once per constraint set
+                cache.clear()
+            cache[key] = (np.asarray(objectives(z[:-1]), float), np.asarray(constraints(z[:-1]), float))
+        return cache[key]
+
+    z0 = np.r_[x0, np.max(objectives(x0))]
+    res = minimize(
+        lambda z: z[-1],
+        z0,
+        jac=lambda z: np.r_[np.zeros(z.size - 1), 1.0],
+        method="SLSQP",
+        constraints=[
+            {"type": "ineq", "fun": lambda z: z[-1] - both(z)[0]},
+            {"type": "ineq", "fun": lambda z: both(z)[1]},
+        ],
+        options={"maxiter": maxiter, "ftol": 1e-6},
+    )
+    return res.x[:-1], float(np.max(objectives(res.x[:-1])))
+
+
+class ChannelProblem:
+    """Channel k of a design: its SISO vertex loops, the paper K's worst error and effort per signal,
+    and the objective and constraints of a candidate K."""
+
+    UNSTABLE = 1e3  # the objective of a vertex loop that is not stable (finite, for SLSQP)
+
+    def __init__(self, d, k: int, settings: Settings, control):
+        machine = control.machine
+        self.settings, self.k = settings, k
+        t = np.arange(0.0, machine.stop_time + settings.dt / 2, settings.dt)
+        loops = [LinearLoop(lp.A, lp.B[:, [k]], lp.C[[k]], lp.z_eq, lp.ybar_eq) for lp in d.loops]
+        self.ev = mm._Evaluator(loops, t, mm._signals(control, t, settings.derivatives)[:, :, [k]], machine.settle)
+        self.G0, self.W1, self.omega = d.G0[k], d.weights.W1[k], d.omega
+        self.paper_K = ct.ss(d.channels[k].K)
+        worst, effort, rates = self.evaluate(self.paper_K)
+        self.paper_rate = float(rates.min())
+        self.ref, self.ref_effort = np.maximum(worst.max(axis=0), 1e-12), np.maximum(effort, 1e-12)
+        limit = settings.effort if settings.effort is not None else mm.EFFORT_LIMIT.get(d.system)
+        self.effort_limit = limit
+
+    def evaluate(self, K):
+        """(worst |e| after the window per vertex and signal (V, S), largest |K e| per signal over the
+        vertices (S,), slowest decay rate per vertex (V,))."""
+        vals, rates = self.ev.evaluate(K, self.settings.decay)
+        return vals[:, 0, :, 0], self.ev.effort[:, 0, :, 0].max(axis=0), rates
+
+    def rs_index(self, K) -> float:
+        """max over the design's frequencies of |W1 T0|, T0 = G0 K / (1 + G0 K)."""
+        L = response(self.G0, self.omega) * mm.response_ss(ct.ss(K), self.omega)
+        return float(np.max(np.abs(response(self.W1, self.omega) * L / (1 + L))))
+
+    def objectives(self, x):
+        worst, _, _ = self.evaluate(structured(x, self.settings.sections))
+        return np.where(np.isfinite(worst), worst / self.ref, self.UNSTABLE).ravel()
+
+    def constraints(self, x):
+        K = structured(x, self.settings.sections)
+        _, effort, rates = self.evaluate(K)
+        g = [rates - self.settings.decay]
+        if self.effort_limit is not None:
+            g.append(np.where(np.isfinite(effort), self.effort_limit - effort / self.ref_effort, -self.UNSTABLE))
+        if self.settings.rs_max is not None:
+            g.append([self.settings.rs_max - self.rs_index(K)])
+        return np.concatenate([np.ravel(v) for v in g])
+
+    def starts(self, w_r: float | None) -> dict:
+        """Named starting points: a static gain (its sections at rest: zero numerators, poles at the
+        reference frequency damped to the decay margin, and at 1 rad/s), and the paper K fitted by
+        the structure on 0.1-30 rad/s (it loses the decay margin: SLSQP has to restore it)."""
+        s, st = self.settings.sections, self.settings
+        x = np.zeros(1 + 4 * s)
+        x[0] = 1.0
+        for j in range(s):
+            w = w_r if (j == 0 and w_r is not None) else 1.0
+            x[1 + 4 * j : 3 + 4 * j] = np.log(w), np.log(max(1.5 * st.decay / w, 0.05) if j == 0 else 1.0)
+        return {"static gain 1": x, "paper K fitted on 0.1-30 rad/s": fit(self.paper_K, s, np.logspace(-1, 1.5, 150))}
+
+
+def tune(d, settings: Settings | None = None):
+    """Tune a ``settings.sections``-section K per channel of the paper-method design ``d`` on its
+    vertex loops (module docstring) and return the channels and the method's record.
+
+    Parameters
+    ----------
+    d : design.Design
+        The paper-method design (vertex loops, G0, cover W1, K per channel).
+    settings : Settings, optional
+        The method's settings.
+
+    Returns
+    -------
+    (list of synthesis.ChannelDesign, dict)
+        The channels (K replaced, the paper's gamma kept for the mu analysis' scaling) and the
+        record (settings, objective per channel and signal, decay, effort, RS index, every start).
+
+    Raises
+    ------
+    ArithmeticError
+        No start of a channel ends feasible (decay and effort), named in the message.
+    """
+    from varload.controllers.systems import control_for
+
+    from .synthesis import ChannelDesign, augmented_plant, closed_loop, hinf_norm
+
+    settings = settings or Settings()
+    start = time.perf_counter()
+    control = control_for(d.machine if d.machine is not None else d.system)
+    channels, per_channel = [], []
+    for k, ch in enumerate(d.channels):
+        prob = ChannelProblem(d, k, settings, control)
+        runs, best = [], None
+        for name, x0 in prob.starts(control.machine.reference_omega).items():
+            x, value = epigraph(prob.objectives, prob.constraints, x0, settings.maxiter)
+            feasible = bool(np.all(prob.constraints(x) >= -1e-6))
+            runs.append({"start": name, "start_objective": float(np.max(prob.objectives(x0))), "objective": value})
+            runs[-1] |= {"channel": k + 1, "feasible": feasible}
+            runs[-1]["outcome"] = (
+                "feasible" if feasible else "infeasible: a vertex decays too slowly or |K e| too large"
+            )
+            if feasible and (best is None or value < best[1]):
+                best = (x, value)
+        if best is None:
+            raise ArithmeticError(f"minimax: channel {k + 1}: no start ends feasible (decay, effort): {runs}")
+        K = structured(best[0], settings.sections)
+        worst, effort, rates = prob.evaluate(K)
+        w = d.weights
+        P = augmented_plant(d.G0[k], w.W1[k], None, w.M[k], w.We[k], w.Wu[k], rho=w.rho)
+        achieved = hinf_norm(closed_loop(P, K))
+        channels.append(ChannelDesign(K, ch.gamma_opt, ch.gamma, achieved, ch.rcond, True))
+        per_channel.append(
+            {
+                "objective": float(np.max(worst / prob.ref)),
+                "objective_per_signal": (worst / prob.ref).max(axis=0).tolist(),
+                "paper_K_worst_per_signal": prob.ref.tolist(),
+                "effort_ratio": float(np.max(effort / prob.ref_effort)),
+                "decay_rate_min": float(rates.min()),
+                "paper_K_decay_rate_min": prob.paper_rate,
+                "rs_index": prob.rs_index(K),
+                "parameters": best[0].tolist(),
+                "starts": runs,
+            }
+        )
+    record = {
+        "method": "minimax",
+        "settings": asdict(settings) | {"effort": per_channel and prob.effort_limit},
+        "models": f"{len(d.loops)} set-point linearised vertex loops, each channel alone",
+        "structure": f"{settings.sections} second-order sections + D per channel ({2 * settings.sections} states)",
+        "objective": "per channel: max over the vertices and the reference's derivatives of the worst |e| after "
+        "the settling window, divided by the paper K's worst for that derivative",
+        "objective_per_channel": [c["objective"] for c in per_channel],
+        "decay_rate_min": min(c["decay_rate_min"] for c in per_channel),
+        "paper_K_decay_rate_min": min(c["paper_K_decay_rate_min"] for c in per_channel),
+        "candidates": [r for c in per_channel for r in c["starts"]],
+        "candidates_failed": [r for c in per_channel for r in c["starts"] if not r["feasible"]],
+        "channels": per_channel,
+        "seconds": time.perf_counter() - start,
+    }
+    return channels, record
