@@ -96,6 +96,7 @@ def test_channel_evaluation_equals_an_independent_simulation(crane_problem):
             assert worst[i, j] == pytest.approx(np.abs(e[ev.keep]).max(), abs=1e-9)
         closed = ct.feedback(G * K, 1)
         assert rates[i] == pytest.approx(-np.linalg.eigvals(closed.A).real.max(), abs=1e-9)
+        assert prob.decay_rates(K)[i] == pytest.approx(rates[i], abs=1e-9)  # the batched one, every vertex
     assert effort.shape == (ev.signals.shape[0],)
 
 

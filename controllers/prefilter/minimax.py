@@ -40,6 +40,8 @@ from . import multimodel as mm
 from .linearize import LinearLoop
 from .weights import response
 
+FEASIBLE = 1e-3  # a constraint may end this far below 0: 1e-3 1/s of decay, 1e-3 of the effort ratio
+
 
 @dataclass(frozen=True)
 class Settings:
@@ -51,7 +53,9 @@ class Settings:
     derivatives: int = 2  # signals: the reference's derivatives 0 .. derivatives
     effort: float | None = None  # |K e| at most this times the paper K's (None: multimodel.EFFORT_LIMIT)
     rs_max: float | None = None  # RS index over the paper's cover at most this (None: not imposed)
-    maxiter: int = 30  # SLSQP iterations per start
+    maxiter: int = 25  # SLSQP iterations per start and active-set round
+    active: int = 6  # vertices simulated in the first active set (the worst under the start)
+    rounds: int = 6  # active-set rounds at most
 
 
 def structured(x: np.ndarray, sections: int) -> ct.StateSpace:
@@ -154,6 +158,7 @@ class ChannelProblem:
     and the objective and constraints of a candidate K."""
 
     UNSTABLE = 1e3  # the objective of a vertex loop that is not stable (finite, for SLSQP)
+    margin = 0.01  # 1/s: the search keeps this much more decay, as SLSQP ends a little outside the boundary
 
     def __init__(self, d, k: int, settings: Settings, control):
         machine = control.machine
@@ -161,6 +166,8 @@ class ChannelProblem:
         t = np.arange(0.0, machine.stop_time + settings.dt / 2, settings.dt)
         loops = [LinearLoop(lp.A, lp.B[:, [k]], lp.C[[k]], lp.z_eq, lp.ybar_eq) for lp in d.loops]
         self.ev = mm._Evaluator(loops, t, mm._signals(control, t, settings.derivatives)[:, :, [k]], machine.settle)
+        self.all_loops = loops
+        self.ABC = [np.array([getattr(lp, m) for lp in loops]) for m in "ABC"]  # (V, n, .) for decay_rates
         self.G0, self.W1, self.omega = d.G0[k], d.weights.W1[k], d.omega
         self.paper_K = ct.ss(d.channels[k].K)
         worst, effort, rates = self.evaluate(self.paper_K)
@@ -168,6 +175,20 @@ class ChannelProblem:
         self.ref, self.ref_effort = np.maximum(worst.max(axis=0), 1e-12), np.maximum(effort, 1e-12)
         limit = settings.effort if settings.effort is not None else mm.EFFORT_LIMIT.get(d.system)
         self.effort_limit = limit
+
+    def restrict(self, vertices) -> None:
+        """Simulate these vertex indices only (an active set; None: every vertex)."""
+        self.ev.loops = self.all_loops if vertices is None else [self.all_loops[i] for i in vertices]
+
+    def decay_rates(self, K) -> np.ndarray:
+        """-max Re(pole) of every vertex loop with K (all of them, whatever the active set): the
+        evaluator's closed loop [[A - B D_K C, B C_K], [-B_K C, A_K]], batched over the vertices."""
+        A, B, C = self.ABC
+        Ak, Bk, Ck, Dk = (np.atleast_2d(np.asarray(m, float)) for m in (K.A, K.B, K.C, K.D))
+        V, nk = A.shape[0], Ak.shape[0]
+        top = np.concatenate([A - B @ Dk @ C, np.broadcast_to(B @ Ck, (V, A.shape[1], nk))], axis=2)
+        bottom = np.concatenate([-Bk[None] @ C, np.broadcast_to(Ak, (V, nk, nk))], axis=2)
+        return -np.linalg.eigvals(np.concatenate([top, bottom], axis=1)).real.max(axis=1)
 
     def evaluate(self, K):
         """(worst |e| after the window per vertex and signal (V, S), largest |K e| per signal over the
@@ -186,8 +207,8 @@ class ChannelProblem:
 
     def constraints(self, x):
         K = structured(x, self.settings.sections)
-        _, effort, rates = self.evaluate(K)
-        g = [rates - self.settings.decay]
+        _, effort, _ = self.evaluate(K)
+        g = [self.decay_rates(K) - self.settings.decay - self.margin]
         if self.effort_limit is not None:
             g.append(np.where(np.isfinite(effort), self.effort_limit - effort / self.ref_effort, -self.UNSTABLE))
         if self.settings.rs_max is not None:
@@ -204,7 +225,32 @@ class ChannelProblem:
         for j in range(s):
             w = w_r if (j == 0 and w_r is not None) else 1.0
             x[1 + 4 * j : 3 + 4 * j] = np.log(w), np.log(max(1.5 * st.decay / w, 0.05) if j == 0 else 1.0)
-        return {"static gain 1": x, "paper K fitted on 0.1-30 rad/s": fit(self.paper_K, s, np.logspace(-1, 1.5, 150))}
+        slow = x.copy()  # and with a near-integrator: the last section at 0.05 rad/s, DC gain 20
+        slow[-4:] = np.log(0.05), np.log(1.0), 20.0, 0.0
+        fitted = fit(self.paper_K, s, np.logspace(-1, 1.5, 150))
+        return {"static gain 1": x, "static gain 1 and a slow section": slow, "paper K fitted on 0.1-30 rad/s": fitted}
+
+    def solve(self, x0: np.ndarray) -> tuple[np.ndarray, float, list]:
+        """``epigraph`` with the simulated vertices an active set (a cutting-plane loop; the decay
+        constraint always on every vertex): the ``active`` worst under x0 first, then each round
+        adds the 4 worst others while any is worse than the active set's value. Returns x, its
+        objective on every vertex and the rounds."""
+        st = self.settings
+        self.restrict(None)
+        V = len(self.all_loops)
+        per_vertex = self.objectives(x0).reshape(V, -1).max(axis=1)
+        active, rounds, x = set(np.argsort(-per_vertex)[: st.active].tolist()), [], x0
+        for _ in range(st.rounds):
+            self.restrict(sorted(active))
+            x, value = epigraph(self.objectives, self.constraints, x, st.maxiter)
+            self.restrict(None)
+            per_vertex = self.objectives(x).reshape(V, -1).max(axis=1)
+            rounds.append({"active": len(active), "on_active": value, "on_all": float(per_vertex.max())})
+            worse = [int(i) for i in np.argsort(-per_vertex) if i not in active and per_vertex[i] > value + 1e-3]
+            if not worse:
+                break
+            active |= set(worse[:4])
+        return x, float(per_vertex.max()), rounds
 
 
 def tune(d, settings: Settings | None = None):
@@ -240,11 +286,17 @@ def tune(d, settings: Settings | None = None):
     for k, ch in enumerate(d.channels):
         prob = ChannelProblem(d, k, settings, control)
         runs, best = [], None
-        for name, x0 in prob.starts(control.machine.reference_omega).items():
-            x, value = epigraph(prob.objectives, prob.constraints, x0, settings.maxiter)
-            feasible = bool(np.all(prob.constraints(x) >= -1e-6))
+        starts = prob.starts(control.machine.reference_omega)
+        if channels:  # the channels' loops are alike (G0 of eq 7 with their own gains): the last result
+            starts[f"channel {k}'s result"] = np.asarray(per_channel[-1]["parameters"])
+        for name, x0 in starts.items():
+            x, value, rounds = prob.solve(x0)
+            prob.margin = 0.0  # judged on the constraints themselves
+            margin = float(prob.constraints(x).min())
+            prob.margin = ChannelProblem.margin
+            feasible = margin >= -FEASIBLE
             runs.append({"start": name, "start_objective": float(np.max(prob.objectives(x0))), "objective": value})
-            runs[-1] |= {"channel": k + 1, "feasible": feasible}
+            runs[-1] |= {"channel": k + 1, "feasible": feasible, "smallest_margin": margin, "rounds": rounds}
             runs[-1]["outcome"] = (
                 "feasible" if feasible else "infeasible: a vertex decays too slowly or |K e| too large"
             )
