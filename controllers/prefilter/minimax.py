@@ -19,12 +19,17 @@ problem:
 - **constraints**: every vertex loop decays at ``decay`` 1/s or faster, and |K e| over the horizon
   at most ``effort`` times the paper K's (``multimodel.EFFORT_LIMIT``: the crane's rope stays
   taut); optionally the RS index over the paper's cover at most ``rs_max`` (None: not imposed);
-- **starts**: the paper K's balanced truncation to the structure (poles paired into sections,
-  numerators by linear least squares on its frequency response) and a resonator at the
-  reference frequency; the best feasible result is kept, every start recorded.
+- **starts**: a static gain (sections at rest), the paper K fitted by the structure (its
+  balanced truncation's poles paired into sections, then a least-squares fit on log K(jw)), and
+  for a later channel the previous channel's result; the best feasible run is kept, every start
+  recorded with its active-set rounds and its smallest constraint margin;
+- **active set**: only the worst vertices are simulated (6, then 4 more per round while any
+  other is worse, ``rounds`` at most); the decay constraint is on every vertex (``decay_rates``).
 
 The result is an exact evaluation of the chosen K on the linear models, not a bound:
-``benchmarks/crane_bound.py`` computes what no LTI K can beat on them.
+``benchmarks/crane_bound.py`` computes lower bounds for any LTI K on them. Measured on the crane
+(docs/design.md): xm's dev on 400 unseen vertices 0.156 against the paper K's 0.256, zm's worse
+(0.72 against 0.12: the 4-state zm K lacks the paper K's near-integrator).
 """
 
 from __future__ import annotations
@@ -55,7 +60,7 @@ class Settings:
     rs_max: float | None = None  # RS index over the paper's cover at most this (None: not imposed)
     maxiter: int = 25  # SLSQP iterations per start and active-set round
     active: int = 6  # vertices simulated in the first active set (the worst under the start)
-    rounds: int = 6  # active-set rounds at most
+    rounds: int = 4  # active-set rounds at most
 
 
 def structured(x: np.ndarray, sections: int) -> ct.StateSpace:
@@ -225,10 +230,7 @@ class ChannelProblem:
         for j in range(s):
             w = w_r if (j == 0 and w_r is not None) else 1.0
             x[1 + 4 * j : 3 + 4 * j] = np.log(w), np.log(max(1.5 * st.decay / w, 0.05) if j == 0 else 1.0)
-        slow = x.copy()  # and with a near-integrator: the last section at 0.05 rad/s, DC gain 20
-        slow[-4:] = np.log(0.05), np.log(1.0), 20.0, 0.0
-        fitted = fit(self.paper_K, s, np.logspace(-1, 1.5, 150))
-        return {"static gain 1": x, "static gain 1 and a slow section": slow, "paper K fitted on 0.1-30 rad/s": fitted}
+        return {"static gain 1": x, "paper K fitted on 0.1-30 rad/s": fit(self.paper_K, s, np.logspace(-1, 1.5, 150))}
 
     def solve(self, x0: np.ndarray) -> tuple[np.ndarray, float, list]:
         """``epigraph`` with the simulated vertices an active set (a cutting-plane loop; the decay
