@@ -190,6 +190,8 @@ class ChannelProblem:
         evaluator's closed loop [[A - B D_K C, B C_K], [-B_K C, A_K]], batched over the vertices."""
         A, B, C = self.ABC
         Ak, Bk, Ck, Dk = (np.atleast_2d(np.asarray(m, float)) for m in (K.A, K.B, K.C, K.D))
+        if not all(np.isfinite(m).all() for m in (Ak, Bk, Ck, Dk)):
+            return np.full(A.shape[0], -self.UNSTABLE)
         V, nk = A.shape[0], Ak.shape[0]
         top = np.concatenate([A - B @ Dk @ C, np.broadcast_to(B @ Ck, (V, A.shape[1], nk))], axis=2)
         bottom = np.concatenate([-Bk[None] @ C, np.broadcast_to(Ak, (V, nk, nk))], axis=2)
@@ -198,6 +200,9 @@ class ChannelProblem:
     def evaluate(self, K):
         """(worst |e| after the window per vertex and signal (V, S), largest |K e| per signal over the
         vertices (S,), slowest decay rate per vertex (V,))."""
+        if not all(np.isfinite(np.asarray(m, float)).all() for m in (K.A, K.B, K.C, K.D)):
+            V, S = len(self.ev.loops), self.ev.signals.shape[0]  # a step of SLSQP overflowed exp(.)
+            return np.full((V, S), np.inf), np.full(S, np.inf), np.full(V, -self.UNSTABLE)
         vals, rates = self.ev.evaluate(K, self.settings.decay)
         return vals[:, 0, :, 0], self.ev.effort[:, 0, :, 0].max(axis=0), rates
 
