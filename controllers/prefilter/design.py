@@ -34,8 +34,9 @@ from .weights import Weights, coefficients, integral_weight, response
 
 SYSTEMS = tuple(CONTROLS)
 # a method beside the paper's -> its module here, whose tune(paper design) returns (channels, We per
-# channel, record): the paper's syntheses re-made with the weights it chooses (one row per method)
-TUNERS = {"multimodel": "multimodel"}
+# channel, record): the paper's syntheses re-made with the weights it chooses, or (minimax) a K of its
+# own with the paper's weights kept for the record (one row per method)
+TUNERS = {"multimodel": "multimodel", "minimax": "minimax"}
 METHODS = ("paper", *TUNERS)
 WI_FACTOR = 1.0  # error wiring: wi = WI_FACTOR gamma_0 omega_m / (2 xi_m), see weights.py
 UNITY = ct.ss([], [], [], [[1.0]])
@@ -147,15 +148,17 @@ def design(
         K is built at this factor times the smallest verified gamma.
     reduce_to : int, optional
         Balanced truncation of each channel's K to this order (its effect is in ``checks``).
-    method : {"paper", "multimodel"}
+    method : {"paper", "multimodel", "minimax"}
         "paper": the paper's method (the cover, one H-infinity synthesis per channel with the
         fixed weights). "multimodel": the same syntheses with each channel's performance weight
         chosen on the vertex loops themselves (``multimodel.tune``; additive wiring only); its
-        record is ``checks["method"]``.
+        record is ``checks["method"]``. "minimax": a fixed-structure K (two second-order sections
+        per channel) tuned on the vertex loops for the worst case (``minimax.tune``; additive
+        wiring only), the RS index over the cover recorded, not imposed.
     tuned : dict, optional
         ``checks["method"]`` of an earlier design of ``method`` with the same other arguments but
         ``order``: its choice of weights is re-synthesised without the search (the same K; the
-        main job's reduced design reuses its full design's search).
+        main job's reduced design reuses its full design's search; multimodel only).
     order : int, optional
         K itself replaced by the balanced truncation of each channel to this many states
         (``checks["order"]`` names every check the reduced K loses; the design is still
