@@ -4,7 +4,7 @@ native crane and SCARA pre-filter systems: a table of ROWS Sobol points of the u
 - ours, 2 local workers: ``varload.batch(build/ssp/<system>.ssp, table, workers=2, save=False)``;
 - ours, 2 dask workers: the same with ``scheduler=`` a LocalCluster of 2 single-threaded processes
   (several runs to a task, ``cosim.executors.dask_chunk``);
-- ours, 2 started local workers: ``pool=`` a ``worker_pool(2)`` started (and warmed by 20 rows)
+- ours, 2 started local workers: ``pool=`` a ``worker_pool(2, None)`` started (and warmed by 20 rows)
   before the timer, as the dask cluster is: what a notebook that keeps its pool sees;
 - fmpy simulate_fmu + dask: one ``fmpy.simulate_fmu`` task per row on the system's container FMU
   (``build/systems/<system>.fmu``), the pattern of a plain sweep (issue text: "a hand-written
@@ -121,7 +121,7 @@ def main():
                 assert (runs["status"] == "ok").all(), runs["message"].iloc[0]
                 times["ours_local_2"] = timed(lambda: varload.batch(ssp, table, Path(out) / "b", workers=2, **kw))
                 times["ours_dask_2"] = timed(lambda: varload.batch(ssp, table, Path(out) / "c", scheduler=client, **kw))
-                with worker_pool(2) as pool:  # started before the timer, as the dask cluster is
+                with worker_pool(2, None) as pool:  # started before the timer, as the dask cluster is; never recycled
                     varload.batch(ssp, table.iloc[:20], Path(out) / "d", pool=pool, **kw)
                     times["ours_local_2_started"] = timed(
                         lambda: varload.batch(ssp, table, Path(out) / "e", pool=pool, **kw)
