@@ -80,8 +80,8 @@ def worker_pool(workers: int = 2, maxtasksperchild: int | None = 200):
     """A pool of ``workers`` spawned local processes for ``run_batch(pool=...)`` or
     ``LocalPool(pool=...)`` (a context manager: ``with worker_pool(2) as pool: ...``);
     ``pool.apply_async`` runs other work in it. A worker is replaced after ``maxtasksperchild``
-    runs (None: never; right for native units, whose workers cost a third of the crane's rate
-    when replaced every 200 runs; a pythonfmu unit's instances leak, docs/batch.md "Speed")."""
+    runs (None: never; right for native units, whose batch lost a third of its rate when its
+    workers were replaced every 200 runs; a pythonfmu unit's instances leak, docs/batch.md "Speed")."""
     ctx = multiprocessing.get_context("spawn")  # no inherited FMU libraries or threads
     one_blas_thread()  # in the environment the workers inherit: their imports load numpy before _worker_setup
     return ctx.Pool(processes=workers, maxtasksperchild=maxtasksperchild, initializer=_worker_setup)

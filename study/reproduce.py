@@ -30,14 +30,13 @@ from varload.machines import file as machine_file
 
 from . import claims
 from .build import METHODS, VARIANTS, later, prepare_build, variants_for
+from .claim_table import LONG_HORIZON, claim_rows
 from .figures import mu_figures, representative_figures, study_figures
 from .metrics import RECORD, load_runs, per_vertex, vertex_metrics
 from .metrics import summary as metrics_summary
 from .report import write_report
 from .systems import WIRING_PARAMETERS
 from .vertices import run_specs, study_vertices
-
-LONG_HORIZON = 60.0  # s: the nominal runs of a step reference that show K leaves no offset of its own
 
 
 @dataclass(frozen=True)
@@ -274,7 +273,7 @@ def run_study(
             runner.shutdown(wait=True)
         results = {label: r for label, r in results.items() if r is not None}
         summary, data, loaded = _summarise(s, designs, results, continuous, studies_of)
-        rows, info, robust = _claim_rows(designs, data, horizons, machines, variants, summary["transparency"])
+        rows, info, robust = claim_rows(designs, data, horizons, machines, variants, summary["transparency"])
         claims.write(rows + info + robust, out / "claims.csv")
         summary["claims"] = {"total": len(rows), "failed": [r for r in rows if not r["pass"]]}
         summary["wall_time_s"] = time.perf_counter() - t_start
@@ -428,58 +427,3 @@ def _study_specs(
         extra=st.extra,
         meta=lambda p: {**{n: getattr(p, n) for n in names}, "step": step, "output_interval": interval},
     )
-
-
-def _claim_rows(
-    designs: dict, data: dict, horizons: dict, machines=MACHINES, variants=(), transparency=None
-) -> tuple[list[dict], list[dict], list[dict]]:
-    """(the paper's claims, the information rows on K's own share, the information rows on the
-    designs' robust performance) from the designs' checks, the studies' data and ``transparency``
-    ({label: claims.nominal_distances}, label the system for its additive design, else
-    ``<system>_<variant>``; a design without it fails its transparency rows); each variant's K
-    (``build.Variant``) gets every claim of the additive design, its rows named by the variant."""
-    transparency = transparency or {}
-    rows, robust = [], []
-    for system, machine in machines.items():
-        ours = [v.name for v in variants if (system, v.name) in designs]
-        for key in ("additive", "error", *ours):
-            rows += claims.design_rows(system, key, designs[system, key])
-            robust += claims.performance_rows(system, key, designs[system, key])
-        if machine.steps:  # a step reference: K leaves no offset of its own
-            for key in ("additive", "error", *ours):
-                for label in (f"{system}_{key}", f"{system}_{key}_60s"):
-                    h = LONG_HORIZON if label.endswith("60s") else horizons[system]
-                    if label in data and h >= machine.stop_time:  # the claim is about the full horizon and 60 s
-                        rows += claims.offset_rows(system, label, data[label], h)
-        for key in ("additive", *ours):
-            named = "" if key == "additive" else f", {key} design"  # the paper design's rows keep their names
-            label = system if key == "additive" else f"{system}_{key}"
-            rows += _named(claims.transparency_rows(system, transparency.get(label, {})), named)
-            rows += _named(
-                claims.check(system, data[f"{system}_nominal"], data[f"{system}_{key}"], where="design grid"), named
-            )
-            if f"{system}_unseen_{key}" in data:
-                rows += _named(
-                    claims.check(
-                        system,
-                        data[f"{system}_unseen_nominal"],
-                        data[f"{system}_unseen_{key}"],
-                        where="unseen vertices",
-                    ),
-                    named,
-                )
-    info = []  # K's own share: the same M-filtered reference and wiring, K disabled
-    for system in machines:
-        if f"{system}_additive_noK" in data:
-            info += claims.check(
-                system,
-                data[f"{system}_additive_noK"],
-                data[f"{system}_additive"],
-                where="K alone: vs r = M y_r with K disabled (information)",
-            )
-    return rows, info, robust
-
-
-def _named(rows: list[dict], suffix: str) -> list[dict]:
-    """``rows`` with ``suffix`` on their "where" (which design's K the claim is about)."""
-    return [r | {"where": r["where"] + suffix} for r in rows]

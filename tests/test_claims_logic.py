@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 
 from varload.study import claims
+from varload.study.claim_table import LONG_HORIZON
+from varload.study.claim_table import claim_rows as _claim_rows
 from varload.study.metrics import OUTPUTS
-from varload.study.reproduce import LONG_HORIZON, _claim_rows
 
 HAIR = 1e-9
 CRANE = OUTPUTS["crane"]  # two outputs: the second one is the control
@@ -249,7 +250,7 @@ def test_offset_rows_only_for_the_outputs_that_ran():
     assert [r["output"] for r in rows] == OUTPUTS["scara"][:2] and not any(r["pass"] for r in rows)
 
 
-# --- which claims the main job asks for (study.reproduce._claim_rows) ---------------------------
+# --- which claims the main job asks for (study.claim_table.claim_rows) ---------------------------
 
 
 def study_data(unseen=True, long_runs=True):
