@@ -88,6 +88,12 @@ def fmpy_reuse(fmu: str, starts: list[dict], outputs, stop: float) -> list[dict]
     return results
 
 
+def on_dask(client, fn, items: list, fmu: str, outputs, stop: float) -> list:
+    """``fn(fmu, item, outputs, stop)`` for every item as dask tasks, their results gathered."""
+    n = len(items)
+    return client.gather(client.map(fn, [fmu] * n, items, [outputs] * n, [stop] * n, pure=False))
+
+
 def timed(fn) -> float:
     t0 = time.perf_counter()
     fn()
@@ -126,31 +132,12 @@ def main():
                     times["ours_local_2_started"] = timed(
                         lambda: varload.batch(ssp, table, Path(out) / "e", pool=pool, **kw)
                     )
-            times["fmpy_simulate_dask_2"] = timed(
-                lambda: client.gather(
-                    client.map(
-                        fmpy_simulate,
-                        [fmu] * len(starts),
-                        starts,
-                        [outputs] * len(starts),
-                        [stop] * len(starts),
-                        pure=False,
-                    )
-                )
-            )
             chunks = [starts[i :: args.chunks] for i in range(args.chunks)]
-            times["fmpy_reuse_dask_2"] = timed(
-                lambda: client.gather(
-                    client.map(
-                        fmpy_reuse,
-                        [fmu] * len(chunks),
-                        chunks,
-                        [outputs] * len(chunks),
-                        [stop] * len(chunks),
-                        pure=False,
-                    )
-                )
-            )
+            for key, fn, items in (
+                ("fmpy_simulate_dask_2", fmpy_simulate, starts),
+                ("fmpy_reuse_dask_2", fmpy_reuse, chunks),
+            ):
+                times[key] = timed(lambda: on_dask(client, fn, items, fmu, outputs, stop))
             rate = {k: args.rows / v for k, v in times.items()}
             report["systems"][system] = {"horizon_s": stop, "seconds": times, "runs_per_s": rate}
             print(f"{system}: {args.rows} rows, {stop:g} s at h = {STEP} s")
