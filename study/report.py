@@ -10,6 +10,7 @@ import numpy as np
 from varload.machines import MACHINES, Machine, resolve
 
 from . import claims
+from .effect import effect_lines
 from .machine_report import machines_section
 from .metrics import OUTPUTS
 
@@ -200,6 +201,8 @@ def write_report(out: Path, summary: dict, claim_lines=(), machines: dict | None
         for f in m.get("failed", []):
             vertex = ", ".join(f"{k}={v}" for k, v in f.get("vertex", {}).items())
             lines.append(f"| {label} | **failed {f['key']}** ({vertex}) | {f['message'][:160]} | | | | | | |")
+    if summary.get("effect"):
+        lines += ["", *effect_lines(summary["effect"], summary.get("effect_floor", {}), summary["settings"]["unseen"])]
     sines = [name for name, m in machines.items() if not m.steps]
     lines += ["", *(wiring_sentence(machines[name], summary["studies"]) for name in sines), ""]
     so = {k: v["So_at_reference_frequency"] for k, v in summary["designs"].items() if "So_at_reference_frequency" in v}

@@ -28,7 +28,7 @@ from varload.cosim.results import samples_every
 from varload.machines import MACHINES, Machine, ReferenceKind
 from varload.machines import file as machine_file
 
-from . import claims
+from . import claims, effect
 from .build import METHODS, VARIANTS, later, prepare_build, variants_for
 from .claim_table import LONG_HORIZON, claim_rows
 from .figures import mu_figures, representative_figures, study_figures
@@ -376,7 +376,30 @@ def _summarise(s: Settings, designs: dict, results: dict, continuous: dict, stud
             for r in rows
             if r["status"] != "ok"
         ]
+    summary["effect"], summary["effect_floor"] = _effect(machines, studies, loaded, summary["studies"])
     return summary, data, loaded
+
+
+def _effect(machines: dict, studies, loaded: dict, summaries: dict) -> tuple[dict, dict]:
+    """Per machine: ``effect.effect_rows`` of its unseen studies, and M(s)'s floor on the worst error."""
+    tables, floors = {}, {}
+    for m, machine in machines.items():
+        keys = ["additive", *dict.fromkeys(st.design for st in studies if st.system == m and st.design)]
+        keys = [k for k in keys if f"{m}_unseen_{k}" in loaded and f"{m}_{k}" in loaded]
+        if "additive" not in keys:  # the paper design's unseen study is the reference of every row
+            continue
+        labels = {None: "nominal", **{k: k for k in keys}}
+        unseen = {k: loaded[f"{m}_unseen_{v}"] for k, v in labels.items() if f"{m}_unseen_{v}" in loaded}
+        nominal = {k: loaded[f"{m}_{v}"][0][1] for k, v in labels.items() if f"{m}_{v}" in loaded}
+        worst = {
+            k: {o: e["worst_to_reference"] for o, e in summaries[f"{m}_unseen_{v}"].items() if isinstance(e, dict)}
+            for k, v in labels.items()
+            if f"{m}_unseen_{v}" in summaries
+        }
+        tables[m] = effect.effect_rows(machine, keys, unseen, nominal, worst)
+        if nominal.get("additive") is not None:
+            floors[m] = effect.model_floor(machine, nominal["additive"]["time"])
+    return tables, floors
 
 
 def _design_summary(c: dict) -> dict:

@@ -320,3 +320,27 @@ def test_multimodel_design_files_record_the_method_and_their_fmus_equal_them(stu
             for kind in ("fmus", "native"):  # pythonfmu's and the native unit the systems hold
                 fmu = build / variant / kind / f"{system.capitalize()}PreFilter.fmu"
                 assert fmu_response_error(fmu, K, omega) <= 1e-9
+
+
+def test_effect_rows_equal_a_recomputation_from_the_csvs(study):
+    """The report's dev per design on the unseen vertices: the largest |y - y_nominal| after the
+    window over the unseen study's CSVs, y_nominal the design grid's first CSV (the nominal vertex)."""
+    out, summary = study
+    report = (out / "report.md").read_text()
+    assert "## The uncertainty's effect on unseen vertices, per design" in report
+    for system, settle in (("scara", 3.0), ("crane", 5.0)):
+        rows = summary["effect"][system]
+        keys = [r["design"] for r in rows]
+        assert keys[0] == "additive" and "multimodel" in keys
+        for r in rows:
+            label = "additive" if r["design"] == "additive" else r["design"]
+            nominal = load(out / f"{system}_{label}")[0]
+            unseen = load(out / f"{system}_unseen_{label}")
+            keep = nominal["time"] >= settle - 1e-9
+            dev = np.abs(col(unseen, r["output"])[:, keep] - nominal[r["output"]][keep]).max()
+            assert r["dev"] == pytest.approx(dev, rel=1e-9)  # the CSVs hold the same 10 ms samples
+            paper = next(p for p in rows if p["design"] == "additive" and p["output"] == r["output"])
+            assert r["ratio_to_paper"] == pytest.approx(dev / paper["dev"], rel=1e-9)
+            assert f"| {system} | {r['design']} | {r['output']} |" in report
+    floor = summary["effect_floor"]["scara"]
+    assert floor["plant.q[1]"] == pytest.approx(np.exp(-0.8 * np.pi / 0.6), rel=1e-4)  # M(s)'s overshoot
