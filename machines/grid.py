@@ -13,7 +13,6 @@ import itertools
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.stats import qmc
 
 from varload.plants import crane, scara
 
@@ -43,6 +42,8 @@ def scara_grid(n: int = 50, seed: int = DEFAULT_SEED, *, box=scara.UNCERTAIN) ->
     rows += [np.array(c) for c in itertools.product(*zip(lo, hi))]
     if n < len(rows):
         raise ValueError(f"the SCARA grid needs at least {len(rows)} vertices (nominal + 32 corners), got {n}")
+    from scipy.stats import qmc  # not at import: scipy.stats costs every process that imports the machines ~0.6 s
+
     lhs = qmc.LatinHypercube(d=len(box), seed=seed).random(n - len(rows))
     rows += list(qmc.scale(lhs, lo, hi))
     return Grid(names, np.array(rows), "nominal + 32 corners + Latin hypercube", seed)
