@@ -141,28 +141,15 @@ def transient(K, vertex, points, dt=0.01):
     dict
         Per output: the measured and both predicted max dev on [settle, settle + 1) and after it.
     """
-    from varload.controllers.linear import LinearFilter
+    from varload.controllers.prefilter.vertex_error import loop_errors
     from varload.controllers.systems import control_for
 
     control = control_for("crane")
     machine = control.machine
-    fb = control.nominal_feedback()
-    ref = control.additive_reference(machine, fb)
-    n = len(machine.outputs)
-    zero = LinearFilter(np.zeros((1, 1)) - 1.0, np.zeros((1, n)), np.zeros((n, 1)), np.zeros((n, n)))
-    Kf = LinearFilter(*(np.atleast_2d(np.asarray(getattr(K, m), float)) for m in "ABCD"))
-
-    def run(p, prefilter):
-        loop = control.loop(
-            p, feedback=fb, prefilter=prefilter, wiring="additive", reference=ref, y0=machine.start_output()
-        )
-        res = loop.simulate(machine.stop_time, dt, method="LSODA")
-        return res.t, res.r - res.y
-
+    ref = control.additive_reference(machine, control.nominal_feedback())
     params = {"vertex": vertex, "nominal": machine.base()}
-    t, _ = run(vertex, zero)
-    e0 = {name: run(p, zero)[1] for name, p in params.items()}
-    eK = {name: run(p, Kf)[1] for name, p in params.items()}
+    t, e0 = loop_errors(control, list(params.values()), dt)  # without K, then with it
+    e0, eK = dict(zip(params, e0)), dict(zip(params, loop_errors(control, list(params.values()), dt, K)[1]))
     r_path = np.array([ref.evaluate(float(tp), 0)[0] for tp in points])
 
     keep1 = (t >= machine.settle - 1e-9) & (t < machine.settle + 1.0)

@@ -39,12 +39,20 @@ class Variant:
     method: str
     order: int | None = None
     systems: tuple | None = None  # the machines it is made for (None: every one)
+    settings: tuple = ()  # (key, value) pairs of the method's Settings (design(settings=...))
 
 
 # the multimodel K, and its 4-state-per-channel reduction where it keeps its claims (the SCARA's;
-# the crane's loses stability at 4 per channel: docs/design.md)
-VARIANTS = (Variant("multimodel", "multimodel"), Variant("multimodel_order4", "multimodel", 4, ("scara",)))
+# the crane's loses stability at 4 per channel: docs/design.md); the crane's minimax K (opt-in, not in
+# DEFAULT_METHODS: its search takes minutes), its settings those of docs/design.md's chosen row
+MINIMAX_CRANE = (("signals", "both"), ("channels", ("xm",)), ("rs_max", 0.95))
+VARIANTS = (
+    Variant("multimodel", "multimodel"),
+    Variant("multimodel_order4", "multimodel", 4, ("scara",)),
+    Variant("minimax", "minimax", None, ("crane",), MINIMAX_CRANE),
+)
 METHODS = ("paper", *dict.fromkeys(v.method for v in VARIANTS))  # varload reproduce --methods
+DEFAULT_METHODS = ("paper", "multimodel")  # varload reproduce's default --methods (CI's time)
 
 
 def variants_for(methods) -> tuple:
@@ -60,16 +68,22 @@ def variants_for(methods) -> tuple:
     return tuple(v for v in VARIANTS if v.method in methods)
 
 
-def design_into(system: str | Machine, wiring: str, method: str, files) -> list[dict]:
-    """Design K for ``system`` (a name or a Machine), ``wiring`` and ``method`` at each (order, path)
-    of ``files`` (order None: full) into its file; return each design's checks (module-level: it
-    runs in the main job's worker processes). A method's search runs once: the designs after the
-    first re-make its choice (``design(tuned=...)``) and only reduce K."""
+def default_variants() -> tuple:
+    """The VARIANTS of ``DEFAULT_METHODS`` (the default main job's)."""
+    return variants_for(DEFAULT_METHODS)
+
+
+def design_into(system: str | Machine, wiring: str, method: str, files, settings: tuple = ()) -> list[dict]:
+    """Design K for ``system`` (a name or a Machine), ``wiring`` and ``method`` (with ``settings``,
+    (key, value) pairs) at each (order, path) of ``files`` (order None: full) into its file; return
+    each design's checks (module-level: it runs in the main job's worker processes). A method's
+    search runs once: the designs after the first re-make its choice (``design(tuned=...)``) and
+    only reduce K."""
     from varload.controllers.prefilter.design import design  # python-control's imports are slow: not in every process
 
     out, tuned = [], None
     for order, path in files:
-        d = design(system, wiring=wiring, method=method, order=order, tuned=tuned)
+        d = design(system, wiring=wiring, method=method, order=order, tuned=tuned, settings=dict(settings) or None)
         d.save(path)
         out.append(d.checks)
         tuned = d.checks.get("method")
@@ -145,13 +159,14 @@ def prepare_build(
     from varload.fmus.build import build_all
 
     designs, ssp_dirs = {}, {None: build / "ssp", "additive": build / "ssp", "error": build / "error" / "ssp"}
-    # (system, key) -> (design file, wiring, method, order); the additive wiring keeps <system>.json
+    # (system, key) -> (design file, wiring, method, order, settings); the additive wiring keeps <system>.json
     jobs = {
         (system, wiring): (
             build / "designs" / (f"{system}.json" if wiring == "additive" else f"{system}_{wiring}.json"),
             wiring,
             "paper",
             None,
+            (),
         )
         for wiring in WIRING_ORDER
         for system in machines
@@ -159,19 +174,21 @@ def prepare_build(
     for v in variants:
         ssp_dirs[v.name] = build / v.name / "ssp"
         jobs |= {
-            (system, v.name): (build / "designs" / f"{system}_{v.name}.json", "additive", v.method, v.order)
+            (system, v.name): (build / "designs" / f"{system}_{v.name}.json", "additive", v.method, v.order, v.settings)
             for system in machines
             if v.systems is None or system in v.systems
         }
-    # one task per system, wiring and method (a method's orders share its search, the full order first),
-    # in the pool while the units without K are built here, or one by one below
-    tasks = {}  # (system, wiring, method), the paper's (system, wiring) -> [(key, order, path)]
-    for key, (path, wiring, method, order) in sorted(jobs.items(), key=lambda kv: kv[1][3] is not None):
-        tasks.setdefault((key[0], wiring, method) if method != "paper" else key, []).append((key, order, path))
+    # one task per system, wiring, method and settings (a method's orders share its search, the full order
+    # first), in the pool while the units without K are built here, or one by one below
+    tasks = {}  # (system, wiring, method, settings), the paper's (system, wiring) -> [(key, order, path)]
+    for key, (path, wiring, method, order, chosen) in sorted(jobs.items(), key=lambda kv: kv[1][3] is not None):
+        task = (key[0], wiring, method, chosen) if method != "paper" else key
+        tasks.setdefault(task, []).append((key, order, path))
     designed = {}
     for members in tasks.values():
-        (system, _), (_, wiring, method, _) = members[0][0], jobs[members[0][0]]
-        made = later(pool, design_into, machines[system], wiring, method, [(o, p) for _, o, p in members])
+        (system, _), (_, wiring, method, _, chosen) = members[0][0], jobs[members[0][0]]
+        files = [(o, p) for _, o, p in members]
+        made = later(pool, design_into, machines[system], wiring, method, files, chosen)
         made = functools.cache(made) if pool is None else made  # without a pool: made once, when first asked
         designed |= {key: functools.partial(_nth, made, i) for i, (key, _, _) in enumerate(members)}
     native = build / "native" if fmus == "native" else None

@@ -57,6 +57,20 @@ def _methods(text: str) -> tuple[str, ...]:
     return names
 
 
+def _setting(text: str) -> tuple[str, object]:
+    """An argparse type: KEY=VALUE of a design method's settings; VALUE a Python literal (a number, a
+    tuple such as ('zm',)) or else a string (e0)."""
+    import ast
+
+    key, sep, value = text.partition("=")
+    if not sep or not key.strip().isidentifier():
+        raise argparse.ArgumentTypeError(f"{text!r}: expected KEY=VALUE (e.g. signals=e0, rs_max=0.95)")
+    try:
+        return key.strip(), ast.literal_eval(value.strip())
+    except (ValueError, SyntaxError):
+        return key.strip(), value.strip()
+
+
 def _reproduce(args) -> int:
     from varload.machines.file import load_all
 
@@ -103,6 +117,7 @@ def _design(args) -> int:
         reduce_to=args.reduce,
         method=args.method,
         order=args.order,
+        settings=dict(args.setting or ()) or None,
     )
     suffix = ("_error" if args.wiring == "error" else "") + ("_paper" if args.paper_weights else "")
     suffix += ("" if args.method == "paper" else f"_{args.method}") + (
@@ -193,6 +208,8 @@ def _robustness(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .build import DEFAULT_METHODS
+
     parser = argparse.ArgumentParser(prog="varload", description=__doc__)
     parser.add_argument("--debug", action="store_true", help="show tracebacks")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -227,11 +244,12 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument(
         "--methods",
         type=_methods,
-        default=("paper", "multimodel"),
+        default=DEFAULT_METHODS,
         metavar="LIST",
         help="design methods whose K are studied and reported (default paper,multimodel: the paper's four "
         "designs and, beside them, the multimodel K of each machine and the SCARA's at 4 states per channel; "
-        "paper alone is the paper's study only)",
+        "paper alone is the paper's study only; minimax adds the crane's minimax K, opt-in: its search takes "
+        "minutes)",
     )
     rep.set_defaults(func=_reproduce)
     rob = sub.add_parser("robustness", help="K over many unseen vertices of the uncertainty box (a robustness map)")
@@ -335,6 +353,14 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="N",
         help="K itself reduced to N states per channel (balanced truncation; the checks it loses are printed; "
         "writes OUT/<system>..._orderN.json)",
+    )
+    des.add_argument(
+        "--setting",
+        action="append",
+        type=_setting,
+        metavar="KEY=VALUE",
+        help="a setting of the method (repeatable; minimax.Settings / multimodel.Settings, e.g. signals=e0 "
+        "channels=\"('xm',)\" rs_max=0.95; recorded in the design file)",
     )
     des.add_argument("--out", default="build/designs", help="folder (default build/designs)")
     des.add_argument("--no-plots", action="store_true")

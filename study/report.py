@@ -101,7 +101,19 @@ def method_sentences(designs: dict) -> list[str]:
     lines = []
     for name, c in designs.items():
         m = c.get("method_settings")
-        if m is not None:
+        if m is not None and "chosen" not in m:  # minimax: a K of its own on the channels it tunes
+            lines.append(
+                f"{name}: a fixed-structure K ({m['structure']}) on {', '.join(m['tuned_channels'])}, the paper's K on "
+                f"the others, tuned on the vertex loops driven by {m['signals']} (controllers/prefilter/minimax.py"
+                + ("" if m["rs_max"] is None else f"; RS index <= {m['rs_max']:g}")
+                + f", decay >= {m['decay']:g} 1/s"
+                + ("" if m["effort"] is None else f", |K e| <= {m['effort']:g} x the paper K's")
+                + "): worst linear-model error over the paper K's per channel "
+                + " / ".join(f"{v:.3f}" for v in m["objective_per_channel"])
+                + f"; {m['candidates']} starts ({m['candidates_failed']} infeasible), "
+                f"{c.get('wall_time_s', float('nan')):.1f} s."
+            )
+        elif m is not None:
             chosen = "; ".join(
                 f"channel {k + 1}: gain {ch['gain']:g}"
                 + ("" if ch["peak"] is None else f", peak (xz, xp) = {tuple(ch['peak'])}")

@@ -29,7 +29,7 @@ from varload.machines import MACHINES, Machine, ReferenceKind
 from varload.machines import file as machine_file
 
 from . import claims
-from .build import METHODS, VARIANTS, later, prepare_build, variants_for
+from .build import DEFAULT_METHODS, default_variants, later, prepare_build, variants_for
 from .claim_table import LONG_HORIZON, claim_rows
 from .figures import mu_figures, representative_figures, study_figures
 from .metrics import RECORD, load_runs, per_vertex, vertex_metrics
@@ -55,11 +55,13 @@ class Study:
         return self.design or self.wiring
 
 
-def _studies(machines: dict[str, Machine] = MACHINES, variants=VARIANTS) -> list[Study]:
+def _studies(machines: dict[str, Machine] = MACHINES, variants=None) -> list[Study]:
     """Per machine, on the design grid: without K, K in each wiring (and, where the additive
     wiring shapes the reference by M(s), the same loop with K disabled: K's own share) and each
     variant's K (``build.VARIANTS`` made for it, additive wiring); then on unseen vertices without
-    and with each additive K; then the long nominal runs of the step references."""
+    and with each additive K; then the long nominal runs of the step references. ``variants``
+    default: ``build.default_variants()``."""
+    variants = default_variants() if variants is None else variants
 
     def ssp(name, wiring):
         return f"{name}_prefilter" if wiring else f"{name}_nominal"
@@ -195,12 +197,13 @@ def run_study(
     fmus: str = "native",
     interval: float | None = None,
     machines: dict[str, Machine] | None = None,
-    methods=METHODS,
+    methods=DEFAULT_METHODS,
 ) -> dict:
     """The whole study into ``out``; returns the summary written to ``out/metrics.json``.
 
-    ``methods``: the design methods whose K are studied (``build.METHODS``, default every one: the
-    paper's designs and, beside them, each ``build.VARIANTS`` of the others).
+    ``methods``: the design methods whose K are studied (some of ``build.METHODS``, default
+    ``build.DEFAULT_METHODS``: the paper's designs and, beside them, each ``build.VARIANTS`` of the
+    others; minimax is opt-in).
 
     ``machines``: {system: Machine} to study (default the paper's ``MACHINES``; a machine file's
     machine, ``machines.file.load``, studies the user's: its designs, units, vertices and claims).
@@ -212,7 +215,8 @@ def run_study(
     t_start = time.perf_counter()
     machines = MACHINES if machines is None else machines
     variants = variants_for(methods)  # an unknown method fails here, before any work
-    studies_of = _studies(machines, variants) if machines is not MACHINES or variants != VARIANTS else STUDIES
+    default = machines is MACHINES and variants == default_variants()
+    studies_of = STUDIES if default else _studies(machines, variants)
     horizons = horizons or {name: m.stop_time for name, m in machines.items()}
     # a bad interval fails here, before any work
     interval = output_interval(step, [*horizons.values(), *([LONG_HORIZON] if long_runs else [])], interval)
@@ -395,18 +399,18 @@ def _design_summary(c: dict) -> dict:
         "wall_time_s",
     )
     summary = {k: c[k] for k in keys if k in c}
-    m = c.get("method")  # the multimodel record; its candidates stay in the design file
+    m = c.get("method")  # the multimodel or minimax record; its candidates stay in the design file
     summary["method"] = "paper" if m is None else m["method"]
     if m is not None:
         summary["method_settings"] = {
-            "chosen": m["chosen"],
             "rs_max": m["settings"]["rs_max"],
             "decay": m["settings"]["decay"],
             "effort": m["settings"]["effort"],
+            "signals": m["settings"].get("signals", "derivatives"),
             "candidates": len(m["candidates"]),
             "candidates_failed": len(m["candidates_failed"]),
             "objective_per_channel": m["objective_per_channel"],
-        }
+        } | {key: m[key] for key in ("chosen", "tuned_channels", "structure") if key in m}  # multimodel's, minimax's
     if "order" in c:  # --order N: the reduced K and every check it loses, by name
         summary["order"] = c["order"]
     return summary

@@ -123,6 +123,7 @@ def design(
     method: str = "paper",
     order: int | None = None,
     tuned: dict | None = None,
+    settings: dict | None = None,
 ) -> Design:
     """Run the pipeline for ``system`` and return the checked design.
 
@@ -158,7 +159,10 @@ def design(
     tuned : dict, optional
         ``checks["method"]`` of an earlier design of ``method`` with the same other arguments but
         ``order``: its choice of weights is re-synthesised without the search (the same K; the
-        main job's reduced design reuses its full design's search; multimodel only).
+        main job's reduced design reuses its full design's search).
+    settings : dict, optional
+        The method's settings (fields of ``multimodel.Settings`` or ``minimax.Settings``; the
+        others at their defaults), recorded in ``checks["method"]["settings"]``.
     order : int, optional
         K itself replaced by the balanced truncation of each channel to this many states
         (``checks["order"]`` names every check the reduced K loses; the design is still
@@ -181,6 +185,12 @@ def design(
         raise ValueError(f"system {system!r}: expected one of {SYSTEMS}")
     if method not in METHODS:
         raise ValueError(f"method {method!r}: expected one of {METHODS}")
+    if settings and method == "paper":
+        raise ValueError("settings are a method's (multimodel, minimax): the paper's method has none")
+    if settings:  # refused before any work
+        fields = set(importlib.import_module(f".{TUNERS[method]}", __package__).Settings.__dataclass_fields__)
+        if set(settings) - fields:
+            raise ValueError(f"{method} settings {sorted(set(settings) - fields)}: expected some of {sorted(fields)}")
     if method != "paper" and wiring != "additive":
         raise ValueError(f"method {method!r} is for the additive wiring only (the error wiring: method 'paper')")
     if wiring not in machines.WIRINGS:
@@ -238,12 +248,13 @@ def design(
         rs.append(robust_stability_index(G0[k], ch.K, weights.W1[k], W2k))
     method_record = None
     if method != "paper":  # the method chooses each channel's performance weight (TUNERS)
-        tune = importlib.import_module(f".{TUNERS[method]}", __package__).tune
+        module = importlib.import_module(f".{TUNERS[method]}", __package__)
         provisional = Design(
             machine.name, None, channels, weights, G0, omega, grid, y_star, E, d, loops, machine=machine
         )
         provisional.checks["gamma_lower_bound_per_channel"] = lower
-        channels, We, method_record = tune(provisional) if tuned is None else tune(provisional, replay=tuned)
+        chosen = module.Settings(**settings) if settings else None
+        channels, We, method_record = module.tune(provisional, chosen, replay=tuned)
         weights = Weights(weights.M, We, weights.Wu, weights.W1, weights.W2, weights.Wi, weights.rho, weights.wiring)
         rs = [robust_stability_index(G0[k], ch.K, weights.W1[k], None) for k, ch in enumerate(channels)]
     order_record = None

@@ -56,6 +56,10 @@ class Settings:
     decay: float = 0.3  # 1/s: every vertex loop's slowest pole, at least this fast (multimodel's)
     dt: float = 0.05  # s: the linear simulation's step (multimodel's)
     derivatives: int = 2  # signals: the reference's derivatives 0 .. derivatives
+    # "derivatives", "e0" (each vertex's own error without K on the nonlinear loop) or "both":
+    # multimodel.vertex_signals
+    signals: str = "derivatives"
+    channels: tuple | None = None  # the outputs whose K is tuned (None: every one); the others keep the paper K
     effort: float | None = None  # |K e| at most this times the paper K's (None: multimodel.EFFORT_LIMIT)
     rs_max: float | None = None  # RS index over the paper's cover at most this (None: not imposed)
     maxiter: int = 25  # SLSQP iterations per start and active-set round
@@ -165,15 +169,22 @@ class ChannelProblem:
     UNSTABLE = 1e3  # the objective of a vertex loop that is not stable (finite, for SLSQP)
     margin = 0.01  # 1/s: the search keeps this much more decay, as SLSQP ends a little outside the boundary
 
-    def __init__(self, d, k: int, settings: Settings, control):
+    def __init__(self, d, k: int, settings: Settings, control, signals: np.ndarray | None = None):
         machine = control.machine
         self.settings, self.k = settings, k
-        t = np.arange(0.0, machine.stop_time + settings.dt / 2, settings.dt)
+        t = problem_times(control, settings)
+        if signals is None:  # every channel's (tune computes them once for all)
+            signals = mm.vertex_signals(
+                control, d.grid.params(machine.base()), t, settings.derivatives, settings.signals
+            )
         loops = [LinearLoop(lp.A, lp.B[:, [k]], lp.C[[k]], lp.z_eq, lp.ybar_eq) for lp in d.loops]
-        self.ev = mm._Evaluator(loops, t, mm._signals(control, t, settings.derivatives)[:, :, [k]], machine.settle)
+        self.all_signals = signals[..., [k]]
+        self.ev = mm._Evaluator(loops, t, self.all_signals, machine.settle)
         self.all_loops = loops
         self.ABC = [np.array([getattr(lp, m) for lp in loops]) for m in "ABC"]  # (V, n, .) for decay_rates
-        self.G0, self.W1, self.omega = d.G0[k], d.weights.W1[k], d.omega
+        # the RS constraint on a grid 6x the design's (200 points missed the peak by 2.5 %): G0 and W1 fixed
+        self.omega = np.logspace(np.log10(d.omega[0]), np.log10(d.omega[-1]), 6 * d.omega.size)
+        self.G0w, self.W1w = response(d.G0[k], self.omega), response(d.weights.W1[k], self.omega)
         self.paper_K = ct.ss(d.channels[k].K)
         worst, effort, rates = self.evaluate(self.paper_K)
         self.paper_rate = float(rates.min())
@@ -184,6 +195,8 @@ class ChannelProblem:
     def restrict(self, vertices) -> None:
         """Simulate these vertex indices only (an active set; None: every vertex)."""
         self.ev.loops = self.all_loops if vertices is None else [self.all_loops[i] for i in vertices]
+        if self.all_signals.ndim == 4:  # each vertex's own signals go with its loop
+            self.ev.signals = self.all_signals if vertices is None else self.all_signals[list(vertices)]
 
     def decay_rates(self, K) -> np.ndarray:
         """-max Re(pole) of every vertex loop with K (all of them, whatever the active set): the
@@ -201,15 +214,17 @@ class ChannelProblem:
         """(worst |e| after the window per vertex and signal (V, S), largest |K e| per signal over the
         vertices (S,), slowest decay rate per vertex (V,))."""
         if not all(np.isfinite(np.asarray(m, float)).all() for m in (K.A, K.B, K.C, K.D)):
-            V, S = len(self.ev.loops), self.ev.signals.shape[0]  # a step of SLSQP overflowed exp(.)
+            V, S = len(self.ev.loops), self.ev.signals.shape[-3]  # a step of SLSQP overflowed exp(.)
             return np.full((V, S), np.inf), np.full(S, np.inf), np.full(V, -self.UNSTABLE)
         vals, rates = self.ev.evaluate(K, self.settings.decay)
         return vals[:, 0, :, 0], self.ev.effort[:, 0, :, 0].max(axis=0), rates
 
     def rs_index(self, K) -> float:
         """max over the design's frequencies of |W1 T0|, T0 = G0 K / (1 + G0 K)."""
-        L = response(self.G0, self.omega) * mm.response_ss(ct.ss(K), self.omega)
-        return float(np.max(np.abs(response(self.W1, self.omega) * L / (1 + L))))
+        if not all(np.isfinite(np.asarray(m, float)).all() for m in (K.A, K.B, K.C, K.D)):
+            return self.UNSTABLE  # a step of SLSQP overflowed exp(.)
+        L = self.G0w * mm.response_ss(ct.ss(K), self.omega)
+        return float(np.max(np.abs(self.W1w * L / (1 + L))))
 
     def objectives(self, x):
         worst, _, _ = self.evaluate(structured(x, self.settings.sections))
@@ -228,14 +243,20 @@ class ChannelProblem:
     def starts(self, w_r: float | None) -> dict:
         """Named starting points: a static gain (its sections at rest: zero numerators, poles at the
         reference frequency damped to the decay margin, and at 1 rad/s), and the paper K fitted by
-        the structure on 0.1-30 rad/s (it loses the decay margin: SLSQP has to restore it)."""
+        the structure on 0.1-30 rad/s and on 0.001-30 rad/s (they lose the decay margin: SLSQP has
+        to restore it)."""
         s, st = self.settings.sections, self.settings
         x = np.zeros(1 + 4 * s)
         x[0] = 1.0
         for j in range(s):
             w = w_r if (j == 0 and w_r is not None) else 1.0
             x[1 + 4 * j : 3 + 4 * j] = np.log(w), np.log(max(1.5 * st.decay / w, 0.05) if j == 0 else 1.0)
-        return {"static gain 1": x, "paper K fitted on 0.1-30 rad/s": fit(self.paper_K, s, np.logspace(-1, 1.5, 150))}
+        return {
+            "static gain 1": x,
+            "paper K fitted on 0.1-30 rad/s": fit(self.paper_K, s, np.logspace(-1, 1.5, 150)),
+            # down to 1e-3 rad/s: the paper K's low-frequency gain, which a constant part of e_0 needs (zm)
+            "paper K fitted on 0.001-30 rad/s": fit(self.paper_K, s, np.logspace(-3, 1.5, 250)),
+        }
 
     def solve(self, x0: np.ndarray) -> tuple[np.ndarray, float, list]:
         """``epigraph`` with the simulated vertices an active set (a cutting-plane loop; the decay
@@ -260,7 +281,43 @@ class ChannelProblem:
         return x, float(per_vertex.max()), rounds
 
 
-def tune(d, settings: Settings | None = None):
+def problem_times(control, settings: Settings) -> np.ndarray:
+    """The linear simulation's times: 0 .. the machine's stop time every ``settings.dt``."""
+    return np.arange(0.0, control.machine.stop_time + settings.dt / 2, settings.dt)
+
+
+def tuned_channels(settings: Settings, outputs) -> list[int]:
+    """The indices of the outputs ``settings.channels`` names (None: every one).
+
+    Raises
+    ------
+    ValueError : a name that is not one of ``outputs``
+    """
+    if settings.channels is None:
+        return list(range(len(outputs)))
+    unknown = [c for c in settings.channels if c not in outputs]
+    if unknown or not settings.channels:
+        raise ValueError(f"minimax: channels {list(settings.channels)}: expected some of {list(outputs)}")
+    return [k for k, name in enumerate(outputs) if name in settings.channels]
+
+
+def _channels(d, parameters, sections: int) -> list:
+    """The design's channels with K of the ``structured`` ``parameters`` per channel (None: the
+    paper's channel kept), the paper's gamma kept for the mu analysis' scaling."""
+    from .synthesis import ChannelDesign, augmented_plant, closed_loop, hinf_norm
+
+    out, w = [], d.weights
+    for k, (ch, x) in enumerate(zip(d.channels, parameters)):
+        if x is None:
+            out.append(ch)
+            continue
+        K = structured(np.asarray(x, float), sections)
+        P = augmented_plant(d.G0[k], w.W1[k], None, w.M[k], w.We[k], w.Wu[k], rho=w.rho)
+        out.append(ChannelDesign(K, ch.gamma_opt, ch.gamma, hinf_norm(closed_loop(P, K)), ch.rcond, True))
+    return out
+
+
+def tune(d, settings: Settings | None = None, replay: dict | None = None):
     """Tune a ``settings.sections``-section K per channel of the paper-method design ``d`` on its
     vertex loops (module docstring) and return the channels and the method's record.
 
@@ -268,34 +325,52 @@ def tune(d, settings: Settings | None = None):
     ----------
     d : design.Design
         The paper-method design (vertex loops, G0, cover W1, K per channel).
-    settings : Settings, optional
-        The method's settings.
+    settings : Settings or dict, optional
+        The method's settings (a dict: Settings' fields).
+    replay : dict, optional
+        The record of an earlier search on the same design: its K are re-made from the recorded
+        parameters without the search (the same K; the main job's later designs reuse it).
 
     Returns
     -------
     (list of synthesis.ChannelDesign, list, dict)
         The channels (K replaced, the paper's gamma kept for the mu analysis' scaling), the
-        paper's performance weights We (kept: ``design.TUNERS``' contract) and the record (settings, objective per channel and signal, decay, effort, RS index, every start).
+        paper's performance weights We (kept: ``design.TUNERS``' contract) and the record (settings,
+        objective per channel and signal, decay, effort, RS index, every start).
 
     Raises
     ------
     ArithmeticError
-        No start of a channel ends feasible (decay and effort), named in the message.
+        No start of a channel ends feasible (decay, effort, RS), named in the message.
+    ValueError
+        ``settings.channels`` names no output, or ``settings.signals`` no kind.
     """
     from varload.controllers.systems import control_for
 
-    from .synthesis import ChannelDesign, augmented_plant, closed_loop, hinf_norm
-
-    settings = settings or Settings()
     start = time.perf_counter()
+    if replay is not None:
+        sections = replay["settings"]["sections"]
+        channels = _channels(d, [c["parameters"] for c in replay["channels"]], sections)
+        replayed = {"search_seconds": replay["seconds"], "seconds": time.perf_counter() - start}
+        return channels, d.weights.We, replay | replayed | {"replayed": "the recorded parameters, without the search"}
+    settings = Settings(**settings) if isinstance(settings, dict) else settings or Settings()
     control = control_for(d.machine if d.machine is not None else d.system)
-    channels, per_channel = [], []
-    for k, ch in enumerate(d.channels):
-        prob = ChannelProblem(d, k, settings, control)
+    machine = control.machine
+    tuned = tuned_channels(settings, machine.outputs)
+    signals = mm.vertex_signals(
+        control, d.grid.params(machine.base()), problem_times(control, settings), settings.derivatives, settings.signals
+    )
+    signal_seconds = time.perf_counter() - start
+    per_channel, previous = [], None
+    for k in range(len(d.channels)):
+        prob = ChannelProblem(d, k, settings, control, signals)
+        if k not in tuned:  # the paper's K kept: its own numbers, for the record
+            per_channel.append(_summary(prob, prob.paper_K, None, []))
+            continue
         runs, best = [], None
-        starts = prob.starts(control.machine.reference_omega)
-        if channels:  # the channels' loops are alike (G0 of eq 7 with their own gains): the last result
-            starts[f"channel {k}'s result"] = np.asarray(per_channel[-1]["parameters"])
+        starts = prob.starts(machine.reference_omega)
+        if previous is not None:  # the channels' loops are alike (G0 of eq 7 with their own gains): the last result
+            starts[f"channel {previous + 1}'s result"] = np.asarray(per_channel[previous]["parameters"])
         for name, x0 in starts.items():
             x, value, rounds = prob.solve(x0)
             prob.margin = 0.0  # judged on the constraints themselves
@@ -305,44 +380,49 @@ def tune(d, settings: Settings | None = None):
             runs.append({"start": name, "start_objective": float(np.max(prob.objectives(x0))), "objective": value})
             runs[-1] |= {"channel": k + 1, "feasible": feasible, "smallest_margin": margin, "rounds": rounds}
             runs[-1]["outcome"] = (
-                "feasible" if feasible else "infeasible: a vertex decays too slowly or |K e| too large"
+                "feasible" if feasible else "infeasible: a vertex decays too slowly, |K e| too large or RS above rs_max"
             )
             if feasible and (best is None or value < best[1]):
                 best = (x, value)
         if best is None:
-            raise ArithmeticError(f"minimax: channel {k + 1}: no start ends feasible (decay, effort): {runs}")
-        K = structured(best[0], settings.sections)
-        worst, effort, rates = prob.evaluate(K)
-        w = d.weights
-        P = augmented_plant(d.G0[k], w.W1[k], None, w.M[k], w.We[k], w.Wu[k], rho=w.rho)
-        achieved = hinf_norm(closed_loop(P, K))
-        channels.append(ChannelDesign(K, ch.gamma_opt, ch.gamma, achieved, ch.rcond, True))
-        per_channel.append(
-            {
-                "objective": float(np.max(worst / prob.ref)),
-                "objective_per_signal": (worst / prob.ref).max(axis=0).tolist(),
-                "paper_K_worst_per_signal": prob.ref.tolist(),
-                "effort_ratio": float(np.max(effort / prob.ref_effort)),
-                "decay_rate_min": float(rates.min()),
-                "paper_K_decay_rate_min": prob.paper_rate,
-                "rs_index": prob.rs_index(K),
-                "parameters": best[0].tolist(),
-                "starts": runs,
-            }
-        )
+            raise ArithmeticError(f"minimax: channel {k + 1}: no start ends feasible (decay, effort, RS): {runs}")
+        per_channel.append(_summary(prob, structured(best[0], settings.sections), best[0], runs))
+        previous = k
+    channels = _channels(d, [c["parameters"] for c in per_channel], settings.sections)
+    kinds = {"derivatives": "the reference's derivatives", "e0": "each vertex's own error without K", "both": "both"}
     record = {
         "method": "minimax",
         "settings": asdict(settings) | {"effort": per_channel and prob.effort_limit},
         "models": f"{len(d.loops)} set-point linearised vertex loops, each channel alone",
         "structure": f"{settings.sections} second-order sections + D per channel ({2 * settings.sections} states)",
-        "objective": "per channel: max over the vertices and the reference's derivatives of the worst |e| after "
-        "the settling window, divided by the paper K's worst for that derivative",
+        "tuned_channels": [machine.outputs[k] for k in tuned],
+        "objective": f"per channel: max over the vertices and the signals ({kinds[settings.signals]}) of the worst "
+        "|e| after the settling window, divided by the paper K's worst over the vertices for that signal",
         "objective_per_channel": [c["objective"] for c in per_channel],
         "decay_rate_min": min(c["decay_rate_min"] for c in per_channel),
         "paper_K_decay_rate_min": min(c["paper_K_decay_rate_min"] for c in per_channel),
         "candidates": [r for c in per_channel for r in c["starts"]],
         "candidates_failed": [r for c in per_channel for r in c["starts"] if not r["feasible"]],
         "channels": per_channel,
+        "signal_seconds": signal_seconds,
         "seconds": time.perf_counter() - start,
     }
     return channels, d.weights.We, record  # the paper's weights kept: K is not an H-infinity synthesis
+
+
+def _summary(prob: ChannelProblem, K, parameters, runs) -> dict:
+    """One channel's record: K's objective per signal, effort, decay and RS index against the paper K's."""
+    prob.restrict(None)
+    worst, effort, rates = prob.evaluate(K)
+    return {
+        "tuned": parameters is not None,
+        "objective": float(np.max(worst / prob.ref)),
+        "objective_per_signal": (worst / prob.ref).max(axis=0).tolist(),
+        "paper_K_worst_per_signal": prob.ref.tolist(),
+        "effort_ratio": float(np.max(effort / prob.ref_effort)),
+        "decay_rate_min": float(rates.min()),
+        "paper_K_decay_rate_min": prob.paper_rate,
+        "rs_index": prob.rs_index(K),
+        "parameters": None if parameters is None else np.asarray(parameters).tolist(),
+        "starts": runs,
+    }

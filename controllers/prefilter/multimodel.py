@@ -63,11 +63,39 @@ class Settings:
     decay: float = 0.3  # 1/s: every vertex loop's slowest pole, at least this fast
     dt: float = 0.05  # s: the linear simulation's step (zero-order hold, exact)
     derivatives: int = 2  # signals: the reference's derivatives 0 .. derivatives
+    signals: str = "derivatives"  # or "e0" (each vertex's own error without K) or "both" (vertex_signals)
     gains: tuple = (0.7, 1.0, 1.4, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0, 128.0, 256.0)  # c
     peaks: tuple = ((0.5, 0.05), (0.5, 0.02), (1.0, 0.05), (0.25, 0.05), (1.0, 0.1), (1.0, 0.2), (2.0, 0.4))  # (xz, xp)
     sweeps: int = 1
     effort: float | None = None  # |K e| over the horizon, at most this times the paper K's (None: EFFORT_LIMIT)
     coupling: float = 0.01  # another channel's objective may rise by this much (the SCARA's coupled joints)
+
+
+SIGNALS = ("derivatives", "e0", "both")  # the test signals' kinds (``vertex_signals``)
+
+
+def vertex_signals(control, params, t: np.ndarray, derivatives: int, kind: str = "derivatives") -> np.ndarray:
+    """The vertex loops' test signals of ``kind``, channel k driving channel k: "derivatives" the
+    reference's (``_signals``, (S, T, p), every vertex alike), "e0" each vertex's own error without K
+    on the nonlinear loop (``vertex_error.loop_errors`` at ``params``, (V, 1, T, p)), "both" the two
+    (V, S + 1, T, p).
+
+    Raises
+    ------
+    ValueError : an unknown kind
+    """
+    if kind not in SIGNALS:
+        raise ValueError(f"signals {kind!r}: expected one of {SIGNALS}")
+    deriv = _signals(control, t, derivatives)
+    if kind == "derivatives":
+        return deriv
+    from .vertex_error import loop_errors
+
+    _, e0 = loop_errors(control, params, float(t[1] - t[0]))
+    e0 = e0[:, None, : t.size]
+    if kind == "e0":
+        return e0
+    return np.concatenate([np.broadcast_to(deriv, (len(params), *deriv.shape)), e0], axis=1)
 
 
 def _signals(control, t: np.ndarray, derivatives: int) -> np.ndarray:
@@ -81,7 +109,8 @@ def _signals(control, t: np.ndarray, derivatives: int) -> np.ndarray:
 
 
 class _Evaluator:
-    """The vertex loops closed by a diagonal K and their responses to the test signals."""
+    """The vertex loops closed by a diagonal K and their responses to the test signals: ``signals``
+    (S, T, p) the same for every vertex, or (V, S, T, p) each vertex's own (``vertex_signals``)."""
 
     def __init__(self, loops, t, signals, settle):
         self.loops = loops
@@ -103,7 +132,8 @@ class _Evaluator:
         """(worst |e| after the window per vertex, channel, signal, excited channel: shape
         (V, p_out, S, p_in), slowest decay rate per vertex); all vertices stepped at once.
         ``self.effort`` is then the largest |K e| over the whole horizon, same shape."""
-        V, (S, T, p) = len(self.loops), self.signals.shape
+        V, (S, T, p) = len(self.loops), self.signals.shape[-3:]
+        own = self.signals.ndim == 4  # each vertex's own signals
         parts, us = [], []
         for lp in self.loops:
             parts.append(self.closed(K, lp))
@@ -125,19 +155,20 @@ class _Evaluator:
         Cc = np.array([parts[i][2] for i in idx])
         Cu = np.array([us[i][0] for i in idx])
         Du = us[0][1]
-        # every (signal, excited channel) as one column: U[j] is (p, S p)
-        U = np.zeros((T, p, S * p))
+        # every (signal, excited channel) as one column: U[j] is (p, S p), or (V, p, S p) for own signals
+        U = np.zeros((idx.size, T, p, S * p) if own else (T, p, S * p))
         for s in range(S):
             for k in range(p):
-                U[:, k, s * p + k] = self.signals[s, :, k]
-        BU = Bd[None] @ U[:, None]  # (T, V, N, S p)
+                U[..., k, s * p + k] = self.signals[idx, s, :, k] if own else self.signals[s, :, k]
+        BU = np.moveaxis(Bd[:, None] @ U, 1, 0) if own else Bd[None] @ U[:, None]  # (T, V, N, S p)
+        U = np.moveaxis(U, 1, 0) if own else U[:, None]  # (T, V or 1, p, S p)
         X = np.zeros((Ad.shape[0], N, S * p))
         worst = np.zeros((Ad.shape[0], p, S * p))
         effort = np.zeros((Ad.shape[0], p, S * p))
         for j in range(T):
             if self.keep[j]:
-                worst = np.maximum(worst, np.abs(Cc @ X + U[j][None]))
-            effort = np.maximum(effort, np.abs(Cu @ X + (Du @ U[j])[None]))
+                worst = np.maximum(worst, np.abs(Cc @ X + U[j]))
+            effort = np.maximum(effort, np.abs(Cu @ X + Du @ U[j]))
             X = Ad @ X + BU[j]
         out[ok] = worst.reshape(-1, p, S, p)
         self.effort[ok] = effort.reshape(-1, p, S, p)
@@ -251,7 +282,8 @@ def tune(d, settings: Settings | None = None, replay: dict | None = None):
     w_r = machine.reference_omega
     w = d.weights
     t = np.arange(0.0, machine.stop_time + settings.dt / 2, settings.dt)
-    ev = _Evaluator(d.loops, t, _signals(control, t, settings.derivatives), machine.settle)
+    signals = vertex_signals(control, d.grid.params(machine.base()), t, settings.derivatives, settings.signals)
+    ev = _Evaluator(d.loops, t, signals, machine.settle)
     diag = np.arange(n)
 
     def score(Ks):
@@ -321,8 +353,8 @@ def tune(d, settings: Settings | None = None, replay: dict | None = None):
         "method": "multimodel",
         "settings": asdict(settings) | {"effort": effort_limit},
         "models": f"{len(d.loops)} set-point linearised vertex loops",
-        "objective": "per channel: max over the reference's derivatives 0..2 of the worst |e| after the settling "
-        "window over the vertices, divided by the paper K's",
+        "objective": f"per channel: max over the signals ({settings.signals}: vertex_signals) of the worst |e| "
+        "after the settling window over the vertices, divided by the paper K's",
         "objective_per_channel": (vals / ref).max(axis=1).tolist(),
         "objective_per_channel_and_signal": (vals / ref).tolist(),
         "effort_ratio_per_channel": effort.tolist(),

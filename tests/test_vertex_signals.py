@@ -1,0 +1,160 @@
+"""Each vertex's own error without K (controllers/prefilter/vertex_error.py) as the multi-model
+methods' signal, minimax's channel selection and replay, and its opt-in variant in the main job."""
+
+from __future__ import annotations
+
+import control as ct
+import numpy as np
+import pytest
+from scipy.signal import lsim
+
+from varload.controllers.prefilter import minimax as mx
+from varload.controllers.prefilter import multimodel as mm
+from varload.controllers.prefilter.vertex_error import loop_errors
+from varload.controllers.systems import control_for
+
+
+@pytest.fixture(scope="module")
+def paper_crane():
+    from varload.controllers.prefilter.design import design
+
+    return design("crane", n_freq=60)
+
+
+def test_e0_through_the_vertex_loop_predicts_the_nonlinear_loop_with_K(paper_crane):
+    # So_i e_0,i on the set-point linearised loop (the evaluator, zero-order hold at 50 ms) against the
+    # nonlinear loop with the paper K at the grid's corner m = 1.6, M = 0.2 (zm's e_0 has a 4-5 m constant
+    # part there): measured within 2.4 % (xm) and 5.7 % (zm), the docs' table's order; 10 % allowed
+    d, control = paper_crane, control_for("crane")
+    machine = control.machine
+    i = next(j for j, p in enumerate(d.grid.params(machine.base())) if (p.m, p.M) == (1.6, 0.2))
+    p = d.grid.params(machine.base())[i]
+    t, e0 = loop_errors(control, [p], 0.05)
+    _, eK = loop_errors(control, [p], 0.05, prefilter=d.K)
+    ev = mm._Evaluator([d.loops[i]], t, e0[:, None], machine.settle)
+    vals, _ = ev.evaluate(d.K, 0.3)
+    predicted = vals[0, [0, 1], 0, [0, 1]]
+    keep = t >= machine.settle - 1e-9
+    measured = np.abs(eK[0][keep]).max(axis=0)
+    assert predicted == pytest.approx(measured, rel=0.10)
+    assert np.all(measured < 0.6 * np.abs(e0[0][keep]).max(axis=0))  # K acts: the check is not e_0 against itself
+
+
+def test_vertex_signals_stack_the_derivatives_and_e0():
+    control = control_for("crane")
+    base = control.machine.base()
+    t = np.arange(0.0, control.machine.stop_time + 0.25, 0.5)
+    params = [base, base.with_values(m=1.6, M=0.2)]
+    both = mm.vertex_signals(control, params, t, 2, "both")
+    assert both.shape == (2, 4, t.size, 2)
+    assert np.array_equal(both[1, :3], mm._signals(control, t, 2))  # every vertex's derivatives alike
+    assert np.array_equal(both[:, 3], loop_errors(control, params, 0.5)[1])  # then its own e_0
+    assert np.abs(both[0, 3]).max() < 1e-6 < np.abs(both[1, 3]).max()  # none at p0, metres at a corner
+    with pytest.raises(ValueError, match="signals 'e1'"):
+        mm.vertex_signals(control, params, t, 2, "e1")
+
+
+def test_own_signals_evaluation_equals_lsim_and_follows_the_active_set(paper_crane):
+    # each vertex driven by its own signal: e = (1 + G_i K)^-1 s_i by python-control and scipy's lsim
+    d = paper_crane
+    control = control_for("crane")
+    t = mx.problem_times(control, mx.Settings())
+    rng = np.random.default_rng(5)
+    own = np.cumsum(rng.normal(size=(len(d.loops), 2, t.size, 2)), axis=2) * 0.05  # random walks, per vertex
+    prob = mx.ChannelProblem(d, 1, mx.Settings(), control, own)
+    x = prob.starts(2.0)["static gain 1"].copy()
+    x[3:5] = 0.4, -0.2
+    K = mx.structured(x, 2)
+    worst, _, _ = prob.evaluate(K)
+    for i in (0, 37):
+        lp = prob.ev.loops[i]
+        So = ct.ss(ct.feedback(ct.ss([], [], [], [[1.0]]), ct.ss(lp.A, lp.B, lp.C, 0) * K))
+        for j in range(2):
+            _, e, _ = lsim((So.A, So.B, So.C, So.D), own[i, j, :, 1], t, interp=False)
+            assert worst[i, j] == pytest.approx(np.abs(e[prob.ev.keep]).max(), abs=1e-9)
+    prob.restrict([37, 0])  # the active set takes each vertex's own signal with its loop
+    assert np.array_equal(prob.evaluate(K)[0], worst[[37, 0]])
+    prob.restrict(None)
+    assert np.array_equal(prob.evaluate(K)[0], worst)
+
+
+def test_tuned_channels_by_name():
+    outputs = ("xm", "zm")
+    assert mx.tuned_channels(mx.Settings(), outputs) == [0, 1]
+    assert mx.tuned_channels(mx.Settings(channels=("zm",)), outputs) == [1]
+    with pytest.raises(ValueError, match="channels \\['q1'\\]"):
+        mx.tuned_channels(mx.Settings(channels=("q1",)), outputs)
+    with pytest.raises(ValueError, match="expected some of"):
+        mx.tuned_channels(mx.Settings(channels=()), outputs)
+
+
+def test_a_replayed_minimax_design_remakes_its_K_and_keeps_the_paper_channel(paper_crane):
+    from varload.controllers.prefilter.design import design
+
+    x = np.array([1.5, np.log(2.0), np.log(0.6), 0.3, -0.1, 0.0, np.log(0.9), 0.05, 0.0])
+    record = {"settings": {"sections": 2}, "channels": [{"parameters": x.tolist()}, {"parameters": None}], "seconds": 9}
+    d = design("crane", n_freq=60, method="minimax", tuned=record)
+    paper_zm = paper_crane.channels[1].K
+    assert d.K.nstates == 4 + paper_zm.nstates
+    for m in "ABCD":
+        assert np.array_equal(getattr(d.channels[0].K, m), getattr(mx.structured(x, 2), m))  # bit for bit
+        assert np.array_equal(getattr(d.channels[1].K, m), getattr(paper_zm, m))
+    assert d.checks["method"]["replayed"] and d.checks["method"]["search_seconds"] == 9
+
+
+def test_design_refuses_unknown_or_misplaced_settings():
+    from varload.controllers.prefilter.design import design
+
+    with pytest.raises(ValueError, match="minimax settings \\['signal'\\]"):
+        design("crane", method="minimax", settings={"signal": "e0"})
+    with pytest.raises(ValueError, match="the paper's method has none"):
+        design("crane", settings={"rs_max": 0.9})
+
+
+def test_minimax_variant_is_opt_in_and_carries_its_settings(monkeypatch, tmp_path):
+    from varload.study import build, reproduce
+    from varload.study.cli import build_parser
+
+    (variant,) = [v for v in build.variants_for(("paper", "minimax"))]
+    assert variant.systems == ("crane",) and dict(variant.settings)["signals"] in mm.SIGNALS
+    assert all(v.method != "minimax" for v in build.variants_for(build.DEFAULT_METHODS))
+    assert build_parser().parse_args(["reproduce"]).methods == build.DEFAULT_METHODS
+    assert build_parser().parse_args(["reproduce", "--methods", "paper,minimax"]).methods == ("paper", "minimax")
+    labels = {s.label for s in reproduce._studies(variants=(variant,))}
+    assert {"crane_minimax", "crane_unseen_minimax"} <= labels and not any("scara_minimax" in x for x in labels)
+    assert not any("minimax" in s.label for s in reproduce.STUDIES)  # the default job has none
+
+    seen = []
+
+    class Made:
+        checks = {"method": {"recorded": True}}
+
+        def save(self, path):
+            seen.append(path)
+
+    def fake(system, **kw):
+        seen.append(kw)
+        return Made()
+
+    monkeypatch.setattr("varload.controllers.prefilter.design.design", fake)
+    build.design_into("crane", "additive", "minimax", [(None, tmp_path / "a.json")], variant.settings)
+    assert seen[0]["settings"] == dict(variant.settings) and seen[0]["method"] == "minimax"
+
+
+def test_the_report_names_what_a_minimax_design_tuned():
+    from varload.study.report import method_sentences
+    from varload.study.reproduce import _design_summary
+
+    record = {
+        "method": "minimax",
+        "settings": {"rs_max": 0.95, "decay": 0.3, "effort": 2.0, "signals": "both"},
+        "candidates": [1, 2, 3],
+        "candidates_failed": [],
+        "objective_per_channel": [0.22, 1.0],
+        "tuned_channels": ["xm"],
+        "structure": "2 second-order sections + D per channel (4 states)",
+    }
+    summary = _design_summary({"method": record, "wall_time_s": 80.0})
+    (line,) = [x for x in method_sentences({"crane_minimax": summary}) if x]
+    assert line.startswith("crane_minimax: a fixed-structure K (2 second-order sections")
+    assert "on xm, the paper's K on the others" in line and "driven by both" in line and "0.220 / 1.000" in line
