@@ -139,3 +139,23 @@ def test_minimax_crane_design_K_of_8_states_meets_its_constraints():
     # beat the paper K's 11 (1.92 measured, docs/design.md): the test holds the measured ranking
     assert m["objective_per_channel"][0] < 0.5
     assert 1.0 < m["objective_per_channel"][1] < 2.5
+
+
+@pytest.mark.slow
+def test_minimax_crane_main_job_design_tunes_xm_on_e0_and_keeps_the_paper_zm():
+    # the main job's variant (study.build.MINIMAX_CRANE): xm's 4-state K tuned on each vertex's own e_0
+    # with the RS index over the cover at most 0.95; zm keeps the paper's K (no 4-state zm K reached it)
+    from varload.controllers.prefilter.design import design
+    from varload.study.build import MINIMAX_CRANE
+
+    d = design("crane", method="minimax", settings=dict(MINIMAX_CRANE))
+    paper = design("crane")
+    m = d.checks["method"]
+    assert m["tuned_channels"] == ["xm"] and m["settings"]["signals"] == "e0"
+    assert d.K.nstates == 4 + paper.channels[1].K.nstates
+    assert np.array_equal(d.channels[1].K.A, paper.channels[1].K.A)
+    assert m["objective_per_channel"][0] < 0.5 and m["objective_per_channel"][1] == pytest.approx(1.0)
+    assert d.checks["rs_index_per_channel"][0] <= 0.95 + 1e-3  # the H-infinity norm, not the search's grid
+    assert d.checks["mu"]["rs_peak"] < 1
+    again = design("crane", method="minimax", tuned=m)  # the main job's replay: the same K, no search
+    assert all(np.array_equal(getattr(again.K, x), getattr(d.K, x)) for x in "ABCD")

@@ -167,7 +167,8 @@ class ChannelProblem:
     and the objective and constraints of a candidate K."""
 
     UNSTABLE = 1e3  # the objective of a vertex loop that is not stable (finite, for SLSQP)
-    margin = 0.01  # 1/s: the search keeps this much more decay, as SLSQP ends a little outside the boundary
+    # 1/s of decay and 0.01 of RS index: the search keeps this much more, as SLSQP ends a little outside
+    margin = 0.01
 
     def __init__(self, d, k: int, settings: Settings, control, signals: np.ndarray | None = None):
         machine = control.machine
@@ -237,7 +238,7 @@ class ChannelProblem:
         if self.effort_limit is not None:
             g.append(np.where(np.isfinite(effort), self.effort_limit - effort / self.ref_effort, -self.UNSTABLE))
         if self.settings.rs_max is not None:
-            g.append([self.settings.rs_max - self.rs_index(K)])
+            g.append([self.settings.rs_max - self.margin - self.rs_index(K)])  # the margin as for the decay
         return np.concatenate([np.ravel(v) for v in g])
 
     def starts(self, w_r: float | None) -> dict:
@@ -261,13 +262,13 @@ class ChannelProblem:
     def solve(self, x0: np.ndarray) -> tuple[np.ndarray, float, list]:
         """``epigraph`` with the simulated vertices an active set (a cutting-plane loop; the decay
         constraint always on every vertex): the ``active`` worst under x0 first, then each round
-        adds the 4 worst others while any is worse than the active set's value. Returns x, its
-        objective on every vertex and the rounds."""
+        adds the 4 worst others while any is worse than the active set's value, or runs again while
+        the value still falls by 1e-3 or more. Returns x, its objective on every vertex and the rounds."""
         st = self.settings
         self.restrict(None)
         V = len(self.all_loops)
         per_vertex = self.objectives(x0).reshape(V, -1).max(axis=1)
-        active, rounds, x = set(np.argsort(-per_vertex)[: st.active].tolist()), [], x0
+        active, rounds, x, last = set(np.argsort(-per_vertex)[: st.active].tolist()), [], x0, np.inf
         for _ in range(st.rounds):
             self.restrict(sorted(active))
             x, value = epigraph(self.objectives, self.constraints, x, st.maxiter)
@@ -275,8 +276,11 @@ class ChannelProblem:
             per_vertex = self.objectives(x).reshape(V, -1).max(axis=1)
             rounds.append({"active": len(active), "on_active": value, "on_all": float(per_vertex.max())})
             worse = [int(i) for i in np.argsort(-per_vertex) if i not in active and per_vertex[i] > value + 1e-3]
-            if not worse:
+            # done when no other vertex is worse and SLSQP has stopped improving (it may end at maxiter
+            # still descending: a crane xm run stopped at 0.47 where one more round reached 0.25)
+            if not worse and value > last - 1e-3:
                 break
+            last = np.inf if worse else value  # a grown active set's value is not comparable
             active |= set(worse[:4])
         return x, float(per_vertex.max()), rounds
 
