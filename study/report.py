@@ -166,8 +166,8 @@ def write_report(out: Path, summary: dict, claim_lines=(), machines: dict | None
         "without K (the paper's Figs. 4 and 8-12, top). Errors to the paper's reference (the steps, eq 36) "
         f"from {windows}. `claims.csv` holds the same rows. The paper's method gives the designs named "
         "by their wiring; a row whose 'where' names another design (`multimodel`, `multimodel_order4`: "
-        "the weights chosen on the vertex loops, docs/design.md) is the same claim for that design's K, "
-        "additive wiring.",
+        "the weights chosen on the vertex loops; `minimax`, with `--methods ...,minimax`: a fixed-structure "
+        "K tuned on the vertex loops; docs/design.md) is the same claim for that design's K, additive wiring.",
         "",
         TRANSPARENCY_TEXT,
         "",
