@@ -158,3 +158,22 @@ def test_the_report_names_what_a_minimax_design_tuned():
     (line,) = [x for x in method_sentences({"crane_minimax": summary}) if x]
     assert line.startswith("crane_minimax: a fixed-structure K (2 second-order sections")
     assert "on xm, the paper's K on the others" in line and "driven by both" in line and "0.220 / 1.000" in line
+
+
+def test_a_replayed_minimax_design_takes_its_other_channel_from_the_multimodel_record(paper_crane):
+    # others = "multimodel": the untuned zm channel is the multimodel search's choice, re-synthesised
+    from varload.controllers.prefilter.design import design
+
+    x = np.array([1.5, np.log(2.0), np.log(0.6), 0.3, -0.1, 0.0, np.log(0.9), 0.05, 0.0])
+    chosen = [{"gain": 1.0, "peak": [0.5, 0.05]}, {"gain": 2.0, "peak": [0.5, 0.02]}]
+    others = {"chosen": chosen, "seconds": 3.0}
+    record = {"settings": {"sections": 2}, "channels": [{"parameters": x.tolist()}, {"parameters": None}], "seconds": 9}
+    d = design("crane", n_freq=60, method="minimax", tuned=record | {"others": others})
+    zm, We = mm._replay(paper_crane, others)[:2]
+    for m in "ABCD":
+        assert np.array_equal(getattr(d.channels[0].K, m), getattr(mx.structured(x, 2), m))
+        assert np.array_equal(getattr(d.channels[1].K, m), getattr(zm[1].K, m))
+    assert not np.array_equal(zm[1].K.A, paper_crane.channels[1].K.A)  # not the paper's zm: the check can fail
+    assert d.weights.We[1] is not paper_crane.weights.We[1] and d.weights.We[0] is not None
+    with pytest.raises(ValueError, match="others 'scara'"):
+        mx.tune(paper_crane, mx.Settings(others="scara"))

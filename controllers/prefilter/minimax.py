@@ -39,9 +39,9 @@ from dataclasses import asdict, dataclass
 
 import control as ct
 import numpy as np
-from scipy.optimize import least_squares, minimize
 
 from . import multimodel as mm
+from .fixed_structure import epigraph, fit, structured  # noqa: F401 (minimax.structured etc.: the method's API)
 from .linearize import LinearLoop
 from .weights import response
 
@@ -59,107 +59,14 @@ class Settings:
     # "derivatives", "e0" (each vertex's own error without K on the nonlinear loop) or "both":
     # multimodel.vertex_signals
     signals: str = "derivatives"
-    channels: tuple | None = None  # the outputs whose K is tuned (None: every one); the others keep the paper K
+    channels: tuple | None = None  # the outputs whose K is tuned (None: every one); the others keep `others`' K
+    # the K of the channels not tuned: "paper", or "multimodel" (multimodel.tune with the same signals)
+    others: str = "paper"
     effort: float | None = None  # |K e| at most this times the paper K's (None: multimodel.EFFORT_LIMIT)
     rs_max: float | None = None  # RS index over the paper's cover at most this (None: not imposed)
     maxiter: int = 25  # SLSQP iterations per start and active-set round
     active: int = 6  # vertices simulated in the first active set (the worst under the start)
     rounds: int = 4  # active-set rounds at most
-
-
-def structured(x: np.ndarray, sections: int) -> ct.StateSpace:
-    """The SISO K of parameters ``x`` = [D, (ln w, ln z, c0, c1) per section] (module docstring)."""
-    n = 2 * sections
-    A, B, C = np.zeros((n, n)), np.zeros((n, 1)), np.zeros((1, n))
-    for j in range(sections):
-        lw, lz, c0, c1 = x[1 + 4 * j : 5 + 4 * j]
-        w, z = np.exp(lw), np.exp(lz)
-        A[2 * j : 2 * j + 2, 2 * j : 2 * j + 2] = [[0.0, 1.0], [-w * w, -2.0 * z * w]]
-        B[2 * j + 1, 0] = 1.0
-        C[0, 2 * j : 2 * j + 2] = [c0 * w * w, c1 * w]
-    return ct.ss(A, B, C, [[x[0]]])
-
-
-def fit(K: ct.StateSpace, sections: int, omega: np.ndarray) -> np.ndarray:
-    """Parameters of ``structured`` whose poles are those of K's balanced truncation to 2 ``sections``
-    states (paired: complex pairs, then real poles by size) and whose numerators fit K(jw) by
-    linear least squares (relative error)."""
-    n = 2 * sections
-    Kr = ct.balred(ct.minreal(ct.ss(K), verbose=False), n) if ct.ss(K).nstates > n else ct.ss(K)
-    poles = np.linalg.eigvals(np.atleast_2d(Kr.A)) if Kr.nstates else np.array([])
-    poles = -np.abs(poles.real) + 1j * poles.imag  # mirrored into the left half plane if need be
-    pairs, real = [], sorted(p.real for p in poles if abs(p.imag) < 1e-9)
-    pairs += [(p, p.conjugate()) for p in poles if p.imag > 1e-9]
-    pairs += [(real[i], real[i + 1]) for i in range(0, len(real) - 1, 2)]
-    pairs += [(-1.0, -1.0)] * (sections - len(pairs))  # fewer states than sections: dummies
-    x = np.zeros(1 + 4 * sections)
-    for j, (p1, p2) in enumerate(pairs[:sections]):
-        w = np.sqrt(max(abs(p1 * p2), 1e-8))
-        x[1 + 4 * j : 3 + 4 * j] = np.log(w), np.log(max(-(p1 + p2).real / (2 * w), 1e-4))
-    target = mm.response_ss(ct.ss(K), omega)
-    cols = [np.ones_like(target)]  # K(jw) is linear in D and each section's (c0, c1)
-    for j in range(sections):
-        for i in range(2):
-            e = np.zeros_like(x)
-            e[1 + 4 * j : 3 + 4 * j] = x[1 + 4 * j : 3 + 4 * j]
-            e[3 + 4 * j + i] = 1.0
-            cols.append(mm.response_ss(structured(e, sections), omega))
-    M = np.array(cols).T / np.abs(target)[:, None]
-    coef = np.linalg.lstsq(
-        np.vstack([M.real, M.imag]), np.r_[(target / np.abs(target)).real, (target / np.abs(target)).imag], rcond=None
-    )[0]
-    x[0] = coef[0]
-    for j in range(sections):
-        x[3 + 4 * j : 5 + 4 * j] = coef[1 + 2 * j : 3 + 2 * j]
-
-    def log_ratio(z):  # then poles and numerators together, on the log of the response
-        r = np.log(mm.response_ss(structured(z, sections), omega) / target)
-        return np.r_[r.real, r.imag]
-
-    return least_squares(log_ratio, x).x
-
-
-def epigraph(objectives, constraints, x0: np.ndarray, maxiter: int = 40) -> tuple[np.ndarray, float]:
-    """min over x of max_j objectives(x)_j subject to constraints(x) >= 0, as min t over (x, t) with
-    t - objectives(x) >= 0 (SLSQP, finite-difference gradients).
-
-    Parameters
-    ----------
-    objectives, constraints : callable
-        x -> 1-D array (finite everywhere: a caller maps an unstable loop to a large value).
-    x0 : numpy.ndarray
-        The start.
-    maxiter : int
-        SLSQP's iteration limit.
-
-    Returns
-    -------
-    (numpy.ndarray, float)
-        The best x found and max_j objectives(x)_j there.
-    """
-    cache = {}
-
-    def both(z):
-        key = z[:-1].tobytes()
-        if key not in cache:
-            if len(cache) > 256:  # SLSQP's finite differences revisit each point once per constraint set
-                cache.clear()
-            cache[key] = (np.asarray(objectives(z[:-1]), float), np.asarray(constraints(z[:-1]), float))
-        return cache[key]
-
-    z0 = np.r_[x0, np.max(objectives(x0))]
-    res = minimize(
-        lambda z: z[-1],
-        z0,
-        jac=lambda z: np.r_[np.zeros(z.size - 1), 1.0],
-        method="SLSQP",
-        constraints=[
-            {"type": "ineq", "fun": lambda z: z[-1] - both(z)[0]},
-            {"type": "ineq", "fun": lambda z: both(z)[1]},
-        ],
-        options={"maxiter": maxiter, "ftol": 1e-6},
-    )
-    return res.x[:-1], float(np.max(objectives(res.x[:-1])))
 
 
 class ChannelProblem:
@@ -305,13 +212,13 @@ def tuned_channels(settings: Settings, outputs) -> list[int]:
     return [k for k, name in enumerate(outputs) if name in settings.channels]
 
 
-def _channels(d, parameters, sections: int) -> list:
+def _channels(d, parameters, sections: int, base=None) -> list:
     """The design's channels with K of the ``structured`` ``parameters`` per channel (None: the
-    paper's channel kept), the paper's gamma kept for the mu analysis' scaling."""
+    channel of ``base`` kept, default the paper's), the paper's gamma kept for the mu analysis' scaling."""
     from .synthesis import ChannelDesign, augmented_plant, closed_loop, hinf_norm
 
     out, w = [], d.weights
-    for k, (ch, x) in enumerate(zip(d.channels, parameters)):
+    for k, (ch, x) in enumerate(zip(d.channels if base is None else base, parameters)):
         if x is None:
             out.append(ch)
             continue
@@ -353,11 +260,14 @@ def tune(d, settings: Settings | None = None, replay: dict | None = None):
 
     start = time.perf_counter()
     if replay is not None:
-        sections = replay["settings"]["sections"]
-        channels = _channels(d, [c["parameters"] for c in replay["channels"]], sections)
+        sections, params = replay["settings"]["sections"], [c["parameters"] for c in replay["channels"]]
+        base, We = _others(d, params, None if replay.get("others") is None else mm._replay(d, replay["others"])[:2])
         replayed = {"search_seconds": replay["seconds"], "seconds": time.perf_counter() - start}
-        return channels, d.weights.We, replay | replayed | {"replayed": "the recorded parameters, without the search"}
+        record = replay | replayed | {"replayed": "the recorded parameters, without the search"}
+        return _channels(d, params, sections, base), We, record
     settings = Settings(**settings) if isinstance(settings, dict) else settings or Settings()
+    if settings.others not in ("paper", "multimodel"):
+        raise ValueError(f"minimax: others {settings.others!r}: expected 'paper' or 'multimodel'")
     control = control_for(d.machine if d.machine is not None else d.system)
     machine = control.machine
     tuned = tuned_channels(settings, machine.outputs)
@@ -365,11 +275,15 @@ def tune(d, settings: Settings | None = None, replay: dict | None = None):
         control, d.grid.params(machine.base()), problem_times(control, settings), settings.derivatives, settings.signals
     )
     signal_seconds = time.perf_counter() - start
+    others = None  # the multimodel search for the channels not tuned, on the same signals
+    if settings.others == "multimodel" and len(tuned) < len(d.channels):
+        same = mm.Settings().dt == settings.dt and mm.Settings().derivatives == settings.derivatives
+        chans, We_mm, others = mm.tune(d, mm.Settings(signals=settings.signals), signals=signals if same else None)
     per_channel, previous = [], None
     for k in range(len(d.channels)):
         prob = ChannelProblem(d, k, settings, control, signals)
-        if k not in tuned:  # the paper's K kept: its own numbers, for the record
-            per_channel.append(_summary(prob, prob.paper_K, None, []))
+        if k not in tuned:  # the paper's (or multimodel's) K kept: its own numbers, for the record
+            per_channel.append(_summary(prob, prob.paper_K if others is None else ct.ss(chans[k].K), None, []))
             continue
         runs, best = [], None
         starts = prob.starts(machine.reference_omega)
@@ -392,7 +306,9 @@ def tune(d, settings: Settings | None = None, replay: dict | None = None):
             raise ArithmeticError(f"minimax: channel {k + 1}: no start ends feasible (decay, effort, RS): {runs}")
         per_channel.append(_summary(prob, structured(best[0], settings.sections), best[0], runs))
         previous = k
-    channels = _channels(d, [c["parameters"] for c in per_channel], settings.sections)
+    params = [c["parameters"] for c in per_channel]
+    base, We = _others(d, params, None if others is None else (chans, We_mm))
+    channels = _channels(d, params, settings.sections, base)
     kinds = {"derivatives": "the reference's derivatives", "e0": "each vertex's own error without K", "both": "both"}
     record = {
         "method": "minimax",
@@ -409,9 +325,23 @@ def tune(d, settings: Settings | None = None, replay: dict | None = None):
         "candidates_failed": [r for c in per_channel for r in c["starts"] if not r["feasible"]],
         "channels": per_channel,
         "signal_seconds": signal_seconds,
+        "others": others,  # the multimodel record of the channels not tuned (None: the paper's K)
         "seconds": time.perf_counter() - start,
     }
-    return channels, d.weights.We, record  # the paper's weights kept: K is not an H-infinity synthesis
+    return channels, We, record
+
+
+def _others(d, parameters, multimodel_result) -> tuple[list, list]:
+    """The channels the untuned ones (parameters None) come from and each channel's We: the paper's
+    (a tuned K is not an H-infinity synthesis: the paper's We kept for the record), or for an
+    untuned channel the multimodel search's (channels, We) if given."""
+    if multimodel_result is None:
+        return list(d.channels), list(d.weights.We)
+    chans, We_mm = multimodel_result
+    keep = [x is None for x in parameters]
+    return [c if k else p for c, p, k in zip(chans, d.channels, keep)], [
+        w if k else p for w, p, k in zip(We_mm, d.weights.We, keep)
+    ]
 
 
 def _summary(prob: ChannelProblem, K, parameters, runs) -> dict:

@@ -243,7 +243,7 @@ def _replay(d, record: dict):
     return channels, We, record | replayed | {"replayed": "the choice of the search recorded here, re-synthesised"}
 
 
-def tune(d, settings: Settings | None = None, replay: dict | None = None):
+def tune(d, settings: Settings | None = None, replay: dict | None = None, signals: np.ndarray | None = None):
     """Choose each channel's performance weight of the paper-method design ``d`` by the vertex
     loops (module docstring) and return the new channels and the method's record.
 
@@ -256,6 +256,8 @@ def tune(d, settings: Settings | None = None, replay: dict | None = None):
     replay : dict, optional
         The record of an earlier search on the same design: its choice is re-synthesised without
         the search (the same K; the main job's reduced K reuses the full one's search).
+    signals : numpy.ndarray, optional
+        ``vertex_signals`` of ``settings`` already computed (minimax's, for its other channels).
 
     Returns
     -------
@@ -282,7 +284,8 @@ def tune(d, settings: Settings | None = None, replay: dict | None = None):
     w_r = machine.reference_omega
     w = d.weights
     t = np.arange(0.0, machine.stop_time + settings.dt / 2, settings.dt)
-    signals = vertex_signals(control, d.grid.params(machine.base()), t, settings.derivatives, settings.signals)
+    if signals is None:
+        signals = vertex_signals(control, d.grid.params(machine.base()), t, settings.derivatives, settings.signals)
     ev = _Evaluator(d.loops, t, signals, machine.settle)
     diag = np.arange(n)
 
