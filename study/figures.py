@@ -20,7 +20,7 @@ TITLES = {
     "additive_noK": "r = M y_r, feed-forward, K disabled",
     "multimodel": "with the multimodel K, additive wiring",  # study.build.VARIANTS
     "multimodel_order4": "with the multimodel K at 4 states per channel, additive wiring",
-    "minimax": "with the minimax K (xm tuned on each vertex's e_0, zm the paper's), additive wiring",
+    "minimax": "with the minimax K (tuned on each vertex's e_0), additive wiring",
 }
 
 

@@ -407,6 +407,7 @@ def _design_summary(c: dict) -> dict:
             "decay": m["settings"]["decay"],
             "effort": m["settings"]["effort"],
             "signals": m["settings"].get("signals", "derivatives"),
+            "others": m["settings"].get("others", "paper"),  # minimax: where its untuned channels come from
             "candidates": len(m["candidates"]),
             "candidates_failed": len(m["candidates_failed"]),
             "objective_per_channel": m["objective_per_channel"],

@@ -142,19 +142,20 @@ def test_minimax_crane_design_K_of_8_states_meets_its_constraints():
 
 
 @pytest.mark.slow
-def test_minimax_crane_main_job_design_tunes_xm_on_e0_and_keeps_the_paper_zm():
+def test_minimax_crane_main_job_design_tunes_xm_on_e0_and_takes_multimodels_zm():
     # the main job's variant (study.build.MINIMAX_CRANE): xm's 4-state K tuned on each vertex's own e_0
-    # with the RS index over the cover at most 0.95; zm keeps the paper's K (no 4-state zm K reached it)
+    # with the RS index over the cover at most 0.95; zm the multimodel search's on the same signals (no
+    # 4-state zm K reached the paper's: 1.195 of it, docs/design.md)
     from varload.controllers.prefilter.design import design
     from varload.study.build import MINIMAX_CRANE
 
     d = design("crane", method="minimax", settings=dict(MINIMAX_CRANE))
-    paper = design("crane")
     m = d.checks["method"]
     assert m["tuned_channels"] == ["xm"] and m["settings"]["signals"] == "e0"
-    assert d.K.nstates == 4 + paper.channels[1].K.nstates
-    assert np.array_equal(d.channels[1].K.A, paper.channels[1].K.A)
-    assert m["objective_per_channel"][0] < 0.5 and m["objective_per_channel"][1] == pytest.approx(1.0)
+    assert m["others"]["method"] == "multimodel" and m["others"]["settings"]["signals"] == "e0"
+    assert d.channels[0].K.nstates == 4 and d.K.nstates <= 4 + 11
+    # measured 0.237 and 0.510 of the paper K's worst on the linear models driven by e_0
+    assert m["objective_per_channel"][0] < 0.3 and m["objective_per_channel"][1] < 0.6
     assert d.checks["rs_index_per_channel"][0] <= 0.95 + 1e-3  # the H-infinity norm, not the search's grid
     assert d.checks["mu"]["rs_peak"] < 1
     again = design("crane", method="minimax", tuned=m)  # the main job's replay: the same K, no search

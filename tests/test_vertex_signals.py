@@ -158,6 +158,9 @@ def test_the_report_names_what_a_minimax_design_tuned():
     (line,) = [x for x in method_sentences({"crane_minimax": summary}) if x]
     assert line.startswith("crane_minimax: a fixed-structure K (2 second-order sections")
     assert "on xm, the paper's K on the others" in line and "driven by both" in line and "0.220 / 1.000" in line
+    record["settings"]["others"] = "multimodel"
+    (line,) = [x for x in method_sentences({"crane_minimax": _design_summary({"method": record})}) if x]
+    assert "on xm, the multimodel search's K on the others" in line
 
 
 def test_a_replayed_minimax_design_takes_its_other_channel_from_the_multimodel_record(paper_crane):
