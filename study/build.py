@@ -45,7 +45,14 @@ class Variant:
 # the multimodel K, and its 4-state-per-channel reduction where it keeps its claims (the SCARA's;
 # the crane's loses stability at 4 per channel: docs/design.md); the crane's minimax K (opt-in, not in
 # DEFAULT_METHODS: its search takes minutes), its settings those of docs/design.md's chosen row
-MINIMAX_CRANE = (("signals", "e0"), ("channels", ("xm",)), ("rs_max", 0.95), ("rounds", 6), ("others", "multimodel"))
+MINIMAX_CRANE = (
+    ("signals", "e0"),
+    ("channels", ("xm",)),
+    ("rs_max", 0.95),
+    ("rounds", 6),
+    ("others", "multimodel"),
+    ("effort", 1.75),  # 2.0 (EFFORT_LIMIT) slackened the rope at 2 of the 50 design vertices at h = 1 ms
+)
 VARIANTS = (
     Variant("multimodel", "multimodel"),
     Variant("multimodel_order4", "multimodel", 4, ("scara",)),

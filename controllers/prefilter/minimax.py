@@ -278,7 +278,9 @@ def tune(d, settings: Settings | None = None, replay: dict | None = None):
     others = None  # the multimodel search for the channels not tuned, on the same signals
     if settings.others == "multimodel" and len(tuned) < len(d.channels):
         same = mm.Settings().dt == settings.dt and mm.Settings().derivatives == settings.derivatives
-        chans, We_mm, others = mm.tune(d, mm.Settings(signals=settings.signals), signals=signals if same else None)
+        chans, We_mm, others = mm.tune(
+            d, mm.Settings(signals=settings.signals, effort=settings.effort), signals=signals if same else None
+        )
     per_channel, previous = [], None
     for k in range(len(d.channels)):
         prob = ChannelProblem(d, k, settings, control, signals)
