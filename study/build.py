@@ -51,7 +51,9 @@ MINIMAX_CRANE = (
     ("rs_max", 0.95),
     ("rounds", 6),
     ("others", "multimodel"),
-    ("effort", 1.75),  # 2.0 (EFFORT_LIMIT) slackened the rope at 2 of the 50 design vertices at h = 1 ms
+    # zm's multimodel K within 2x (EFFORT_LIMIT) slackened the rope at 2 of the 50 design vertices at h = 1 ms;
+    # xm keeps 2x: within 1.75x its search ended at a K whose sensitivity peak fails the transparency claim
+    ("others_effort", 1.75),
 )
 VARIANTS = (
     Variant("multimodel", "multimodel"),

@@ -62,6 +62,7 @@ class Settings:
     channels: tuple | None = None  # the outputs whose K is tuned (None: every one); the others keep `others`' K
     # the K of the channels not tuned: "paper", or "multimodel" (multimodel.tune with the same signals)
     others: str = "paper"
+    others_effort: float | None = None  # the multimodel search's |K e| limit (None: ``effort``'s)
     effort: float | None = None  # |K e| at most this times the paper K's (None: multimodel.EFFORT_LIMIT)
     rs_max: float | None = None  # RS index over the paper's cover at most this (None: not imposed)
     maxiter: int = 25  # SLSQP iterations per start and active-set round
@@ -279,7 +280,9 @@ def tune(d, settings: Settings | None = None, replay: dict | None = None):
     if settings.others == "multimodel" and len(tuned) < len(d.channels):
         same = mm.Settings().dt == settings.dt and mm.Settings().derivatives == settings.derivatives
         chans, We_mm, others = mm.tune(
-            d, mm.Settings(signals=settings.signals, effort=settings.effort), signals=signals if same else None
+            d,
+            mm.Settings(signals=settings.signals, effort=settings.others_effort or settings.effort),
+            signals=signals if same else None,
         )
     per_channel, previous = [], None
     for k in range(len(d.channels)):
