@@ -5,11 +5,13 @@ how much gain K may have. The cover is only a sufficient condition. This method 
 tunes a low-order K on the vertex loops themselves, as MATLAB's systune does on a multi-model
 problem:
 
-- **models and signals**: those of ``multimodel`` (its ``_Evaluator`` and ``_signals``, reused):
-  the 50 set-point linearised vertex loops G_i, each channel excited alone by the reference's
-  derivatives of order 0 .. ``derivatives`` (peak 1), e = So_i e_0 simulated exactly with a
-  zero-order hold at ``dt``. The crane's vertex loops are diagonal (the off-diagonal responses
-  are below 1e-20), so each channel is a SISO problem of its own;
+- **models and signals**: those of ``multimodel`` (its ``_Evaluator`` and ``vertex_signals``,
+  reused): the 50 set-point linearised vertex loops G_i, each channel excited alone by the
+  reference's derivatives of order 0 .. ``derivatives`` (peak 1), or (``signals`` "e0", "both")
+  by each vertex's own error without K on the nonlinear loop, e = So_i e_0 simulated exactly
+  with a zero-order hold at ``dt``. The crane's vertex loops are diagonal (the off-diagonal
+  responses are below 1e-20), so each channel is a SISO problem of its own; only the
+  ``channels`` named are tuned, the others keep the paper's K or (``others``) multimodel's;
 - **structure**: per channel ``sections`` second-order sections in parallel plus a feed-through,
   D + sum_j (c0_j w_j^2 + c1_j w_j s) / (s^2 + 2 z_j w_j s + w_j^2), with w_j = exp(.) and
   z_j = exp(.), so every K of the search is stable (2 ``sections`` states per channel);
@@ -28,8 +30,9 @@ problem:
 
 The result is an exact evaluation of the chosen K on the linear models, not a bound:
 ``benchmarks/crane_bound.py`` computes lower bounds for any LTI K on them. Measured on the crane
-(docs/design.md): xm's dev on 400 unseen vertices 0.156 against the paper K's 0.256, zm's worse
-(0.72 against 0.12: the 4-state zm K lacks the paper K's near-integrator).
+(docs/design.md): with the reference's derivatives, xm's dev on 400 unseen vertices 0.156
+against the paper K's 0.256 and zm's worse (0.72 against 0.12); driven by each vertex's e_0
+(``study.build.MINIMAX_CRANE``: xm's 4-state K, zm multimodel's), 0.088 and 0.067.
 """
 
 from __future__ import annotations
