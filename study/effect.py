@@ -101,6 +101,30 @@ def effect_rows(machine: Machine, designs: list[str], unseen: dict, nominal: dic
     return rows
 
 
+def tables(machines: dict, studies, loaded: dict, summaries: dict) -> tuple[dict, dict]:
+    """Per machine of the main job: ``effect_rows`` of its unseen studies (``loaded``: label -> runs;
+    ``summaries``: label -> ``metrics.summary``; ``studies``: the job's ``reproduce.Study`` list), and
+    M(s)'s floor on the worst error."""
+    rows, floors = {}, {}
+    for m, machine in machines.items():
+        keys = ["additive", *dict.fromkeys(st.design for st in studies if st.system == m and st.design)]
+        keys = [k for k in keys if f"{m}_unseen_{k}" in loaded and f"{m}_{k}" in loaded]
+        if "additive" not in keys:  # the paper design's unseen study is the reference of every row
+            continue
+        labels = {None: "nominal", **{k: k for k in keys}}
+        unseen = {k: loaded[f"{m}_unseen_{v}"] for k, v in labels.items() if f"{m}_unseen_{v}" in loaded}
+        nominal = {k: loaded[f"{m}_{v}"][0][1] for k, v in labels.items() if f"{m}_{v}" in loaded}
+        worst = {
+            k: {o: e["worst_to_reference"] for o, e in summaries[f"{m}_unseen_{v}"].items() if isinstance(e, dict)}
+            for k, v in labels.items()
+            if f"{m}_unseen_{v}" in summaries
+        }
+        rows[m] = effect_rows(machine, keys, unseen, nominal, worst)
+        if nominal.get("additive") is not None:
+            floors[m] = model_floor(machine, nominal["additive"]["time"])
+    return rows, floors
+
+
 def effect_lines(tables: dict[str, list[dict]], floors: dict[str, dict | None], vertices: int) -> list[str]:
     """The report's section: one table row per machine, design and output, and the floor of a
     step reference's worst error."""

@@ -102,7 +102,20 @@ def method_sentences(designs: dict) -> list[str]:
     lines = []
     for name, c in designs.items():
         m = c.get("method_settings")
-        if m is not None:
+        if m is not None and "chosen" not in m:  # minimax: a K of its own on the channels it tunes
+            lines.append(
+                f"{name}: a fixed-structure K ({m['structure']}) on {', '.join(m['tuned_channels'])}, "
+                + ("the paper's K" if m.get("others", "paper") == "paper" else f"the {m['others']} search's K")
+                + f" on the others, tuned on the vertex loops driven by {m['signals']} (controllers/prefilter/minimax.py"
+                + ("" if m["rs_max"] is None else f"; RS index <= {m['rs_max']:g}")
+                + f", decay >= {m['decay']:g} 1/s"
+                + ("" if m["effort"] is None else f", |K e| <= {m['effort']:g} x the paper K's")
+                + "): worst linear-model error over the paper K's per channel "
+                + " / ".join(f"{v:.3f}" for v in m["objective_per_channel"])
+                + f"; {m['candidates']} starts ({m['candidates_failed']} infeasible), "
+                f"{c.get('wall_time_s', float('nan')):.1f} s."
+            )
+        elif m is not None:
             chosen = "; ".join(
                 f"channel {k + 1}: gain {ch['gain']:g}"
                 + ("" if ch["peak"] is None else f", peak (xz, xp) = {tuple(ch['peak'])}")
@@ -155,8 +168,8 @@ def write_report(out: Path, summary: dict, claim_lines=(), machines: dict | None
         "without K (the paper's Figs. 4 and 8-12, top). Errors to the paper's reference (the steps, eq 36) "
         f"from {windows}. `claims.csv` holds the same rows. The paper's method gives the designs named "
         "by their wiring; a row whose 'where' names another design (`multimodel`, `multimodel_order4`: "
-        "the weights chosen on the vertex loops, docs/design.md) is the same claim for that design's K, "
-        "additive wiring.",
+        "the weights chosen on the vertex loops; `minimax`, with `--methods ...,minimax`: a fixed-structure "
+        "K tuned on the vertex loops; docs/design.md) is the same claim for that design's K, additive wiring.",
         "",
         TRANSPARENCY_TEXT,
         "",

@@ -139,3 +139,26 @@ def test_minimax_crane_design_K_of_8_states_meets_its_constraints():
     # beat the paper K's 11 (1.92 measured, docs/design.md): the test holds the measured ranking
     assert m["objective_per_channel"][0] < 0.5
     assert 1.0 < m["objective_per_channel"][1] < 2.5
+
+
+@pytest.mark.slow
+def test_minimax_crane_main_job_design_tunes_xm_on_e0_and_takes_multimodels_zm():
+    # the main job's variant (study.build.MINIMAX_CRANE): xm's 4-state K tuned on each vertex's own e_0
+    # with the RS index over the cover at most 0.95; zm the multimodel search's on the same signals (no
+    # 4-state zm K reached the paper's: 1.195 of it, docs/design.md)
+    from varload.controllers.prefilter.design import design
+    from varload.study.build import MINIMAX_CRANE
+
+    d = design("crane", method="minimax", settings=dict(MINIMAX_CRANE))
+    m = d.checks["method"]
+    assert m["tuned_channels"] == ["xm"] and m["settings"]["signals"] == "e0"
+    assert m["others"]["method"] == "multimodel" and m["others"]["settings"]["signals"] == "e0"
+    assert m["others"]["settings"]["effort"] == 1.75 and m["settings"]["effort"] == mm.EFFORT_LIMIT["crane"]
+    assert d.channels[0].K.nstates == 4 and d.K.nstates <= 4 + 11
+    # measured 0.237 and 0.600 of the paper K's worst on the linear models driven by e_0; |K e| 1.06x and 1.66x
+    assert m["objective_per_channel"][0] < 0.3 and m["objective_per_channel"][1] < 0.65
+    assert max(c["effort_ratio"] for c in m["channels"]) <= 1.75 + mx.FEASIBLE
+    assert d.checks["rs_index_per_channel"][0] <= 0.95 + 1e-3  # the H-infinity norm, not the search's grid
+    assert d.checks["mu"]["rs_peak"] < 1
+    again = design("crane", method="minimax", tuned=m)  # the main job's replay: the same K, no search
+    assert all(np.array_equal(getattr(again.K, x), getattr(d.K, x)) for x in "ABCD")

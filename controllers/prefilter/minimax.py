@@ -5,11 +5,13 @@ how much gain K may have. The cover is only a sufficient condition. This method 
 tunes a low-order K on the vertex loops themselves, as MATLAB's systune does on a multi-model
 problem:
 
-- **models and signals**: those of ``multimodel`` (its ``_Evaluator`` and ``_signals``, reused):
-  the 50 set-point linearised vertex loops G_i, each channel excited alone by the reference's
-  derivatives of order 0 .. ``derivatives`` (peak 1), e = So_i e_0 simulated exactly with a
-  zero-order hold at ``dt``. The crane's vertex loops are diagonal (the off-diagonal responses
-  are below 1e-20), so each channel is a SISO problem of its own;
+- **models and signals**: those of ``multimodel`` (its ``_Evaluator`` and ``vertex_signals``,
+  reused): the 50 set-point linearised vertex loops G_i, each channel excited alone by the
+  reference's derivatives of order 0 .. ``derivatives`` (peak 1), or (``signals`` "e0", "both")
+  by each vertex's own error without K on the nonlinear loop, e = So_i e_0 simulated exactly
+  with a zero-order hold at ``dt``. The crane's vertex loops are diagonal (the off-diagonal
+  responses are below 1e-20), so each channel is a SISO problem of its own; only the
+  ``channels`` named are tuned, the others keep the paper's K or (``others``) multimodel's;
 - **structure**: per channel ``sections`` second-order sections in parallel plus a feed-through,
   D + sum_j (c0_j w_j^2 + c1_j w_j s) / (s^2 + 2 z_j w_j s + w_j^2), with w_j = exp(.) and
   z_j = exp(.), so every K of the search is stable (2 ``sections`` states per channel);
@@ -28,8 +30,9 @@ problem:
 
 The result is an exact evaluation of the chosen K on the linear models, not a bound:
 ``benchmarks/crane_bound.py`` computes lower bounds for any LTI K on them. Measured on the crane
-(docs/design.md): xm's dev on 400 unseen vertices 0.156 against the paper K's 0.256, zm's worse
-(0.72 against 0.12: the 4-state zm K lacks the paper K's near-integrator).
+(docs/design.md): with the reference's derivatives, xm's dev on 400 unseen vertices 0.156
+against the paper K's 0.256 and zm's worse (0.72 against 0.12); driven by each vertex's e_0
+(``study.build.MINIMAX_CRANE``: xm's 4-state K, zm multimodel's), 0.088 and 0.067.
 """
 
 from __future__ import annotations
@@ -39,9 +42,9 @@ from dataclasses import asdict, dataclass
 
 import control as ct
 import numpy as np
-from scipy.optimize import least_squares, minimize
 
 from . import multimodel as mm
+from .fixed_structure import epigraph, fit, structured  # noqa: F401 (minimax.structured etc.: the method's API)
 from .linearize import LinearLoop
 from .weights import response
 
@@ -56,6 +59,13 @@ class Settings:
     decay: float = 0.3  # 1/s: every vertex loop's slowest pole, at least this fast (multimodel's)
     dt: float = 0.05  # s: the linear simulation's step (multimodel's)
     derivatives: int = 2  # signals: the reference's derivatives 0 .. derivatives
+    # "derivatives", "e0" (each vertex's own error without K on the nonlinear loop) or "both":
+    # multimodel.vertex_signals
+    signals: str = "derivatives"
+    channels: tuple | None = None  # the outputs whose K is tuned (None: every one); the others keep `others`' K
+    # the K of the channels not tuned: "paper", or "multimodel" (multimodel.tune with the same signals)
+    others: str = "paper"
+    others_effort: float | None = None  # the multimodel search's |K e| limit (None: ``effort``'s)
     effort: float | None = None  # |K e| at most this times the paper K's (None: multimodel.EFFORT_LIMIT)
     rs_max: float | None = None  # RS index over the paper's cover at most this (None: not imposed)
     maxiter: int = 25  # SLSQP iterations per start and active-set round
@@ -63,117 +73,30 @@ class Settings:
     rounds: int = 4  # active-set rounds at most
 
 
-def structured(x: np.ndarray, sections: int) -> ct.StateSpace:
-    """The SISO K of parameters ``x`` = [D, (ln w, ln z, c0, c1) per section] (module docstring)."""
-    n = 2 * sections
-    A, B, C = np.zeros((n, n)), np.zeros((n, 1)), np.zeros((1, n))
-    for j in range(sections):
-        lw, lz, c0, c1 = x[1 + 4 * j : 5 + 4 * j]
-        w, z = np.exp(lw), np.exp(lz)
-        A[2 * j : 2 * j + 2, 2 * j : 2 * j + 2] = [[0.0, 1.0], [-w * w, -2.0 * z * w]]
-        B[2 * j + 1, 0] = 1.0
-        C[0, 2 * j : 2 * j + 2] = [c0 * w * w, c1 * w]
-    return ct.ss(A, B, C, [[x[0]]])
-
-
-def fit(K: ct.StateSpace, sections: int, omega: np.ndarray) -> np.ndarray:
-    """Parameters of ``structured`` whose poles are those of K's balanced truncation to 2 ``sections``
-    states (paired: complex pairs, then real poles by size) and whose numerators fit K(jw) by
-    linear least squares (relative error)."""
-    n = 2 * sections
-    Kr = ct.balred(ct.minreal(ct.ss(K), verbose=False), n) if ct.ss(K).nstates > n else ct.ss(K)
-    poles = np.linalg.eigvals(np.atleast_2d(Kr.A)) if Kr.nstates else np.array([])
-    poles = -np.abs(poles.real) + 1j * poles.imag  # mirrored into the left half plane if need be
-    pairs, real = [], sorted(p.real for p in poles if abs(p.imag) < 1e-9)
-    pairs += [(p, p.conjugate()) for p in poles if p.imag > 1e-9]
-    pairs += [(real[i], real[i + 1]) for i in range(0, len(real) - 1, 2)]
-    pairs += [(-1.0, -1.0)] * (sections - len(pairs))  # fewer states than sections: dummies
-    x = np.zeros(1 + 4 * sections)
-    for j, (p1, p2) in enumerate(pairs[:sections]):
-        w = np.sqrt(max(abs(p1 * p2), 1e-8))
-        x[1 + 4 * j : 3 + 4 * j] = np.log(w), np.log(max(-(p1 + p2).real / (2 * w), 1e-4))
-    target = mm.response_ss(ct.ss(K), omega)
-    cols = [np.ones_like(target)]  # K(jw) is linear in D and each section's (c0, c1)
-    for j in range(sections):
-        for i in range(2):
-            e = np.zeros_like(x)
-            e[1 + 4 * j : 3 + 4 * j] = x[1 + 4 * j : 3 + 4 * j]
-            e[3 + 4 * j + i] = 1.0
-            cols.append(mm.response_ss(structured(e, sections), omega))
-    M = np.array(cols).T / np.abs(target)[:, None]
-    coef = np.linalg.lstsq(
-        np.vstack([M.real, M.imag]), np.r_[(target / np.abs(target)).real, (target / np.abs(target)).imag], rcond=None
-    )[0]
-    x[0] = coef[0]
-    for j in range(sections):
-        x[3 + 4 * j : 5 + 4 * j] = coef[1 + 2 * j : 3 + 2 * j]
-
-    def log_ratio(z):  # then poles and numerators together, on the log of the response
-        r = np.log(mm.response_ss(structured(z, sections), omega) / target)
-        return np.r_[r.real, r.imag]
-
-    return least_squares(log_ratio, x).x
-
-
-def epigraph(objectives, constraints, x0: np.ndarray, maxiter: int = 40) -> tuple[np.ndarray, float]:
-    """min over x of max_j objectives(x)_j subject to constraints(x) >= 0, as min t over (x, t) with
-    t - objectives(x) >= 0 (SLSQP, finite-difference gradients).
-
-    Parameters
-    ----------
-    objectives, constraints : callable
-        x -> 1-D array (finite everywhere: a caller maps an unstable loop to a large value).
-    x0 : numpy.ndarray
-        The start.
-    maxiter : int
-        SLSQP's iteration limit.
-
-    Returns
-    -------
-    (numpy.ndarray, float)
-        The best x found and max_j objectives(x)_j there.
-    """
-    cache = {}
-
-    def both(z):
-        key = z[:-1].tobytes()
-        if key not in cache:
-            if len(cache) > 256:  # SLSQP's finite differences revisit each point once per constraint set
-                cache.clear()
-            cache[key] = (np.asarray(objectives(z[:-1]), float), np.asarray(constraints(z[:-1]), float))
-        return cache[key]
-
-    z0 = np.r_[x0, np.max(objectives(x0))]
-    res = minimize(
-        lambda z: z[-1],
-        z0,
-        jac=lambda z: np.r_[np.zeros(z.size - 1), 1.0],
-        method="SLSQP",
-        constraints=[
-            {"type": "ineq", "fun": lambda z: z[-1] - both(z)[0]},
-            {"type": "ineq", "fun": lambda z: both(z)[1]},
-        ],
-        options={"maxiter": maxiter, "ftol": 1e-6},
-    )
-    return res.x[:-1], float(np.max(objectives(res.x[:-1])))
-
-
 class ChannelProblem:
     """Channel k of a design: its SISO vertex loops, the paper K's worst error and effort per signal,
     and the objective and constraints of a candidate K."""
 
     UNSTABLE = 1e3  # the objective of a vertex loop that is not stable (finite, for SLSQP)
-    margin = 0.01  # 1/s: the search keeps this much more decay, as SLSQP ends a little outside the boundary
+    # 1/s of decay and 0.01 of RS index: the search keeps this much more, as SLSQP ends a little outside
+    margin = 0.01
 
-    def __init__(self, d, k: int, settings: Settings, control):
+    def __init__(self, d, k: int, settings: Settings, control, signals: np.ndarray | None = None):
         machine = control.machine
         self.settings, self.k = settings, k
-        t = np.arange(0.0, machine.stop_time + settings.dt / 2, settings.dt)
+        t = problem_times(control, settings)
+        if signals is None:  # every channel's (tune computes them once for all)
+            signals = mm.vertex_signals(
+                control, d.grid.params(machine.base()), t, settings.derivatives, settings.signals
+            )
         loops = [LinearLoop(lp.A, lp.B[:, [k]], lp.C[[k]], lp.z_eq, lp.ybar_eq) for lp in d.loops]
-        self.ev = mm._Evaluator(loops, t, mm._signals(control, t, settings.derivatives)[:, :, [k]], machine.settle)
+        self.all_signals = signals[..., [k]]
+        self.ev = mm._Evaluator(loops, t, self.all_signals, machine.settle)
         self.all_loops = loops
         self.ABC = [np.array([getattr(lp, m) for lp in loops]) for m in "ABC"]  # (V, n, .) for decay_rates
-        self.G0, self.W1, self.omega = d.G0[k], d.weights.W1[k], d.omega
+        # the RS constraint on a grid 6x the design's (200 points missed the peak by 2.5 %): G0 and W1 fixed
+        self.omega = np.logspace(np.log10(d.omega[0]), np.log10(d.omega[-1]), 6 * d.omega.size)
+        self.G0w, self.W1w = response(d.G0[k], self.omega), response(d.weights.W1[k], self.omega)
         self.paper_K = ct.ss(d.channels[k].K)
         worst, effort, rates = self.evaluate(self.paper_K)
         self.paper_rate = float(rates.min())
@@ -184,6 +107,8 @@ class ChannelProblem:
     def restrict(self, vertices) -> None:
         """Simulate these vertex indices only (an active set; None: every vertex)."""
         self.ev.loops = self.all_loops if vertices is None else [self.all_loops[i] for i in vertices]
+        if self.all_signals.ndim == 4:  # each vertex's own signals go with its loop
+            self.ev.signals = self.all_signals if vertices is None else self.all_signals[list(vertices)]
 
     def decay_rates(self, K) -> np.ndarray:
         """-max Re(pole) of every vertex loop with K (all of them, whatever the active set): the
@@ -201,15 +126,17 @@ class ChannelProblem:
         """(worst |e| after the window per vertex and signal (V, S), largest |K e| per signal over the
         vertices (S,), slowest decay rate per vertex (V,))."""
         if not all(np.isfinite(np.asarray(m, float)).all() for m in (K.A, K.B, K.C, K.D)):
-            V, S = len(self.ev.loops), self.ev.signals.shape[0]  # a step of SLSQP overflowed exp(.)
+            V, S = len(self.ev.loops), self.ev.signals.shape[-3]  # a step of SLSQP overflowed exp(.)
             return np.full((V, S), np.inf), np.full(S, np.inf), np.full(V, -self.UNSTABLE)
         vals, rates = self.ev.evaluate(K, self.settings.decay)
         return vals[:, 0, :, 0], self.ev.effort[:, 0, :, 0].max(axis=0), rates
 
     def rs_index(self, K) -> float:
         """max over the design's frequencies of |W1 T0|, T0 = G0 K / (1 + G0 K)."""
-        L = response(self.G0, self.omega) * mm.response_ss(ct.ss(K), self.omega)
-        return float(np.max(np.abs(response(self.W1, self.omega) * L / (1 + L))))
+        if not all(np.isfinite(np.asarray(m, float)).all() for m in (K.A, K.B, K.C, K.D)):
+            return self.UNSTABLE  # a step of SLSQP overflowed exp(.)
+        L = self.G0w * mm.response_ss(ct.ss(K), self.omega)
+        return float(np.max(np.abs(self.W1w * L / (1 + L))))
 
     def objectives(self, x):
         worst, _, _ = self.evaluate(structured(x, self.settings.sections))
@@ -222,31 +149,37 @@ class ChannelProblem:
         if self.effort_limit is not None:
             g.append(np.where(np.isfinite(effort), self.effort_limit - effort / self.ref_effort, -self.UNSTABLE))
         if self.settings.rs_max is not None:
-            g.append([self.settings.rs_max - self.rs_index(K)])
+            g.append([self.settings.rs_max - self.margin - self.rs_index(K)])  # the margin as for the decay
         return np.concatenate([np.ravel(v) for v in g])
 
     def starts(self, w_r: float | None) -> dict:
         """Named starting points: a static gain (its sections at rest: zero numerators, poles at the
         reference frequency damped to the decay margin, and at 1 rad/s), and the paper K fitted by
-        the structure on 0.1-30 rad/s (it loses the decay margin: SLSQP has to restore it)."""
+        the structure on 0.1-30 rad/s and on 0.001-30 rad/s (they lose the decay margin: SLSQP has
+        to restore it)."""
         s, st = self.settings.sections, self.settings
         x = np.zeros(1 + 4 * s)
         x[0] = 1.0
         for j in range(s):
             w = w_r if (j == 0 and w_r is not None) else 1.0
             x[1 + 4 * j : 3 + 4 * j] = np.log(w), np.log(max(1.5 * st.decay / w, 0.05) if j == 0 else 1.0)
-        return {"static gain 1": x, "paper K fitted on 0.1-30 rad/s": fit(self.paper_K, s, np.logspace(-1, 1.5, 150))}
+        return {
+            "static gain 1": x,
+            "paper K fitted on 0.1-30 rad/s": fit(self.paper_K, s, np.logspace(-1, 1.5, 150)),
+            # down to 1e-3 rad/s: the paper K's low-frequency gain, which a constant part of e_0 needs (zm)
+            "paper K fitted on 0.001-30 rad/s": fit(self.paper_K, s, np.logspace(-3, 1.5, 250)),
+        }
 
     def solve(self, x0: np.ndarray) -> tuple[np.ndarray, float, list]:
         """``epigraph`` with the simulated vertices an active set (a cutting-plane loop; the decay
         constraint always on every vertex): the ``active`` worst under x0 first, then each round
-        adds the 4 worst others while any is worse than the active set's value. Returns x, its
-        objective on every vertex and the rounds."""
+        adds the 4 worst others while any is worse than the active set's value, or runs again while
+        the value still falls by 1e-3 or more. Returns x, its objective on every vertex and the rounds."""
         st = self.settings
         self.restrict(None)
         V = len(self.all_loops)
         per_vertex = self.objectives(x0).reshape(V, -1).max(axis=1)
-        active, rounds, x = set(np.argsort(-per_vertex)[: st.active].tolist()), [], x0
+        active, rounds, x, last = set(np.argsort(-per_vertex)[: st.active].tolist()), [], x0, np.inf
         for _ in range(st.rounds):
             self.restrict(sorted(active))
             x, value = epigraph(self.objectives, self.constraints, x, st.maxiter)
@@ -254,13 +187,52 @@ class ChannelProblem:
             per_vertex = self.objectives(x).reshape(V, -1).max(axis=1)
             rounds.append({"active": len(active), "on_active": value, "on_all": float(per_vertex.max())})
             worse = [int(i) for i in np.argsort(-per_vertex) if i not in active and per_vertex[i] > value + 1e-3]
-            if not worse:
+            # done when no other vertex is worse and SLSQP has stopped improving (it may end at maxiter
+            # still descending: a crane xm run stopped at 0.47 where one more round reached 0.25)
+            if not worse and value > last - 1e-3:
                 break
+            last = np.inf if worse else value  # a grown active set's value is not comparable
             active |= set(worse[:4])
         return x, float(per_vertex.max()), rounds
 
 
-def tune(d, settings: Settings | None = None):
+def problem_times(control, settings: Settings) -> np.ndarray:
+    """The linear simulation's times: 0 .. the machine's stop time every ``settings.dt``."""
+    return np.arange(0.0, control.machine.stop_time + settings.dt / 2, settings.dt)
+
+
+def tuned_channels(settings: Settings, outputs) -> list[int]:
+    """The indices of the outputs ``settings.channels`` names (None: every one).
+
+    Raises
+    ------
+    ValueError : a name that is not one of ``outputs``
+    """
+    if settings.channels is None:
+        return list(range(len(outputs)))
+    unknown = [c for c in settings.channels if c not in outputs]
+    if unknown or not settings.channels:
+        raise ValueError(f"minimax: channels {list(settings.channels)}: expected some of {list(outputs)}")
+    return [k for k, name in enumerate(outputs) if name in settings.channels]
+
+
+def _channels(d, parameters, sections: int, base=None) -> list:
+    """The design's channels with K of the ``structured`` ``parameters`` per channel (None: the
+    channel of ``base`` kept, default the paper's), the paper's gamma kept for the mu analysis' scaling."""
+    from .synthesis import ChannelDesign, augmented_plant, closed_loop, hinf_norm
+
+    out, w = [], d.weights
+    for k, (ch, x) in enumerate(zip(d.channels if base is None else base, parameters)):
+        if x is None:
+            out.append(ch)
+            continue
+        K = structured(np.asarray(x, float), sections)
+        P = augmented_plant(d.G0[k], w.W1[k], None, w.M[k], w.We[k], w.Wu[k], rho=w.rho)
+        out.append(ChannelDesign(K, ch.gamma_opt, ch.gamma, hinf_norm(closed_loop(P, K)), ch.rcond, True))
+    return out
+
+
+def tune(d, settings: Settings | None = None, replay: dict | None = None):
     """Tune a ``settings.sections``-section K per channel of the paper-method design ``d`` on its
     vertex loops (module docstring) and return the channels and the method's record.
 
@@ -268,34 +240,63 @@ def tune(d, settings: Settings | None = None):
     ----------
     d : design.Design
         The paper-method design (vertex loops, G0, cover W1, K per channel).
-    settings : Settings, optional
-        The method's settings.
+    settings : Settings or dict, optional
+        The method's settings (a dict: Settings' fields).
+    replay : dict, optional
+        The record of an earlier search on the same design: its K are re-made from the recorded
+        parameters without the search (the same K; the main job's later designs reuse it).
 
     Returns
     -------
     (list of synthesis.ChannelDesign, list, dict)
         The channels (K replaced, the paper's gamma kept for the mu analysis' scaling), the
-        paper's performance weights We (kept: ``design.TUNERS``' contract) and the record (settings, objective per channel and signal, decay, effort, RS index, every start).
+        paper's performance weights We (kept: ``design.TUNERS``' contract) and the record (settings,
+        objective per channel and signal, decay, effort, RS index, every start).
 
     Raises
     ------
     ArithmeticError
-        No start of a channel ends feasible (decay and effort), named in the message.
+        No start of a channel ends feasible (decay, effort, RS), named in the message.
+    ValueError
+        ``settings.channels`` names no output, or ``settings.signals`` no kind.
     """
     from varload.controllers.systems import control_for
 
-    from .synthesis import ChannelDesign, augmented_plant, closed_loop, hinf_norm
-
-    settings = settings or Settings()
     start = time.perf_counter()
+    if replay is not None:
+        sections, params = replay["settings"]["sections"], [c["parameters"] for c in replay["channels"]]
+        base, We = _others(d, params, None if replay.get("others") is None else mm._replay(d, replay["others"])[:2])
+        replayed = {"search_seconds": replay["seconds"], "seconds": time.perf_counter() - start}
+        record = replay | replayed | {"replayed": "the recorded parameters, without the search"}
+        return _channels(d, params, sections, base), We, record
+    settings = Settings(**settings) if isinstance(settings, dict) else settings or Settings()
+    if settings.others not in ("paper", "multimodel"):
+        raise ValueError(f"minimax: others {settings.others!r}: expected 'paper' or 'multimodel'")
     control = control_for(d.machine if d.machine is not None else d.system)
-    channels, per_channel = [], []
-    for k, ch in enumerate(d.channels):
-        prob = ChannelProblem(d, k, settings, control)
+    machine = control.machine
+    tuned = tuned_channels(settings, machine.outputs)
+    signals = mm.vertex_signals(
+        control, d.grid.params(machine.base()), problem_times(control, settings), settings.derivatives, settings.signals
+    )
+    signal_seconds = time.perf_counter() - start
+    others = None  # the multimodel search for the channels not tuned, on the same signals
+    if settings.others == "multimodel" and len(tuned) < len(d.channels):
+        same = mm.Settings().dt == settings.dt and mm.Settings().derivatives == settings.derivatives
+        chans, We_mm, others = mm.tune(
+            d,
+            mm.Settings(signals=settings.signals, effort=settings.others_effort or settings.effort),
+            signals=signals if same else None,
+        )
+    per_channel, previous = [], None
+    for k in range(len(d.channels)):
+        prob = ChannelProblem(d, k, settings, control, signals)
+        if k not in tuned:  # the paper's (or multimodel's) K kept: its own numbers, for the record
+            per_channel.append(_summary(prob, prob.paper_K if others is None else ct.ss(chans[k].K), None, []))
+            continue
         runs, best = [], None
-        starts = prob.starts(control.machine.reference_omega)
-        if channels:  # the channels' loops are alike (G0 of eq 7 with their own gains): the last result
-            starts[f"channel {k}'s result"] = np.asarray(per_channel[-1]["parameters"])
+        starts = prob.starts(machine.reference_omega)
+        if previous is not None:  # the channels' loops are alike (G0 of eq 7 with their own gains): the last result
+            starts[f"channel {previous + 1}'s result"] = np.asarray(per_channel[previous]["parameters"])
         for name, x0 in starts.items():
             x, value, rounds = prob.solve(x0)
             prob.margin = 0.0  # judged on the constraints themselves
@@ -305,44 +306,65 @@ def tune(d, settings: Settings | None = None):
             runs.append({"start": name, "start_objective": float(np.max(prob.objectives(x0))), "objective": value})
             runs[-1] |= {"channel": k + 1, "feasible": feasible, "smallest_margin": margin, "rounds": rounds}
             runs[-1]["outcome"] = (
-                "feasible" if feasible else "infeasible: a vertex decays too slowly or |K e| too large"
+                "feasible" if feasible else "infeasible: a vertex decays too slowly, |K e| too large or RS above rs_max"
             )
             if feasible and (best is None or value < best[1]):
                 best = (x, value)
         if best is None:
-            raise ArithmeticError(f"minimax: channel {k + 1}: no start ends feasible (decay, effort): {runs}")
-        K = structured(best[0], settings.sections)
-        worst, effort, rates = prob.evaluate(K)
-        w = d.weights
-        P = augmented_plant(d.G0[k], w.W1[k], None, w.M[k], w.We[k], w.Wu[k], rho=w.rho)
-        achieved = hinf_norm(closed_loop(P, K))
-        channels.append(ChannelDesign(K, ch.gamma_opt, ch.gamma, achieved, ch.rcond, True))
-        per_channel.append(
-            {
-                "objective": float(np.max(worst / prob.ref)),
-                "objective_per_signal": (worst / prob.ref).max(axis=0).tolist(),
-                "paper_K_worst_per_signal": prob.ref.tolist(),
-                "effort_ratio": float(np.max(effort / prob.ref_effort)),
-                "decay_rate_min": float(rates.min()),
-                "paper_K_decay_rate_min": prob.paper_rate,
-                "rs_index": prob.rs_index(K),
-                "parameters": best[0].tolist(),
-                "starts": runs,
-            }
-        )
+            raise ArithmeticError(f"minimax: channel {k + 1}: no start ends feasible (decay, effort, RS): {runs}")
+        per_channel.append(_summary(prob, structured(best[0], settings.sections), best[0], runs))
+        previous = k
+    params = [c["parameters"] for c in per_channel]
+    base, We = _others(d, params, None if others is None else (chans, We_mm))
+    channels = _channels(d, params, settings.sections, base)
+    kinds = {"derivatives": "the reference's derivatives", "e0": "each vertex's own error without K", "both": "both"}
     record = {
         "method": "minimax",
         "settings": asdict(settings) | {"effort": per_channel and prob.effort_limit},
         "models": f"{len(d.loops)} set-point linearised vertex loops, each channel alone",
         "structure": f"{settings.sections} second-order sections + D per channel ({2 * settings.sections} states)",
-        "objective": "per channel: max over the vertices and the reference's derivatives of the worst |e| after "
-        "the settling window, divided by the paper K's worst for that derivative",
+        "tuned_channels": [machine.outputs[k] for k in tuned],
+        "objective": f"per channel: max over the vertices and the signals ({kinds[settings.signals]}) of the worst "
+        "|e| after the settling window, divided by the paper K's worst over the vertices for that signal",
         "objective_per_channel": [c["objective"] for c in per_channel],
         "decay_rate_min": min(c["decay_rate_min"] for c in per_channel),
         "paper_K_decay_rate_min": min(c["paper_K_decay_rate_min"] for c in per_channel),
         "candidates": [r for c in per_channel for r in c["starts"]],
         "candidates_failed": [r for c in per_channel for r in c["starts"] if not r["feasible"]],
         "channels": per_channel,
+        "signal_seconds": signal_seconds,
+        "others": others,  # the multimodel record of the channels not tuned (None: the paper's K)
         "seconds": time.perf_counter() - start,
     }
-    return channels, d.weights.We, record  # the paper's weights kept: K is not an H-infinity synthesis
+    return channels, We, record
+
+
+def _others(d, parameters, multimodel_result) -> tuple[list, list]:
+    """The channels the untuned ones (parameters None) come from and each channel's We: the paper's
+    (a tuned K is not an H-infinity synthesis: the paper's We kept for the record), or for an
+    untuned channel the multimodel search's (channels, We) if given."""
+    if multimodel_result is None:
+        return list(d.channels), list(d.weights.We)
+    chans, We_mm = multimodel_result
+    keep = [x is None for x in parameters]
+    return [c if k else p for c, p, k in zip(chans, d.channels, keep)], [
+        w if k else p for w, p, k in zip(We_mm, d.weights.We, keep)
+    ]
+
+
+def _summary(prob: ChannelProblem, K, parameters, runs) -> dict:
+    """One channel's record: K's objective per signal, effort, decay and RS index against the paper K's."""
+    prob.restrict(None)
+    worst, effort, rates = prob.evaluate(K)
+    return {
+        "tuned": parameters is not None,
+        "objective": float(np.max(worst / prob.ref)),
+        "objective_per_signal": (worst / prob.ref).max(axis=0).tolist(),
+        "paper_K_worst_per_signal": prob.ref.tolist(),
+        "effort_ratio": float(np.max(effort / prob.ref_effort)),
+        "decay_rate_min": float(rates.min()),
+        "paper_K_decay_rate_min": prob.paper_rate,
+        "rs_index": prob.rs_index(K),
+        "parameters": None if parameters is None else np.asarray(parameters).tolist(),
+        "starts": runs,
+    }
