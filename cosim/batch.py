@@ -74,8 +74,9 @@ def batch(
         The runs (``cosim.table``): a CSV file, a TOML / YAML sampling spec, a DataFrame, a
         ``{column: values}`` dict or a sampling spec dict. Columns ``unit.variable`` (for one
         FMU ``variable``) and an optional ``key``. Or prepared runs (the study's): their
-        overrides are checked the same way, and their ``meta`` are their rows' columns and
-        what ``resume`` compares.
+        overrides are checked the same way, and their ``meta`` are their rows' columns; ``resume``
+        compares them and the ``settings`` column (the system's bytes and the options, as for a
+        table) unless a run's ``meta`` sets its own ``settings``.
     out : str or Path, optional
         The results' folder (default: a new temporary folder, in ``result.attrs["out"]``).
     stop, step : float, optional
@@ -139,10 +140,13 @@ def batch(
     m.check(columns, stop)
     out = Path(out) if out is not None else Path(tempfile.mkdtemp(prefix="varload-batch-"))
     options = BatchOptions(stop, step, columns, order, m, save, output_interval, resume, progress)
-    if prepared:  # the caller's metadata are the rows' columns and what resume compares
-        specs = check_runs(parameters, variables)
+    settings = _settings(system, options, metrics)
+    if prepared:  # the caller's metadata are the rows' columns; resume compares them and the system's bytes
+        specs = [
+            s if "settings" in s.meta else RunSpec(s.key, s.parameters, {**s.meta, "settings": settings})
+            for s in check_runs(parameters, variables)
+        ]
     else:
-        settings = _settings(system, options, metrics)
         specs = [
             RunSpec(k, table.overrides(i), {**table.as_dict(i), "settings": settings}) for i, k in enumerate(table.keys)
         ]
@@ -212,12 +216,23 @@ def _settings(system: Path, options: BatchOptions, metrics) -> str:
     a row whose hash differs): the system's bytes, the times, the record, the metrics."""
     import hashlib
 
-    names = [
-        m if isinstance(m, str) else f"{getattr(m, '__module__', '')}:{getattr(m, '__qualname__', m)}" for m in metrics
-    ]
+    names = [_callable_name(m) for m in metrics]
     text = repr((options.stop, options.step, options.record, options.order, options.output_interval, options.save))
     text += repr((names, options.reduce.track, options.reduce.settle))
     return hashlib.sha256(hashlib.sha256(system.read_bytes()).digest() + text.encode()).hexdigest()[:16]
+
+
+def _callable_name(m) -> str:
+    """A metrics function's name that is the same in every process (``_settings``): module:qualname,
+    and for a functools.partial its function's with its arguments' repr (memory addresses dropped)."""
+    import functools
+    import re
+
+    if isinstance(m, str):
+        return m
+    if isinstance(m, functools.partial):
+        return _callable_name(m.func) + re.sub(r" at 0x[0-9a-fA-F]+", "", repr((m.args, m.keywords)))
+    return f"{getattr(m, '__module__', '')}:{getattr(m, '__qualname__', type(m).__qualname__)}"
 
 
 def _frame(out: Path, keys: list, fixed: list):

@@ -228,7 +228,11 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--workers", type=COUNT, default=2, help="local worker processes (default 2)")
     rep.add_argument("--scheduler", metavar="ADDRESS", help="dask.distributed scheduler instead of local workers")
     rep.add_argument("--no-progress", action="store_true")
-    rep.add_argument("--resume", action="store_true", help="keep the runs OUT already has, do the missing ones")
+    rep.add_argument(
+        "--resume",
+        action="store_true",
+        help="keep the runs OUT already has with the same vertex, step, K, horizon, units and machine; do the others",
+    )
     rep.add_argument(
         "--fmus",
         choices=FMU_KINDS,

@@ -161,6 +161,10 @@ def run_one_study(st: Study, ssp_dirs: dict, out: Path, s: Settings, pool=None, 
         return None
     machine = (s.machines or MACHINES)[st.system]
     names, specs = _study_specs(st, count, s.step, s.interval, machine)
+    # what --resume compares besides the vertex: the packed systems' bytes change with every build
+    # (generation time, GUID), so the study names what its runs depend on instead: K, horizon, machine
+    depends = _fingerprint(st, out / "build" / "designs", s.stop(st), s.fmus, machine)
+    specs = [RunSpec(x.key, x.parameters, {**x.meta, "settings": depends}) for x in specs]
     rows = batch(
         ssp_dirs[st.key] / f"{st.ssp}.ssp",
         specs,
@@ -180,6 +184,19 @@ def run_one_study(st: Study, ssp_dirs: dict, out: Path, s: Settings, pool=None, 
     if cancel is not None and cancel.is_set():
         return None
     return names, rows, load_runs(out / st.label)
+
+
+def _fingerprint(st: Study, designs: Path, stop: float, fmus: str, machine: Machine) -> str:
+    """A short hash of what a study's runs depend on besides their vertex, step and interval: the
+    design's K (none without K), the horizon, the kind of units and the machine's values."""
+    import hashlib
+
+    K = None
+    if st.key is not None:
+        name = st.system if st.key == "additive" else f"{st.system}_{st.key}"
+        K = json.loads((designs / f"{name}.json").read_text())["K"]
+    text = json.dumps([K, stop, fmus, machine_file.summary(machine)["fingerprint"], st.extra], sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 def run_study(

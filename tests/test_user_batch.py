@@ -586,3 +586,35 @@ def test_the_users_metrics_function_runs_in_the_workers(oscillator, tmp_path, mo
 def test_a_system_of_pythonfmu_units_is_known_as_one(ssp_dir):
     """pythonfmu units leak per instance: for them alone the local workers are recycled."""
     assert system_variables(ssp_dir / "crane_nominal.ssp").python_units
+
+
+def test_resume_of_prepared_runs_redoes_them_when_the_system_changed(oscillator, tmp_path):
+    """The main job's studies pass prepared runs: a system repacked with new content at the same
+    path (a new K) must not keep the old system's rows (they were kept before: meta alone compared)."""
+    import functools
+    import shutil
+
+    from varload.cosim.batch import RunSpec, batch
+    from varload.fmus.examples import oscillator_fmu
+
+    system = tmp_path / "system" / "Oscillator.fmu"
+    system.parent.mkdir()
+    shutil.copy(oscillator, system)
+    specs = [RunSpec("a", {"Oscillator": {"k": 4.0}}, {"vertex": 1})]
+    kw = dict(stop=1.0, step=0.1, workers=1, progress=False, resume=True)
+    partial = functools.partial(_final_x, scale=2.0)  # a partial's name is stable across processes
+    first = batch(system, specs, tmp_path / "out", metrics=("stats", partial), **kw)
+    assert first["x:final"][0] == pytest.approx(math.cos(2.0), abs=1e-12)
+    kept = batch(system, specs, tmp_path / "out", metrics=("stats", partial), **kw)
+    assert kept["seconds"][0] == first["seconds"][0]  # same bytes, same settings: kept
+    other = oscillator_fmu(tmp_path / "rebuilt")  # the same model, built again: other bytes
+    assert other.read_bytes() != system.read_bytes()
+    shutil.copy(other, system)
+    again = batch(system, specs, tmp_path / "out", metrics=("stats", partial), **kw)
+    assert again["settings"][0] != first["settings"][0]
+    assert again["seconds"][0] != first["seconds"][0]  # run again
+    assert again["twice_final"][0] == pytest.approx(2.0 * math.cos(2.0), abs=1e-12)
+
+
+def _final_x(result, scale):
+    return {"twice_final": scale * float(result["x"][-1])}
