@@ -103,7 +103,7 @@ def effect_rows(machine: Machine, designs: list[str], unseen: dict, nominal: dic
 
 def tables(machines: dict, studies, loaded: dict, summaries: dict) -> tuple[dict, dict]:
     """Per machine of the main job: ``effect_rows`` of its unseen studies (``loaded``: label -> runs;
-    ``summaries``: label -> ``metrics.summary``; ``studies``: the job's ``reproduce.Study`` list), and
+    ``summaries``: label -> ``metrics.summary``; ``studies``: the job's ``studies.Study`` list), and
     M(s)'s floor on the worst error."""
     rows, floors = {}, {}
     for m, machine in machines.items():

@@ -3,7 +3,7 @@
 Four designs by the paper's method (each machine in both wirings) and, beside them, the other
 methods' (``study.build.VARIANTS``: the multimodel K, additive wiring; ``methods``) -> the FMUs
 and SSPs (``study.build``) -> every
-vertex of each study (``STUDIES``: the design grid, unseen vertices, long nominal runs) with and
+vertex of each study (``study.studies``: the design grid, unseen vertices, long nominal runs) with and
 without the pre-filter (``study.vertices``, ``cosim.batch``) -> metrics (``study.metrics``), the
 paper's claims (``study.claims``), figures and ``report.md`` (``study.report``). ``run_study``
 takes the machines to study (default the paper's two; ``varload reproduce --machine FILE``: a
@@ -25,7 +25,7 @@ import numpy as np
 
 from varload.cosim.batch import RunSpec, batch, worker_pool
 from varload.cosim.results import samples_every
-from varload.machines import MACHINES, Machine, ReferenceKind
+from varload.machines import MACHINES, Machine
 from varload.machines import file as machine_file
 
 from . import claims, effect
@@ -35,67 +35,7 @@ from .figures import mu_figures, representative_figures, study_figures
 from .metrics import RECORD, load_runs, per_vertex, vertex_metrics
 from .metrics import summary as metrics_summary
 from .report import write_report
-from .systems import WIRING_PARAMETERS
-from .vertices import run_specs, study_vertices
-
-
-@dataclass(frozen=True)
-class Study:
-    label: str  # folder of the batch
-    system: str  # a machine of machines.MACHINES
-    ssp: str  # SSP system name
-    wiring: str | None  # the pre-filter wiring, and so the design (build/<wiring>/ssp for "error")
-    vertices: str = "grid"  # grid | unseen | nominal (one run, long horizon)
-    extra: tuple = ()  # further (unit, variable, value) overrides
-    design: str | None = None  # a build.Variant's name (build/<design>/ssp): K of another method, additive wiring
-
-    @property
-    def key(self) -> str | None:
-        """The build's key of its systems: the variant's name, else the wiring (None: without K)."""
-        return self.design or self.wiring
-
-
-def _studies(machines: dict[str, Machine] = MACHINES, variants=None) -> list[Study]:
-    """Per machine, on the design grid: without K, K in each wiring (and, where the additive
-    wiring shapes the reference by M(s), the same loop with K disabled: K's own share) and each
-    variant's K (``build.VARIANTS`` made for it, additive wiring); then on unseen vertices without
-    and with each additive K; then the long nominal runs of the step references. ``variants``
-    default: ``build.default_variants()``."""
-    variants = default_variants() if variants is None else variants
-
-    def ssp(name, wiring):
-        return f"{name}_prefilter" if wiring else f"{name}_nominal"
-
-    grid, unseen = [], []
-    for name, m in machines.items():
-        for w in (None, "additive", "error"):
-            grid.append(Study(f"{name}_{w or 'nominal'}", name, ssp(name, w), w))
-            if w == "additive" and m.reference_kind[w] == ReferenceKind.MODEL_STEP:
-                grid.append(
-                    Study(f"{name}_additive_noK", name, ssp(name, w), w, extra=(("prefilter", "enabled", False),))
-                )
-        ours = [v.name for v in variants if v.systems is None or name in v.systems]
-        grid += [Study(f"{name}_{v}", name, ssp(name, "additive"), "additive", design=v) for v in ours]
-        unseen += [
-            Study(f"{name}_unseen_{w or 'nominal'}", name, ssp(name, w), w, "unseen") for w in (None, "additive")
-        ] + [Study(f"{name}_unseen_{v}", name, ssp(name, "additive"), "additive", "unseen", design=v) for v in ours]
-    long = [
-        Study(f"{name}_{w}_60s", name, ssp(name, w), w, "nominal")
-        for name, m in machines.items()
-        if m.steps
-        for w in ("additive", "error")
-    ] + [
-        Study(f"{name}_{v.name}_60s", name, ssp(name, "additive"), "additive", "nominal", design=v.name)
-        for name, m in machines.items()
-        if m.steps
-        for v in variants
-        if v.systems is None or name in v.systems
-    ]
-    return grid + unseen + long
-
-
-STUDIES = _studies()
-
+from .studies import STUDIES, Study, _studies, fingerprint, study_specs  # noqa: F401 (Study, _studies: the tests')
 
 OUTPUT_INTERVAL = 1e-2  # s between the samples saved per vertex, at most (the figures' resolution)
 
@@ -160,10 +100,10 @@ def run_one_study(st: Study, ssp_dirs: dict, out: Path, s: Settings, pool=None, 
     if count == 0 or (cancel is not None and cancel.is_set()):
         return None
     machine = (s.machines or MACHINES)[st.system]
-    names, specs = _study_specs(st, count, s.step, s.interval, machine)
+    names, specs = study_specs(st, count, s.step, s.interval, machine)
     # what --resume compares besides the vertex: the packed systems' bytes change with every build
     # (generation time, GUID), so the study names what its runs depend on instead: K, horizon, machine
-    depends = _fingerprint(st, out / "build" / "designs", s.stop(st), s.fmus, machine)
+    depends = fingerprint(st, out / "build" / "designs", s.stop(st), s.fmus, machine)
     specs = [RunSpec(x.key, x.parameters, {**x.meta, "settings": depends}) for x in specs]
     rows = batch(
         ssp_dirs[st.key] / f"{st.ssp}.ssp",
@@ -184,19 +124,6 @@ def run_one_study(st: Study, ssp_dirs: dict, out: Path, s: Settings, pool=None, 
     if cancel is not None and cancel.is_set():
         return None
     return names, rows, load_runs(out / st.label)
-
-
-def _fingerprint(st: Study, designs: Path, stop: float, fmus: str, machine: Machine) -> str:
-    """A short hash of what a study's runs depend on besides their vertex, step and interval: the
-    design's K (none without K), the horizon, the kind of units and the machine's values."""
-    import hashlib
-
-    K = None
-    if st.key is not None:
-        name = st.system if st.key == "additive" else f"{st.system}_{st.key}"
-        K = json.loads((designs / f"{name}.json").read_text())["K"]
-    text = json.dumps([K, stop, fmus, machine_file.summary(machine)["fingerprint"], st.extra], sort_keys=True)
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 def run_study(
@@ -433,20 +360,3 @@ def _design_summary(c: dict) -> dict:
     if "order" in c:  # --order N: the reduced K and every check it loses, by name
         summary["order"] = c["order"]
     return summary
-
-
-def _study_specs(
-    st: Study, count: int, step: float, interval: float, machine: Machine | None = None
-) -> tuple[list[str], list[RunSpec]]:
-    """The vertex names and one RunSpec per vertex of a study (of ``machine``, default the paper's)."""
-    names, params = study_vertices(machine or st.system, count, st.vertices)
-    wiring = WIRING_PARAMETERS[st.ssp][st.wiring] if st.wiring else {}
-    # the step and the files' interval in the metadata too: --resume redoes a run made with others
-    return names, run_specs(
-        st.ssp,
-        params,
-        step=step,
-        wiring=wiring,
-        extra=st.extra,
-        meta=lambda p: {**{n: getattr(p, n) for n in names}, "step": step, "output_interval": interval},
-    )

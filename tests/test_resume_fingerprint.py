@@ -5,7 +5,8 @@ carry a fingerprint of the design's K, the horizon, the kind of units and the ma
 import json
 
 from varload.machines import MACHINES
-from varload.study.reproduce import Study, _fingerprint
+from varload.study.studies import Study
+from varload.study.studies import fingerprint as _fingerprint
 
 
 def write_design(folder, name, A):
