@@ -252,8 +252,8 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="LIST",
         help="design methods whose K are studied and reported (default paper,multimodel: the paper's four "
         "designs and, beside them, the multimodel K of each machine and the SCARA's at 4 states per channel; "
-        "paper alone is the paper's study only; minimax adds the crane's minimax K, opt-in: its search takes "
-        "minutes)",
+        "paper alone is the paper's study only; minimax adds the crane's minimax K and its 8-state one, opt-in: "
+        "their searches take minutes)",
     )
     rep.set_defaults(func=_reproduce)
     rob = sub.add_parser("robustness", help="K over many unseen vertices of the uncertainty box (a robustness map)")

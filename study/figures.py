@@ -21,6 +21,7 @@ TITLES = {
     "multimodel": "with the multimodel K, additive wiring",  # study.build.VARIANTS
     "multimodel_order4": "with the multimodel K at 4 states per channel, additive wiring",
     "minimax": "with the minimax K (tuned on each vertex's e_0), additive wiring",
+    "minimax_order4": "with the minimax K at 4 states per channel (both channels tuned on e_0), additive wiring",
 }
 
 

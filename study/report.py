@@ -103,10 +103,14 @@ def method_sentences(designs: dict) -> list[str]:
     for name, c in designs.items():
         m = c.get("method_settings")
         if m is not None and "chosen" not in m:  # minimax: a K of its own on the channels it tunes
+            others = ""  # every channel tuned: no other K
+            if len(m["tuned_channels"]) < len(m["objective_per_channel"]):
+                kind = m.get("others", "paper")
+                others = ", " + ("the paper's K" if kind == "paper" else f"the {kind} search's K") + " on the others"
             lines.append(
-                f"{name}: a fixed-structure K ({m['structure']}) on {', '.join(m['tuned_channels'])}, "
-                + ("the paper's K" if m.get("others", "paper") == "paper" else f"the {m['others']} search's K")
-                + f" on the others, tuned on the vertex loops driven by {m['signals']} (controllers/prefilter/minimax.py"
+                f"{name}: a fixed-structure K ({m['structure']}) on {', '.join(m['tuned_channels'])}"
+                + others
+                + f", tuned on the vertex loops driven by {m['signals']} (controllers/prefilter/minimax.py"
                 + ("" if m["rs_max"] is None else f"; RS index <= {m['rs_max']:g}")
                 + f", decay >= {m['decay']:g} 1/s"
                 + ("" if m["effort"] is None else f", |K e| <= {m['effort']:g} x the paper K's")

@@ -125,37 +125,58 @@ def test_frequency_bound_one_real_vertex():
 
 
 @pytest.mark.slow
-def test_minimax_crane_design_K_of_8_states_meets_its_constraints():
+@pytest.mark.xdist_group("minimax_crane")  # one xdist worker makes the module fixture once
+def test_minimax_crane_low_order_design_has_8_states_and_keeps_its_certificates(main_job_minimax):
+    # the main job's low-order variant (study.build.MINIMAX_CRANE_ORDER4): both channels two sections,
+    # tuned on each vertex's own e_0 with the RS index over the paper's cover at most 0.95
     from varload.controllers.prefilter.design import design
+    from varload.study.build import MINIMAX_CRANE_ORDER4
 
-    d = design("crane", method="minimax")
+    d = design("crane", method="minimax", settings=dict(MINIMAX_CRANE_ORDER4))
     m = d.checks["method"]
-    assert d.K.nstates == 8
+    assert d.K.nstates == 8 and [ch.K.nstates for ch in d.channels] == [4, 4]
+    assert m["tuned_channels"] == ["xm", "zm"] and m["settings"]["signals"] == "e0"
     assert d.checks["K_stable"] and d.checks["vertex_loops_stable"]
-    # within the tolerance the method itself accepts (SLSQP ends on the boundary: zm's effort is 2.0002x)
+    # within the tolerance the method itself accepts (SLSQP ends on the boundary)
     assert m["decay_rate_min"] >= mx.Settings().decay - mx.FEASIBLE
     assert max(c["effort_ratio"] for c in m["channels"]) <= mm.EFFORT_LIMIT["crane"] + mx.FEASIBLE
-    # xm below half of the paper K's worst on the linear models (0.43 measured); zm's 4 states do not
-    # beat the paper K's 11 (1.92 measured, docs/design.md): the test holds the measured ranking
-    assert m["objective_per_channel"][0] < 0.5
+    assert max(d.checks["rs_index_per_channel"]) <= 0.95 + 1e-3  # the H-infinity norm, not the search's grid
+    assert d.checks["mu"]["rs_peak"] < 1
+    # measured 0.193 (xm) and 1.201 (zm) of the paper K's worst on the linear models driven by e_0: xm's 4
+    # states beat the paper's 11, zm's do not (docs/design.md; SLSQP's end varies between machines, 1.2-2)
+    assert m["objective_per_channel"][0] < 0.3
     assert 1.0 < m["objective_per_channel"][1] < 2.5
+    # xm's search is the main job's minimax variant's (the same settings for that channel): the same K
+    xm = main_job_minimax.checks["method"]["channels"][0]["parameters"]
+    assert m["channels"][0]["parameters"] == xm
+    again = design("crane", method="minimax", tuned=m)  # the main job's replay: the same K, no search
+    assert all(np.array_equal(getattr(again.K, x), getattr(d.K, x)) for x in "ABCD")
 
 
-@pytest.mark.slow
-def test_minimax_crane_main_job_design_tunes_xm_on_e0_and_takes_multimodels_zm():
-    # the main job's variant (study.build.MINIMAX_CRANE): xm's 4-state K tuned on each vertex's own e_0
-    # with the RS index over the cover at most 0.95; zm the multimodel search's on the same signals (no
-    # 4-state zm K reached the paper's: 1.195 of it, docs/design.md)
+@pytest.fixture(scope="module")
+def main_job_minimax():
+    """The main job's crane minimax design (study.build.MINIMAX_CRANE), made once for the tests below."""
     from varload.controllers.prefilter.design import design
     from varload.study.build import MINIMAX_CRANE
 
-    d = design("crane", method="minimax", settings=dict(MINIMAX_CRANE))
+    return design("crane", method="minimax", settings=dict(MINIMAX_CRANE))
+
+
+@pytest.mark.slow
+@pytest.mark.xdist_group("minimax_crane")  # one xdist worker makes the module fixture once
+def test_minimax_crane_main_job_design_tunes_xm_on_e0_and_takes_multimodels_zm(main_job_minimax):
+    # the main job's variant (study.build.MINIMAX_CRANE): xm's 4-state K tuned on each vertex's own e_0
+    # with the RS index over the cover at most 0.95; zm the multimodel search's on the same signals (no
+    # 4-state zm K reached the paper's: 1.2 of it, docs/design.md)
+    from varload.controllers.prefilter.design import design
+
+    d = main_job_minimax
     m = d.checks["method"]
     assert m["tuned_channels"] == ["xm"] and m["settings"]["signals"] == "e0"
     assert m["others"]["method"] == "multimodel" and m["others"]["settings"]["signals"] == "e0"
     assert m["others"]["settings"]["effort"] == 1.75 and m["settings"]["effort"] == mm.EFFORT_LIMIT["crane"]
     assert d.channels[0].K.nstates == 4 and d.K.nstates <= 4 + 11
-    # measured 0.237 and 0.600 of the paper K's worst on the linear models driven by e_0; |K e| 1.06x and 1.66x
+    # measured 0.193-0.237 and 0.600 of the paper K's worst on the linear models driven by e_0; |K e| 1.06x and 1.66x
     assert m["objective_per_channel"][0] < 0.3 and m["objective_per_channel"][1] < 0.65
     assert max(c["effort_ratio"] for c in m["channels"]) <= 1.75 + mx.FEASIBLE
     assert d.checks["rs_index_per_channel"][0] <= 0.95 + 1e-3  # the H-infinity norm, not the search's grid

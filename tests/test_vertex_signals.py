@@ -102,6 +102,31 @@ def test_a_replayed_minimax_design_remakes_its_K_and_keeps_the_paper_channel(pap
     assert d.checks["method"]["replayed"] and d.checks["method"]["search_seconds"] == 9
 
 
+def test_a_replayed_minimax_design_takes_each_channels_own_number_of_sections(paper_crane):
+    # sections = (1, 3): xm 2 states, zm 6 (8 in all); the count follows each channel's parameters
+    from varload.controllers.prefilter.design import design
+
+    xm = np.array([0.8, np.log(2.0), np.log(0.6), 0.3, -0.1])
+    zm = np.array([2.0, *[np.log(0.5), np.log(0.7), 0.2, 0.1] * 3])
+    record = {"settings": {"sections": [1, 3]}, "channels": [{"parameters": xm.tolist()}, {"parameters": zm.tolist()}]}
+    d = design("crane", n_freq=60, method="minimax", tuned=record | {"seconds": 1})
+    assert [ch.K.nstates for ch in d.channels] == [2, 6] and d.K.nstates == 8
+    w = np.logspace(-2, 1.5, 40)
+    for k, x in enumerate((xm, zm)):  # the channel's K is the structure's, by its response
+        want = mm.response_ss(mx.structured(x, (x.size - 1) // 4), w)
+        assert np.allclose(mm.response_ss(ct.ss(d.channels[k].K), w), want, rtol=1e-12)
+    assert mx.channel_sections(mx.Settings(sections=(1, 3)), 1) == 3 and mx.channel_sections(mx.Settings(), 1) == 2
+    assert "1 / 3 second-order sections" in mx._structure((1, 3)) and "(2 + 6 states)" in mx._structure((1, 3))
+
+
+def test_minimax_refuses_a_section_count_per_channel_that_does_not_fit():
+    from varload.controllers.prefilter.design import design
+
+    for bad in ((1, 2, 3), (0, 2), (1.5, 2)):
+        with pytest.raises(ValueError, match="minimax: sections"):
+            design("crane", n_freq=60, method="minimax", settings={"sections": bad})
+
+
 def test_design_refuses_unknown_or_misplaced_settings():
     from varload.controllers.prefilter.design import design
 
@@ -115,13 +140,21 @@ def test_minimax_variant_is_opt_in_and_carries_its_settings(monkeypatch, tmp_pat
     from varload.study import build, reproduce
     from varload.study.cli import build_parser
 
-    (variant,) = [v for v in build.variants_for(("paper", "minimax"))]
+    variant, low = build.variants_for(("paper", "minimax"))
     assert variant.systems == ("crane",) and dict(variant.settings)["signals"] in mm.SIGNALS
+    # the low-order one tunes both channels (two sections each: 8 states in all), on the same signals
+    assert low.name == "minimax_order4" and low.systems == ("crane",) and "channels" not in dict(low.settings)
+    assert dict(low.settings)["signals"] == "e0" and mx.Settings().sections == 2
     assert all(v.method != "minimax" for v in build.variants_for(build.DEFAULT_METHODS))
     assert build_parser().parse_args(["reproduce"]).methods == build.DEFAULT_METHODS
     assert build_parser().parse_args(["reproduce", "--methods", "paper,minimax"]).methods == ("paper", "minimax")
-    labels = {s.label for s in reproduce._studies(variants=(variant,))}
-    assert {"crane_minimax", "crane_unseen_minimax"} <= labels and not any("scara_minimax" in x for x in labels)
+    labels = {s.label for s in reproduce._studies(variants=(variant, low))}
+    assert {
+        "crane_minimax",
+        "crane_unseen_minimax",
+        "crane_minimax_order4",
+        "crane_unseen_minimax_order4",
+    } <= labels and not any("scara_minimax" in x for x in labels)
     assert not any("minimax" in s.label for s in reproduce.STUDIES)  # the default job has none
 
     seen = []
@@ -161,6 +194,9 @@ def test_the_report_names_what_a_minimax_design_tuned():
     record["settings"]["others"] = "multimodel"
     (line,) = [x for x in method_sentences({"crane_minimax": _design_summary({"method": record})}) if x]
     assert "on xm, the multimodel search's K on the others" in line
+    record["tuned_channels"] = ["xm", "zm"]  # the low-order variant: no other channel
+    (line,) = [x for x in method_sentences({"crane_minimax_order4": _design_summary({"method": record})}) if x]
+    assert "on xm, zm, tuned on the vertex loops driven by both" in line and "others" not in line
 
 
 def test_a_replayed_minimax_design_takes_its_other_channel_from_the_multimodel_record(paper_crane):

@@ -55,7 +55,9 @@ FEASIBLE = 1e-3  # a constraint may end this far below 0: 1e-3 1/s of decay, 1e-
 class Settings:
     """The method's settings (recorded in the design file)."""
 
-    sections: int = 2  # second-order sections per channel: 2 sections = 4 states (the crane: 8 in all)
+    # second-order sections per channel: 2 sections = 4 states (the crane: 8 in all); a tuple gives each
+    # channel its own count (the crane's (1, 3): xm 2 states, zm 6)
+    sections: int | tuple = 2
     decay: float = 0.3  # 1/s: every vertex loop's slowest pole, at least this fast (multimodel's)
     dt: float = 0.05  # s: the linear simulation's step (multimodel's)
     derivatives: int = 2  # signals: the reference's derivatives 0 .. derivatives
@@ -84,6 +86,7 @@ class ChannelProblem:
     def __init__(self, d, k: int, settings: Settings, control, signals: np.ndarray | None = None):
         machine = control.machine
         self.settings, self.k = settings, k
+        self.sections = channel_sections(settings, k)
         t = problem_times(control, settings)
         if signals is None:  # every channel's (tune computes them once for all)
             signals = mm.vertex_signals(
@@ -139,11 +142,11 @@ class ChannelProblem:
         return float(np.max(np.abs(self.W1w * L / (1 + L))))
 
     def objectives(self, x):
-        worst, _, _ = self.evaluate(structured(x, self.settings.sections))
+        worst, _, _ = self.evaluate(structured(x, self.sections))
         return np.where(np.isfinite(worst), worst / self.ref, self.UNSTABLE).ravel()
 
     def constraints(self, x):
-        K = structured(x, self.settings.sections)
+        K = structured(x, self.sections)
         _, effort, _ = self.evaluate(K)
         g = [self.decay_rates(K) - self.settings.decay - self.margin]
         if self.effort_limit is not None:
@@ -157,7 +160,7 @@ class ChannelProblem:
         reference frequency damped to the decay margin, and at 1 rad/s), and the paper K fitted by
         the structure on 0.1-30 rad/s and on 0.001-30 rad/s (they lose the decay margin: SLSQP has
         to restore it)."""
-        s, st = self.settings.sections, self.settings
+        s, st = self.sections, self.settings
         x = np.zeros(1 + 4 * s)
         x[0] = 1.0
         for j in range(s):
@@ -216,9 +219,22 @@ def tuned_channels(settings: Settings, outputs) -> list[int]:
     return [k for k, name in enumerate(outputs) if name in settings.channels]
 
 
-def _channels(d, parameters, sections: int, base=None) -> list:
-    """The design's channels with K of the ``structured`` ``parameters`` per channel (None: the
-    channel of ``base`` kept, default the paper's), the paper's gamma kept for the mu analysis' scaling."""
+def channel_sections(settings: Settings, k: int) -> int:
+    """Channel k's number of second-order sections (``settings.sections``, an int or one per channel)."""
+    return settings.sections if isinstance(settings.sections, int) else int(settings.sections[k])
+
+
+def _structure(sections) -> str:
+    if isinstance(sections, int):
+        return f"{sections} second-order sections + D per channel ({2 * sections} states)"
+    counts, states = " / ".join(str(s) for s in sections), " + ".join(str(2 * s) for s in sections)
+    return f"{counts} second-order sections + D per channel ({states} states)"
+
+
+def _channels(d, parameters, base=None) -> list:
+    """The design's channels with K of the ``structured`` ``parameters`` per channel (1 + 4 s of them
+    for s sections; None: the channel of ``base`` kept, default the paper's), the paper's gamma kept
+    for the mu analysis' scaling."""
     from .synthesis import ChannelDesign, augmented_plant, closed_loop, hinf_norm
 
     out, w = [], d.weights
@@ -226,7 +242,8 @@ def _channels(d, parameters, sections: int, base=None) -> list:
         if x is None:
             out.append(ch)
             continue
-        K = structured(np.asarray(x, float), sections)
+        x = np.asarray(x, float)
+        K = structured(x, (x.size - 1) // 4)
         P = augmented_plant(d.G0[k], w.W1[k], None, w.M[k], w.We[k], w.Wu[k], rho=w.rho)
         out.append(ChannelDesign(K, ch.gamma_opt, ch.gamma, hinf_norm(closed_loop(P, K)), ch.rcond, True))
     return out
@@ -264,17 +281,20 @@ def tune(d, settings: Settings | None = None, replay: dict | None = None):
 
     start = time.perf_counter()
     if replay is not None:
-        sections, params = replay["settings"]["sections"], [c["parameters"] for c in replay["channels"]]
+        params = [c["parameters"] for c in replay["channels"]]
         base, We = _others(d, params, None if replay.get("others") is None else mm._replay(d, replay["others"])[:2])
         replayed = {"search_seconds": replay["seconds"], "seconds": time.perf_counter() - start}
         record = replay | replayed | {"replayed": "the recorded parameters, without the search"}
-        return _channels(d, params, sections, base), We, record
+        return _channels(d, params, base), We, record
     settings = Settings(**settings) if isinstance(settings, dict) else settings or Settings()
     if settings.others not in ("paper", "multimodel"):
         raise ValueError(f"minimax: others {settings.others!r}: expected 'paper' or 'multimodel'")
     control = control_for(d.machine if d.machine is not None else d.system)
     machine = control.machine
     tuned = tuned_channels(settings, machine.outputs)
+    counts = [settings.sections] if isinstance(settings.sections, int) else list(settings.sections)
+    if len(counts) not in (1, len(d.channels)) or not all(isinstance(c, int) and c >= 1 for c in counts):
+        raise ValueError(f"minimax: sections {settings.sections!r}: expected an int >= 1 or one per channel")
     signals = mm.vertex_signals(
         control, d.grid.params(machine.base()), problem_times(control, settings), settings.derivatives, settings.signals
     )
@@ -295,7 +315,8 @@ def tune(d, settings: Settings | None = None, replay: dict | None = None):
             continue
         runs, best = [], None
         starts = prob.starts(machine.reference_omega)
-        if previous is not None:  # the channels' loops are alike (G0 of eq 7 with their own gains): the last result
+        same_size = previous is not None and len(per_channel[previous]["parameters"]) == 1 + 4 * prob.sections
+        if same_size:  # the channels' loops are alike (G0 of eq 7 with their own gains): the last result
             starts[f"channel {previous + 1}'s result"] = np.asarray(per_channel[previous]["parameters"])
         for name, x0 in starts.items():
             x, value, rounds = prob.solve(x0)
@@ -312,17 +333,17 @@ def tune(d, settings: Settings | None = None, replay: dict | None = None):
                 best = (x, value)
         if best is None:
             raise ArithmeticError(f"minimax: channel {k + 1}: no start ends feasible (decay, effort, RS): {runs}")
-        per_channel.append(_summary(prob, structured(best[0], settings.sections), best[0], runs))
+        per_channel.append(_summary(prob, structured(best[0], prob.sections), best[0], runs))
         previous = k
     params = [c["parameters"] for c in per_channel]
     base, We = _others(d, params, None if others is None else (chans, We_mm))
-    channels = _channels(d, params, settings.sections, base)
+    channels = _channels(d, params, base)
     kinds = {"derivatives": "the reference's derivatives", "e0": "each vertex's own error without K", "both": "both"}
     record = {
         "method": "minimax",
         "settings": asdict(settings) | {"effort": per_channel and prob.effort_limit},
         "models": f"{len(d.loops)} set-point linearised vertex loops, each channel alone",
-        "structure": f"{settings.sections} second-order sections + D per channel ({2 * settings.sections} states)",
+        "structure": _structure(settings.sections),
         "tuned_channels": [machine.outputs[k] for k in tuned],
         "objective": f"per channel: max over the vertices and the signals ({kinds[settings.signals]}) of the worst "
         "|e| after the settling window, divided by the paper K's worst over the vertices for that signal",
