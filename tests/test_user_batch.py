@@ -602,19 +602,24 @@ def test_resume_of_prepared_runs_redoes_them_when_the_system_changed(oscillator,
     shutil.copy(oscillator, system)
     specs = [RunSpec("a", {"Oscillator": {"k": 4.0}}, {"vertex": 1})]
     kw = dict(stop=1.0, step=0.1, workers=1, progress=False, resume=True)
-    partial = functools.partial(_final_x, scale=2.0)  # a partial's name is stable across processes
+    calls = tmp_path / "calls.txt"  # a line per run the metrics saw (the seconds column, in ms, may repeat)
+    partial = functools.partial(_final_x, scale=2.0, log=str(calls))  # a partial's name is stable across processes
     first = batch(system, specs, tmp_path / "out", metrics=("stats", partial), **kw)
     assert first["x:final"][0] == pytest.approx(math.cos(2.0), abs=1e-12)
     kept = batch(system, specs, tmp_path / "out", metrics=("stats", partial), **kw)
-    assert kept["seconds"][0] == first["seconds"][0]  # same bytes, same settings: kept
+    assert calls.read_text().count("\n") == 1  # same bytes, same settings: kept
+    assert kept["seconds"][0] == first["seconds"][0]
     other = oscillator_fmu(tmp_path / "rebuilt")  # the same model, built again: other bytes
     assert other.read_bytes() != system.read_bytes()
     shutil.copy(other, system)
     again = batch(system, specs, tmp_path / "out", metrics=("stats", partial), **kw)
     assert again["settings"][0] != first["settings"][0]
-    assert again["seconds"][0] != first["seconds"][0]  # run again
+    assert calls.read_text().count("\n") == 2  # run again
     assert again["twice_final"][0] == pytest.approx(2.0 * math.cos(2.0), abs=1e-12)
 
 
-def _final_x(result, scale):
+def _final_x(result, scale, log=None):
+    if log is not None:
+        with open(log, "a") as f:
+            f.write("run\n")
     return {"twice_final": scale * float(result["x"][-1])}
