@@ -51,9 +51,10 @@ MINIMAX_CRANE = (
     ("rs_max", 0.95),
     ("rounds", 6),
     ("others", "multimodel"),
-    # zm's multimodel K within 2x (EFFORT_LIMIT) slackened the rope at 2 of the 50 design vertices at h = 1 ms;
-    # xm keeps 2x: within 1.75x its search ended at a K whose sensitivity peak fails the transparency claim
-    ("others_effort", 1.75),
+    # zm's multimodel K within 2x (EFFORT_LIMIT) slackened the rope at 2 of the 50 design vertices at h = 1 ms,
+    # within 1.75x it missed half on zm (0.54); 1.9x keeps the rope taut at 1 ms (docs/design.md). xm keeps
+    # 2x: within 1.75x its search ended at a K whose sensitivity peak fails the transparency claim
+    ("others_effort", 1.9),
 )
 # issue 28's low order for the crane (8 states in all): both channels minimax's two sections, tuned on e_0
 # with the RS index at most 0.95; zm's 4 states do not reach the paper's 11 (docs/design.md), the claims hold

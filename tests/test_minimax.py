@@ -174,11 +174,11 @@ def test_minimax_crane_main_job_design_tunes_xm_on_e0_and_takes_multimodels_zm(m
     m = d.checks["method"]
     assert m["tuned_channels"] == ["xm"] and m["settings"]["signals"] == "e0"
     assert m["others"]["method"] == "multimodel" and m["others"]["settings"]["signals"] == "e0"
-    assert m["others"]["settings"]["effort"] == 1.75 and m["settings"]["effort"] == mm.EFFORT_LIMIT["crane"]
+    assert m["others"]["settings"]["effort"] == 1.9 and m["settings"]["effort"] == mm.EFFORT_LIMIT["crane"]
     assert d.channels[0].K.nstates == 4 and d.K.nstates <= 4 + 11
-    # measured 0.193-0.237 and 0.600 of the paper K's worst on the linear models driven by e_0; |K e| 1.06x and 1.66x
-    assert m["objective_per_channel"][0] < 0.3 and m["objective_per_channel"][1] < 0.65
-    assert max(c["effort_ratio"] for c in m["channels"]) <= 1.75 + mx.FEASIBLE
+    # measured 0.193-0.237 and 0.523 of the paper K's worst on the linear models driven by e_0 (0.600 within 1.75x)
+    assert m["objective_per_channel"][0] < 0.3 and m["objective_per_channel"][1] < 0.6
+    assert max(c["effort_ratio"] for c in m["channels"]) <= 1.9 + mx.FEASIBLE
     assert d.checks["rs_index_per_channel"][0] <= 0.95 + 1e-3  # the H-infinity norm, not the search's grid
     assert d.checks["mu"]["rs_peak"] < 1
     again = design("crane", method="minimax", tuned=m)  # the main job's replay: the same K, no search
