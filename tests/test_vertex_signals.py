@@ -122,7 +122,7 @@ def test_a_replayed_minimax_design_takes_each_channels_own_number_of_sections(pa
 def test_minimax_refuses_a_section_count_per_channel_that_does_not_fit():
     from varload.controllers.prefilter.design import design
 
-    for bad in ((1, 2, 3), (0, 2), (1.5, 2)):
+    for bad in ((1, 2, 3), (2,), (0, 2), (1.5, 2), 0):
         with pytest.raises(ValueError, match="minimax: sections"):
             design("crane", n_freq=60, method="minimax", settings={"sections": bad})
 

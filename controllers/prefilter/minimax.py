@@ -292,8 +292,9 @@ def tune(d, settings: Settings | None = None, replay: dict | None = None):
     control = control_for(d.machine if d.machine is not None else d.system)
     machine = control.machine
     tuned = tuned_channels(settings, machine.outputs)
-    counts = [settings.sections] if isinstance(settings.sections, int) else list(settings.sections)
-    if len(counts) not in (1, len(d.channels)) or not all(isinstance(c, int) and c >= 1 for c in counts):
+    one = isinstance(settings.sections, int)
+    counts = [settings.sections] * len(d.channels) if one else list(settings.sections)
+    if len(counts) != len(d.channels) or not all(isinstance(c, int) and c >= 1 for c in counts):
         raise ValueError(f"minimax: sections {settings.sections!r}: expected an int >= 1 or one per channel")
     signals = mm.vertex_signals(
         control, d.grid.params(machine.base()), problem_times(control, settings), settings.derivatives, settings.signals
