@@ -125,6 +125,23 @@ def tables(machines: dict, studies, loaded: dict, summaries: dict) -> tuple[dict
     return rows, floors
 
 
+def verdict(name: str, rows: list[dict]) -> str:
+    """Which of a machine's designs meet the goal on every output (half the paper design's dev, the
+    worst error not grown), and, where none does, the opt-in designs (``build.VARIANTS``) this job
+    did not make for it."""
+    from .build import METHODS, VARIANTS
+
+    designs = list(dict.fromkeys(r["design"] for r in rows))
+    met = [d for d in designs if all(r["half"] and not r["grown"] for r in rows if r["design"] == d)]
+    text = f"{name}: every output at half without a larger worst error: {', '.join(met) or 'no design of this job'}"
+    absent = [v.name for v in VARIANTS if (v.systems is None or name in v.systems) and v.name not in designs]
+    if not met and absent:
+        text += (
+            f"; not made here: {', '.join(absent)} (`varload reproduce --methods {','.join(METHODS)}`, docs/design.md)"
+        )
+    return text + "."
+
+
 def effect_lines(tables: dict[str, list[dict]], floors: dict[str, dict | None], vertices: int) -> list[str]:
     """The report's section: one table row per machine, design and output, and the floor of a
     step reference's worst error."""
@@ -148,6 +165,8 @@ def effect_lines(tables: dict[str, list[dict]], floors: dict[str, dict | None], 
                 f"{r['worst_to_reference']:.4g} ({r['worst_to_reference_paper']:.4g}) | "
                 f"{'**yes**' if r['grown'] else 'no'} |"
             )
+    for name, rows in tables.items():
+        lines += ["", verdict(name, rows)]
     for name, floor in floors.items():
         if floor:
             lines += [

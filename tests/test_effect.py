@@ -55,6 +55,22 @@ def test_a_larger_worst_error_is_flagged(worst, grown):
     assert rows_for(0.1, worst)[("x", "plant.zm")]["grown"] is grown
 
 
+def test_the_verdict_names_the_designs_at_half_and_the_opt_in_ones_where_none_is():
+    half = {"half": True, "grown": False}
+    rows = [
+        {"design": "additive", "output": "plant.xm", "half": False, "grown": False},
+        {"design": "multimodel", "output": "plant.xm", **half},
+        {"design": "multimodel", "output": "plant.zm", "half": True, "grown": True},  # grown: not met
+        {"design": "minimax", "output": "plant.xm", **half},
+        {"design": "minimax", "output": "plant.zm", **half},
+    ]
+    assert effect.verdict("crane", rows) == "crane: every output at half without a larger worst error: minimax."
+    line = effect.verdict("crane", rows[:3])
+    assert "no design of this job" in line and "not made here: minimax, minimax_order4 (" in line
+    # a design at half: no hint of the opt-in ones
+    assert "not made here" not in effect.verdict("scara", rows[:1] + [dict(rows[1], design="multimodel_order4")])
+
+
 def test_model_floor_is_the_second_order_overshoot():
     """A step through M(s) = w^2 / (s^2 + 2 xi w s + w^2) overshoots by exp(-xi pi / sqrt(1 - xi^2))
     of its size at t_step + pi / w_d, after the SCARA's window (3 s): that peak is its floor."""
