@@ -56,8 +56,9 @@ MINIMAX_CRANE = (
     # 2x: within 1.75x its search ended at a K whose sensitivity peak fails the transparency claim
     ("others_effort", 1.9),
 )
-# issue 28's low order for the crane (8 states in all): both channels minimax's two sections, tuned on e_0
-# with the RS index at most 0.95; zm's 4 states do not reach the paper's 11 (docs/design.md), the claims hold
+# issue 28's low order for the crane (8 states in all: `--order 4`, minimax's two sections per channel, every
+# channel tuned) on e_0 with the RS index at most 0.95; zm's 4 states do not reach the paper's 11
+# (docs/design.md), the claims hold
 MINIMAX_CRANE_ORDER4 = (
     ("signals", "e0"),
     ("rs_max", 0.95),
@@ -67,7 +68,7 @@ VARIANTS = (
     Variant("multimodel", "multimodel"),
     Variant("multimodel_order4", "multimodel", 4, ("scara",)),
     Variant("minimax", "minimax", None, ("crane",), MINIMAX_CRANE),
-    Variant("minimax_order4", "minimax", None, ("crane",), MINIMAX_CRANE_ORDER4),
+    Variant("minimax_order4", "minimax", 4, ("crane",), MINIMAX_CRANE_ORDER4),
 )
 METHODS = ("paper", *dict.fromkeys(v.method for v in VARIANTS))  # varload reproduce --methods
 DEFAULT_METHODS = ("paper", "multimodel")  # varload reproduce's default --methods (CI's time)

@@ -167,10 +167,12 @@ def _design(args) -> int:
             print(f"  method {m['method']}: channel {f['channel']} candidate {what}: {f['outcome']}")
     if "order" in c:
         o = c["order"]
-        print(
-            f"  K reduced to {o['order_per_channel']} states per channel (from {o['full_order_per_channel']}): "
-            + ("keeps every design check" if not o["lost"] else "LOSES " + "; ".join(o["lost"]))
+        what = (
+            f"K of {o['order_per_channel']} states per channel, {o['by']}"
+            if "by" in o
+            else f"K reduced to {o['order_per_channel']} states per channel (from {o['full_order_per_channel']})"
         )
+        print(f"  {what}: " + ("keeps every design check" if not o["lost"] else "LOSES " + "; ".join(o["lost"])))
     print(f"written: {path}")
     if not args.no_plots:
         for p in plot_design(d, Path(args.out)):
@@ -356,6 +358,7 @@ def build_parser() -> argparse.ArgumentParser:
         type=COUNT,
         metavar="N",
         help="K itself reduced to N states per channel (balanced truncation; the checks it loses are printed; "
+        "with --method minimax the structure itself: N/2 sections per channel, every channel tuned; "
         "writes OUT/<system>..._orderN.json)",
     )
     des.add_argument(

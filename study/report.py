@@ -135,8 +135,14 @@ def method_sentences(designs: dict) -> list[str]:
                 f"{c.get('wall_time_s', float('nan')):.1f} s."
             )
         lost = (c.get("order") or {}).get("lost")
+        by = (c.get("order") or {}).get("by")  # minimax's --order: its structure, nothing reduced
         if lost:
-            lines.append(f"{name}: the reduced K loses {', '.join(lost)}.")
+            lines.append(f"{name}: the {'' if by else 'reduced '}K loses {', '.join(lost)}.")
+        elif by:
+            lines.append(
+                f"{name}: K of {c['order']['order_per_channel']} states per channel, {by}: K stable, the vertex "
+                "loops' and the nominal loop's stability, RS index and mu_RS < 1."
+            )
         elif c.get("order") is not None:
             lines.append(
                 f"{name}: the reduced K keeps K stable, the vertex loops' and the nominal loop's stability, RS index and "

@@ -114,3 +114,15 @@ def test_numeric_options_are_checked_before_anything_runs(argv, message, capsys)
     err = capsys.readouterr().err
     assert stop.value.code == 2 and message in err and "Traceback" not in err
     assert err.strip().splitlines()[-1].startswith(f"varload {argv[0]}: error: ")
+
+
+def test_design_refuses_an_odd_minimax_order_in_one_line(tmp_path, capsys):
+    # minimax's --order is its structure (2 states per section): refused before any design work
+    argv = ["design", "crane", "--method", "minimax", "--order", "3", "--out", str(tmp_path), "--no-plots"]
+    try:
+        code = main(argv)
+    except SystemExit as stop:
+        code = stop.code
+    err = capsys.readouterr().err
+    assert code == 2 and "even order" in err and "Traceback" not in err
+    assert not list(tmp_path.iterdir())  # no design file written

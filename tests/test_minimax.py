@@ -132,9 +132,10 @@ def test_minimax_crane_low_order_design_has_8_states_and_keeps_its_certificates(
     from varload.controllers.prefilter.design import design
     from varload.study.build import MINIMAX_CRANE_ORDER4
 
-    d = design("crane", method="minimax", settings=dict(MINIMAX_CRANE_ORDER4))
+    d = design("crane", method="minimax", order=4, settings=dict(MINIMAX_CRANE_ORDER4))
     m = d.checks["method"]
     assert d.K.nstates == 8 and [ch.K.nstates for ch in d.channels] == [4, 4]
+    assert d.checks["order"]["lost"] == [] and "fixed structure" in d.checks["order"]["by"]
     assert m["tuned_channels"] == ["xm", "zm"] and m["settings"]["signals"] == "e0"
     assert d.checks["K_stable"] and d.checks["vertex_loops_stable"]
     # within the tolerance the method itself accepts (SLSQP ends on the boundary)
@@ -149,7 +150,7 @@ def test_minimax_crane_low_order_design_has_8_states_and_keeps_its_certificates(
     # xm's search is the main job's minimax variant's (the same settings for that channel): the same K
     xm = main_job_minimax.checks["method"]["channels"][0]["parameters"]
     assert m["channels"][0]["parameters"] == xm
-    again = design("crane", method="minimax", tuned=m)  # the main job's replay: the same K, no search
+    again = design("crane", method="minimax", order=4, tuned=m)  # the main job's replay: the same K, no search
     assert all(np.array_equal(getattr(again.K, x), getattr(d.K, x)) for x in "ABCD")
 
 

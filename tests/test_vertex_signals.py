@@ -119,6 +119,25 @@ def test_a_replayed_minimax_design_takes_each_channels_own_number_of_sections(pa
     assert "1 / 3 second-order sections" in mx._structure((1, 3)) and "(2 + 6 states)" in mx._structure((1, 3))
 
 
+def test_minimax_order_is_its_structure_and_refuses_what_contradicts_it():
+    from varload.controllers.prefilter.design import _minimax_order, design
+
+    assert _minimax_order({"signals": "e0"}, 4) == {"signals": "e0", "sections": 2}
+    assert _minimax_order({"sections": 3}, 6) == {"sections": 3}
+    for settings, order, match in (
+        ({}, 3, "even order"),
+        ({}, 0, "even order"),
+        ({"sections": 3}, 4, "not sections 3"),
+        ({"channels": ("xm",)}, 4, "tunes every channel"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            design("crane", method="minimax", order=order, settings=settings)  # refused before any work
+    # a replayed record of another structure (the 15-state K: xm tuned, zm multimodel's) is not order 4's
+    full = {"settings": {"sections": 2, "channels": ["xm"]}, "channels": [], "seconds": 1}
+    with pytest.raises(ValueError, match="tunes every channel"):
+        design("crane", method="minimax", order=4, tuned=full)
+
+
 def test_minimax_refuses_a_section_count_per_channel_that_does_not_fit():
     from varload.controllers.prefilter.design import design
 
@@ -143,7 +162,8 @@ def test_minimax_variant_is_opt_in_and_carries_its_settings(monkeypatch, tmp_pat
     variant, low = build.variants_for(("paper", "minimax"))
     assert variant.systems == ("crane",) and dict(variant.settings)["signals"] in mm.SIGNALS
     # the low-order one tunes both channels (two sections each: 8 states in all), on the same signals
-    assert low.name == "minimax_order4" and low.systems == ("crane",) and "channels" not in dict(low.settings)
+    assert low.name == "minimax_order4" and low.order == 4 and low.systems == ("crane",)
+    assert "channels" not in dict(low.settings) and "sections" not in dict(low.settings)  # --order 4 is both
     assert dict(low.settings)["signals"] == "e0" and mx.Settings().sections == 2
     assert all(v.method != "minimax" for v in build.variants_for(build.DEFAULT_METHODS))
     assert build_parser().parse_args(["reproduce"]).methods == build.DEFAULT_METHODS
@@ -197,6 +217,14 @@ def test_the_report_names_what_a_minimax_design_tuned():
     record["tuned_channels"] = ["xm", "zm"]  # the low-order variant: no other channel
     (line,) = [x for x in method_sentences({"crane_minimax_order4": _design_summary({"method": record})}) if x]
     assert "on xm, zm, tuned on the vertex loops driven by both" in line and "others" not in line
+    order = {"order_per_channel": 4, "full_order_per_channel": [4, 4], "by": "the fixed structure", "lost": []}
+    lines = [x for x in method_sentences({"c": _design_summary({"method": record, "order": order})}) if x]
+    assert lines[1] == (
+        "c: K of 4 states per channel, the fixed structure: K stable, the vertex loops' and the nominal loop's "
+        "stability, RS index and mu_RS < 1."
+    )
+    lines = [x for x in method_sentences({"c": _design_summary({"method": record, "order": order | {"lost": ["x"]}})})]
+    assert "c: the K loses x." in lines
 
 
 def test_a_replayed_minimax_design_takes_its_other_channel_from_the_multimodel_record(paper_crane):

@@ -166,7 +166,8 @@ def design(
     order : int, optional
         K itself replaced by the balanced truncation of each channel to this many states
         (``checks["order"]`` names every check the reduced K loses; the design is still
-        returned: the caller reports them).
+        returned: the caller reports them). With method "minimax" the order is the structure
+        instead: order / 2 sections per channel, every channel tuned, nothing truncated.
 
     Returns
     -------
@@ -191,6 +192,11 @@ def design(
         fields = set(importlib.import_module(f".{TUNERS[method]}", __package__).Settings.__dataclass_fields__)
         if set(settings) - fields:
             raise ValueError(f"{method} settings {sorted(set(settings) - fields)}: expected some of {sorted(fields)}")
+    fixed_order = method == "minimax" and order is not None  # the structure is the order: no truncation
+    if fixed_order:
+        settings = _minimax_order(dict(settings or {}), order)
+        if tuned is not None:  # a replay must be of that structure (not the full design's K to reduce)
+            _minimax_order(dict(tuned.get("settings", {})), order)
     if method != "paper" and wiring != "additive":
         raise ValueError(f"method {method!r} is for the additive wiring only (the error wiring: method 'paper')")
     if wiring not in machines.WIRINGS:
@@ -258,7 +264,14 @@ def design(
         weights = Weights(weights.M, We, weights.Wu, weights.W1, weights.W2, weights.Wi, weights.rho, weights.wiring)
         rs = [robust_stability_index(G0[k], ch.K, weights.W1[k], None) for k, ch in enumerate(channels)]
     order_record = None
-    if order is not None:
+    if fixed_order:
+        order_record = {
+            "order_per_channel": order,
+            "full_order_per_channel": [int(ch.K.nstates) for ch in channels],
+            "by": f"the fixed structure ({order // 2} second-order sections per channel), not a reduction",
+            "max_response_change": 0.0,
+        }
+    elif order is not None:
         full = [ch.K for ch in channels]
         channels = [
             ChannelDesign(_balred(ch.K, order), ch.gamma_opt, ch.gamma, ch.achieved, ch.rcond, ch.K_stable)
@@ -345,6 +358,26 @@ def design(
         checks["order"] = order_record | {"lost": lost}
     checks["wall_time_s"] = time.perf_counter() - start
     return result
+
+
+def _minimax_order(settings: dict, order: int) -> dict:
+    """minimax's settings for ``order`` states per channel: order / 2 sections, every channel tuned.
+
+    Raises
+    ------
+    ValueError : an odd order, or settings that say otherwise (sections, channels)
+    """
+    if order % 2 or order < 2:
+        raise ValueError(f"--order {order} with method minimax: its K has 2 states per section, an even order >= 2")
+    if settings.get("sections", order // 2) != order // 2:
+        raise ValueError(
+            f"--order {order} with method minimax is {order // 2} sections, not sections {settings['sections']!r}"
+        )
+    if settings.get("channels") is not None:
+        raise ValueError(
+            f"--order {order} with method minimax tunes every channel: channels {settings['channels']!r} refused"
+        )
+    return settings | {"sections": order // 2}
 
 
 def _balred(K, order: int) -> ct.StateSpace:
