@@ -52,7 +52,7 @@ MINIMAX_CRANE = (
     ("rounds", 6),
     ("others", "multimodel"),
     # zm's multimodel K within 2x (EFFORT_LIMIT) slackened the rope at 2 of the 50 design vertices at h = 1 ms,
-    # within 1.75x it missed half on zm (0.54); 1.9x keeps the rope taut at 1 ms (docs/design.md). xm keeps
+    # within 1.75x it missed half on zm (0.55); 1.9x keeps the rope taut at 1 ms (docs/design.md). xm keeps
     # 2x: within 1.75x its search ended at a K whose sensitivity peak fails the transparency claim
     ("others_effort", 1.9),
 )

@@ -111,6 +111,9 @@ def test_a_replayed_minimax_design_takes_each_channels_own_number_of_sections(pa
     record = {"settings": {"sections": [1, 3]}, "channels": [{"parameters": xm.tolist()}, {"parameters": zm.tolist()}]}
     d = design("crane", n_freq=60, method="minimax", tuned=record | {"seconds": 1})
     assert [ch.K.nstates for ch in d.channels] == [2, 6] and d.K.nstates == 8
+    broken = {"settings": {}, "channels": [{"parameters": xm[:4].tolist()}, {"parameters": None}], "seconds": 1}
+    with pytest.raises(ValueError, match="channel 1's 4 parameters are not 1 \\+ 4 per section"):
+        design("crane", n_freq=60, method="minimax", tuned=broken)  # a damaged record: not silently truncated
     w = np.logspace(-2, 1.5, 40)
     for k, x in enumerate((xm, zm)):  # the channel's K is the structure's, by its response
         want = mm.response_ss(mx.structured(x, (x.size - 1) // 4), w)
@@ -124,6 +127,7 @@ def test_minimax_order_is_its_structure_and_refuses_what_contradicts_it():
 
     assert _minimax_order({"signals": "e0"}, 4) == {"signals": "e0", "sections": 2}
     assert _minimax_order({"sections": 3}, 6) == {"sections": 3}
+    assert _minimax_order({"sections": (2, 2)}, 4) == {"sections": 2}  # the same, one per channel
     for settings, order, match in (
         ({}, 3, "even order"),
         ({}, 0, "even order"),
@@ -141,7 +145,7 @@ def test_minimax_order_is_its_structure_and_refuses_what_contradicts_it():
 def test_minimax_refuses_a_section_count_per_channel_that_does_not_fit():
     from varload.controllers.prefilter.design import design
 
-    for bad in ((1, 2, 3), (2,), (0, 2), (1.5, 2), 0):
+    for bad in ((1, 2, 3), (2,), (0, 2), (1.5, 2), 0, 2.0, True, "2"):  # a float or a bool: not a count
         with pytest.raises(ValueError, match="minimax: sections"):
             design("crane", n_freq=60, method="minimax", settings={"sections": bad})
 

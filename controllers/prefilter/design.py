@@ -369,13 +369,14 @@ def _minimax_order(settings: dict, order: int) -> dict:
     """
     if order % 2 or order < 2:
         raise ValueError(f"--order {order} with method minimax: its K has 2 states per section, an even order >= 2")
-    if settings.get("sections", order // 2) != order // 2:
-        raise ValueError(
-            f"--order {order} with method minimax is {order // 2} sections, not sections {settings['sections']!r}"
-        )
+    sections = settings.get("sections", order // 2)
+    same = sections == order // 2 or (isinstance(sections, (list, tuple)) and set(sections) == {order // 2})
+    if not same:
+        raise ValueError(f"--order {order} with method minimax is {order // 2} sections, not sections {sections!r}")
     if settings.get("channels") is not None:
         raise ValueError(
-            f"--order {order} with method minimax tunes every channel: channels {settings['channels']!r} refused"
+            f"--order {order} with method minimax tunes every channel: channels {settings['channels']!r} "
+            "refused (leave channels unset)"
         )
     return settings | {"sections": order // 2}
 

@@ -32,7 +32,8 @@ The result is an exact evaluation of the chosen K on the linear models, not a bo
 ``benchmarks/crane_bound.py`` computes lower bounds for any LTI K on them. Measured on the crane
 (docs/design.md): with the reference's derivatives, xm's dev on 400 unseen vertices 0.156
 against the paper K's 0.256 and zm's worse (0.72 against 0.12); driven by each vertex's e_0
-(``study.build.MINIMAX_CRANE``: xm's 4-state K, zm multimodel's), 0.088 and 0.067.
+(``study.build.MINIMAX_CRANE``: xm's 4-state K, zm multimodel's within 1.9x effort), 0.066 and
+0.054 (half of the paper K's on both).
 """
 
 from __future__ import annotations
@@ -243,6 +244,8 @@ def _channels(d, parameters, base=None) -> list:
             out.append(ch)
             continue
         x = np.asarray(x, float)
+        if x.ndim != 1 or x.size < 5 or (x.size - 1) % 4:
+            raise ValueError(f"minimax: channel {k + 1}'s {x.size} parameters are not 1 + 4 per section")
         K = structured(x, (x.size - 1) // 4)
         P = augmented_plant(d.G0[k], w.W1[k], None, w.M[k], w.We[k], w.Wu[k], rho=w.rho)
         out.append(ChannelDesign(K, ch.gamma_opt, ch.gamma, hinf_norm(closed_loop(P, K)), ch.rcond, True))
@@ -292,9 +295,10 @@ def tune(d, settings: Settings | None = None, replay: dict | None = None):
     control = control_for(d.machine if d.machine is not None else d.system)
     machine = control.machine
     tuned = tuned_channels(settings, machine.outputs)
-    one = isinstance(settings.sections, int)
-    counts = [settings.sections] * len(d.channels) if one else list(settings.sections)
-    if len(counts) != len(d.channels) or not all(isinstance(c, int) and c >= 1 for c in counts):
+    sections = settings.sections
+    counts = [sections] * len(d.channels) if isinstance(sections, int) else sections
+    counts = list(counts) if isinstance(counts, (list, tuple)) else []  # a float, a string: refused below
+    if len(counts) != len(d.channels) or not all(type(c) is int and c >= 1 for c in counts):  # bool refused
         raise ValueError(f"minimax: sections {settings.sections!r}: expected an int >= 1 or one per channel")
     signals = mm.vertex_signals(
         control, d.grid.params(machine.base()), problem_times(control, settings), settings.derivatives, settings.signals
