@@ -221,6 +221,18 @@ def test_prefilter_fmu_reproduces_the_design_frequency_response(designs, tmp_pat
     assert fmu_response_error(fmu, d.K, d.omega) <= 1e-9
 
 
+def test_prefilter_fmu_of_a_fixed_structure_design_reproduces_it(tmp_path):
+    # minimax's --order 4 (two sections per channel, here replayed from crafted parameters: no search)
+    x = [1.5, np.log(2.0), np.log(0.6), 0.3, -0.1, 0.0, np.log(0.9), 0.05, 0.0]
+    zm = [20.0, np.log(0.01), np.log(0.9), 0.4, 0.0, np.log(2.0), np.log(0.5), 0.2, 0.1]
+    record = {"settings": {"sections": 2}, "channels": [{"parameters": x}, {"parameters": zm}], "seconds": 1}
+    d = design("crane", n_freq=60, method="minimax", order=4, tuned=record)
+    assert d.K.nstates == 8 and d.checks["order"]["by"].startswith("the fixed structure")
+    path = d.save(tmp_path / "crane_minimax_order4.json")
+    fmu = build_unit(prefilter_spec(json.loads(path.read_text())), tmp_path, compile_shim(tmp_path / "shim.so"))
+    assert fmu_response_error(fmu, d.K, d.omega) <= 1e-9
+
+
 def test_design_file_records_what_a_reader_needs(designs, tmp_path):
     d = designs[("scara", False)]
     data = json.loads(d.save(tmp_path / "scara.json").read_text())
