@@ -27,11 +27,20 @@ TESTS = {
 
 
 class _Printer(C99CodePrinter):
-    """C99 with the trace's symbols named as the runtime holds them."""
+    """C99 with the trace's symbols named as the runtime holds them; with ``hoist``, every
+    subexpression it finds invariant is printed as the slot that holds its value."""
 
-    def __init__(self, names: dict):
+    def __init__(self, names: dict, hoist: _Hoist | None = None):
         super().__init__({"precision": 17})
         self.names = names
+        self.hoist = hoist
+
+    def _print(self, expr, **kwargs):
+        # looked up before the printer takes a node apart, so a slot holds exactly what the
+        # node's own C would compute: the C stays bit for bit the same
+        if self.hoist is not None and isinstance(expr, sympy.Expr) and not expr.is_Atom and self.hoist.invariant(expr):
+            return self.hoist.slot(expr)
+        return super()._print(expr, **kwargs)
 
     def _print_Symbol(self, expr):
         name = expr.name
@@ -46,9 +55,60 @@ def _c_string(text: str) -> str:
     return text.replace("\\", "\\\\").replace('"', '\\"').replace("%", "%%").replace("\n", " ")
 
 
+class _Hoist:
+    """What the RK4 stage function (``model_rhs``) computes that is the same at every stage of
+    a step: subexpressions free of the stage state (parameters, inputs held over the step).
+    ``model_rhs`` reads them from ``m->rhs_ctx``; the step computes them once, before ``vl_rk4``
+    (the crane feedback's sin and cos of the held rope angle: 40 calls a step, now one)."""
+
+    def __init__(self, stage: set):
+        self.variant = set(stage)  # the stage symbols, then every temporary that depends on them
+        self.temps: list = []  # invariant temporaries (symbol, value), in the order cse made them
+        self.nodes: dict = {}  # invariant subexpression -> its slot in rhs_ctx
+
+    def split(self, temps: list) -> list:
+        """The temporaries that vary from stage to stage; the others are kept as invariant."""
+        varying = []
+        for s, value in temps:
+            if value.free_symbols & self.variant:
+                self.variant.add(s)
+                varying.append((s, value))
+            else:
+                self.temps.append((s, value))
+        return varying
+
+    def invariant(self, expr) -> bool:
+        return not (expr.free_symbols & self.variant)
+
+    def slot(self, expr) -> str:
+        k = self.nodes.setdefault(expr, len(self.temps) + len(self.nodes))
+        return f"m->rhs_ctx[{k}]"
+
+    def names(self) -> dict:
+        """How ``model_rhs`` names the invariant temporaries."""
+        return {s.name: f"m->rhs_ctx[{k}]" for k, (s, _) in enumerate(self.temps)}
+
+    def setup(self) -> list[str]:
+        """The step's C that fills ``rhs_ctx`` (inside braces: its temporaries are the stage
+        function's, renamed so they cannot meet the step's own)."""
+        if not self.temps and not self.nodes:
+            return []
+        renamed = {s.name: f"r{s.name[1:]}" for s, _ in self.temps}
+        printer = _Printer(renamed)
+        lines = [f"double rhs_ctx[{len(self.temps) + len(self.nodes)}];", "{"]
+        for k, (s, value) in enumerate(self.temps):
+            lines += [
+                f"    const double {renamed[s.name]} = {printer.doprint(value)};",
+                f"    rhs_ctx[{k}] = {renamed[s.name]};",
+            ]
+        lines += [f"    rhs_ctx[{k}] = {printer.doprint(e)};" for e, k in self.nodes.items()]
+        return [*lines, "}", "m->rhs_ctx = rhs_ctx;"]
+
+
 class _Emitter:
-    def __init__(self, section: Section, names: dict, indent: str = "    "):
+    def __init__(self, section: Section, names: dict, indent: str = "    ", hoist: _Hoist | None = None):
         self.section, self.names, self.indent = section, dict(names), indent
+        self.hoist = hoist
         exprs = []
         for ev in section.events:
             if isinstance(ev, Guard):
@@ -57,6 +117,9 @@ class _Emitter:
                 exprs += list(ev.inputs)
         exprs += [e for _, e in section.assignments]
         self.temps, reduced = sympy.cse(exprs, symbols=sympy.numbered_symbols("c"), order="none")
+        if hoist is not None:
+            self.temps = hoist.split(self.temps)
+            self.names.update(hoist.names())
         self.reduced = iter(reduced)
         self.pending = dict(self.temps)
         self.order = {s: i for i, (s, _) in enumerate(self.temps)}
@@ -68,14 +131,14 @@ class _Emitter:
         temporaries emitted first."""
         e = next(self.reduced)
         self._need(e)
-        return _Printer(self.names).doprint(e)
+        return _Printer(self.names, self.hoist).doprint(e)
 
     def _need(self, e):
         for s in sorted(e.free_symbols & set(self.pending), key=self.order.get):
             if s in self.pending:
                 value = self.pending.pop(s)
                 self._need(value)
-                self.lines.append(f"{self.indent}const double {s} = {_Printer(self.names).doprint(value)};")
+                self.lines.append(f"{self.indent}const double {s} = {_Printer(self.names, self.hoist).doprint(value)};")
 
     def _runs(self):
         """The events, with runs of one check over consecutive variables (a matrix's entries,
@@ -308,9 +371,10 @@ def me_functions(traced: Traced, me) -> list[str]:
     return out
 
 
-def model_c(traced: Traced, header: str, me=None) -> str:
+def model_c(traced: Traced, header: str, me=None, hoist: bool = True) -> str:
     """The whole model.c of a traced unit (``header``: the variable table and includes; ``me``:
-    its ``model_exchange.Layout``, for the Model Exchange hooks)."""
+    its ``model_exchange.Layout``, for the Model Exchange hooks; ``hoist``: compute the RK4
+    stage function's invariant values once a step, ``_Hoist``; the same numbers either way)."""
     ns = traced.n_states
     state = {f"x{i}": f"m->s.x[{i}]" for i in range(ns)}
     out = [header]
@@ -329,7 +393,7 @@ def model_c(traced: Traced, header: str, me=None) -> str:
         ]
         return lines
 
-    out += ["int vl_model_configure(VlInstance *m) {", "    m->cache_h = NAN;"]
+    out += ["int vl_model_configure(VlInstance *m) {"]
     if traced.cache_size:
         out += [
             f"    if (!m->cache && !(m->cache = malloc({traced.cache_size} * sizeof(double))))",
@@ -356,20 +420,27 @@ def model_c(traced: Traced, header: str, me=None) -> str:
 
     if traced.step is not None:
         rk4 = [ev for ev in traced.step.events if isinstance(ev, Call) and ev.kind == "rk4"]
+        setup = []
         if rk4:
             stage = {f"s{i}": f"x[{i}]" for i in range(ns)}
+            invariants = _Hoist({sympy.Symbol(name, real=True) for name in stage}) if hoist else None
             out += [
                 "static int model_rhs(VlInstance *m, const double *x, double *dx) {",
-                *_body(rk4[0].rhs, stage),
+                *_Emitter(rk4[0].rhs, stage, hoist=invariants).emit(_call_code),
                 "    return 0;",
                 "}",
                 "",
             ]
+            setup = invariants.setup() if hoist else []
+
+        def step_call(ev, inputs, names, earlier):  # rhs_ctx filled just before vl_rk4 needs it
+            return [*(setup if ev.kind == "rk4" else []), *_call_code(ev, inputs, names, earlier)]
+
         out += [
             "int vl_model_step(VlInstance *m, double t, double h) {",
             "    (void) t;",
             f"    double x_new[{ns}];",
-            *_body(traced.step, state),
+            *_Emitter(traced.step, state).emit(step_call),
             "    memcpy(m->s.x, x_new, sizeof x_new);",
             "    return 0;",
             "}",

@@ -539,8 +539,7 @@ static void start_over(VlInstance *m)
     m->stop_time = 0.0;
     m->last_step_status = 0;
     m->config_stale = m->outputs_stale = m->derived_stale = 1;
-    m->cache_h = NAN;
-    m->configured = 0;
+    m->configured = 0; /* cache[] stays: vl_reconfigure keeps it for the same parameters */
     m->error[0] = '\0';
 }
 
@@ -564,6 +563,8 @@ VlInstance *vl_instantiate(const char *instance_name, const char *resources, VlL
     m->me = me;
     m->call = fmi3 ? (me ? "fmi3InstantiateModelExchange" : "fmi3InstantiateCoSimulation") : "fmi2Instantiate";
     m->cache = NULL;
+    m->cache_h = NAN;
+    m->cache_known = 0;
     start_over(m);
     return m;
 }
@@ -618,6 +619,17 @@ int vl_terminate(VlInstance *m)
     return 0;
 }
 
+/* 1 if the parameters in s.v are, bit for bit, those in ``saved`` */
+static int parameters_equal(const double *v, const double *saved)
+{
+    size_t vr;
+    for (vr = 0; vr < VL_N_VARIABLES; vr++)
+        if ((vl_variables[vr].role == VL_FIXED || vl_variables[vr].role == VL_TUNABLE) &&
+            memcmp(&v[vr], &saved[vr], sizeof(double)) != 0)
+            return 0;
+    return 1;
+}
+
 /* base._reconfigure; 1 if it reported an error */
 int vl_reconfigure(VlInstance *m)
 {
@@ -626,8 +638,16 @@ int vl_reconfigure(VlInstance *m)
     m->error[0] = '\0';
     m->configured = 0;
     if (vl_model_configure(m)) {
+        m->cache_h = NAN;
+        m->cache_known = 0;
         vl_fail(m, "bad parameter at t = %s s: %s", vl_repr(m->s.time, ts), m->error);
         return 1;
+    }
+    /* cache[] depends on the parameters and h only (fmus/native/trace.py): other parameters, another cache */
+    if (!m->cache_known || !parameters_equal(m->s.v, m->cache_v)) {
+        m->cache_h = NAN;
+        memcpy(m->cache_v, m->s.v, sizeof m->cache_v);
+        m->cache_known = 1;
     }
     m->config_stale = 0;
     m->configured = 1;
@@ -868,13 +888,7 @@ int vl_deserialize(VlInstance *m, const char *buffer, size_t size)
 /* 1 if the parameters in s.v are, bit for bit, those the last successful configure had */
 static int same_parameters(const VlInstance *m)
 {
-    size_t vr;
-    if (!m->configured) return 0;
-    for (vr = 0; vr < VL_N_VARIABLES; vr++)
-        if ((vl_variables[vr].role == VL_FIXED || vl_variables[vr].role == VL_TUNABLE) &&
-            memcmp(&m->s.v[vr], &m->configured_v[vr], sizeof(double)) != 0)
-            return 0;
-    return 1;
+    return m->configured && parameters_equal(m->s.v, m->configured_v);
 }
 
 /* work[] and cache[] depend on the parameters (and h) only, not on the state (fmus/native/trace.py

@@ -135,7 +135,11 @@ typedef struct VlInstance {
     int outputs_stale;                /* an input, parameter or the state changed */
     double work[VL_N_WORK > 0 ? VL_N_WORK : 1];  /* built by configure, not saved */
     double cache_h;                   /* the step h that cache[] was built for (NaN: none) */
+    int cache_known;                  /* cache_v[] holds the parameters cache[] was built from */
+    double cache_v[VL_N_VARIABLES];   /* s.v then (its parameters count): kept over fmi2Reset, so
+                                       * a batch's next run with the same K computes no expm */
     double *cache;                    /* model-owned per-h cache (the pre-filter's Phi, Gamma) */
+    const double *rhs_ctx;            /* the step's stage-invariant values, read by model_rhs */
     int configured;                   /* work[] and cache[] hold what configured_v[] gives */
     double configured_v[VL_N_VARIABLES]; /* s.v at the last successful configure (its parameters
                                        * count): a restored state with the same ones keeps the cache */

@@ -1,0 +1,120 @@
+"""What a native unit no longer computes twice, and that it computes the same numbers:
+
+- the RK4 stage function's invariant values, once a step (fmus/native/codegen.py ``_Hoist``):
+  the crane feedback's stage function no longer calls sin or cos (the held rope angle's);
+- the pre-filter's exp([[A, B], [0, 0]] h), kept over fmi2Reset while its parameters stay
+  (varload_runtime.c ``vl_reconfigure``): a batch's next run computes none.
+"""
+
+import re
+import zipfile
+from functools import partial
+
+import numpy as np
+import pytest
+from fmpy import read_model_description
+from test_native import DRIVE
+
+from varload.cosim.unit import Unit
+from varload.fmus.build import unit_module
+from varload.fmus.native import codegen, fmi2
+
+HOISTED = ["CraneFeedback", "CranePlant", "ScaraPlant"]
+
+
+def _stage_function(model_c: str) -> str:
+    return model_c.split("static int model_rhs(", 1)[1].split("\n}\n", 1)[0]
+
+
+@pytest.fixture(scope="module")
+def unhoisted(fmu_dir, native_dir, tmp_path_factory):
+    """Per unit: the native FMU with its binary rebuilt from model.c printed without hoisting."""
+    out = {}
+    root = tmp_path_factory.mktemp("unhoisted")
+    for model in HOISTED:
+        src = root / f"{model}_src"
+        guid = read_model_description(str(native_dir / f"{model}.fmu")).guid
+        mp = pytest.MonkeyPatch()
+        mp.setattr(codegen, "model_c", partial(codegen.model_c, hoist=False))
+        try:
+            fmi2.generate_sources(fmu_dir / f"{model}.fmu", unit_module(model), src, guid)
+        finally:
+            mp.undo()
+        binary = fmi2.compile_library(src, root / f"{model}.so")
+        fmu = root / f"{model}.fmu"
+        member = f"binaries/linux64/{model}.so"
+        with zipfile.ZipFile(native_dir / f"{model}.fmu") as z_in, zipfile.ZipFile(fmu, "w") as z_out:
+            for item in z_in.infolist():
+                data = binary.read_bytes() if item.filename == member else z_in.read(item)
+                z_out.writestr(item, data)
+        out[model] = (fmu, (src / "model.c").read_text())
+    return out
+
+
+def test_the_stage_function_reads_what_the_step_computed(native_dir, unhoisted):
+    with zipfile.ZipFile(native_dir / "CraneFeedback.fmu") as z:
+        hoisted = z.read("sources/model.c").decode()
+    _, plain = unhoisted["CraneFeedback"]
+    # the held rope angle's sin and cos: inside model_rhs without hoisting, outside with it
+    assert re.search(r"\b(sin|cos)\(", _stage_function(plain))
+    assert not re.search(r"\b(sin|cos)\(", _stage_function(hoisted))
+    assert "m->rhs_ctx = rhs_ctx;" in hoisted and "rhs_ctx" not in plain
+
+
+@pytest.mark.parametrize("model", HOISTED)
+def test_hoisting_changes_no_bit(native_dir, unhoisted, model):
+    """200 steps of random inputs, h = 10 ms (10 RK4 substeps): every output and the state equal."""
+    rng = np.random.default_rng(7)
+    params_of, inputs_of = DRIVE[model]
+    params = params_of(rng)
+    fmu, _ = unhoisted[model]
+    with Unit(native_dir / f"{model}.fmu", "hoisted") as a, Unit(fmu, "plain") as b:
+        outputs = [v.name for v in a.md.modelVariables if v.causality == "output"]
+        for u in (a, b):
+            u.initialize(params)
+        for k in range(200):
+            values = inputs_of(rng, k)
+            for u in (a, b):
+                u.set(values)
+                u.step(k * 1e-2, 1e-2)
+            np.testing.assert_array_equal(np.array(a.get(outputs)), np.array(b.get(outputs)), err_msg=f"step {k}")
+
+
+def test_a_unit_without_rk4_has_no_stage_function(native_dir):
+    with zipfile.ZipFile(native_dir / "CranePreFilter.fmu") as z:
+        source = z.read("sources/model.c").decode()
+    assert "model_rhs" not in source and "rhs_ctx" not in source
+
+
+def _prefilter_run(unit, params: dict, steps: int = 60) -> np.ndarray:
+    rng = np.random.default_rng(3)
+    outputs = [v.name for v in unit.md.modelVariables if v.causality == "output"]
+    unit.initialize(params)
+    rows = []
+    for k in range(steps):
+        unit.set({**{f"r[{i}]": rng.uniform(-1, 1) for i in (1, 2)}, **{f"y[{i}]": rng.uniform(-1, 1) for i in (1, 2)}})
+        unit.step(k * 1e-2, 1e-2)
+        rows.append(unit.get(outputs))
+    return np.array(rows)
+
+
+def test_the_prefilter_cache_follows_its_parameters_over_reset(native_dir):
+    """Run, reset with A[1,1] changed, reset back: each run equals a fresh instance's, bit for bit
+    (a cache kept for other parameters would give the first run's K)."""
+    fmu = native_dir / "CranePreFilter.fmu"
+    a11 = float(next(v.start for v in read_model_description(str(fmu)).modelVariables if v.name == "A[1,1]"))
+    changed = {"A[1,1]": 0.5 * a11 - 0.1}
+    with Unit(fmu, "reused") as reused:
+        first = _prefilter_run(reused, {})
+        reused.reset()
+        other = _prefilter_run(reused, changed)
+        reused.reset()
+        again = _prefilter_run(reused, {})
+    with Unit(fmu, "fresh") as fresh:
+        expected_other = _prefilter_run(fresh, changed)
+    with Unit(fmu, "fresh") as fresh:
+        expected_first = _prefilter_run(fresh, {})
+    np.testing.assert_array_equal(first, expected_first)
+    np.testing.assert_array_equal(again, expected_first)
+    np.testing.assert_array_equal(other, expected_other)
+    assert np.max(np.abs(other - first)) > 1e-9  # the change reaches the outputs
