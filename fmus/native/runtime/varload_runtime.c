@@ -507,15 +507,23 @@ int vl_expm(int n, const double *A, double *E)
 }
 
 /* -- y = A x + B u (the pre-filter's products: a loop, not n^2 generated terms) ---------- */
+#define VL_AFFINE_BLOCK 64
+
 void vl_affine(int p, int n, int q, const double *A, int lda, const double *x, const double *B, int ldb,
                const double *u, double *y)
 {
-    int i, j;
-    for (i = 0; i < p; i++) {
-        double ax = 0.0, bu = 0.0;
-        for (j = 0; j < n; j++) ax += A[i * lda + j] * x[j];
-        for (j = 0; j < q; j++) bu += B[i * ldb + j] * u[j];
-        y[i] = ax + bu;
+    /* each row's sums in the same order as row by row (the same doubles), but the rows of a
+     * block advance together: independent additions, not one chain of n dependent ones */
+    double ax[VL_AFFINE_BLOCK], bu[VL_AFFINE_BLOCK];
+    int i0, i, j, rows;
+    for (i0 = 0; i0 < p; i0 += VL_AFFINE_BLOCK) {
+        rows = p - i0 < VL_AFFINE_BLOCK ? p - i0 : VL_AFFINE_BLOCK;
+        for (i = 0; i < rows; i++) ax[i] = bu[i] = 0.0;
+        for (j = 0; j < n; j++)
+            for (i = 0; i < rows; i++) ax[i] += A[(i0 + i) * lda + j] * x[j];
+        for (j = 0; j < q; j++)
+            for (i = 0; i < rows; i++) bu[i] += B[(i0 + i) * ldb + j] * u[j];
+        for (i = 0; i < rows; i++) y[i0 + i] = ax[i] + bu[i];
     }
 }
 
@@ -526,6 +534,54 @@ static char *copy_string(const char *text)
     char *copy = malloc(size);
     if (copy) memcpy(copy, text ? text : "", size);
     return copy;
+}
+
+/* A unit without states or inputs (the Reference) has outputs that are a function of the time and
+ * its parameters alone. It keeps those of its last run, and a run after fmi2Reset with the same
+ * parameters that asks at the same times reads them back: the same doubles, without the crane
+ * reference's exp(A t) (a fifth of a crane step). Entries are matched in order, so any other
+ * sequence of times is computed, and replaces what it does not match. */
+#define VL_MEMO_MAX ((size_t)1 << 21) /* doubles (16 MiB); beyond, computed every time */
+
+static size_t memo_stride(const VlInstance *m)
+{
+    size_t vr;
+    if (VL_N_STATES > 0) return 0;
+    for (vr = 0; vr < VL_N_VARIABLES; vr++)
+        if (vl_variables[vr].role == VL_INPUT) return 0;
+    return m->n_outputs ? 2 + m->n_outputs : 0;
+}
+
+static int memo_read(VlInstance *m)
+{
+    const double *e;
+    size_t k;
+    if (!m->memo_stride || m->memo_cursor >= m->memo_len) return 0;
+    e = m->memo + m->memo_cursor * m->memo_stride;
+    if (memcmp(&e[0], &m->s.time, sizeof(double)) != 0 || e[1] != (double)m->s.initialized) return 0;
+    for (k = 0; k < m->n_outputs; k++) m->s.v[m->output_vr[k]] = e[2 + k];
+    m->memo_cursor++;
+    return 1;
+}
+
+static void memo_write(VlInstance *m)
+{
+    double *e;
+    size_t k;
+    if (!m->memo_stride) return;
+    if (m->memo_cursor >= m->memo_cap) {
+        size_t cap = m->memo_cap ? 2 * m->memo_cap : 1024;
+        double *grown;
+        if (cap * m->memo_stride > VL_MEMO_MAX) return;
+        if (!(grown = realloc(m->memo, sizeof(double) * cap * m->memo_stride))) return;
+        m->memo = grown;
+        m->memo_cap = cap;
+    }
+    e = m->memo + m->memo_cursor * m->memo_stride;
+    e[0] = m->s.time;
+    e[1] = (double)m->s.initialized;
+    for (k = 0; k < m->n_outputs; k++) e[2 + k] = m->s.v[m->output_vr[k]];
+    m->memo_len = ++m->memo_cursor; /* what followed belonged to another sequence of times */
 }
 
 static void start_over(VlInstance *m)
@@ -539,7 +595,8 @@ static void start_over(VlInstance *m)
     m->stop_time = 0.0;
     m->last_step_status = 0;
     m->config_stale = m->outputs_stale = m->derived_stale = 1;
-    m->configured = 0; /* cache[] stays: vl_reconfigure keeps it for the same parameters */
+    m->configured = 0; /* cache[] and memo[] stay: vl_reconfigure keeps them for the same parameters */
+    m->memo_cursor = 0;
     m->error[0] = '\0';
 }
 
@@ -547,6 +604,7 @@ VlInstance *vl_instantiate(const char *instance_name, const char *resources, VlL
                            void *log_env, int logging_on, int fmi3, int me)
 {
     VlInstance *m = calloc(1, sizeof *m);
+    size_t vr;
     if (!m) return NULL;
     m->instance_name = copy_string(instance_name);
     m->resource_location = copy_string(resources);
@@ -565,6 +623,9 @@ VlInstance *vl_instantiate(const char *instance_name, const char *resources, VlL
     m->cache = NULL;
     m->cache_h = NAN;
     m->cache_known = 0;
+    for (vr = 0; vr < VL_N_VARIABLES; vr++)
+        if (vl_variables[vr].role == VL_OUTPUT) m->output_vr[m->n_outputs++] = (unsigned)vr;
+    m->memo_stride = memo_stride(m);
     start_over(m);
     return m;
 }
@@ -573,6 +634,7 @@ void vl_free(VlInstance *m)
 {
     if (!m) return;
     vl_model_free(m);
+    free(m->memo);
     free(m->instance_name);
     free(m->resource_location);
     free(m);
@@ -640,12 +702,14 @@ int vl_reconfigure(VlInstance *m)
     if (vl_model_configure(m)) {
         m->cache_h = NAN;
         m->cache_known = 0;
+        m->memo_len = m->memo_cursor = 0;
         vl_fail(m, "bad parameter at t = %s s: %s", vl_repr(m->s.time, ts), m->error);
         return 1;
     }
     /* cache[] depends on the parameters and h only (fmus/native/trace.py): other parameters, another cache */
     if (!m->cache_known || !parameters_equal(m->s.v, m->cache_v)) {
         m->cache_h = NAN;
+        m->memo_len = m->memo_cursor = 0;
         memcpy(m->cache_v, m->s.v, sizeof m->cache_v);
         m->cache_known = 1;
     }
@@ -671,19 +735,22 @@ int vl_exit_initialization(VlInstance *m)
 /* a failed unit reports NaN rather than a stale, plausible-looking value */
 static void outputs_nan(VlInstance *m)
 {
-    size_t vr;
-    for (vr = 0; vr < VL_N_VARIABLES; vr++)
-        if (vl_variables[vr].role == VL_OUTPUT) m->s.v[vr] = NAN;
+    size_t k;
+    for (k = 0; k < m->n_outputs; k++) m->s.v[m->output_vr[k]] = NAN;
 }
 
 /* base.refresh_outputs; 1 if it reported an error */
 int vl_refresh_outputs(VlInstance *m)
 {
     char ts[32], vs[32];
-    size_t vr;
+    size_t k, vr;
     if (vl_reconfigure(m)) {
         outputs_nan(m);
         return 1;
+    }
+    if (memo_read(m)) {
+        m->outputs_stale = 0;
+        return 0;
     }
     m->error[0] = '\0';
     if (vl_model_outputs(m)) {
@@ -691,13 +758,14 @@ int vl_refresh_outputs(VlInstance *m)
         outputs_nan(m);
         return 1;
     }
-    for (vr = 0; vr < VL_N_VARIABLES; vr++)
-        if (vl_variables[vr].role == VL_OUTPUT && !isfinite(m->s.v[vr])) {
+    for (k = 0; k < m->n_outputs; k++)
+        if (!isfinite(m->s.v[vr = m->output_vr[k]])) {
             vl_fail(m, "output %s = %s at t = %s s is not finite", vl_variables[vr].name,
                     vl_repr(m->s.v[vr], vs), vl_repr(m->s.time, ts));
             outputs_nan(m);
             return 1;
         }
+    memo_write(m);
     m->outputs_stale = 0;
     return 0;
 }

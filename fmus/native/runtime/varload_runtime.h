@@ -138,6 +138,12 @@ typedef struct VlInstance {
     int cache_known;                  /* cache_v[] holds the parameters cache[] was built from */
     double cache_v[VL_N_VARIABLES];   /* s.v then (its parameters count): kept over fmi2Reset, so
                                        * a batch's next run with the same K computes no expm */
+    double *memo;                     /* no states, no inputs (a Reference): per output refresh of
+                                       * the last run, (time, initialized, outputs...) */
+    size_t memo_len, memo_cap, memo_cursor; /* entries held, allocated, and the next one to match */
+    size_t memo_stride;               /* doubles an entry; 0: the unit has states or inputs */
+    size_t n_outputs;                 /* the output value references, found once at instantiation: */
+    unsigned output_vr[VL_N_VARIABLES]; /* a refresh no longer scans every variable (1,340 in the SCARA K) */
     double *cache;                    /* model-owned per-h cache (the pre-filter's Phi, Gamma) */
     const double *rhs_ctx;            /* the step's stage-invariant values, read by model_rhs */
     int configured;                   /* work[] and cache[] hold what configured_v[] gives */

@@ -3,7 +3,9 @@
 - the RK4 stage function's invariant values, once a step (fmus/native/codegen.py ``_Hoist``):
   the crane feedback's stage function no longer calls sin or cos (the held rope angle's);
 - the pre-filter's exp([[A, B], [0, 0]] h), kept over fmi2Reset while its parameters stay
-  (varload_runtime.c ``vl_reconfigure``): a batch's next run computes none.
+  (varload_runtime.c ``vl_reconfigure``): a batch's next run computes none;
+- a Reference's outputs (no states, no inputs: a function of t and its parameters), kept from
+  its last run and read back by a run after fmi2Reset at the same times (``memo_read``).
 """
 
 import re
@@ -118,3 +120,52 @@ def test_the_prefilter_cache_follows_its_parameters_over_reset(native_dir):
     np.testing.assert_array_equal(again, expected_first)
     np.testing.assert_array_equal(other, expected_other)
     assert np.max(np.abs(other - first)) > 1e-9  # the change reaches the outputs
+
+
+def _reference_run(unit, params: dict, h: float = 1e-2, steps: int = 150) -> np.ndarray:
+    outputs = [v.name for v in unit.md.modelVariables if v.causality == "output"]
+    unit.initialize(params)
+    rows = [unit.get(outputs)]
+    for k in range(steps):
+        unit.step(k * h, h)
+        rows.append(unit.get(outputs))
+    return np.array(rows)
+
+
+@pytest.mark.parametrize("model", ["CraneReference", "ScaraReference"])
+def test_a_reference_reused_over_reset_gives_a_fresh_ones_outputs(native_dir, model):
+    """The same parameters (read back), other parameters, another step, then the first again:
+    each run bit for bit a fresh instance's."""
+    fmu = native_dir / f"{model}.fmu"
+    runs = [({}, 1e-2), ({}, 1e-2), ({"amplitude[1]": 0.3}, 1e-2), ({}, 2e-2), ({"kind": 3}, 1e-2), ({}, 1e-2)]
+    with Unit(fmu, "reused") as reused:
+        got = []
+        for params, h in runs:
+            got.append(_reference_run(reused, params, h))
+            reused.reset()
+    for (params, h), outputs in zip(runs, got):
+        with Unit(fmu, "fresh") as fresh:
+            np.testing.assert_array_equal(outputs, _reference_run(fresh, params, h), err_msg=f"{params}, h = {h}")
+    assert np.max(np.abs(got[2] - got[0])) > 1e-6  # the amplitude reaches the outputs
+
+
+def test_a_reference_rolled_back_recomputes_what_it_does_not_hold(native_dir):
+    """A master that retries a step from a saved state: the times repeat out of order."""
+    fmu = native_dir / "CraneReference.fmu"
+    with Unit(fmu, "fresh") as fresh:
+        expected = _reference_run(fresh, {}, steps=40)
+    with Unit(fmu, "rolled") as unit:
+        _reference_run(unit, {}, steps=40)  # the memo holds a whole run
+        unit.reset()
+        outputs = [v.name for v in unit.md.modelVariables if v.causality == "output"]
+        unit.initialize({})
+        got = [unit.get(outputs)]
+        for k in range(40):
+            saved = unit.get_state()
+            unit.step(k * 1e-2, 0.5e-2)  # a trial half step, then back
+            unit.get(outputs)
+            unit.set_state(saved)
+            unit.free_state(saved)
+            unit.step(k * 1e-2, 1e-2)
+            got.append(unit.get(outputs))
+    np.testing.assert_array_equal(np.array(got), expected)
