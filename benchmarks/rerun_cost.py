@@ -1,0 +1,67 @@
+"""us per macro step of the native systems as a batch runs them: one instance set, fmi2Reset and
+new plant parameters (Sobol points of the machine's box) before every run, h = 10 ms over the
+machine's study horizon, our master's C loop, nothing recorded. The first run of an instance is
+timed apart: a Reference reads its outputs back, and a pre-filter keeps its exp(M h), only from
+the second run on.
+
+    python benchmarks/rerun_cost.py BUILD [BUILD ...] [--runs 100] [--repeat 3]
+        [--out benchmarks/results/rerun_cost.json]
+
+BUILD is a ``varload build`` output folder (its ``ssp/``); give two to compare the units of two
+commits built from the same designs. Each figure is the best of ``--repeat`` (timeit's rule).
+"""
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+from varload.cosim.master import Master
+from varload.cosim.sampling import sample_box
+from varload.machines import MACHINES, fmi_name
+
+SYSTEMS = {"crane_prefilter": "crane", "scara_prefilter": "scara", "crane_nominal": "crane", "scara_nominal": "scara"}
+H = 1e-2
+
+
+def cost(ssp: Path, machine, runs: int) -> tuple[float, float]:
+    """(us per step of an instance's first run, of the next ``runs`` runs after fmi2Reset)."""
+    lo, hi = machine.bounds
+    names = [fmi_name(u.name) for u in machine.uncertain]
+    points = sample_box(lo, hi, runs, "sobol", 0)
+    steps = round(machine.stop_time / H)
+    with Master(ssp, record=[]) as m:
+        t0 = time.perf_counter()
+        m.run(machine.stop_time, H)
+        first = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        for p in points:
+            m.reset({"plant": dict(zip(names, map(float, p)))})
+            m.run(machine.stop_time, H)
+        rerun = (time.perf_counter() - t0) / runs
+    return 1e6 * first / steps, 1e6 * rerun / steps
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("builds", nargs="+")
+    ap.add_argument("--runs", type=int, default=100)
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--out", default="benchmarks/results/rerun_cost.json")
+    args = ap.parse_args()
+    rows = []
+    print(f"us per step at h = {H} s (first run / runs after fmi2Reset)")
+    for system, name in SYSTEMS.items():
+        line = f"{system:16s}"
+        for build in args.builds:
+            ssp = Path(build) / "ssp" / f"{system}.ssp"
+            first, rerun = (min(v) for v in zip(*(cost(ssp, MACHINES[name], args.runs) for _ in range(args.repeat))))
+            rows.append({"build": build, "system": system, "first_us": first, "rerun_us": rerun, "h": H})
+            line += f"  {build}: {first:5.2f} / {rerun:5.2f}"
+        print(line)
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(rows, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()
