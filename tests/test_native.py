@@ -207,6 +207,8 @@ EXPOSE = """#include "varload_runtime.h"
 #define EXPORT __attribute__((visibility("default")))
 EXPORT const char *t_repr(double value, char *buf) { return vl_repr(value, buf); }
 EXPORT int t_expm(int n, const double *A, double *E) { return vl_expm(n, A, E); }
+EXPORT void t_affine(int p, int n, int q, const double *A, int lda, const double *x, const double *B,
+                     int ldb, const double *u, double *y) { vl_affine(p, n, q, A, lda, x, B, ldb, u, y); }
 """
 
 
@@ -344,3 +346,27 @@ def test_crane_reference_kind_3_with_equal_and_unequal_channels(fmu_dir, native_
             for u in (py, c):
                 u.step(k * 0.01, 0.01)
     assert worst <= TOL, f"poles {poles}: {worst:.3g}"
+
+
+@pytest.mark.parametrize("p", [1, 63, 64, 65, 130])
+def test_affine_sums_each_row_in_order_across_blocks(runtime, p):
+    """vl_affine's rows advance in blocks of 64: each y_i is still (0 + a_i0 x_0) + a_i1 x_1 + ...
+    then + (B u)_i, the row-by-row sums bit for bit, in a partial and a second block, lda > n."""
+    rng = np.random.default_rng(p)
+    n, q, lda, ldb = 37, 3, 40, 5
+    A, B = rng.standard_normal((p, lda)), rng.standard_normal((p, ldb))
+    x, u = rng.standard_normal(n), rng.standard_normal(q)
+    expected = np.empty(p)
+    for i in range(p):  # the order of the row-by-row loop, in Python floats
+        ax = bu = 0.0
+        for j in range(n):
+            ax += float(A[i, j]) * float(x[j])
+        for j in range(q):
+            bu += float(B[i, j]) * float(u[j])
+        expected[i] = ax + bu
+    y = np.full(p + 1, 7.0)  # one past the end: untouched
+    ptr = ctypes.POINTER(ctypes.c_double)
+    arg = [np.ascontiguousarray(a).ctypes.data_as(ptr) for a in (A, x, B, u, y)]
+    runtime.t_affine(p, n, q, arg[0], lda, arg[1], arg[2], ldb, arg[3], arg[4])
+    np.testing.assert_array_equal(y[:p], expected)
+    assert y[p] == 7.0

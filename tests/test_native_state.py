@@ -21,17 +21,15 @@ __attribute__((visibility("default"))) long t_expm_count(void) { return vl_expm_
 """
 
 
-@pytest.fixture(scope="module")
-def counting(native_dir, tmp_path_factory):
-    """ScaraPreFilter.fmu with its binary rebuilt from sources/ counting matrix exponentials."""
-    tmp = tmp_path_factory.mktemp("counting")
-    fmu = native_dir / "ScaraPreFilter.fmu"
+def _counting_build(fmu, tmp):
+    """``fmu`` with its binary rebuilt from its sources/ counting matrix exponentials."""
+    model = fmu.stem
     with zipfile.ZipFile(fmu) as z:
         for n in z.namelist():
             if n.startswith("sources/"):
                 (tmp / n[len("sources/") :]).write_bytes(z.read(n))
     (tmp / "count.c").write_text(COUNT)
-    lib = tmp / "ScaraPreFilter.so"
+    lib = tmp / f"{model}.so"
     cc = shutil.which("cc") or shutil.which("gcc")
     subprocess.run(
         [
@@ -49,12 +47,24 @@ def counting(native_dir, tmp_path_factory):
         ],
         check=True,
     )
-    out = tmp / "ScaraPreFilter.fmu"
+    out = tmp / f"{model}.fmu"
     with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(out, "w") as dst:
         for item in src.infolist():
-            data = lib.read_bytes() if item.filename.endswith("/ScaraPreFilter.so") else src.read(item)
+            data = lib.read_bytes() if item.filename.endswith(f"/{model}.so") else src.read(item)
             dst.writestr(item, data)
     return out
+
+
+@pytest.fixture(scope="module")
+def counting(native_dir, tmp_path_factory):
+    """ScaraPreFilter.fmu with its binary rebuilt from sources/ counting matrix exponentials."""
+    return _counting_build(native_dir / "ScaraPreFilter.fmu", tmp_path_factory.mktemp("counting"))
+
+
+@pytest.fixture(scope="module")
+def counting_reference(native_dir, tmp_path_factory):
+    """CraneReference.fmu, counting: kind 3 (eq 31's start-up correction) is one expm a step."""
+    return _counting_build(native_dir / "CraneReference.fmu", tmp_path_factory.mktemp("counting_ref"))
 
 
 def outputs(u: Unit) -> np.ndarray:
@@ -116,3 +126,48 @@ def test_identical_histories_give_identical_state_bytes(native_dir):
     start = failed1.index(b"input tau[1]")
     field = failed1[start : start + 2048]  # VlSaved.failure: the first error's text, then zeros only
     assert field.rstrip(b"\0") == b"input tau[1] = inf at t = 0.01 s is not finite"
+
+
+def test_a_reset_with_the_same_parameters_keeps_the_hold_matrices(counting):
+    """A batch's next run (fmi2Reset, the same K) computes no exponential; other parameters one."""
+    inputs = {f"r[{i}]": 0.3 * i for i in range(1, 5)}
+    runs = [({}, 1), ({}, 1), ({"A[1,1]": -0.2}, 2), ({"A[1,1]": -0.2}, 2), ({}, 3)]
+    with Unit(counting, "reused") as u:
+        for params, expected in runs:
+            u.initialize(params)
+            for k in range(5):
+                u.set(inputs)
+                u.step(k * H, H)
+            assert count(u) == expected, params
+            u.reset()
+
+
+def test_a_reference_reads_its_outputs_back_after_reset(counting_reference):
+    """Kind 3 computes exp(A t) at every refresh; after fmi2Reset with the same parameters a run
+    reads them back (none computed), before initialisation too; other parameters compute them."""
+    names = ["y[1]", "y[2]", "y_d[1]", "y_dd[2]"]
+
+    def run(u, params):
+        u.setup_experiment()
+        u.enter_initialization()
+        u.set({"kind": 3, **params})
+        rows = [u.get(names)]  # in initialisation mode: the start branch of the outputs
+        u.exit_initialization()
+        rows.append(u.get(names))
+        for k in range(30):
+            u.step(k * H, H)
+            rows.append(u.get(names))
+        return np.array(rows)
+
+    with Unit(counting_reference, "reused") as u:
+        first = run(u, {})
+        computed = count(u)
+        assert computed >= 30
+        u.reset()
+        again = run(u, {})
+        assert count(u) == computed  # all read back
+        u.reset()
+        other = run(u, {"amplitude[1]": 0.3})
+        assert count(u) >= 2 * computed - 1  # computed anew
+    np.testing.assert_array_equal(first, again)
+    assert np.max(np.abs(other - first)) > 1e-6

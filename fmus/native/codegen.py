@@ -31,7 +31,10 @@ class _Printer(C99CodePrinter):
     subexpression it finds invariant is printed as the slot that holds its value."""
 
     def __init__(self, names: dict, hoist: _Hoist | None = None):
-        super().__init__({"precision": 17})
+        # no M_PI / M_SQRT2 (not C99: -std=c99 would not build them) and no declarations of pi
+        # or E before the expression: a constant is printed inline, as its double
+        super().__init__({"precision": 17, "inline": True})
+        self.math_macros = {}
         self.names = names
         self.hoist = hoist
 
@@ -41,6 +44,19 @@ class _Printer(C99CodePrinter):
         if self.hoist is not None and isinstance(expr, sympy.Expr) and not expr.is_Atom and self.hoist.invariant(expr):
             return self.hoist.slot(expr)
         return super()._print(expr, **kwargs)
+
+    def _print_Pow(self, expr):
+        # sympy prints b**-1.0 (a Float exponent, kept as a factor) as 1.0/b unparenthesised:
+        # in x*1.0/b C would divide x*1.0, not multiply by 1/b as Python does (and a slot would)
+        text = super()._print_Pow(expr)
+        return f"({text})" if text.startswith("1.0/") and not expr.exp.is_Rational else text
+
+    def _print_Min(self, expr):
+        # fmin/fmax may return either zero of fmin(-0, +0), and GCC swaps their operands by
+        # context: no bit-stable C for them here, so a unit that needs them must add one
+        raise NotImplementedError(f"codegen: no bit-stable C for {expr.func.__name__}: {expr}")
+
+    _print_Max = _print_Min
 
     def _print_Symbol(self, expr):
         name = expr.name
@@ -59,10 +75,14 @@ class _Hoist:
     """What the RK4 stage function (``model_rhs``) computes that is the same at every stage of
     a step: subexpressions free of the stage state (parameters, inputs held over the step).
     ``model_rhs`` reads them from ``m->rhs_ctx``; the step computes them once, before ``vl_rk4``
-    (the crane feedback's sin and cos of the held rope angle: 40 calls a step, now one)."""
+    (the crane feedback's sin and cos of the held rope angle: 40 calls a step, now one). They
+    are computed before the stage function's guards: with the floating-point exceptions masked,
+    as C starts, a value a guard would have refused is an inf or NaN nobody reads."""
 
-    def __init__(self, stage: set):
-        self.variant = set(stage)  # the stage symbols, then every temporary that depends on them
+    def __init__(self, stage: set, section: Section):
+        # the stage symbols, the outputs of the stage's own calls, then every temporary that
+        # depends on them
+        self.variant = set(stage).union(*(ev.outputs for ev in section.events if isinstance(ev, Call)))
         self.temps: list = []  # invariant temporaries (symbol, value), in the order cse made them
         self.nodes: dict = {}  # invariant subexpression -> its slot in rhs_ctx
 
@@ -102,7 +122,7 @@ class _Hoist:
                 f"    rhs_ctx[{k}] = {renamed[s.name]};",
             ]
         lines += [f"    rhs_ctx[{k}] = {printer.doprint(e)};" for e, k in self.nodes.items()]
-        return [*lines, "}", "m->rhs_ctx = rhs_ctx;"]
+        return [*lines, "}", "m->rhs_ctx = rhs_ctx; /* alive until the step returns */"]
 
 
 class _Emitter:
@@ -250,6 +270,7 @@ def _call_code(ev: Call, inputs: list[str], names: dict, earlier: list) -> list[
                 "if (!(m->cache_h == h)) {",
                 f"    double {k}_in[{size}]; char hb[32];",
                 *fill,
+                "    m->cache_h = NAN; /* a failed expm leaves the cache half written */",
                 f"    if (vl_expm({n}, {k}_in, m->cache + {ev.offset})) {fail}",
                 "    m->cache_h = h;",
                 "}",
@@ -423,7 +444,8 @@ def model_c(traced: Traced, header: str, me=None, hoist: bool = True) -> str:
         setup = []
         if rk4:
             stage = {f"s{i}": f"x[{i}]" for i in range(ns)}
-            invariants = _Hoist({sympy.Symbol(name, real=True) for name in stage}) if hoist else None
+            stage_symbols = {sympy.Symbol(name, real=True) for name in stage}
+            invariants = _Hoist(stage_symbols, rk4[0].rhs) if hoist else None
             out += [
                 "static int model_rhs(VlInstance *m, const double *x, double *dx) {",
                 *_Emitter(rk4[0].rhs, stage, hoist=invariants).emit(_call_code),
@@ -432,6 +454,9 @@ def model_c(traced: Traced, header: str, me=None, hoist: bool = True) -> str:
                 "",
             ]
             setup = invariants.setup() if hoist else []
+
+        if len(rk4) > 1:  # model_rhs is the first call's stage function (one rhs_ctx a step)
+            raise ValueError(f"codegen: {len(rk4)} RK4 calls in one step; the C runtime takes one")
 
         def step_call(ev, inputs, names, earlier):  # rhs_ctx filled just before vl_rk4 needs it
             return [*(setup if ev.kind == "rk4" else []), *_call_code(ev, inputs, names, earlier)]

@@ -965,6 +965,5 @@ static int same_parameters(const VlInstance *m)
 void vl_after_state_restore(VlInstance *m)
 {
     m->outputs_stale = m->derived_stale = 1;
-    m->config_stale = !same_parameters(m);
-    if (m->config_stale) m->cache_h = NAN;
+    m->config_stale = !same_parameters(m); /* vl_reconfigure keeps cache[] for the same parameters */
 }
