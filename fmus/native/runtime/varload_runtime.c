@@ -546,7 +546,7 @@ static char *copy_string(const char *text)
 static size_t memo_stride(const VlInstance *m)
 {
     size_t vr;
-    if (VL_N_STATES > 0) return 0;
+    if (VL_N_STATES > 0 || m->me) return 0; /* Model Exchange: a solver's times rarely repeat */
     for (vr = 0; vr < VL_N_VARIABLES; vr++)
         if (vl_variables[vr].role == VL_INPUT) return 0;
     return m->n_outputs ? 2 + m->n_outputs : 0;
