@@ -9,12 +9,16 @@ the second run on.
 
 BUILD is a ``varload build`` output folder (its ``ssp/``); give two to compare the units of two
 commits built from the same designs. Each figure is the best of ``--repeat`` (timeit's rule).
+With two or more builds it also runs 5 of the rows on each (one instance, fmi2Reset between
+them, every output recorded) and says whether all builds gave the same doubles.
 """
 
 import argparse
 import json
 import time
 from pathlib import Path
+
+import numpy as np
 
 from varload.cosim.master import Master
 from varload.cosim.sampling import sample_box
@@ -42,6 +46,19 @@ def cost(ssp: Path, machine, runs: int) -> tuple[float, float]:
     return 1e6 * first / steps, 1e6 * rerun / steps
 
 
+def outputs(ssp: Path, machine, rows: int = 5) -> list[np.ndarray]:
+    """Every output at every step of ``rows`` runs on one instance (fmi2Reset between them)."""
+    lo, hi = machine.bounds
+    names = [fmi_name(u.name) for u in machine.uncertain]
+    with Master(ssp, record=None) as m:
+        runs = []
+        for p in sample_box(lo, hi, rows, "sobol", 0):
+            m.reset({"plant": dict(zip(names, map(float, p)))})
+            r = m.run(machine.stop_time, H)
+            runs.append(np.array(r.tolist()))
+        return runs
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("builds", nargs="+")
@@ -58,6 +75,13 @@ def main() -> None:
             first, rerun = (min(v) for v in zip(*(cost(ssp, MACHINES[name], args.runs) for _ in range(args.repeat))))
             rows.append({"build": build, "system": system, "first_us": first, "rerun_us": rerun, "h": H})
             line += f"  {build}: {first:5.2f} / {rerun:5.2f}"
+        if len(args.builds) > 1:
+            runs = [outputs(Path(b) / "ssp" / f"{system}.ssp", MACHINES[name]) for b in args.builds]
+            same = all(
+                np.array_equal(a.view(np.uint64), b.view(np.uint64)) for r in runs[1:] for a, b in zip(runs[0], r)
+            )
+            rows.append({"system": system, "same_doubles": same})
+            line += "  same doubles" if same else "  OUTPUTS DIFFER"
         print(line)
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(rows, indent=1) + "\n")
