@@ -1,6 +1,6 @@
 """What a native unit no longer computes twice, and that it computes the same numbers:
 
-- the RK4 stage function's invariant values, once a step (fmus/native/codegen.py ``_Hoist``):
+- the RK4 stage function's invariant values, once a step (fmus/native/cprint.py ``Hoist``):
   the crane feedback's stage function no longer calls sin or cos (the held rope angle's);
 - the pre-filter's exp([[A, B], [0, 0]] h), kept over fmi2Reset while its parameters stay
   (varload_runtime.c ``vl_reconfigure``): a batch's next run computes none;
@@ -24,7 +24,7 @@ from test_native import DRIVE
 
 from varload.cosim.unit import Unit
 from varload.fmus.build import unit_module
-from varload.fmus.native import codegen, fmi2
+from varload.fmus.native import codegen, cprint, fmi2
 from varload.fmus.native.trace import Section
 
 HOISTED = ["CraneFeedback", "CranePlant", "ScaraPlant"]
@@ -226,7 +226,7 @@ def _stage_c(exprs, hoisted: bool) -> list[str]:
     section = Section(assignments=[(f"dx[{i}]", e) for i, e in enumerate(exprs)])
     if not hoisted:
         return codegen._Emitter(section, STAGE).emit(codegen._call_code)
-    hoist = codegen._Hoist({S0, S1}, section)
+    hoist = cprint.Hoist({S0, S1}, section)
     body = codegen._Emitter(section, STAGE, hoist=hoist).emit(codegen._call_code)
     return [*hoist.setup(), *body]
 
@@ -270,4 +270,4 @@ def test_hoisted_and_plain_c_of_random_expressions_agree_bit_for_bit(tmp_path):
 def test_min_and_max_have_no_c_here():
     """fmin(-0, +0) may give either zero and GCC swaps fmin's operands by context: refused."""
     with pytest.raises(NotImplementedError, match="bit-stable"):
-        codegen._Printer({}).doprint(sympy.Min(P[0], S0))
+        cprint.Printer({}).doprint(sympy.Min(P[0], S0))

@@ -539,7 +539,7 @@ static char *copy_string(const char *text)
 /* A unit without states or inputs (the Reference) has outputs that are a function of the time and
  * its parameters alone. It keeps those of its last run, and a run after fmi2Reset with the same
  * parameters that asks at the same times reads them back: the same doubles, without the crane
- * reference's exp(A t) (a fifth of a crane step). Entries are matched in order, so any other
+ * reference's exp(A t) (about a third of a crane step). Entries are matched in order, so any other
  * sequence of times is computed, and replaces what it does not match. */
 #define VL_MEMO_MAX ((size_t)1 << 21) /* doubles (16 MiB); beyond, computed every time */
 
