@@ -706,11 +706,11 @@ int vl_reconfigure(VlInstance *m)
         vl_fail(m, "bad parameter at t = %s s: %s", vl_repr(m->s.time, ts), m->error);
         return 1;
     }
-    /* cache[] depends on the parameters and h only (fmus/native/trace.py): other parameters, another cache */
-    if (!m->cache_known || !parameters_equal(m->s.v, m->cache_v)) {
+    /* cache[] and memo[] depend on the parameters (and h) only (fmus/native/trace.py), and they
+     * were built from the last successful configure's (configured_v, kept over fmi2Reset) */
+    if (!m->cache_known || !parameters_equal(m->s.v, m->configured_v)) {
         m->cache_h = NAN;
         m->memo_len = m->memo_cursor = 0;
-        memcpy(m->cache_v, m->s.v, sizeof m->cache_v);
         m->cache_known = 1;
     }
     m->config_stale = 0;

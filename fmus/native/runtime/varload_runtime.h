@@ -135,9 +135,9 @@ typedef struct VlInstance {
     int outputs_stale;                /* an input, parameter or the state changed */
     double work[VL_N_WORK > 0 ? VL_N_WORK : 1];  /* built by configure, not saved */
     double cache_h;                   /* the step h that cache[] was built for (NaN: none) */
-    int cache_known;                  /* cache_v[] holds the parameters cache[] was built from */
-    double cache_v[VL_N_VARIABLES];   /* s.v then (its parameters count): kept over fmi2Reset, so
-                                       * a batch's next run with the same K computes no expm */
+    int cache_known;                  /* cache[] and memo[] were built from configured_v's parameters
+                                       * (kept over fmi2Reset: a batch's next run with the same K
+                                       * computes no expm) */
     double *memo;                     /* no states, no inputs (a Reference): per output refresh of
                                        * the last run, (time, initialized, outputs...) */
     size_t memo_len, memo_cap, memo_cursor; /* entries held, allocated, and the next one to match */
