@@ -348,10 +348,10 @@ def test_crane_reference_kind_3_with_equal_and_unequal_channels(fmu_dir, native_
     assert worst <= TOL, f"poles {poles}: {worst:.3g}"
 
 
-@pytest.mark.parametrize("p", [1, 63, 64, 65, 130])
-def test_affine_sums_each_row_in_order_across_blocks(runtime, p):
-    """vl_affine's rows advance in blocks of 64: each y_i is still (0 + a_i0 x_0) + a_i1 x_1 + ...
-    then + (B u)_i, the row-by-row sums bit for bit, in a partial and a second block, lda > n."""
+@pytest.mark.parametrize("p", [1, 3, 4, 5, 7, 8, 63, 64, 65, 130])
+def test_affine_sums_each_row_in_order(runtime, p):
+    """vl_affine's rows advance four at a time: each y_i is still (0 + a_i0 x_0) + a_i1 x_1 + ...
+    then + (B u)_i, the row-by-row sums bit for bit, in full groups and the rows left over, lda > n."""
     rng = np.random.default_rng(p)
     n, q, lda, ldb = 37, 3, 40, 5
     A, B = rng.standard_normal((p, lda)), rng.standard_normal((p, ldb))
