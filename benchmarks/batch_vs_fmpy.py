@@ -13,13 +13,18 @@ native crane and SCARA pre-filter systems: a table of ROWS Sobol points of the u
   rows, reset between rows, the step loop in Python.
 
 Every run records the same outputs at every step and computes min / max / mean / RMS / final of
-each where it ran. Horizon: the machine's study horizon, h = 10 ms (the study's step). Needs a
-build: ``varload design scara && varload design crane && varload build``.
+each where it ran. Horizon: the machine's study horizon, h = 10 ms (the study's step). Each
+system is timed in two settings, the same on every side (table columns, which the container
+FMU exposes too): the units' default ``max_substep`` (1 ms: ten RK4 substeps a step) and the
+study's (``max_substep = h``, one substep: what ``varload reproduce`` and the robustness map
+run). Needs a build: ``varload design scara && varload design crane && varload build``.
 
-    python benchmarks/batch_vs_fmpy.py [--build build] [--rows 1000] [--out benchmarks/results/batch_vs_fmpy.json]
+    python benchmarks/batch_vs_fmpy.py [--build build] [--rows 1000] [--setting default|one_substep ...]
+        [--out benchmarks/results/batch_vs_fmpy.json]
 """
 
 import argparse
+import itertools
 import json
 import tempfile
 import time
@@ -36,12 +41,22 @@ from varload.machines import MACHINES, fmi_name
 
 SYSTEMS = {"crane_prefilter": "crane", "scara_prefilter": "scara"}
 STEP = 1e-2
+SETTINGS = ("default", "one_substep")  # max_substep: the units' 1 ms, or the study's h
 
 
-def table_for(machine, rows: int) -> pd.DataFrame:
+OURS = ("ours_local_2", "ours_dask_2", "ours_local_2_started")
+
+
+def table_for(machine, rows: int, setting: str = "default") -> pd.DataFrame:
+    """ROWS Sobol points of the machine's box; with ``one_substep`` also each integrating unit's
+    ``max_substep = h`` (``study.systems.substep_overrides``) as a column."""
     lo, hi = machine.bounds
     names = [f"plant.{fmi_name(u.name)}" for u in machine.uncertain]
-    return pd.DataFrame(sample_box(lo, hi, rows, "sobol", 0), columns=names)
+    table = pd.DataFrame(sample_box(lo, hi, rows, "sobol", 0), columns=names)
+    if setting == "one_substep":
+        for unit in machine.integrating:
+            table[f"{unit}.max_substep"] = STEP
+    return table
 
 
 def stats(columns, values) -> dict:
@@ -105,6 +120,7 @@ def main():
     ap.add_argument("--build", default="build")
     ap.add_argument("--rows", type=int, default=1000)
     ap.add_argument("--chunks", type=int, default=20, help="chunks of the fmpy reuse pattern (its n_chunks)")
+    ap.add_argument("--setting", nargs="+", choices=SETTINGS, default=list(SETTINGS))
     ap.add_argument("--out", default="benchmarks/results/batch_vs_fmpy.json")
     args = ap.parse_args()
     from distributed import Client, LocalCluster
@@ -113,11 +129,11 @@ def main():
     report = {"rows": args.rows, "step": STEP, "systems": {}}
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
         client = Client(cluster)
-        for system, name in SYSTEMS.items():
+        for (system, name), setting in itertools.product(SYSTEMS.items(), args.setting):
             machine = MACHINES[name]
             stop = machine.stop_time
             outputs = [f"plant.{o}" for o in machine.outputs]
-            table = table_for(machine, args.rows)
+            table = table_for(machine, args.rows, setting)
             ssp, fmu = str(build / "ssp" / f"{system}.ssp"), str(build / "systems" / f"{system}.fmu")
             starts = table.to_dict("records")
             times = {}
@@ -139,10 +155,12 @@ def main():
             ):
                 times[key] = timed(lambda: on_dask(client, fn, items, fmu, outputs, stop))
             rate = {k: args.rows / v for k, v in times.items()}
-            report["systems"][system] = {"horizon_s": stop, "seconds": times, "runs_per_s": rate}
-            print(f"{system}: {args.rows} rows, {stop:g} s at h = {STEP} s")
+            entry = {"horizon_s": stop, "seconds": times, "runs_per_s": rate}
+            report["systems"].setdefault(system, {})[setting] = entry
+            print(f"{system}, {setting} max_substep: {args.rows} rows, {stop:g} s at h = {STEP} s")
             for k, v in rate.items():
-                print(f"  {k:22s} {v:7.1f} runs/s   ours local / this: {rate['ours_local_2'] / v:5.2f}")
+                ratios = " / ".join(f"{rate[o] / v:5.2f}" for o in OURS)
+                print(f"  {k:22s} {v:7.1f} runs/s   ours (local / dask / started) / this: {ratios}")
         client.close()
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(report, indent=1))

@@ -25,6 +25,8 @@ docs/performance.md, "Batch throughput").
 
 from __future__ import annotations
 
+import collections
+import itertools
 import multiprocessing
 import os
 import queue
@@ -87,8 +89,9 @@ def worker_pool(workers: int = 2, maxtasksperchild: int | None = 200):
     return ctx.Pool(processes=workers, maxtasksperchild=maxtasksperchild, initializer=_worker_setup)
 
 
-def _run_packed(args):
-    return run_one(*args)
+def _run_chunk(args) -> list[dict]:
+    ssp, specs, out_dir, options = args
+    return [run_one(ssp, spec, out_dir, options) for spec in specs]
 
 
 def _alive(pid: int) -> bool:
@@ -121,61 +124,112 @@ def _lost_runs(out_dir: Path, pending: dict) -> list[tuple[str, int]]:
 class LocalPool:
     """The runs in local worker processes: a pool of its own for each batch, or a shared one.
 
+    Runs go to the pool a few at a time (``local_chunk``): each task of a multiprocessing pool
+    costs the parent about half a millisecond of CPU (a fifth of a 2 ms run), and on two
+    cores the parent's CPU is the workers'. The first tasks are single runs; later ones hold
+    about ``TASK_SECONDS`` of runs as measured so far, so a Ctrl-C loses at most that much
+    finished work per worker (``resume`` redoes it).
+
     Parameters
     ----------
     workers : processes of its own pool
-    maxtasksperchild : runs after which a process of its own pool is replaced (bounds any leak)
+    maxtasksperchild : runs after which a process of its own pool is replaced (bounds any leak);
+        its tasks are then single runs, so that the count is in runs
     pool : a ``worker_pool`` to run in instead (shared by several batches; not closed here)
     cancel : a ``threading.Event``: once set, the batch stops waiting for its runs and yields
         those not finished as failed ("cancelled"); runs already handed to a shared ``pool``
-        may still finish there (terminate the pool to end them)
+        (at most two tasks per worker) may still finish there (terminate the pool to end them)
+    chunk : runs per task instead of ``local_chunk``'s measured size
     """
 
     by_content = False
 
-    def __init__(self, workers: int = 2, maxtasksperchild: int = 200, pool=None, cancel=None):
+    def __init__(self, workers: int = 2, maxtasksperchild: int = 200, pool=None, cancel=None, chunk=None):
+        if chunk is not None and chunk < 1:
+            raise ValueError(f"chunk = {chunk}: runs per local task must be >= 1")
         self.workers, self.maxtasksperchild, self.pool, self.cancel = workers, maxtasksperchild, pool, cancel
+        self.chunk = chunk
 
     def rows(self, ssp, specs: list[RunSpec], out_dir: Path, options: BatchOptions) -> Iterator[dict]:
         path = _local_path(ssp)
         if self.pool is not None:
-            yield from self._in_pool(self.pool, path, specs, Path(out_dir), options)
+            workers = getattr(self.pool, "_processes", self.workers)  # multiprocessing.Pool's own count
+            yield from self._in_pool(self.pool, workers, path, specs, Path(out_dir), options)
         else:
             with worker_pool(self.workers, self.maxtasksperchild) as own:  # terminated on leaving
-                yield from self._in_pool(own, path, specs, Path(out_dir), options)
+                yield from self._in_pool(own, self.workers, path, specs, Path(out_dir), options)
 
-    def _in_pool(self, pool, ssp: str, specs: list[RunSpec], out_dir: Path, options: BatchOptions):
-        """Every spec in ``pool``; a run whose worker died is a failed row, and so is every
-        unfinished one once ``cancel`` is set.
+    def _in_pool(self, pool, workers: int, ssp: str, specs: list[RunSpec], out_dir: Path, options: BatchOptions):
+        """Every spec in ``pool``, at most two tasks per worker handed over at a time; a run whose
+        worker died is a failed row and the other runs of its task go again, and every
+        unfinished run is a failed row once ``cancel`` is set.
 
-        Finished rows arrive through the pool's callback on a queue: the loop wakes for each one
+        Finished tasks arrive through the pool's callback on a queue: the loop wakes for each one
         and does not scan every pending run (a robustness map has thousands) on a timer."""
         finished: queue.Queue = queue.Queue()
-        pending = {
-            s.key: pool.apply_async(
-                _run_packed, ((ssp, s, str(out_dir), options),), callback=finished.put, error_callback=finished.put
-            )
-            for s in specs
-        }
         by_key = {s.key: s for s in specs}
-        while pending:
+        todo = collections.deque(specs)
+        tasks: dict[int, list[RunSpec]] = {}  # task id -> its specs not yet reported
+        ids = itertools.count()
+        seconds = []  # of the finished runs: the next tasks' size
+        single = self.pool is None and self.maxtasksperchild is not None
+
+        def hand_over():
+            while todo and len(tasks) < 2 * max(1, workers):
+                size = 1 if single else self.chunk or local_chunk(seconds)
+                chunk = [todo.popleft() for _ in range(min(size, len(todo)))]
+                tid = next(ids)
+                tasks[tid] = chunk
+                pool.apply_async(
+                    _run_chunk,
+                    ((ssp, chunk, str(out_dir), options),),
+                    callback=lambda rows, tid=tid: finished.put((tid, rows)),
+                    error_callback=lambda err, tid=tid: finished.put((tid, err)),
+                )
+
+        hand_over()
+        while tasks:
             if self.cancel is not None and self.cancel.is_set():
-                for k in list(pending):
-                    pending.pop(k)
-                    yield failed_row(by_key[k], "cancelled")
+                for s in [s for chunk in tasks.values() for s in chunk] + list(todo):
+                    yield failed_row(s, "cancelled")
                 return
             try:
-                row = finished.get(timeout=0.05)
+                tid, rows = finished.get(timeout=0.05)
             except queue.Empty:  # nothing finished: is a run's worker gone?
-                for k, pid in _lost_runs(out_dir, pending):  # the pool replaces the worker; its result never comes
-                    pending.pop(k)
-                    yield failed_row(by_key[k], f"worker process {pid} died during the run (killed or crashed)")
+                pending = {s.key: t for t, chunk in tasks.items() for s in chunk}
+                for k, pid in _lost_runs(out_dir, pending):  # the pool replaces the worker; its task never returns
+                    chunk = tasks.pop(pending[k], [])
+                    todo.extendleft(reversed([s for s in chunk if s.key != k]))  # the rest of its task again
+                    lost = by_key[k]
+                    yield failed_row(lost, f"worker process {pid} died during the run (killed or crashed)")
+                hand_over()
                 continue
-            if isinstance(row, BaseException):  # run_one never raises: a broken pool or pickling
-                raise row
-            if row["key"] in pending:  # not if it was given up as lost meanwhile
-                pending.pop(row["key"])
-                yield row
+            if isinstance(rows, BaseException):  # run_one never raises: a broken pool or pickling
+                raise rows
+            chunk = tasks.pop(tid, None)
+            if chunk is None:  # given up as lost meanwhile
+                continue
+            seconds += [r["seconds"] for r in rows]
+            hand_over()
+            yield from rows
+
+
+TASK_SECONDS = 0.05  # s of runs a local task holds once their time is known
+
+
+def local_chunk(seconds: list[float]) -> int:
+    """Runs per local task: 1 until a run has finished, then about ``TASK_SECONDS`` of runs at the
+    mean time of those so far, at most ``MAX_CHUNK``.
+
+    Examples
+    --------
+    >>> local_chunk([]), local_chunk([0.003, 0.003]), local_chunk([2.0]), local_chunk([0.0])
+    (1, 16, 1, 25)
+    """
+    if not seconds:
+        return 1
+    mean = sum(seconds) / len(seconds)
+    return max(1, min(MAX_CHUNK, int(TASK_SECONDS / mean) if mean > 0 else MAX_CHUNK))
 
 
 def dask_chunk(runs: int, threads: int) -> int:

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from varload.cosim.container import STEP_SIZE, build_container
+from varload.machines import MACHINES
 
 _SCARA_PLANT = ["m4", "Fv[1]", "Fv[2]", "Fv[3]", "Fv[4]"]
 EXPOSED = {  # (unit, variable) pairs; the container names them "unit.variable"
@@ -29,9 +30,12 @@ PREFILTER_EXPOSED = {"parameters": [("prefilter", "enabled")], "outputs": []}
 
 
 def exposed(system: str, units) -> dict[str, list[tuple[str, str]]]:
-    """The (unit, variable) pairs the container of ``system`` shows, given its units."""
-    base = EXPOSED["scara" if system.startswith("scara") else "crane"]
-    out = {k: list(v) for k, v in base.items()}
+    """The (unit, variable) pairs the container of ``system`` shows, given its units: the
+    uncertain parameters, each integrating unit's ``max_substep`` (the study runs them at one
+    RK4 substep a step) and the outputs."""
+    machine = "scara" if system.startswith("scara") else "crane"
+    out = {k: list(v) for k, v in EXPOSED[machine].items()}
+    out["parameters"] += [(unit, "max_substep") for unit in MACHINES[machine].integrating]
     if "prefilter" in units:
         n = 4 if system.startswith("scara") else 2
         out["parameters"] += PREFILTER_EXPOSED["parameters"]

@@ -26,6 +26,10 @@ CORNER = {
     "crane": {"plant.m": 1.6, "plant.M": 0.6},
 }
 STOP = {"scara": 4.0, "crane": 6.0}
+ONE_SUBSTEP = {  # the study's setting, max_substep = h, through the container's own parameters
+    "scara": {"plant.max_substep": STEP_SIZE},
+    "crane": {"plant.max_substep": STEP_SIZE, "feedback.max_substep": STEP_SIZE},
+}
 
 
 def kind(name):
@@ -57,9 +61,10 @@ def test_container_passes_validation_and_declares_units(container_dir, name):
 
 
 @pytest.mark.parametrize("name", sorted(SYSTEMS))
-@pytest.mark.parametrize("vertex", ["nominal", "corner"])
+@pytest.mark.parametrize("vertex", ["nominal", "corner", "corner_one_substep"])
 def test_container_equals_master_in_sequential_order(container_dir, ssp_dir, name, vertex):
-    values = {} if vertex == "nominal" else CORNER[kind(name)]
+    corner = CORNER[kind(name)]
+    values = {"nominal": {}, "corner": corner, "corner_one_substep": {**corner, **ONE_SUBSTEP[kind(name)]}}[vertex]
     cols = outputs(name)
     stop = STOP[kind(name)]
     res = fmpy.simulate_fmu(
@@ -75,6 +80,10 @@ def test_container_equals_master_in_sequential_order(container_dir, ssp_dir, nam
     assert len(res) == len(ours) == int(round(stop / STEP_SIZE)) + 1
     assert max(np.abs(res[c] - ours[c]).max() for c in cols) < 1e-9
     assert np.ptp(ours[cols[0]]) > 1e-3 or np.ptp(ours[cols[1]]) > 1e-3  # the loop moved
+    if vertex == "corner_one_substep":  # the substep reached the units: not the default 1 ms run
+        with Master(ssp_dir / f"{name}.ssp", as_overrides(CORNER[kind(name)]), record=cols) as m:
+            default = m.run(stop, STEP_SIZE, order="sequential")
+        assert max(np.abs(default[c] - ours[c]).max() for c in cols) > 1e-12
 
 
 @pytest.mark.parametrize("name", sorted(SYSTEMS))

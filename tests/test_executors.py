@@ -133,3 +133,45 @@ def test_run_batch_takes_options_and_an_executor_or_the_keywords(reference, ssp,
         run_batch(ssp, SPECS, tmp_path / "x", OPTIONS, stop=1.0)
     with pytest.raises(TypeError, match="an executor and"):
         run_batch(ssp, SPECS, tmp_path / "x", OPTIONS, executor=InProcess(), workers=2)
+
+
+def test_local_pool_a_worker_killed_in_a_task_of_three_runs_loses_only_that_run(ssp, tmp_path):
+    """One task holds v0, v1, v2 (chunk=3). SIGKILL its worker during v1: v1 is the failed row
+    naming the pid, and v0 (finished, its row lost with the worker) and v2 run again, ok."""
+    import os
+    import signal
+    import time
+
+    specs = [RunSpec(f"v{i}", {"plant": {"m4": 2.0 + i}}, {"m4": 2.0 + i}) for i in range(3)]
+    options = BatchOptions(stop=2.0, step=1e-3, record=RECORD, progress=False)
+    killed = {}
+
+    def killer():
+        deadline = time.time() + 120
+        while time.time() < deadline and not killed:
+            for marker in (tmp_path / ".running").glob("v1.pid"):
+                killed["pid"] = int(marker.read_text())
+                os.kill(killed["pid"], signal.SIGKILL)
+            time.sleep(0.01)
+
+    t = threading.Thread(target=killer)
+    t.start()
+    rows = {
+        r["key"]: r for r in LocalPool(workers=1, maxtasksperchild=None, chunk=3).rows(ssp, specs, tmp_path, options)
+    }
+    t.join()
+    assert killed, "v1 never started"
+    assert rows["v1"]["status"] == "failed" and f"worker process {killed['pid']} died" in rows["v1"]["message"]
+    assert rows["v0"]["status"] == rows["v2"]["status"] == "ok"
+    assert sorted(rows) == ["v0", "v1", "v2"]
+
+
+def test_local_chunk_grows_with_the_measured_run_time():
+    from varload.cosim.executors import MAX_CHUNK, TASK_SECONDS, local_chunk
+
+    assert local_chunk([]) == 1  # nothing measured yet: one run a task
+    assert local_chunk([TASK_SECONDS / 4.5] * 3) == 4  # whole runs: 4.5 rounded down
+    assert local_chunk([TASK_SECONDS * 3]) == 1
+    assert local_chunk([1e-6]) == MAX_CHUNK
+    with pytest.raises(ValueError, match="chunk = 0: runs per local task must be >= 1"):
+        LocalPool(chunk=0)
