@@ -233,11 +233,8 @@ def local_chunk(seconds: list[float]) -> int:
 
 
 def dask_chunk(runs: int, threads: int) -> int:
-    """Runs per dask task: about eight tasks per worker thread, at most ``MAX_CHUNK`` runs each.
-
-    A task per run costs the scheduler and the client milliseconds each (on two cores that
-    took a fifth of the rate, docs/batch.md "Speed"); eight per thread keep the load balanced
-    and the progress bar moving, and the cap bounds what a lost worker takes with it.
+    """Runs per dask task before any run's time is known: about eight tasks per worker thread,
+    at most ``MAX_CHUNK`` runs each.
 
     Examples
     --------
@@ -247,18 +244,51 @@ def dask_chunk(runs: int, threads: int) -> int:
     return max(1, min(MAX_CHUNK, runs // (8 * max(1, threads))))
 
 
-MAX_CHUNK = 25
+def guided_chunks(specs: list, threads: int, seconds: float) -> list[list]:
+    """``specs`` in dask tasks once a run takes ``seconds``: each task half of what is left per
+    worker thread (guided self-scheduling), between ``DASK_TASK_SECONDS`` / 10 and
+    ``DASK_TASK_SECONDS`` of runs.
+
+    A task costs the scheduler and the client milliseconds, and a worker waits for its next one
+    about as long: with 2 ms runs, tasks of 25 runs left the two workers of a LocalCluster a
+    third idle (docs/batch.md "Speed"). Large tasks first and small ones last keep the workers
+    finishing together; the upper bound limits what a lost worker takes with it and keeps the
+    progress bar moving.
+
+    Examples
+    --------
+    >>> [len(c) for c in guided_chunks(list(range(1000)), 2, 0.002)]
+    [250, 188, 141, 106, 79, 59, 45, 33, 25, 25, 25, 24]
+    >>> [len(c) for c in guided_chunks(list(range(5)), 2, 3.0)]
+    [1, 1, 1, 1, 1]
+    """
+    lo = max(1, int(DASK_TASK_SECONDS / 10 / seconds)) if seconds > 0 else len(specs)
+    hi = max(lo, int(DASK_TASK_SECONDS / seconds)) if seconds > 0 else len(specs)
+    chunks, i = [], 0
+    while i < len(specs):
+        size = min(hi, max(lo, -(-(len(specs) - i) // (2 * max(1, threads)))))
+        chunks.append(specs[i : i + size])
+        i += size
+    return chunks
+
+
+MAX_CHUNK = 25  # runs per dask task while their time is unknown
+DASK_TASK_SECONDS = 0.5  # s of runs the largest dask task holds once their time is known
+PROBE_RUNS = 3  # runs of each first dask task: the first opens the units, the median is a run
 
 
 class Dask:
     """The runs on a dask.distributed scheduler, several to a task (``dask_chunk``); the .ssp
     travels by content and the results come back here, where their files are written.
 
+    The first wave is one task of ``PROBE_RUNS`` runs per worker thread; when the first of them
+    returns, the rest go in tasks sized by its runs' median time (``guided_chunks``).
+
     Parameters
     ----------
     scheduler : address of a dask.distributed scheduler, or a ``distributed.Client`` (used, not
         closed; a client made from an address is closed when the batch ends)
-    chunk : runs per task (default ``dask_chunk`` of the runs and the cluster's threads)
+    chunk : runs per task (default: sized by the cluster's threads and the measured run time)
     """
 
     by_content = True
@@ -269,20 +299,42 @@ class Dask:
         self.scheduler, self.chunk = scheduler, chunk
 
     def rows(self, ssp, specs: list[RunSpec], out_dir: Path, options: BatchOptions) -> Iterator[dict]:
+        import statistics
+
         from distributed import Client, as_completed
 
         payload = ssp if isinstance(ssp, SspBytes) else SspBytes(Path(ssp).name, Path(ssp).read_bytes())
         client = self.scheduler if isinstance(self.scheduler, Client) else Client(self.scheduler)
         try:
             shipped = client.scatter(payload, broadcast=True, hash=False)  # once per worker
-            size = self.chunk or dask_chunk(len(specs), sum(client.nthreads().values()))
-            chunks = [specs[i : i + size] for i in range(0, len(specs), size)]
-            futures = {client.submit(run_remote, shipped, c, options, pure=False): c for c in chunks}
-            for fut in as_completed(futures):
+            threads = sum(client.nthreads().values())
+            futures = {}
+
+            def submit(chunks):
+                new = [client.submit(run_remote, shipped, c, options, pure=False) for c in chunks]
+                futures.update(zip(new, chunks))
+                return new
+
+            if self.chunk is not None:
+                rest, first = [], [specs[i : i + self.chunk] for i in range(0, len(specs), self.chunk)]
+            else:
+                n = PROBE_RUNS * max(1, threads)
+                rest, first = specs[n:], [specs[i : i + PROBE_RUNS] for i in range(0, min(n, len(specs)), PROBE_RUNS)]
+            pending = as_completed(submit(first))
+            for fut in pending:
                 try:
                     done = fut.result()
                 except Exception as err:  # e.g. KilledWorker: each run of the task recorded, the rest go on
                     done = [(failed_row(s, f"dask: {type(err).__name__}: {err}"), None) for s in futures[fut]]
+                if rest:  # the first task back: its runs' time sizes the rest
+                    times = [row["seconds"] for row, _ in done if row["status"] == "ok"]
+                    if times:
+                        chunks = guided_chunks(rest, threads, statistics.median(times))
+                    else:  # no run of it finished: sized as before any time is known
+                        size = dask_chunk(len(rest), threads)
+                        chunks = [rest[i : i + size] for i in range(0, len(rest), size)]
+                    pending.update(submit(chunks))
+                    rest = []
                 for row, result in done:
                     if result is not None:
                         write_csv(Path(out_dir) / row["file"], result)

@@ -6,6 +6,8 @@ import threading
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from varload.cosim import runs
 from varload.cosim.batch import run_batch
@@ -175,3 +177,20 @@ def test_local_chunk_grows_with_the_measured_run_time():
     assert local_chunk([1e-6]) == MAX_CHUNK
     with pytest.raises(ValueError, match="chunk = 0: runs per local task must be >= 1"):
         LocalPool(chunk=0)
+
+
+@given(
+    runs=st.integers(0, 5000),
+    threads=st.integers(1, 16),
+    seconds=st.floats(1e-5, 5.0),
+)
+def test_guided_chunks_cover_every_run_once_largest_first(runs, threads, seconds):
+    from varload.cosim.executors import DASK_TASK_SECONDS, guided_chunks
+
+    chunks = guided_chunks(list(range(runs)), threads, seconds)
+    assert [i for c in chunks for i in c] == list(range(runs))  # each run once, in order
+    sizes = [len(c) for c in chunks]
+    assert all(a >= b for a, b in zip(sizes, sizes[1:-1]))  # largest first (the last takes what is left)
+    assert all(s * seconds <= DASK_TASK_SECONDS or s == 1 for s in sizes)  # no task over the time bound
+    floor = max(1, int(DASK_TASK_SECONDS / 10 / seconds))
+    assert all(s >= floor for s in sizes[:-1])  # none so small that its overhead dominates
