@@ -4,7 +4,7 @@ machine's study horizon, our master's C loop, nothing recorded. The first run of
 timed apart: a Reference reads its outputs back, and a pre-filter keeps its exp(M h), only from
 the second run on.
 
-    python benchmarks/rerun_cost.py BUILD [BUILD ...] [--runs 100] [--repeat 3]
+    python benchmarks/rerun_cost.py BUILD [BUILD ...] [--runs 100] [--repeat 3] [--one-substep]
         [--out benchmarks/results/rerun_cost.json]
 
 BUILD is a ``varload build`` output folder (its ``ssp/``); give two to compare the units of two
@@ -28,19 +28,28 @@ SYSTEMS = {"crane_prefilter": "crane", "scara_prefilter": "scara", "crane_nomina
 H = 1e-2
 
 
-def cost(ssp: Path, machine, runs: int) -> tuple[float, float]:
+def overrides(machine, names, point, one_substep: bool) -> dict:
+    """A run's parameters: the plant's point, and with ``one_substep`` each integrating unit's
+    ``max_substep = h`` (the study's setting)."""
+    out = {unit: {"max_substep": H} for unit in machine.integrating} if one_substep else {}
+    out.setdefault("plant", {}).update(zip(names, map(float, point)))
+    return out
+
+
+def cost(ssp: Path, machine, runs: int, one_substep: bool = False) -> tuple[float, float]:
     """(us per step of an instance's first run, of the next ``runs`` runs after fmi2Reset)."""
     lo, hi = machine.bounds
     names = [fmi_name(u.name) for u in machine.uncertain]
     points = sample_box(lo, hi, runs, "sobol", 0)
     steps = round(machine.stop_time / H)
-    with Master(ssp, record=[]) as m:
+    first_parameters = {unit: {"max_substep": H} for unit in machine.integrating} if one_substep else {}
+    with Master(ssp, first_parameters, record=[]) as m:
         t0 = time.perf_counter()
         m.run(machine.stop_time, H)
         first = time.perf_counter() - t0
         t0 = time.perf_counter()
         for p in points:
-            m.reset({"plant": dict(zip(names, map(float, p)))})
+            m.reset(overrides(machine, names, p, one_substep))
             m.run(machine.stop_time, H)
         rerun = (time.perf_counter() - t0) / runs
     return 1e6 * first / steps, 1e6 * rerun / steps
@@ -64,16 +73,30 @@ def main() -> None:
     ap.add_argument("builds", nargs="+")
     ap.add_argument("--runs", type=int, default=100)
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--one-substep", action="store_true", help="max_substep = h (the study's setting)")
     ap.add_argument("--out", default="benchmarks/results/rerun_cost.json")
     args = ap.parse_args()
     rows = []
-    print(f"us per step at h = {H} s (first run / runs after fmi2Reset)")
+    setting = "one RK4 substep" if args.one_substep else "max_substep 1 ms"
+    print(f"us per step at h = {H} s, {setting} (first run / runs after fmi2Reset)")
     for system, name in SYSTEMS.items():
         line = f"{system:16s}"
         for build in args.builds:
             ssp = Path(build) / "ssp" / f"{system}.ssp"
-            first, rerun = (min(v) for v in zip(*(cost(ssp, MACHINES[name], args.runs) for _ in range(args.repeat))))
-            rows.append({"build": build, "system": system, "first_us": first, "rerun_us": rerun, "h": H})
+            first, rerun = (
+                min(v)
+                for v in zip(*(cost(ssp, MACHINES[name], args.runs, args.one_substep) for _ in range(args.repeat)))
+            )
+            rows.append(
+                {
+                    "build": build,
+                    "system": system,
+                    "first_us": first,
+                    "rerun_us": rerun,
+                    "h": H,
+                    "one_substep": args.one_substep,
+                }
+            )
             line += f"  {build}: {first:5.2f} / {rerun:5.2f}"
         if len(args.builds) > 1:
             runs = [outputs(Path(b) / "ssp" / f"{system}.ssp", MACHINES[name]) for b in args.builds]
