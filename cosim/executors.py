@@ -171,7 +171,7 @@ class LocalPool:
         todo = collections.deque(specs)
         tasks: dict[int, list[RunSpec]] = {}  # task id -> its specs not yet reported
         ids = itertools.count()
-        seconds = []  # of the finished runs: the next tasks' size
+        seconds = collections.deque(maxlen=64)  # of the last finished runs: the next tasks' size
         single = self.pool is None and self.maxtasksperchild is not None
 
         def hand_over():
@@ -209,7 +209,7 @@ class LocalPool:
             chunk = tasks.pop(tid, None)
             if chunk is None:  # given up as lost meanwhile
                 continue
-            seconds += [r["seconds"] for r in rows]
+            seconds.extend(r["seconds"] for r in rows)
             hand_over()
             yield from rows
 
@@ -217,9 +217,9 @@ class LocalPool:
 TASK_SECONDS = 0.05  # s of runs a local task holds once their time is known
 
 
-def local_chunk(seconds: list[float]) -> int:
+def local_chunk(seconds) -> int:
     """Runs per local task: 1 until a run has finished, then about ``TASK_SECONDS`` of runs at the
-    mean time of those so far, at most ``MAX_CHUNK``.
+    mean time of ``seconds`` (the last runs' times), at most ``MAX_CHUNK``.
 
     Examples
     --------
