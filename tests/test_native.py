@@ -209,6 +209,9 @@ EXPORT const char *t_repr(double value, char *buf) { return vl_repr(value, buf);
 EXPORT int t_expm(int n, const double *A, double *E) { return vl_expm(n, A, E); }
 EXPORT void t_affine(int p, int n, int q, const double *A, int lda, const double *x, const double *B,
                      int ldb, const double *u, double *y) { vl_affine(p, n, q, A, lda, x, B, ldb, u, y); }
+EXPORT void t_affine_t(int p, int n, int q, const double *At, int ldat, const double *x, const double *Bt,
+                       int ldbt, const double *u, double *y) { vl_affine_t(p, n, q, At, ldat, x, Bt, ldbt, u, y); }
+EXPORT void t_transpose(int n, const double *E, double *Et) { vl_transpose(n, E, Et); }
 """
 
 
@@ -348,7 +351,7 @@ def test_crane_reference_kind_3_with_equal_and_unequal_channels(fmu_dir, native_
     assert worst <= TOL, f"poles {poles}: {worst:.3g}"
 
 
-@pytest.mark.parametrize("p", [1, 3, 4, 5, 7, 8, 63, 64, 65, 130])
+@pytest.mark.parametrize("p", [1, 2, 3, 4, 5, 7, 8, 9, 10, 22, 32, 63, 64, 65, 130])
 def test_affine_sums_each_row_in_order(runtime, p):
     """vl_affine's rows advance four at a time: each y_i is still (0 + a_i0 x_0) + a_i1 x_1 + ...
     then + (B u)_i, the row-by-row sums bit for bit, in full groups and the rows left over, lda > n."""
@@ -370,3 +373,19 @@ def test_affine_sums_each_row_in_order(runtime, p):
     runtime.t_affine(p, n, q, arg[0], lda, arg[1], arg[2], ldb, arg[3], arg[4])
     np.testing.assert_array_equal(y[:p], expected)
     assert y[p] == 7.0
+    # vl_affine_t from A' and B' (columns contiguous, leading dimension p + 3 > p): the same doubles
+    At, Bt = np.zeros((n, p + 3)), np.zeros((q, p + 3))
+    At[:, :p], Bt[:, :p] = A[:, :n].T, B[:, :q].T
+    y = np.full(p + 1, 7.0)
+    arg = [np.ascontiguousarray(a).ctypes.data_as(ptr) for a in (At, x, Bt, u, y)]
+    runtime.t_affine_t(p, n, q, arg[0], p + 3, arg[1], arg[2], p + 3, arg[3], arg[4])
+    np.testing.assert_array_equal(y[:p], expected)
+    assert y[p] == 7.0
+
+
+def test_transpose_of_a_square_matrix(runtime):
+    E = np.random.default_rng(3).standard_normal((7, 7))
+    Et = np.zeros((7, 7))
+    ptr = ctypes.POINTER(ctypes.c_double)
+    runtime.t_transpose(7, E.ctypes.data_as(ptr), Et.ctypes.data_as(ptr))
+    np.testing.assert_array_equal(Et, E.T)

@@ -177,6 +177,7 @@ def _call_code(ev: Call, inputs: list[str], names: dict, earlier: list) -> list[
                 *fill,
                 "    m->cache_h = NAN; /* a failed expm leaves the cache half written */",
                 f"    if (vl_expm({n}, {k}_in, m->cache + {ev.offset})) {fail}",
+                f"    vl_transpose({n}, m->cache + {ev.offset}, m->cache + {ev.offset + size});",
                 "    m->cache_h = h;",
                 "}",
             ]
@@ -204,6 +205,9 @@ def _call_code(ev: Call, inputs: list[str], names: dict, earlier: list) -> list[
         (A, lda), (x, _), (B, ldb), (u, _) = args
         for i, s in enumerate(ev.outputs):
             names[s.name] = f"{k}[{i}]"
+        if ev.transposed:  # the cached exponential's transpose: its columns are contiguous
+            (At, At_ld), (Bt, Bt_ld) = ((f"m->cache + {v.start}", v.stride) for v in ev.transposed)
+            return [*lines, f"vl_affine_t({p}, {n}, {q}, {At}, {At_ld}, {x}, {Bt}, {Bt_ld}, {u}, {k});"]
         return [*lines, f"vl_affine({p}, {n}, {q}, {A}, {lda}, {x}, {B}, {ldb}, {u}, {k});"]
     raise ValueError(f"unknown runtime call {ev.kind!r}")
 

@@ -44,6 +44,7 @@ class Call:
     offset: int = 0  # cached: where its result starts in m->cache
     shape: tuple = ()  # affine: (p, n, m) of y = A x + B u
     views: tuple = ()  # affine: per operand A, x, B, u a View, or None (its entries are in inputs)
+    transposed: tuple = ()  # affine on a cached expm: A' and B' in its transposed copy (Views, rows = columns)
 
 
 @dataclass
@@ -94,6 +95,7 @@ class _Recorder:
         self.count = itertools.count()
         self.cache_size = 0
         self.cached_at = {}  # name of a cached expm's output symbol -> its index in m->cache
+        self.cached_expms = []  # (offset, n) of each cached n x n expm; its transpose follows it
 
     def substeps(self, h, max_substep):
         n = sympy.Symbol("n_sub", integer=True)
@@ -119,10 +121,11 @@ class _Recorder:
         cached = free <= self.parameters
         out = [sympy.Symbol(f"E{k}_{i}", real=True) for i in range(M.size)]
         call = Call("expm", inputs, out, cached=cached)
-        if cached:
+        if cached:  # its entries, then its transpose (what an affine product reads column by column)
             call.offset = self.cache_size
-            self.cache_size += M.size
+            self.cache_size += 2 * M.size
             self.cached_at.update({s.name: call.offset + i for i, s in enumerate(out)})
+            self.cached_expms.append((call.offset, M.shape[0]))
         ops._recording.append(call)
         return np.array(out, dtype=object).reshape(M.shape)
 
@@ -159,8 +162,21 @@ class _Recorder:
         views = tuple(self._view(op) for op in (A, x, B, u))
         inputs = [sympy.sympify(e) for op, view in zip((A, x, B, u), views) if view is None for e in op.reshape(-1)]
         out = [sympy.Symbol(f"F{k}_{i}", real=True) for i in range(A.shape[0])]
-        ops._recording.append(Call("affine", inputs, out, shape=(A.shape[0], A.shape[1], B.shape[1]), views=views))
+        call = Call("affine", inputs, out, shape=(A.shape[0], A.shape[1], B.shape[1]), views=views)
+        call.transposed = self._transposed(views[0], views[2])
+        ops._recording.append(call)
         return np.array(out, dtype=object)
+
+    def _transposed(self, A: View | None, B: View | None) -> tuple:
+        """(A', B') as Views into the transposed copy of the cached expm that A and B are blocks of
+        (A'[j * n + i] = A[i][j]), or () when they are not both blocks of one."""
+        for offset, n in self.cached_expms:
+            inside = [v for v in (A, B) if v and v.where == "cache" and v.stride == n and 0 <= v.start - offset < n * n]
+            if len(inside) == 2:
+                r0, c0 = divmod(A.start - offset, n)
+                r1, c1 = divmod(B.start - offset, n)
+                return View("cache", offset + n * n + c0 * n + r0, n), View("cache", offset + n * n + c1 * n + r1, n)
+        return ()
 
 
 PLACES = (("V", re.compile(r"v(\d+)")), ("state", re.compile(r"x(\d+)")))  # symbol -> where the C holds it

@@ -547,6 +547,90 @@ void vl_affine(int p, int n, int q, const double *A, int lda, const double *x, c
     for (; i < p; i++) y[i] = vl_dot(n, A + (size_t)i * lda, x) + vl_dot(q, B + (size_t)i * ldb, u);
 }
 
+void vl_transpose(int n, const double *E, double *Et)
+{
+    int i, j;
+    for (i = 0; i < n; i++)
+        for (j = 0; j < n; j++) Et[(size_t)j * n + i] = E[(size_t)i * n + j];
+}
+
+#if defined(__GNUC__) /* GCC and clang (zig cc): two lanes, each its own row's sum, no FMA (-ffp-contract=off) */
+typedef double vl_v2 __attribute__((vector_size(16)));
+
+static vl_v2 vl_load2(const double *a)
+{
+    vl_v2 v;
+    memcpy(&v, a, sizeof v); /* unaligned */
+    return v;
+}
+
+/* rows i .. i + 7 of y = A x + B u: four vectors of two rows, in registers */
+static void vl_rows8_t(int i, int n, int q, const double *At, int ldat, const double *x, const double *Bt, int ldbt,
+                       const double *u, double *y)
+{
+    vl_v2 s0 = {0.0, 0.0}, s1 = s0, s2 = s0, s3 = s0, t0 = s0, t1 = s0, t2 = s0, t3 = s0, r;
+    int j;
+    for (j = 0; j < n; j++) {
+        const double *c = At + (size_t)j * ldat + i;
+        vl_v2 xj = {x[j], x[j]};
+        s0 += vl_load2(c) * xj;
+        s1 += vl_load2(c + 2) * xj;
+        s2 += vl_load2(c + 4) * xj;
+        s3 += vl_load2(c + 6) * xj;
+    }
+    for (j = 0; j < q; j++) {
+        const double *c = Bt + (size_t)j * ldbt + i;
+        vl_v2 uj = {u[j], u[j]};
+        t0 += vl_load2(c) * uj;
+        t1 += vl_load2(c + 2) * uj;
+        t2 += vl_load2(c + 4) * uj;
+        t3 += vl_load2(c + 6) * uj;
+    }
+    r = s0 + t0;
+    memcpy(y + i, &r, sizeof r);
+    r = s1 + t1;
+    memcpy(y + i + 2, &r, sizeof r);
+    r = s2 + t2;
+    memcpy(y + i + 4, &r, sizeof r);
+    r = s3 + t3;
+    memcpy(y + i + 6, &r, sizeof r);
+}
+
+/* rows i and i + 1 */
+static void vl_rows2_t(int i, int n, int q, const double *At, int ldat, const double *x, const double *Bt, int ldbt,
+                       const double *u, double *y)
+{
+    vl_v2 s0 = {0.0, 0.0}, t0 = s0, r;
+    int j;
+    for (j = 0; j < n; j++) {
+        vl_v2 xj = {x[j], x[j]};
+        s0 += vl_load2(At + (size_t)j * ldat + i) * xj;
+    }
+    for (j = 0; j < q; j++) {
+        vl_v2 uj = {u[j], u[j]};
+        t0 += vl_load2(Bt + (size_t)j * ldbt + i) * uj;
+    }
+    r = s0 + t0;
+    memcpy(y + i, &r, sizeof r);
+}
+#endif
+
+void vl_affine_t(int p, int n, int q, const double *At, int ldat, const double *x, const double *Bt, int ldbt,
+                 const double *u, double *y)
+{
+    int i = 0, j;
+#if defined(__GNUC__)
+    for (; i + 8 <= p; i += 8) vl_rows8_t(i, n, q, At, ldat, x, Bt, ldbt, u, y);
+    for (; i + 2 <= p; i += 2) vl_rows2_t(i, n, q, At, ldat, x, Bt, ldbt, u, y);
+#endif
+    for (; i < p; i++) {
+        double s = 0.0, t = 0.0;
+        for (j = 0; j < n; j++) s += At[(size_t)j * ldat + i] * x[j];
+        for (j = 0; j < q; j++) t += Bt[(size_t)j * ldbt + i] * u[j];
+        y[i] = s + t;
+    }
+}
+
 /* -- the life cycle ---------------------------------------------------------------------- */
 static char *copy_string(const char *text)
 {

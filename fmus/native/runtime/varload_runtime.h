@@ -46,6 +46,8 @@
 #define vl_rk4 VL_NAME(vl_rk4)
 #define vl_expm VL_NAME(vl_expm)
 #define vl_affine VL_NAME(vl_affine)
+#define vl_affine_t VL_NAME(vl_affine_t)
+#define vl_transpose VL_NAME(vl_transpose)
 #define vl_expm_count VL_NAME(vl_expm_count)
 #define vl_instantiate VL_NAME(vl_instantiate)
 #define vl_free VL_NAME(vl_free)
@@ -199,6 +201,11 @@ extern long vl_expm_count; /* a test build only: how many times vl_expm ran in t
 /* y = A x + B u, A p x n with rows lda apart, B p x q with rows ldb apart (controllers.linear.affine) */
 void vl_affine(int p, int n, int q, const double *A, int lda, const double *x, const double *B, int ldb,
                const double *u, double *y);
+/* the same y, from A' (n x p, A'[j * ldat + i] = A[i][j]) and B' (q x p): each y_i the same sums
+ * in the same order as vl_affine, two rows to a vector where the compiler has vector types */
+void vl_affine_t(int p, int n, int q, const double *At, int ldat, const double *x, const double *Bt, int ldbt,
+                 const double *u, double *y);
+void vl_transpose(int n, const double *E, double *Et); /* Et[j * n + i] = E[i * n + j] */
 
 /* -- what the FMI 2 and FMI 3 wrappers call (varload_runtime.c) --------------------------- */
 VlInstance *vl_instantiate(const char *instance_name, const char *resources, VlLogger log,
