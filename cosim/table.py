@@ -22,6 +22,7 @@ integer / Boolean where the variable is one), a duplicate or unsafe key, a range
 from __future__ import annotations
 
 import difflib
+import functools
 import math
 import re
 import tempfile
@@ -91,6 +92,9 @@ class SystemVariables:
 def system_variables(path) -> SystemVariables:
     """Read the variables of the system at ``path`` (an .ssp or one co-simulation .fmu).
 
+    Read once per file in a process: a file of the same path, inode, size and modification time
+    is not read again (a notebook's batches on one system; reading costs tens of ms).
+
     Raises
     ------
     FileNotFoundError
@@ -98,17 +102,26 @@ def system_variables(path) -> SystemVariables:
     ValueError
         Not an .ssp or .fmu, or an archive the master cannot read.
     """
-    from fmpy import read_model_description
-
-    from .archive import safe_extract
-    from .ssp import read_system, single_system
-
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such file")
     suffix = path.suffix.lower()
     if suffix not in (".ssp", ".fmu"):
         raise ValueError(f"{path.name}: a system is an .ssp or one .fmu")
+    stat = path.stat()
+    return _read_variables(path, (stat.st_ino, stat.st_size, stat.st_mtime_ns))
+
+
+@functools.lru_cache(maxsize=16)
+def _read_variables(path: Path, identity: tuple) -> SystemVariables:
+    """``system_variables`` of the file whose (inode, size, modification time) is ``identity``
+    (with the path, the cache key)."""
+    from fmpy import read_model_description
+
+    from .archive import safe_extract
+    from .ssp import read_system, single_system
+
+    suffix = path.suffix.lower()
     with tempfile.TemporaryDirectory(prefix="varload_vars_") as folder:
         if suffix == ".fmu":
             desc = single_system(path)

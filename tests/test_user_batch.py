@@ -446,6 +446,19 @@ def test_system_variables_of_a_varload_ssp(native_ssp_dir, native_dir):
     assert fmu.single == "CranePlant" and "xm" in fmu.outputs and fmu.variables["m"].why_not_settable() is None
 
 
+def test_system_variables_are_read_again_when_the_file_changes(native_ssp_dir, tmp_path):
+    import shutil
+
+    path = tmp_path / "system.ssp"
+    shutil.copy(native_ssp_dir / "crane_prefilter.ssp", path)
+    first = system_variables(path)
+    assert system_variables(path) is first  # the same file: not read again
+    shutil.copy(native_ssp_dir / "scara_nominal.ssp", tmp_path / "other.ssp")
+    (tmp_path / "other.ssp").replace(path)  # another system under the same name
+    other = system_variables(path)
+    assert "plant.q[1]" in other.outputs and "plant.xm" not in other.outputs
+
+
 @pytest.mark.slow  # 2 systems x 20 rows, each through our batch twice and a plain fmpy loop
 @pytest.mark.xdist_group("containers")  # the worker that builds the container FMUs (test_containers)
 @pytest.mark.parametrize(
