@@ -564,54 +564,32 @@ static vl_v2 vl_load2(const double *a)
     return v;
 }
 
-/* rows i .. i + 7 of y = A x + B u: four vectors of two rows, in registers */
-static void vl_rows8_t(int i, int n, int q, const double *At, int ldat, const double *x, const double *Bt, int ldbt,
-                       const double *u, double *y)
+/* rows i .. i + 7 of M v from M' (M' row j = column j of M): four vectors of two rows, in registers */
+static void vl_cols8(int i, int n, const double *Mt, int ld, const double *v, vl_v2 out[4])
 {
-    vl_v2 s0 = {0.0, 0.0}, s1 = s0, s2 = s0, s3 = s0, t0 = s0, t1 = s0, t2 = s0, t3 = s0, r;
+    vl_v2 s0 = {0.0, 0.0}, s1 = s0, s2 = s0, s3 = s0;
     int j;
     for (j = 0; j < n; j++) {
-        const double *c = At + (size_t)j * ldat + i;
-        vl_v2 xj = {x[j], x[j]};
-        s0 += vl_load2(c) * xj;
-        s1 += vl_load2(c + 2) * xj;
-        s2 += vl_load2(c + 4) * xj;
-        s3 += vl_load2(c + 6) * xj;
+        const double *c = Mt + (size_t)j * ld + i;
+        vl_v2 vj = {v[j], v[j]};
+        s0 += vl_load2(c) * vj;
+        s1 += vl_load2(c + 2) * vj;
+        s2 += vl_load2(c + 4) * vj;
+        s3 += vl_load2(c + 6) * vj;
     }
-    for (j = 0; j < q; j++) {
-        const double *c = Bt + (size_t)j * ldbt + i;
-        vl_v2 uj = {u[j], u[j]};
-        t0 += vl_load2(c) * uj;
-        t1 += vl_load2(c + 2) * uj;
-        t2 += vl_load2(c + 4) * uj;
-        t3 += vl_load2(c + 6) * uj;
-    }
-    r = s0 + t0;
-    memcpy(y + i, &r, sizeof r);
-    r = s1 + t1;
-    memcpy(y + i + 2, &r, sizeof r);
-    r = s2 + t2;
-    memcpy(y + i + 4, &r, sizeof r);
-    r = s3 + t3;
-    memcpy(y + i + 6, &r, sizeof r);
+    out[0] = s0, out[1] = s1, out[2] = s2, out[3] = s3;
 }
 
-/* rows i and i + 1 */
-static void vl_rows2_t(int i, int n, int q, const double *At, int ldat, const double *x, const double *Bt, int ldbt,
-                       const double *u, double *y)
+/* rows i and i + 1 of M v */
+static vl_v2 vl_cols2(int i, int n, const double *Mt, int ld, const double *v)
 {
-    vl_v2 s0 = {0.0, 0.0}, t0 = s0, r;
+    vl_v2 s0 = {0.0, 0.0};
     int j;
     for (j = 0; j < n; j++) {
-        vl_v2 xj = {x[j], x[j]};
-        s0 += vl_load2(At + (size_t)j * ldat + i) * xj;
+        vl_v2 vj = {v[j], v[j]};
+        s0 += vl_load2(Mt + (size_t)j * ld + i) * vj;
     }
-    for (j = 0; j < q; j++) {
-        vl_v2 uj = {u[j], u[j]};
-        t0 += vl_load2(Bt + (size_t)j * ldbt + i) * uj;
-    }
-    r = s0 + t0;
-    memcpy(y + i, &r, sizeof r);
+    return s0;
 }
 #endif
 
@@ -620,8 +598,20 @@ void vl_affine_t(int p, int n, int q, const double *At, int ldat, const double *
 {
     int i = 0, j;
 #if defined(__GNUC__)
-    for (; i + 8 <= p; i += 8) vl_rows8_t(i, n, q, At, ldat, x, Bt, ldbt, u, y);
-    for (; i + 2 <= p; i += 2) vl_rows2_t(i, n, q, At, ldat, x, Bt, ldbt, u, y);
+    vl_v2 ax[4], bu[4], r;
+    int k;
+    for (; i + 8 <= p; i += 8) { /* (A x)_i + (B u)_i, each sum whole first: vl_affine's order */
+        vl_cols8(i, n, At, ldat, x, ax);
+        vl_cols8(i, q, Bt, ldbt, u, bu);
+        for (k = 0; k < 4; k++) {
+            r = ax[k] + bu[k];
+            memcpy(y + i + 2 * k, &r, sizeof r);
+        }
+    }
+    for (; i + 2 <= p; i += 2) {
+        r = vl_cols2(i, n, At, ldat, x) + vl_cols2(i, q, Bt, ldbt, u);
+        memcpy(y + i, &r, sizeof r);
+    }
 #endif
     for (; i < p; i++) {
         double s = 0.0, t = 0.0;
