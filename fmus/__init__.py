@@ -9,3 +9,5 @@ units' hooks traced on sympy symbols and printed as C (``native/trace.py``,
 (``native/model_exchange.py``, ``native/jacobian.py``), built as FMI 2.0 (``native/fmi2.py``)
 and FMI 3.0 (``native/fmi3.py``) FMUs for several platforms (``native/platforms.py``) on the
 hand-written C runtime in ``native/runtime/``. docs/fmus.md describes both."""
+
+FMU_KINDS = ("native", "python")  # the units a system can hold: generated C, or pythonfmu (here: light to import)

@@ -64,8 +64,6 @@ _ctypes.pythonapi.Py_IncRef(_ctypes.py_object(globals()))  # pythonfmu 0.7 relea
 from varload.fmus.{module} import {cls}
 '''
 
-FMU_KINDS = ("native", "python")  # the units a system can hold: generated C, or pythonfmu
-
 CHANNEL_UNITS = {name: list(m.output_units) for name, m in MACHINES.items()}  # per tracked output
 
 

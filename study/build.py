@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from varload.cosim.ssp import pack
-from varload.fmus.build import FMU_KINDS
+from varload.fmus import FMU_KINDS
 from varload.machines import MACHINES, Machine, resolve
 from varload.machines import file as machine_file
 

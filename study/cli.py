@@ -10,7 +10,7 @@ from varload.cosim.threads import one_blas_thread
 
 one_blas_thread()  # before numpy's first import: a multimodel design ran 5-9x slower with OpenBLAS's threads
 
-from varload.fmus.build import FMU_KINDS  # noqa: E402
+from varload.fmus import FMU_KINDS  # noqa: E402
 from varload.machines import DEFAULT_WIRING, MACHINES, WIRINGS  # noqa: E402
 from varload.plants import ParameterError, SingularityError  # noqa: E402
 

@@ -126,3 +126,16 @@ def test_design_refuses_an_odd_minimax_order_in_one_line(tmp_path, capsys):
     err = capsys.readouterr().err
     assert code == 2 and "even order" in err and "Traceback" not in err
     assert not list(tmp_path.iterdir())  # no design file written
+
+
+def test_the_command_line_imports_neither_the_fmu_build_nor_the_design_tools():
+    """The varload command and every spawned batch worker (which imports the command's module:
+    multiprocessing's spawn) start without sympy, the FMU build or python-control: they cost a
+    worker a quarter of a second before its first run."""
+    import subprocess
+    import sys
+
+    heavy = ("sympy", "varload.fmus.build", "control", "slycot")
+    code = f"import sys, varload.study.cli; print([m for m in {heavy!r} if m in sys.modules])"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"
