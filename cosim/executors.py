@@ -272,7 +272,7 @@ def guided_chunks(specs: list, threads: int, seconds: float) -> list[list]:
     return chunks
 
 
-MAX_CHUNK = 25  # runs per dask task while their time is unknown
+MAX_CHUNK = 25  # runs per task: a local one, and a dask one while the runs' time is unknown
 DASK_TASK_SECONDS = 0.5  # s of runs the largest dask task holds once their time is known
 PROBE_RUNS = 3  # runs of each first dask task: the first opens the units, the median is a run
 
