@@ -38,6 +38,7 @@ from varload.cosim.executors import worker_pool
 from varload.cosim.metrics import Metrics
 from varload.cosim.sampling import sample_box
 from varload.machines import MACHINES, fmi_name
+from varload.study.systems import substep_overrides
 
 SYSTEMS = {"crane_prefilter": "crane", "scara_prefilter": "scara"}
 STEP = 1e-2
@@ -47,15 +48,16 @@ SETTINGS = ("default", "one_substep")  # max_substep: the units' 1 ms, or the st
 OURS = ("ours_local_2", "ours_dask_2", "ours_local_2_started")
 
 
-def table_for(machine, rows: int, setting: str = "default") -> pd.DataFrame:
+def table_for(system: str, machine, rows: int, setting: str = "default") -> pd.DataFrame:
     """ROWS Sobol points of the machine's box; with ``one_substep`` also each integrating unit's
     ``max_substep = h`` (``study.systems.substep_overrides``) as a column."""
     lo, hi = machine.bounds
     names = [f"plant.{fmi_name(u.name)}" for u in machine.uncertain]
     table = pd.DataFrame(sample_box(lo, hi, rows, "sobol", 0), columns=names)
     if setting == "one_substep":
-        for unit in machine.integrating:
-            table[f"{unit}.max_substep"] = STEP
+        for unit, values in substep_overrides(system, STEP).items():
+            for name, value in values.items():
+                table[f"{unit}.{name}"] = value
     return table
 
 
@@ -133,7 +135,7 @@ def main():
             machine = MACHINES[name]
             stop = machine.stop_time
             outputs = [f"plant.{o}" for o in machine.outputs]
-            table = table_for(machine, args.rows, setting)
+            table = table_for(system, machine, args.rows, setting)
             ssp, fmu = str(build / "ssp" / f"{system}.ssp"), str(build / "systems" / f"{system}.fmu")
             starts = table.to_dict("records")
             times = {}

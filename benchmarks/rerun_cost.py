@@ -23,15 +23,20 @@ import numpy as np
 from varload.cosim.master import Master
 from varload.cosim.sampling import sample_box
 from varload.machines import MACHINES, fmi_name
+from varload.study.systems import substep_overrides
 
 SYSTEMS = {"crane_prefilter": "crane", "scara_prefilter": "scara", "crane_nominal": "crane", "scara_nominal": "scara"}
 H = 1e-2
 
 
-def overrides(machine, names, point, one_substep: bool) -> dict:
-    """A run's parameters: the plant's point, and with ``one_substep`` each integrating unit's
-    ``max_substep = h`` (the study's setting)."""
-    out = {unit: {"max_substep": H} for unit in machine.integrating} if one_substep else {}
+def substeps(ssp: Path, one_substep: bool) -> dict:
+    """With ``one_substep``, each integrating unit's ``max_substep = h`` (the study's setting)."""
+    return substep_overrides(ssp.stem, H) if one_substep else {}
+
+
+def overrides(ssp: Path, names, point, one_substep: bool) -> dict:
+    """A run's parameters: the plant's point, and ``substeps``."""
+    out = substeps(ssp, one_substep)
     out.setdefault("plant", {}).update(zip(names, map(float, point)))
     return out
 
@@ -42,14 +47,13 @@ def cost(ssp: Path, machine, runs: int, one_substep: bool = False) -> tuple[floa
     names = [fmi_name(u.name) for u in machine.uncertain]
     points = sample_box(lo, hi, runs, "sobol", 0)
     steps = round(machine.stop_time / H)
-    first_parameters = {unit: {"max_substep": H} for unit in machine.integrating} if one_substep else {}
-    with Master(ssp, first_parameters, record=[]) as m:
+    with Master(ssp, substeps(ssp, one_substep), record=[]) as m:
         t0 = time.perf_counter()
         m.run(machine.stop_time, H)
         first = time.perf_counter() - t0
         t0 = time.perf_counter()
         for p in points:
-            m.reset(overrides(machine, names, p, one_substep))
+            m.reset(overrides(ssp, names, p, one_substep))
             m.run(machine.stop_time, H)
         rerun = (time.perf_counter() - t0) / runs
     return 1e6 * first / steps, 1e6 * rerun / steps
