@@ -215,10 +215,8 @@ EXPORT void t_transpose(int n, const double *E, double *Et) { vl_transpose(n, E,
 """
 
 
-@pytest.fixture(scope="module")
-def runtime(native_dir, tmp_path_factory):
-    """The runtime of a native unit compiled with its hidden helpers exported (ctypes)."""
-    tmp = tmp_path_factory.mktemp("runtime")
+def _runtime(native_dir, tmp, *defines):
+    """The runtime of a native unit compiled in ``tmp`` with its hidden helpers exported (ctypes)."""
     with zipfile.ZipFile(native_dir / "CranePlant.fmu") as z:
         for n in z.namelist():
             if n.startswith("sources/"):
@@ -231,6 +229,7 @@ def runtime(native_dir, tmp_path_factory):
             "-O2",
             "-fPIC",
             "-shared",
+            *defines,
             f"-I{tmp}",
             "-o",
             str(tmp / "t.so"),
@@ -240,6 +239,17 @@ def runtime(native_dir, tmp_path_factory):
         check=True,
     )
     return ctypes.CDLL(str(tmp / "t.so"))
+
+
+@pytest.fixture(scope="module")
+def runtime(native_dir, tmp_path_factory):
+    return _runtime(native_dir, tmp_path_factory.mktemp("runtime"))
+
+
+@pytest.fixture(scope="module", params=["", "-DVL_NO_AVX"], ids=["default", "no_avx"])
+def runtime_paths(native_dir, tmp_path_factory, request):
+    """The runtime as built (AVX on an x86 that has it), and without its AVX path."""
+    return _runtime(native_dir, tmp_path_factory.mktemp("runtime"), *filter(None, [request.param]))
 
 
 def test_repr_is_pythons(runtime):
@@ -351,8 +361,8 @@ def test_crane_reference_kind_3_with_equal_and_unequal_channels(fmu_dir, native_
     assert worst <= TOL, f"poles {poles}: {worst:.3g}"
 
 
-@pytest.mark.parametrize("p", [1, 2, 3, 4, 5, 7, 8, 9, 10, 22, 32, 63, 64, 65, 130])
-def test_affine_sums_each_row_in_order(runtime, p):
+@pytest.mark.parametrize("p", [1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 12, 16, 20, 22, 32, 63, 64, 65, 130])
+def test_affine_sums_each_row_in_order(runtime_paths, p):
     """vl_affine's rows advance four at a time: each y_i is still (0 + a_i0 x_0) + a_i1 x_1 + ...
     then + (B u)_i, the row-by-row sums bit for bit, in full groups and the rows left over, lda > n."""
     rng = np.random.default_rng(p)
@@ -370,7 +380,7 @@ def test_affine_sums_each_row_in_order(runtime, p):
     y = np.full(p + 1, 7.0)  # one past the end: untouched
     ptr = ctypes.POINTER(ctypes.c_double)
     arg = [np.ascontiguousarray(a).ctypes.data_as(ptr) for a in (A, x, B, u, y)]
-    runtime.t_affine(p, n, q, arg[0], lda, arg[1], arg[2], ldb, arg[3], arg[4])
+    runtime_paths.t_affine(p, n, q, arg[0], lda, arg[1], arg[2], ldb, arg[3], arg[4])
     np.testing.assert_array_equal(y[:p], expected)
     assert y[p] == 7.0
     # vl_affine_t from A' and B' (columns contiguous, leading dimension p + 3 > p): the same doubles
@@ -378,7 +388,7 @@ def test_affine_sums_each_row_in_order(runtime, p):
     At[:, :p], Bt[:, :p] = A[:, :n].T, B[:, :q].T
     y = np.full(p + 1, 7.0)
     arg = [np.ascontiguousarray(a).ctypes.data_as(ptr) for a in (At, x, Bt, u, y)]
-    runtime.t_affine_t(p, n, q, arg[0], p + 3, arg[1], arg[2], p + 3, arg[3], arg[4])
+    runtime_paths.t_affine_t(p, n, q, arg[0], p + 3, arg[1], arg[2], p + 3, arg[3], arg[4])
     np.testing.assert_array_equal(y[:p], expected)
     assert y[p] == 7.0
 

@@ -176,7 +176,7 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
     size_t i;
     if (!m || missing(m, "fmi2GetReal", nvr, vr, value)) return fmi2Error;
     for (i = 0; i < nvr; i++)
-        if (!wrong_type(m, "fmi2GetReal", vr[i], VL_REAL))
+        if (!vl_get_real_fast(m, vr[i], &value[i]) && !wrong_type(m, "fmi2GetReal", vr[i], VL_REAL))
             vl_get(m, vr[i], &value[i]);
     return status(m);
 }
@@ -224,7 +224,7 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
     size_t i;
     if (!m || missing(m, "fmi2SetReal", nvr, vr, value)) return fmi2Error;
     for (i = 0; i < nvr; i++)
-        if (!wrong_type(m, "fmi2SetReal", vr[i], VL_REAL))
+        if (!vl_set_real_fast(m, vr[i], value[i]) && !wrong_type(m, "fmi2SetReal", vr[i], VL_REAL))
             vl_set(m, vr[i], value[i]);
     return status(m);
 }

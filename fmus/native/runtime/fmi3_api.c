@@ -265,7 +265,8 @@ fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference valueR
     for (i = 0; i < nValueReferences; i++)
         if (valueReferences[i] == VR_TIME)
             values[i] = m->s.time;
-        else if (!wrong_type(m, "fmi3GetFloat64", valueReferences[i], VL_REAL))
+        else if (!vl_get_real_fast(m, valueReferences[i], &values[i]) &&
+                 !wrong_type(m, "fmi3GetFloat64", valueReferences[i], VL_REAL))
             vl_get(m, valueReferences[i], &values[i]);
     return status(m);
 }
@@ -310,7 +311,8 @@ fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference valueR
     for (i = 0; i < nValueReferences; i++)
         if (valueReferences[i] == VR_TIME)
             vl_refuse(m, "fmi3SetFloat64: cannot set the independent variable time");
-        else if (!wrong_type(m, "fmi3SetFloat64", valueReferences[i], VL_REAL))
+        else if (!vl_set_real_fast(m, valueReferences[i], values[i]) &&
+                 !wrong_type(m, "fmi3SetFloat64", valueReferences[i], VL_REAL))
             vl_set(m, valueReferences[i], values[i]);
     return status(m);
 }

@@ -65,11 +65,10 @@ void vl_begin(VlInstance *m, const char *name)
     m->call = name;
 }
 
-int vl_refused_in_state(VlInstance *m, VlCall call)
+int vl_refuse_in_state(VlInstance *m, VlCall call)
 {
     char states[160], where[200];
     unsigned mask = vl_allowed_mask(m->fmi3, m->me, call);
-    if (mask & m->s.state) return 0;
     if (mask)
         snprintf(where, sizeof where, "only in %s", vl_state_list(m->fmi3, mask, states, sizeof states));
     else /* fmi3EnterStepMode: it leaves Event Mode, which no unit has */
@@ -593,11 +592,70 @@ static vl_v2 vl_cols2(int i, int n, const double *Mt, int ld, const double *v)
 }
 #endif
 
+#if defined(__GNUC__) && (defined(__x86_64__) || defined(__i386__)) && !defined(VL_NO_AVX)
+/* x86 with AVX (checked at run time): four rows to a vector, each lane its own row's sums in
+ * vl_affine's order; AVX has no FMA, so the same doubles as the two-lane and scalar loops
+ * (VL_NO_AVX: without it, as tests/test_native.py also builds it) */
+#define VL_AVX 1
+typedef double vl_v4 __attribute__((vector_size(32)));
+
+/* rows i .. i + 4 k - 1 of M v, k = 4 or 1, into out[0 .. k - 1] */
+__attribute__((target("avx"))) static void vl_cols_avx(int i, int k, int n, const double *Mt, int ld,
+                                                       const double *v, vl_v4 *out)
+{
+    vl_v4 s0 = {0.0, 0.0, 0.0, 0.0}, s1 = s0, s2 = s0, s3 = s0, c;
+    int j;
+    if (k == 4) {
+        for (j = 0; j < n; j++) {
+            const double *col = Mt + (size_t)j * ld + i;
+            vl_v4 vj = {v[j], v[j], v[j], v[j]};
+            memcpy(&c, col, sizeof c), s0 += c * vj;
+            memcpy(&c, col + 4, sizeof c), s1 += c * vj;
+            memcpy(&c, col + 8, sizeof c), s2 += c * vj;
+            memcpy(&c, col + 12, sizeof c), s3 += c * vj;
+        }
+        out[1] = s1, out[2] = s2, out[3] = s3;
+    } else {
+        for (j = 0; j < n; j++) {
+            vl_v4 vj = {v[j], v[j], v[j], v[j]};
+            memcpy(&c, Mt + (size_t)j * ld + i, sizeof c), s0 += c * vj;
+        }
+    }
+    out[0] = s0;
+}
+
+/* the rows of vl_affine_t it can do four at a time; returns how many */
+__attribute__((target("avx"))) static int vl_affine_t_avx(int p, int n, int q, const double *At, int ldat,
+                                                          const double *x, const double *Bt, int ldbt,
+                                                          const double *u, double *y)
+{
+    vl_v4 ax[4], bu[4], r;
+    int i = 0, k, w;
+    while (i + 4 <= p) {
+        w = i + 16 <= p ? 4 : 1;
+        vl_cols_avx(i, w, n, At, ldat, x, ax);
+        vl_cols_avx(i, w, q, Bt, ldbt, u, bu);
+        for (k = 0; k < w; k++) {
+            r = ax[k] + bu[k];
+            memcpy(y + i + 4 * k, &r, sizeof r);
+        }
+        i += 4 * w;
+    }
+    /* clean upper halves before the SSE code that follows: without it each SSE instruction after
+     * this one paid a transition penalty (the product ran twice as slow as the two-lane loop) */
+    __builtin_ia32_vzeroupper();
+    return i;
+}
+#endif
+
 void vl_affine_t(int p, int n, int q, const double *At, int ldat, const double *x, const double *Bt, int ldbt,
                  const double *u, double *y)
 {
     int i = 0, j;
 #if defined(__GNUC__)
+#if defined(VL_AVX)
+    if (__builtin_cpu_supports("avx")) i = vl_affine_t_avx(p, n, q, At, ldat, x, Bt, ldbt, u, y);
+#endif
     vl_v2 ax[4], bu[4], r;
     int k;
     for (; i + 8 <= p; i += 8) { /* (A x)_i + (B u)_i, each sum whole first: vl_affine's order */

@@ -68,7 +68,7 @@
 #define vl_deserialize_state VL_NAME(vl_deserialize_state)
 #define vl_begin VL_NAME(vl_begin)
 #define vl_enter_initialization VL_NAME(vl_enter_initialization)
-#define vl_refused_in_state VL_NAME(vl_refused_in_state)
+#define vl_refuse_in_state VL_NAME(vl_refuse_in_state)
 #define vl_set_logging VL_NAME(vl_set_logging)
 #define vl_terminate VL_NAME(vl_terminate)
 #define vl_model_derivatives VL_NAME(vl_model_derivatives)
@@ -219,8 +219,8 @@ void vl_refuse(VlInstance *m, const char *format, ...);  /* log an error for thi
 void vl_log(VlInstance *m, int status, const char *format, ...);
 /* Start an FMI call ``name``: its status is that of this call only. */
 void vl_begin(VlInstance *m, const char *name);
-/* 1 (an error naming m->call and the state, nothing changed) if the state forbids ``call`` */
-int vl_refused_in_state(VlInstance *m, VlCall call);
+/* log the error of a ``call`` the state forbids (naming m->call and the state); returns 1 */
+int vl_refuse_in_state(VlInstance *m, VlCall call);
 /* fmi2SetDebugLogging / fmi3SetDebugLogging: 1 (logged) for an unknown category */
 int vl_set_logging(VlInstance *m, int logging_on, size_t n, const char *const categories[]);
 int vl_setup(VlInstance *m, double start_time, int stop_defined, double stop_time);
@@ -256,6 +256,41 @@ int vl_directional(VlInstance *m, const size_t *unknowns, size_t n_unknown, cons
  * it writes s. */
 int vl_serialize_state(const VlSaved *s, char *buffer, size_t size);
 int vl_deserialize_state(VlInstance *m, const char *buffer, size_t size, VlSaved *s);
+
+/* -- the per-step cases of the getters and setters, inline ---------------------------------
+ * A co-simulation step sets real inputs and gets real outputs through these; the out-of-line
+ * vl_get / vl_set (and their messages) handle everything else. Each returns 1 when it did the
+ * whole element, exactly as vl_get / vl_set would have; 0 leaves it to them. */
+
+/* 1 (an error naming m->call and the state, nothing changed) if the state forbids ``call`` */
+static inline int vl_refused_in_state(VlInstance *m, VlCall call)
+{
+    return (vl_allowed_mask(m->fmi3, m->me, call) & m->s.state) ? 0 : vl_refuse_in_state(m, call);
+}
+
+/* a Real parameter or input, or an output that needs no refresh and has a value (vl_get) */
+static inline int vl_get_real_fast(const VlInstance *m, size_t vr, double *value)
+{
+    VlRole role;
+    if (vr >= VL_N_VARIABLES || vl_variables[vr].type != VL_REAL) return 0;
+    role = vl_variables[vr].role;
+    if (role < VL_OUTPUT || (role == VL_OUTPUT && !m->outputs_stale && !m->s.failed)) {
+        *value = m->s.v[vr];
+        return 1;
+    }
+    return 0;
+}
+
+/* a finite value for a Real input (vl_set's input branch) */
+static inline int vl_set_real_fast(VlInstance *m, size_t vr, double value)
+{
+    if (vr >= VL_N_VARIABLES || vl_variables[vr].type != VL_REAL || vl_variables[vr].role != VL_INPUT ||
+        !isfinite(value))
+        return 0;
+    m->s.v[vr] = value;
+    m->outputs_stale = m->derived_stale = 1;
+    return 1;
+}
 
 #if defined(__GNUC__)
 #pragma GCC visibility pop
