@@ -12,6 +12,7 @@ from pathlib import Path
 
 # the engine's names, from where they live (``X as X``: re-exported on purpose)
 from .engine import INDEX as INDEX
+from .engine import as_read_back as as_read_back
 from .engine import pick_executor as pick_executor
 from .engine import read_index as read_index
 from .engine import run_batch as run_batch
@@ -33,6 +34,7 @@ from .runs import run_remote as run_remote
 RUNS = INDEX  # runs.csv; runs.parquet beside it
 
 ROW_FIELDS = ("status", "message", "seconds", "file")
+_NOT_METRICS = frozenset(("key", *ROW_FIELDS))
 
 
 def batch(
@@ -155,10 +157,11 @@ def batch(
     # and a replaced worker pays its imports again (docs/batch.md, "Speed")
     recycle = 200 if variables.python_units else None
     executor = pick_executor(workers, recycle, scheduler=scheduler, pool=pool, cancel=cancel)
+    rows = None
     try:
-        run_batch(ssp, specs, out, options, executor=executor)
-    finally:  # also when interrupted: the finished rows as a table
-        frame = _frame(out, [s.key for s in specs], [s.meta for s in specs])
+        rows = run_batch(ssp, specs, out, options, executor=executor)
+    finally:  # also when interrupted (rows None: from the index run_batch wrote), the finished rows as a table
+        frame = _frame(out, [s.key for s in specs], [s.meta for s in specs], rows)
         frame.to_csv(out / RUNS, index=False)
         frame.to_parquet(out / "runs.parquet", index=False)
     frame.attrs["out"] = str(out)
@@ -235,19 +238,21 @@ def _callable_name(m) -> str:
     return f"{getattr(m, '__module__', '')}:{getattr(m, '__qualname__', type(m).__qualname__)}"
 
 
-def _frame(out: Path, keys: list, fixed: list):
+def _frame(out: Path, keys: list, fixed: list, rows: list[dict] | None = None):
     """The rows of ``runs.csv`` for ``keys`` as a typed DataFrame in their order: key, the run's
     own columns (``fixed``: its parameters or metadata, with their types), status, message,
-    seconds, file, the metrics. Rows of other keys left by an earlier batch are dropped."""
+    seconds, file, the metrics. Rows of other keys left by an earlier batch are dropped.
+    ``rows``: ``run_batch``'s, read as from the file it wrote (not read again: a fifth of the
+    parent's work after the last run of a 1,000-run batch, while the workers wait)."""
     import pandas as pd
 
-    rows = {r["key"]: r for r in read_index(out)}
+    rows = {r["key"]: r for r in (read_index(out) if rows is None else as_read_back(rows))}
     records = []
     for key, own in zip(keys, fixed):
         row = rows.get(key)
         if row is None:  # not run: the batch was interrupted before it
             row = {"status": "missing", "message": "not run (the batch was interrupted)", "seconds": "", "file": ""}
-        rest = {k: v for k, v in row.items() if k not in ("key", *own, *ROW_FIELDS)}
+        rest = {k: v for k, v in row.items() if k not in own and k not in _NOT_METRICS}
         records.append({"key": key, **own, **{f: row.get(f, "") for f in ROW_FIELDS}, **rest})
     frame = pd.DataFrame.from_records(records)
     typed = {"key", "status", "message", "file", *(k for own in fixed for k in own)}

@@ -9,6 +9,8 @@ import numpy as np
 import pandas as pd
 import pytest
 from fmpy.util import read_csv
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import varload
 from varload.cosim.metrics import Metrics
@@ -636,3 +638,41 @@ def _final_x(result, scale, log=None):
         with open(log, "a") as f:
             f.write("run\n")
     return {"twice_final": scale * float(result["x"][-1])}
+
+
+_values = st.one_of(
+    st.none(),
+    st.booleans(),
+    st.integers(-(10**6), 10**6),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.text(st.characters(codec="utf-8", exclude_categories=("Cs",)), max_size=8),
+)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.lists(
+        st.dictionaries(st.sampled_from(["status", "m:a", "m:b", "note", "seconds"]), _values, max_size=5),
+        min_size=1,
+        max_size=6,
+    ),
+    st.randoms(use_true_random=False),
+)
+def test_rows_read_back_as_the_index_file_holds_them(tmp_path_factory, dicts, rnd):
+    """The batch builds its table from run_batch's rows as read_index would read the file back
+    (no second read): values, blanks and column order equal, whatever order the runs finished in;
+    and the frame built from them equals the one built from the file."""
+    from varload.cosim.batch import _frame
+    from varload.cosim.engine import _write_index, as_read_back, read_index
+
+    rows = [{"key": f"run{i:04d}", **d} for i, d in enumerate(dicts)]
+    finished = rows[:]
+    rnd.shuffle(finished)  # the order the runs arrived in
+    out = tmp_path_factory.mktemp("index")
+    _write_index(out, finished)
+    from_file = read_index(out)
+    assert as_read_back(sorted(finished, key=lambda r: r["key"])) == from_file
+    assert list(from_file[0]) == list(as_read_back(rows)[0])  # the columns do not depend on the order
+    keys = [r["key"] for r in rows] + ["run9999"]  # one not run
+    fixed = [{} for _ in keys]
+    pd.testing.assert_frame_equal(_frame(out, keys, fixed), _frame(out, keys, fixed, rows))
