@@ -12,7 +12,6 @@ from pathlib import Path
 
 # the engine's names, from where they live (``X as X``: re-exported on purpose)
 from .engine import INDEX as INDEX
-from .engine import as_read_back as as_read_back
 from .engine import pick_executor as pick_executor
 from .engine import read_index as read_index
 from .engine import run_batch as run_batch
@@ -157,11 +156,10 @@ def batch(
     # and a replaced worker pays its imports again (docs/batch.md, "Speed")
     recycle = 200 if variables.python_units else None
     executor = pick_executor(workers, recycle, scheduler=scheduler, pool=pool, cancel=cancel)
-    rows = None
     try:
-        rows = run_batch(ssp, specs, out, options, executor=executor)
-    finally:  # also when interrupted (rows None: from the index run_batch wrote), the finished rows as a table
-        frame = _frame(out, [s.key for s in specs], [s.meta for s in specs], rows)
+        run_batch(ssp, specs, out, options, executor=executor)
+    finally:  # also when interrupted: the finished rows as a table
+        frame = _frame(out, [s.key for s in specs], [s.meta for s in specs])
         frame.to_csv(out / RUNS, index=False)
         frame.to_parquet(out / "runs.parquet", index=False)
     frame.attrs["out"] = str(out)
@@ -238,15 +236,13 @@ def _callable_name(m) -> str:
     return f"{getattr(m, '__module__', '')}:{getattr(m, '__qualname__', type(m).__qualname__)}"
 
 
-def _frame(out: Path, keys: list, fixed: list, rows: list[dict] | None = None):
+def _frame(out: Path, keys: list, fixed: list):
     """The rows of ``runs.csv`` for ``keys`` as a typed DataFrame in their order: key, the run's
     own columns (``fixed``: its parameters or metadata, with their types), status, message,
-    seconds, file, the metrics. Rows of other keys left by an earlier batch are dropped.
-    ``rows``: ``run_batch``'s, read as from the file it wrote (not read again: a fifth of the
-    parent's work after the last run of a 1,000-run batch, while the workers wait)."""
+    seconds, file, the metrics. Rows of other keys left by an earlier batch are dropped."""
     import pandas as pd
 
-    rows = {r["key"]: r for r in (read_index(out) if rows is None else as_read_back(rows))}
+    rows = {r["key"]: r for r in read_index(out)}
     records = []
     for key, own in zip(keys, fixed):
         row = rows.get(key)

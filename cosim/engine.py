@@ -45,26 +45,16 @@ def read_index(out_dir: Path) -> list[dict]:
         return list(csv.DictReader(f))
 
 
-def _columns(rows: list[dict]) -> list[str]:
-    """The index's columns: every key of the rows, by first appearance in key order (so the file
-    does not depend on the order in which the runs finished)."""
-    return list(dict.fromkeys(k for r in sorted(rows, key=lambda r: r["key"]) for k in r))
-
-
 def _write_index(out_dir: Path, rows: list[dict]) -> None:
+    rows = sorted(rows, key=lambda r: r["key"])
+    # columns by first appearance in key order: the file does not depend on which run finished first
+    columns = list(dict.fromkeys(k for r in rows for k in r))
     tmp = out_dir / (INDEX + ".tmp")
     with open(tmp, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=_columns(rows))
+        w = csv.DictWriter(f, fieldnames=columns)
         w.writeheader()
-        w.writerows(sorted(rows, key=lambda r: r["key"]))
+        w.writerows(rows)
     os.replace(tmp, out_dir / INDEX)
-
-
-def as_read_back(rows: list[dict]) -> list[dict]:
-    """``rows`` as ``read_index`` reads them from the index ``_write_index`` makes of them: every
-    column in every row, values as csv writes them (str; None and a missing column "")."""
-    columns = _columns(rows)
-    return [{c: "" if r.get(c) is None else str(r[c]) for c in columns} for r in rows]
 
 
 def _done(row: dict | None, spec: RunSpec) -> bool:

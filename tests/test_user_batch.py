@@ -658,21 +658,15 @@ _values = st.one_of(
     ),
     st.randoms(use_true_random=False),
 )
-def test_rows_read_back_as_the_index_file_holds_them(tmp_path_factory, dicts, rnd):
-    """The batch builds its table from run_batch's rows as read_index would read the file back
-    (no second read): values, blanks and column order equal, whatever order the runs finished in;
-    and the frame built from them equals the one built from the file."""
-    from varload.cosim.batch import _frame
-    from varload.cosim.engine import _write_index, as_read_back, read_index
+def test_the_index_does_not_depend_on_the_order_the_runs_finished_in(tmp_path_factory, dicts, rnd):
+    """runs.csv's columns follow key order: a local or dask batch writes the same file whichever
+    run came back first (rows with other columns, e.g. a failed run's, included)."""
+    from varload.cosim.engine import _write_index
 
     rows = [{"key": f"run{i:04d}", **d} for i, d in enumerate(dicts)]
     finished = rows[:]
     rnd.shuffle(finished)  # the order the runs arrived in
-    out = tmp_path_factory.mktemp("index")
-    _write_index(out, finished)
-    from_file = read_index(out)
-    assert as_read_back(sorted(finished, key=lambda r: r["key"])) == from_file
-    assert list(from_file[0]) == list(as_read_back(rows)[0])  # the columns do not depend on the order
-    keys = [r["key"] for r in rows] + ["run9999"]  # one not run
-    fixed = [{} for _ in keys]
-    pd.testing.assert_frame_equal(_frame(out, keys, fixed), _frame(out, keys, fixed, rows))
+    a, b = tmp_path_factory.mktemp("index"), tmp_path_factory.mktemp("index")
+    _write_index(a, rows)
+    _write_index(b, finished)
+    assert (a / "runs.csv").read_bytes() == (b / "runs.csv").read_bytes()
