@@ -48,6 +48,32 @@ static int set_from(const unit_t *u, size_t n, const unsigned int *vr, const lon
 
 #define FAIL(kk, uu, cc, st) do { f->k = (kk); f->unit = (uu); f->call = (cc); f->status = (st); return (st); } while (0)
 
+/* Master.exchange at point k: outputs read in feedthrough order, each unit's early inputs set
+ * before its outputs are read, then the late inputs. 0, or the failing call's status in f. */
+static int exchange(const unit_t *units, int n_units, double *buf, double *scratch, long k, failure_t *f) {
+    int j, st;
+    for (j = 0; j < n_units; j++) {
+        const unit_t *u = &units[j];
+        if (u->n_early && (st = set_from(u, u->n_early, u->early_vr, u->early_src, buf, scratch)) > 1)
+            FAIL(k, j, CALL_SET_REAL, st);
+        if (u->n_out && (st = u->get_real(u->component, u->out_vr, u->n_out, buf + u->out_start)) > 1)
+            FAIL(k, j, CALL_GET_REAL, st);
+    }
+    for (j = 0; j < n_units; j++) {
+        const unit_t *u = &units[j];
+        if (u->n_late && (st = set_from(u, u->n_late, u->late_vr, u->late_src, buf, scratch)) > 1)
+            FAIL(k, j, CALL_SET_REAL, st);
+    }
+    return 0;
+}
+
+/* One exchange (the master's in initialisation mode): 0, or the failing call's status in f. */
+int exchange_gauss_seidel(const unit_t *units, int n_units, double *buf, double *scratch, failure_t *f) {
+    int st = exchange(units, n_units, buf, scratch, 0, f);
+    if (!st) f->status = 0;
+    return st;
+}
+
 /* Communication points k0 .. k1 (inclusive): exchange and record at each, step after each but
  * the last one when it is n (the stop). data holds n_rec values per point, row k - k0. */
 int run_gauss_seidel(const unit_t *units, int n_units, double *buf, double *scratch, double t0, double h,
@@ -56,18 +82,7 @@ int run_gauss_seidel(const unit_t *units, int n_units, double *buf, double *scra
     int j, st;
     size_t i;
     for (k = k0; k <= k1; k++) {
-        for (j = 0; j < n_units; j++) {
-            const unit_t *u = &units[j];
-            if (u->n_early && (st = set_from(u, u->n_early, u->early_vr, u->early_src, buf, scratch)) > 1)
-                FAIL(k, j, CALL_SET_REAL, st);
-            if (u->n_out && (st = u->get_real(u->component, u->out_vr, u->n_out, buf + u->out_start)) > 1)
-                FAIL(k, j, CALL_GET_REAL, st);
-        }
-        for (j = 0; j < n_units; j++) {
-            const unit_t *u = &units[j];
-            if (u->n_late && (st = set_from(u, u->n_late, u->late_vr, u->late_src, buf, scratch)) > 1)
-                FAIL(k, j, CALL_SET_REAL, st);
-        }
+        if ((st = exchange(units, n_units, buf, scratch, k, f)) != 0) return st;
         double *row = data + (k - k0) * (long)n_rec;
         for (i = 0; i < n_rec; i++) row[i] = buf[rec[i]];
         if (k == n) break;

@@ -80,6 +80,14 @@ def library() -> ctypes.CDLL | None:
         POINTER(c_double),
         POINTER(FailureT),
     ]
+    lib.exchange_gauss_seidel.restype = c_int
+    lib.exchange_gauss_seidel.argtypes = [
+        POINTER(UnitT),
+        c_int,
+        POINTER(c_double),
+        POINTER(c_double),
+        POINTER(FailureT),
+    ]
     _LIB = lib
     return lib
 
@@ -126,16 +134,46 @@ class GaussSeidelKernel:
             u.out_start = master.slot[(name, outs[0].name)] if outs else 0
         self.scratch = np.empty(width)
         self.rec = np.ascontiguousarray(master.record_slots, dtype=np.int_)
+        # the arrays every call passes, as pointers made once (the master's buffer is not
+        # reallocated: reset fills it in place)
+        self._args = (_ptr(self.scratch, c_double), _ptr(self.rec, c_long))
+        self._buf = None
+
+    def _buffer(self):
+        buf = self.master.buffer
+        assert buf.flags.c_contiguous and buf.dtype == np.float64
+        if self._buf is None or self._buf[0] is not buf:
+            self._buf = (buf, _ptr(buf, c_double))
+        return self._buf[1]
+
+    def _raise(self, fail: FailureT, t: float):
+        from .unit import UnitError
+
+        name = self.names[fail.unit]
+        unit = self.master.units[name]
+        unit.time = t
+        return UnitError(name, CALLS[fail.call], fail.status, t, unit.log_text(1))
+
+    def exchange(self) -> None:
+        """``Master.exchange`` in one C call (the units' ``time`` is not touched); raises
+        ``UnitError`` as the Python exchange does, naming the unit and the call."""
+        fail = FailureT()
+        if (
+            self.lib.exchange_gauss_seidel(
+                self.units, len(self.names), self._buffer(), self._args[0], ctypes.byref(fail)
+            )
+            > 1
+        ):
+            name = self.names[fail.unit]
+            raise self._raise(fail, self.master.units[name].time)
 
     def run(self, data: np.ndarray, t0: float, h: float, n: int, chunk: int | None = None, on_chunk=None) -> int:
         """Fill ``data[:, 1:]`` for the points 0..n; returns the number of rows recorded.
 
         On the first failing call raises ``UnitError`` (from cosim.unit) with ``recorded``
         set to the rows that hold a completed exchange."""
-        from .unit import UnitError
-
-        buf = self.master.buffer
-        assert buf.flags.c_contiguous and buf.dtype == np.float64
+        buf = self._buffer()
+        scratch, rec = self._args
         rows = np.empty((n + 1, len(self.rec)))
         fail = FailureT()
         k0, step = 0, (n + 1 if chunk is None else chunk)
@@ -144,26 +182,23 @@ class GaussSeidelKernel:
             status = self.lib.run_gauss_seidel(
                 self.units,
                 len(self.names),
-                _ptr(buf, c_double),
-                _ptr(self.scratch, c_double),
+                buf,
+                scratch,
                 t0,
                 h,
                 k0,
                 k1,
                 n,
-                _ptr(self.rec, c_long),
+                rec,
                 len(self.rec),
                 _ptr(rows[k0:], c_double),
                 ctypes.byref(fail),
             )
             if status > 1:
-                k, name = fail.k, self.names[fail.unit]
+                k = fail.k
                 recorded = k + 1 if fail.call == 3 else k
                 data[:recorded, 1:] = rows[:recorded]
-                unit = self.master.units[name]
-                t = float(t0 + h * k)
-                unit.time = t
-                err = UnitError(name, CALLS[fail.call], fail.status, t, unit.log_text(1))
+                err = self._raise(fail, float(t0 + h * k))
                 err.recorded = recorded
                 raise err
             if on_chunk is not None:
