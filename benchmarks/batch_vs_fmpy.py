@@ -3,7 +3,7 @@ native crane and SCARA pre-filter systems: a table of ROWS Sobol points of the u
 
 - ours, 2 local workers: ``varload.batch(build/ssp/<system>.ssp, table, workers=2, save=False)``;
 - ours, 2 dask workers: the same with ``scheduler=`` a LocalCluster of 2 single-threaded processes
-  (several runs to a task, ``cosim.executors.dask_chunk``);
+  (tasks sized by the runs' measured time, ``cosim.executors.guided_chunks``);
 - ours, 2 started local workers: ``pool=`` a ``worker_pool(2, None)`` started (and warmed by 20 rows)
   before the timer, as the dask cluster is: what a notebook that keeps its pool sees;
 - fmpy simulate_fmu + dask: one ``fmpy.simulate_fmu`` task per row on the system's container FMU
@@ -20,7 +20,10 @@ study's (``max_substep = h``, one substep: what ``varload reproduce`` and the ro
 run). Needs a build: ``varload design scara && varload design crane && varload build``.
 
     python benchmarks/batch_vs_fmpy.py [--build build] [--rows 1000] [--setting default|one_substep ...]
-        [--out benchmarks/results/batch_vs_fmpy.json]
+        [--repeat 3] [--out benchmarks/results/batch_vs_fmpy.json]
+
+Each column is the best of ``--repeat`` timings (timeit's rule: the machine's noise only ever
+adds time), but fmpy's ``simulate_fmu``, timed once.
 """
 
 import argparse
@@ -123,12 +126,15 @@ def main():
     ap.add_argument("--rows", type=int, default=1000)
     ap.add_argument("--chunks", type=int, default=20, help="chunks of the fmpy reuse pattern (its n_chunks)")
     ap.add_argument("--setting", nargs="+", choices=SETTINGS, default=list(SETTINGS))
+    ap.add_argument(
+        "--repeat", type=int, default=3, help="best of REPEAT for every column but simulate_fmu (timeit's rule)"
+    )
     ap.add_argument("--out", default="benchmarks/results/batch_vs_fmpy.json")
     args = ap.parse_args()
     from distributed import Client, LocalCluster
 
     build = Path(args.build)
-    report = {"rows": args.rows, "step": STEP, "systems": {}}
+    report = {"rows": args.rows, "step": STEP, "repeat": args.repeat, "systems": {}}
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
         client = Client(cluster)
         for (system, name), setting in itertools.product(SYSTEMS.items(), args.setting):
@@ -143,19 +149,20 @@ def main():
                 kw = dict(stop=stop, step=STEP, record=outputs, save=False, progress=False)
                 runs = varload.batch(ssp, table, Path(out) / "a", workers=2, **kw)  # warm-up and check
                 assert (runs["status"] == "ok").all(), runs["message"].iloc[0]
-                times["ours_local_2"] = timed(lambda: varload.batch(ssp, table, Path(out) / "b", workers=2, **kw))
-                times["ours_dask_2"] = timed(lambda: varload.batch(ssp, table, Path(out) / "c", scheduler=client, **kw))
+                best = lambda fn: min(timed(lambda: fn(r)) for r in range(args.repeat))  # noqa: E731
+                times["ours_local_2"] = best(lambda r: varload.batch(ssp, table, Path(out) / f"b{r}", workers=2, **kw))
+                times["ours_dask_2"] = best(
+                    lambda r: varload.batch(ssp, table, Path(out) / f"c{r}", scheduler=client, **kw)
+                )
                 with worker_pool(2, None) as pool:  # started before the timer, as the dask cluster is; never recycled
                     varload.batch(ssp, table.iloc[:20], Path(out) / "d", pool=pool, **kw)
-                    times["ours_local_2_started"] = timed(
-                        lambda: varload.batch(ssp, table, Path(out) / "e", pool=pool, **kw)
+                    times["ours_local_2_started"] = best(
+                        lambda r: varload.batch(ssp, table, Path(out) / f"e{r}", pool=pool, **kw)
                     )
             chunks = [starts[i :: args.chunks] for i in range(args.chunks)]
-            for key, fn, items in (
-                ("fmpy_simulate_dask_2", fmpy_simulate, starts),
-                ("fmpy_reuse_dask_2", fmpy_reuse, chunks),
-            ):
-                times[key] = timed(lambda: on_dask(client, fn, items, fmu, outputs, stop))
+            # simulate_fmu once: about a minute a setting, and ten times slower than the rest
+            times["fmpy_simulate_dask_2"] = timed(lambda: on_dask(client, fmpy_simulate, starts, fmu, outputs, stop))
+            times["fmpy_reuse_dask_2"] = best(lambda r: on_dask(client, fmpy_reuse, chunks, fmu, outputs, stop))
             rate = {k: args.rows / v for k, v in times.items()}
             entry = {"horizon_s": stop, "seconds": times, "runs_per_s": rate}
             report["systems"].setdefault(system, {})[setting] = entry

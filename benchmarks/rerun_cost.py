@@ -8,7 +8,8 @@ the second run on.
         [--out benchmarks/results/rerun_cost.json]
 
 BUILD is a ``varload build`` output folder (its ``ssp/``); give two to compare the units of two
-commits built from the same designs. Each figure is the best of ``--repeat`` (timeit's rule).
+commits built from the same designs. Each figure is the best of ``--repeat`` (timeit's rule);
+"fastest" is the fastest single run after fmi2Reset, the steadiest figure on a shared machine.
 With two or more builds it also runs 5 of the rows on each (one instance, fmi2Reset between
 them, every output recorded) and says whether all builds gave the same doubles.
 """
@@ -41,8 +42,9 @@ def overrides(ssp: Path, names, point, one_substep: bool) -> dict:
     return out
 
 
-def cost(ssp: Path, machine, runs: int, one_substep: bool = False) -> tuple[float, float]:
-    """(us per step of an instance's first run, of the next ``runs`` runs after fmi2Reset)."""
+def cost(ssp: Path, machine, runs: int, one_substep: bool = False) -> tuple[float, float, float]:
+    """us per step: of an instance's first run, of the next ``runs`` runs after fmi2Reset (their
+    mean), and of the fastest of them (what the units cost when the machine's noise left a run alone)."""
     lo, hi = machine.bounds
     names = [fmi_name(u.name) for u in machine.uncertain]
     points = sample_box(lo, hi, runs, "sobol", 0)
@@ -51,12 +53,13 @@ def cost(ssp: Path, machine, runs: int, one_substep: bool = False) -> tuple[floa
         t0 = time.perf_counter()
         m.run(machine.stop_time, H)
         first = time.perf_counter() - t0
-        t0 = time.perf_counter()
+        times = []
         for p in points:
+            t0 = time.perf_counter()
             m.reset(overrides(ssp, names, p, one_substep))
             m.run(machine.stop_time, H)
-        rerun = (time.perf_counter() - t0) / runs
-    return 1e6 * first / steps, 1e6 * rerun / steps
+            times.append(time.perf_counter() - t0)
+    return 1e6 * first / steps, 1e6 * sum(times) / runs / steps, 1e6 * min(times) / steps
 
 
 def outputs(ssp: Path, machine, rows: int = 5) -> list[np.ndarray]:
@@ -82,12 +85,12 @@ def main() -> None:
     args = ap.parse_args()
     rows = []
     setting = "one RK4 substep" if args.one_substep else "max_substep 1 ms"
-    print(f"us per step at h = {H} s, {setting} (first run / runs after fmi2Reset)")
+    print(f"us per step at h = {H} s, {setting} (first run / runs after fmi2Reset: mean, fastest)")
     for system, name in SYSTEMS.items():
         line = f"{system:16s}"
         for build in args.builds:
             ssp = Path(build) / "ssp" / f"{system}.ssp"
-            first, rerun = (
+            first, rerun, fastest = (
                 min(v)
                 for v in zip(*(cost(ssp, MACHINES[name], args.runs, args.one_substep) for _ in range(args.repeat)))
             )
@@ -97,11 +100,12 @@ def main() -> None:
                     "system": system,
                     "first_us": first,
                     "rerun_us": rerun,
+                    "fastest_rerun_us": fastest,
                     "h": H,
                     "one_substep": args.one_substep,
                 }
             )
-            line += f"  {build}: {first:5.2f} / {rerun:5.2f}"
+            line += f"  {build}: {first:5.2f} / {rerun:5.2f}, {fastest:5.2f}"
         if len(args.builds) > 1:
             runs = [outputs(Path(b) / "ssp" / f"{system}.ssp", MACHINES[name]) for b in args.builds]
             same = all(
