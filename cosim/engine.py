@@ -5,7 +5,8 @@ point above it (tables, checks, metrics, the result table); the tests drive this
 Results go to one folder: ``<key>.csv`` per finished run (written atomically), the points of a
 failed run up to its failure as ``<key>.failed.csv``, and ``runs.csv`` with one row per run
 (key, status, seconds, file, message and the run's parameters), rewritten at most once a second
-and when the batch ends or is interrupted, so that a killed batch still lists what finished.
+(less often once a rewrite would take over ``INDEX_SHARE`` of the time) and when the batch ends
+or is interrupted, so that a killed batch still lists what finished.
 
 ``reduce``: a picklable function ``result -> dict`` evaluated where the run ran, on every step of
 the run; its values go into the run's index row. ``save=False`` keeps no file per run (a sweep
@@ -31,7 +32,8 @@ from .executors import Dask, Executor, InProcess, LocalPool
 from .runs import RUNNING, BatchOptions, RunSpec, SspBytes
 
 INDEX = "runs.csv"  # the batch folder's table of runs (cosim.batch.batch adds runs.parquet)
-INDEX_EVERY = 1.0  # s between rewrites of the index during a batch
+INDEX_EVERY = 1.0  # s between rewrites of the index during a batch, at least
+INDEX_SHARE = 0.05  # and at most this share of the parent's time: a rewrite costs ~25 ms per 1,000 rows
 _OPTIONS = {f.name for f in dataclasses.fields(BatchOptions)}
 _PICKERS = {"workers", "maxtasksperchild", "scheduler", "pool", "cancel"}  # pick_executor's keywords
 
@@ -141,16 +143,20 @@ def run_batch(
 
         name = ssp.name if isinstance(ssp, SspBytes) else ssp
         bar = tqdm(total=len(todo), unit="run", desc=Path(name).stem, leave=False, disable=None)
-    written = -float("inf")  # the first finished run is on disk at once
+    written, every = -float("inf"), INDEX_EVERY  # the first finished run is on disk at once
     try:
         with contextlib.closing(executor.rows(ssp, todo, out_dir, options)) as finished:
             for row in finished:
                 rows[row["key"]] = row
                 # the index at most once a second (rewriting it per run is quadratic in the runs:
-                # docs/performance.md, "Robustness map"); the finally below writes the rest
-                if time.monotonic() - written >= INDEX_EVERY:
+                # docs/performance.md, "Robustness map"), the finally below writes the rest
+                if time.monotonic() - written >= every:
+                    start = time.monotonic()
                     _write_index(out_dir, list(rows.values()))
                     written = time.monotonic()
+                    # a rewrite is O(rows): once a second, 10,000 rows took a quarter of the
+                    # parent's time (on two cores, the workers'); spaced out, it stays a twentieth
+                    every = max(INDEX_EVERY, (written - start) / INDEX_SHARE)
                 if bar is not None:
                     bar.update()
     finally:

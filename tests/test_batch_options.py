@@ -208,3 +208,36 @@ def test_a_cancelled_batch_stops_waiting_and_says_so(native_ssp_dir, tmp_path):
         pool.terminate()  # what the main job does next: the handed-over runs end with it
     assert [r["status"] for r in rows] == ["failed"] * 6 and {r["message"] for r in rows} == {"cancelled"}
     assert [r["key"] for r in read_index(tmp_path)] == [s.key for s in specs]  # the index says what happened
+
+
+def test_the_index_is_rewritten_less_often_as_it_grows(tmp_path, monkeypatch):
+    """A rewrite of runs.csv is O(rows); run_batch spaces them so that they take at most
+    INDEX_SHARE of its time: with rewrites of 20 ms, a share of 5 % and rows arriving for 0.6 s,
+    a few rewrites, not one per row, and the last one holds every row."""
+    import time
+
+    from varload.cosim import engine
+
+    class Stub:  # rows as an executor yields them, one every millisecond
+        by_content = False
+
+        def rows(self, ssp, specs, out_dir, options):
+            for s in specs:
+                time.sleep(0.001)
+                yield {"key": s.key, "status": "ok", "seconds": 0.001, "file": "", "message": ""}
+
+    writes = []
+    real = engine._write_index
+
+    def slow_write(out_dir, rows):
+        writes.append(len(rows))
+        time.sleep(0.02)
+        real(out_dir, rows)
+
+    monkeypatch.setattr(engine, "_write_index", slow_write)
+    monkeypatch.setattr(engine, "INDEX_EVERY", 0.0)  # without the share: a rewrite per row
+    specs = [RunSpec(f"r{i:03d}", {}, {}) for i in range(500)]
+    run_batch("unused.ssp", specs, tmp_path, stop=1.0, step=0.1, executor=Stub(), progress=False)
+    assert writes[0] == 1  # the first finished run is on disk at once
+    assert 2 <= len(writes) <= 8, writes  # 0.02 s / 0.05 = one rewrite per 0.4 s, and the last
+    assert writes[-1] == 500 and len(read_index(tmp_path)) == 500
