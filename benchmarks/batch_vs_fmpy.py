@@ -114,6 +114,22 @@ def on_dask(client, fn, items: list, fmu: str, outputs, stop: float) -> list:
     return client.gather(client.map(fn, [fmu] * n, items, [outputs] * n, [stop] * n, pure=False))
 
 
+def one_process(args, ssp, fmu, table, starts, outputs, stop, kw) -> dict:
+    """us a step of a run on one core: ours in one started worker, fmpy's reuse loop in this
+    process (the first ``--single-rows`` rows, best of ``--repeat``); the two cores of the
+    columns above interfere (each run is slower when both are busy), here nothing does."""
+    n, steps = args.single_rows, round(stop / STEP)
+    with tempfile.TemporaryDirectory() as out, worker_pool(1, None) as pool:
+        varload.batch(ssp, table.iloc[:20], Path(out) / "w", pool=pool, **kw)
+        ours = min(
+            timed(lambda: varload.batch(ssp, table.iloc[:n], Path(out) / f"x{r}", pool=pool, **kw))
+            for r in range(args.repeat)
+        )
+    fmpy_reuse(fmu, starts[:5], outputs, stop)  # its first instance's costs out of the timing
+    theirs = min(timed(lambda: fmpy_reuse(fmu, starts[:n], outputs, stop)) for _ in range(args.repeat))
+    return {"ours_1_started": 1e6 * ours / n / steps, "fmpy_reuse_1": 1e6 * theirs / n / steps, "rows": n}
+
+
 def timed(fn) -> float:
     t0 = time.perf_counter()
     fn()
@@ -129,6 +145,7 @@ def main():
     ap.add_argument(
         "--repeat", type=int, default=3, help="best of REPEAT for every column but simulate_fmu (timeit's rule)"
     )
+    ap.add_argument("--single-rows", type=int, default=200, help="rows of the one-process pair (0: skip it)")
     ap.add_argument("--out", default="benchmarks/results/batch_vs_fmpy.json")
     args = ap.parse_args()
     from distributed import Client, LocalCluster
@@ -165,11 +182,19 @@ def main():
             times["fmpy_reuse_dask_2"] = best(lambda r: on_dask(client, fmpy_reuse, chunks, fmu, outputs, stop))
             rate = {k: args.rows / v for k, v in times.items()}
             entry = {"horizon_s": stop, "seconds": times, "runs_per_s": rate}
+            if args.single_rows:
+                entry["one_process_us_per_step"] = one_process(args, ssp, fmu, table, starts, outputs, stop, kw)
             report["systems"].setdefault(system, {})[setting] = entry
             print(f"{system}, {setting} max_substep: {args.rows} rows, {stop:g} s at h = {STEP} s")
             for k, v in rate.items():
                 ratios = " / ".join(f"{rate[o] / v:5.2f}" for o in OURS)
                 print(f"  {k:22s} {v:7.1f} runs/s   ours (local / dask / started) / this: {ratios}")
+            if args.single_rows:
+                one = entry["one_process_us_per_step"]
+                print(
+                    f"  one process, us a step: ours {one['ours_1_started']:.2f}, fmpy reuse {one['fmpy_reuse_1']:.2f}"
+                    f" ({one['fmpy_reuse_1'] / one['ours_1_started']:.2f}x)"
+                )
         client.close()
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(report, indent=1))
