@@ -48,6 +48,25 @@ class FailureT(ctypes.Structure):
     _fields_ = [("k", c_long), ("unit", c_int), ("call", c_int), ("status", c_int)]
 
 
+SIGNATURES = {  # kernel.c's functions (each returns 0 or the failing call's fmi2Status)
+    "run_gauss_seidel": [
+        POINTER(UnitT),  # units
+        c_int,  # n_units
+        POINTER(c_double),  # buf
+        POINTER(c_double),  # scratch
+        c_double,  # t0
+        c_double,  # h
+        c_long,  # k0
+        c_long,  # k1
+        c_long,  # n
+        POINTER(c_long),  # rec
+        c_size_t,  # n_rec
+        POINTER(c_double),  # data
+        POINTER(FailureT),  # f
+    ],
+    "exchange_gauss_seidel": [POINTER(UnitT), c_int, POINTER(c_double), POINTER(c_double), POINTER(FailureT)],
+}
+
 _LIB: ctypes.CDLL | None | bool = False  # False: not tried yet; None: unavailable
 
 
@@ -64,30 +83,9 @@ def library() -> ctypes.CDLL | None:
     except (CompileError, OSError):  # no compiler, or no cache folder: the master loops in Python
         return None
     lib = ctypes.CDLL(str(target))
-    lib.run_gauss_seidel.restype = c_int
-    lib.run_gauss_seidel.argtypes = [
-        POINTER(UnitT),
-        c_int,
-        POINTER(c_double),
-        POINTER(c_double),
-        c_double,
-        c_double,
-        c_long,
-        c_long,
-        c_long,
-        POINTER(c_long),
-        c_size_t,
-        POINTER(c_double),
-        POINTER(FailureT),
-    ]
-    lib.exchange_gauss_seidel.restype = c_int
-    lib.exchange_gauss_seidel.argtypes = [
-        POINTER(UnitT),
-        c_int,
-        POINTER(c_double),
-        POINTER(c_double),
-        POINTER(FailureT),
-    ]
+    for name, argtypes in SIGNATURES.items():
+        fn = getattr(lib, name)
+        fn.restype, fn.argtypes = c_int, argtypes
     _LIB = lib
     return lib
 

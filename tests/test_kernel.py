@@ -55,6 +55,21 @@ def test_kernel_reports_a_failing_unit_like_the_python_loop(ssp_dir, monkeypatch
     assert all(np.array_equal(fast.result[c], slow.result[c]) for c in fast.result.dtype.names)
 
 
+def test_a_failure_in_the_initial_exchange_is_reported_like_the_python_loop(native_ssp_dir, monkeypatch):
+    """The exchange in initialisation mode goes through the kernel too: a plant whose start angle
+    is out of range fails its first fmi2GetReal there, with the same message, unit and time."""
+    errors = []
+    for use_kernel in (True, False):
+        with pytest.raises(SimulationError) as info:
+            run(
+                native_ssp_dir / "crane_nominal.ssp", {"plant": {"theta0": 1.6}}, monkeypatch, use_kernel, stop_time=1.0
+            )
+        errors.append(info.value)
+    fast, slow = errors
+    assert str(fast) == str(slow) and "fmi2GetReal" in str(fast) and "theta0 = 1.6" in str(fast)
+    assert (fast.unit, fast.time) == (slow.unit, slow.time) == ("plant", 0.0)
+
+
 def test_kernel_on_two_c_fmus_equals_the_closed_form(tmp_path, monkeypatch):
     """A damped mass with a PD law, both FMUs in C (benchmarks/two_fmu): the sampled-data
     loop's answer is known exactly (x_k+1 = Phi x_k + Gamma K x_k)."""
