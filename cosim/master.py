@@ -256,6 +256,7 @@ class Master:
                 raise ValueError(f"cannot record {name!r}: neither an output nor a connected input")
             self.columns.append(name)
         self.record_slots = np.array(slots, dtype=int)
+        self._c_kernel = None  # it copies the record slots: made again for the new ones
 
     # -- running -----------------------------------------------------------------------------
     def _prepare_calls(self):

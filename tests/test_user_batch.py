@@ -218,6 +218,22 @@ def test_metrics_against_hand_computation():
     assert got["y-r:rms"] == pytest.approx(math.sqrt(sum(e * e) / 6), rel=1e-15)
 
 
+@settings(max_examples=80, deadline=None)
+@given(st.integers(1, 3000), st.integers(1, 6), st.integers(0, 2**32 - 1), st.floats(-6, 6))
+def test_the_statistics_are_each_columns_own_reductions_bit_for_bit(n, k, seed, scale):
+    """Metrics reduces all variables at once (one row each); every figure must be the double that
+    numpy gives for that column alone (the same pairwise sums), whatever the length."""
+    rng = np.random.default_rng(seed)
+    data = rng.standard_normal((n, k + 1)) * 10.0**scale
+    result = np.rec.fromarrays(data.T, names=["time", *(f"u.y{i}" for i in range(k))])
+    got = Metrics()(result)
+    for i in range(k):
+        y = np.ascontiguousarray(data[:, i + 1])
+        want = {"min": y.min(), "max": y.max(), "mean": y.mean(), "rms": np.sqrt(np.mean(y * y)), "final": y[-1]}
+        for s, v in want.items():
+            assert got[f"u.y{i}:{s}"] == float(v), (s, got[f"u.y{i}:{s}"], float(v))
+
+
 # -- runs --------------------------------------------------------------------------------------
 def test_single_fmu_equals_the_closed_form_and_a_plain_fmpy_loop(oscillator, tmp_path):
     from fmpy import simulate_fmu
