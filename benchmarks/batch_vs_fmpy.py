@@ -116,8 +116,8 @@ def on_dask(client, fn, items: list, fmu: str, outputs, stop: float) -> list:
 
 def one_process(args, ssp, fmu, table, starts, outputs, stop, kw) -> dict:
     """us a step of a run on one core: ours in one started worker, fmpy's reuse loop in this
-    process (the first ``--single-rows`` rows, best of ``--repeat``); the two cores of the
-    columns above interfere (each run is slower when both are busy), here nothing does."""
+    process (the first ``--single-rows`` rows, best of ``--repeat``): what a run costs with
+    nothing else on the machine (ours includes the batch's own start and end)."""
     n, steps = args.single_rows, round(stop / STEP)
     with tempfile.TemporaryDirectory() as out, worker_pool(1, None) as pool:
         varload.batch(ssp, table.iloc[:20], Path(out) / "w", pool=pool, **kw)
