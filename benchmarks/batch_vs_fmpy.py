@@ -166,7 +166,10 @@ def main():
                 kw = dict(stop=stop, step=STEP, record=outputs, save=False, progress=False)
                 runs = varload.batch(ssp, table, Path(out) / "a", workers=2, **kw)  # warm-up and check
                 assert (runs["status"] == "ok").all(), runs["message"].iloc[0]
-                best = lambda fn: min(timed(lambda: fn(r)) for r in range(args.repeat))  # noqa: E731
+
+                def best(fn):
+                    return min(timed(lambda: fn(r)) for r in range(args.repeat))
+
                 times["ours_local_2"] = best(lambda r: varload.batch(ssp, table, Path(out) / f"b{r}", workers=2, **kw))
                 times["ours_dask_2"] = best(
                     lambda r: varload.batch(ssp, table, Path(out) / f"c{r}", scheduler=client, **kw)

@@ -15,14 +15,14 @@ import tempfile
 import time
 from pathlib import Path
 
+from rerun_cost import H, overrides, substeps  # benchmarks/ is the script's folder, on sys.path
+
 from varload.cosim import engine, kernel
 from varload.cosim.master import Master
 from varload.cosim.metrics import Metrics
 from varload.cosim.sampling import sample_box
 from varload.machines import MACHINES, fmi_name
-from varload.study.systems import substep_overrides
 
-H = 1e-2
 SYSTEMS = {"crane_prefilter": "crane", "scara_prefilter": "scara"}
 
 
@@ -30,37 +30,30 @@ def per_run(ssp: Path, machine, runs: int, one_substep: bool) -> dict:
     """ms a run: reset, initialisation (its exchange included), the kernel's steps, metrics."""
     lo, hi = machine.bounds
     names = [fmi_name(u.name) for u in machine.uncertain]
-    fixed = substep_overrides(ssp.stem, H) if one_substep else {}
+    fixed = substeps(ssp, one_substep)
     metrics = Metrics()
     spent = dict.fromkeys(("reset", "initialize", "steps", "rest of the run", "metrics"), 0.0)
-    steps_run = kernel.GaussSeidelKernel.run
-    initialize = Master.initialize
+    steps_run, initialize = kernel.GaussSeidelKernel.run, Master.initialize
 
-    def timed_steps(self, *args, **kwargs):
-        t0 = time.perf_counter()
-        try:
-            return steps_run(self, *args, **kwargs)
-        finally:
-            spent["steps"] += time.perf_counter() - t0
+    def timing(fn, key):
+        def timed(*args, **kwargs):
+            t0 = time.perf_counter()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                spent[key] += time.perf_counter() - t0
 
-    def timed_initialize(self, *args, **kwargs):
-        t0 = time.perf_counter()
-        try:
-            return initialize(self, *args, **kwargs)
-        finally:
-            spent["initialize"] += time.perf_counter() - t0
+        return timed
 
-    kernel.GaussSeidelKernel.run, Master.initialize = timed_steps, timed_initialize
+    kernel.GaussSeidelKernel.run, Master.initialize = timing(steps_run, "steps"), timing(initialize, "initialize")
     try:
         with Master(ssp, fixed, record=[f"plant.{o}" for o in machine.outputs]) as m:
             m.run(machine.stop_time, H)  # the first run fills what a reset keeps
             for k in spent:
                 spent[k] = 0.0
             for p in sample_box(lo, hi, runs, "sobol", 0):
-                over = {u: dict(v) for u, v in fixed.items()}
-                over.setdefault("plant", {}).update(zip(names, map(float, p)))
                 t0 = time.perf_counter()
-                m.reset(over)
+                m.reset(overrides(ssp, names, p, one_substep))
                 t1 = time.perf_counter()
                 result = m.run(machine.stop_time, H)
                 t2 = time.perf_counter()

@@ -144,26 +144,23 @@ class GaussSeidelKernel:
             self._buf = (buf, _ptr(buf, c_double))
         return self._buf[1]
 
-    def _raise(self, fail: FailureT, t: float):
+    def _raise(self, fail: FailureT, t: float | None = None):
+        """The ``UnitError`` of the failed call, at ``t`` (None: the unit's own time)."""
         from .unit import UnitError
 
         name = self.names[fail.unit]
         unit = self.master.units[name]
-        unit.time = t
-        return UnitError(name, CALLS[fail.call], fail.status, t, unit.log_text(1))
+        if t is not None:
+            unit.time = t
+        return UnitError(name, CALLS[fail.call], fail.status, unit.time, unit.log_text(1))
 
     def exchange(self) -> None:
-        """``Master.exchange`` in one C call (the units' ``time`` is not touched); raises
-        ``UnitError`` as the Python exchange does, naming the unit and the call."""
+        """``Master.exchange`` in one C call; raises ``UnitError`` as the Python exchange does,
+        naming the unit and the call."""
         fail = FailureT()
-        if (
-            self.lib.exchange_gauss_seidel(
-                self.units, len(self.names), self._buffer(), self._args[0], ctypes.byref(fail)
-            )
-            > 1
-        ):
-            name = self.names[fail.unit]
-            raise self._raise(fail, self.master.units[name].time)
+        args = (self.units, len(self.names), self._buffer(), self._args[0], ctypes.byref(fail))
+        if self.lib.exchange_gauss_seidel(*args) > 1:
+            raise self._raise(fail)
 
     def run(self, data: np.ndarray, t0: float, h: float, n: int, chunk: int | None = None, on_chunk=None) -> int:
         """Fill ``data[:, 1:]`` for the points 0..n; returns the number of rows recorded.

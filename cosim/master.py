@@ -273,11 +273,6 @@ class Master:
 
     def exchange(self) -> None:
         """Evaluate the loop at the current communication point (Gauss-Seidel)."""
-        kernel = self._kernel()
-        if kernel is not None:  # the same calls in C: a tenth of the Python loop's 30 us a run
-            kernel.exchange()
-            return
-        self._prepare_calls()
         buf = self.buffer
         for n in self.order:
             write = self._write_early[n]
@@ -306,7 +301,11 @@ class Master:
         for n, u in self.units.items():
             if self.parameters[n]:
                 u.set(self.parameters[n])
-        self.exchange()
+        kernel = self._kernel()
+        if kernel is not None:  # the same calls in C: a tenth of the Python loop's 30 us a run
+            kernel.exchange()
+        else:
+            self.exchange()
         for u in self.units.values():
             u.exit_initialization()
 
